@@ -1,0 +1,33 @@
+# Default scenario of rov_depth_control: the paper's "Numerical results" section,
+# with the values it leaves unstated chosen as the README explains.
+# One file for every node (/**) and for `rov-depth simulate --params-file`.
+/**:
+  ros__parameters:
+    # Plant, Eq. 2 (paper: m = 50 kg, c = 250 kg/m, noise sigma = 0.02, 500 Hz RK4)
+    mass: 50.0
+    drag_coefficient: 250.0
+    external_force: 0.0
+    noise_std: 0.02
+    plant_rate: 500.0
+    initial_depth: 0.0
+    initial_velocity: 0.0
+    thrust_limit: 1000.0
+    seed: 1
+    # Reference z_d = 0.5 (1 - cos(2 pi t / 20))
+    trajectory_amplitude: 0.5
+    trajectory_period: 20.0
+    # FL law, Eq. 4 (paper: lambda = 1, 200 Hz)
+    lambda: 1.0
+    control_rate: 200.0
+    # Estimators, Algs. 1-3
+    estimator: perceptron
+    learning_rate: 0.5
+    train_threshold: 0.001
+    train_max_iterations: 100
+    rbf_centers: [-1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0]
+    rbf_width: 0.25
+    pinv_regularization: 0.001
+    pinv_window: 20
+    weight_limit: 10000.0
+    # Experiment
+    duration: 40.0

@@ -1,0 +1,199 @@
+"""Scenario parameters: one table of names, types, ranges and descriptions.
+
+The same names are ROS 2 parameters of the nodes and keys of the
+``rov-depth simulate --params-file`` YAML, so one scenario file drives both.
+Default values are not written here: they live in ``config/default.yaml``
+(installed to ``share/rov_depth_control/config``), read by :func:`defaults`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
+
+import yaml
+
+
+class ParameterError(ValueError):
+    """A scenario value is missing, unknown, of the wrong type or out of range."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: type (``float``, ``int``, ``str``, ``float_array``), range, meaning."""
+
+    name: str
+    type: str
+    description: str
+    low: Optional[float] = None
+    high: Optional[float] = None
+    low_open: bool = False
+    choices: Optional[Tuple[str, ...]] = None
+
+    def range_text(self) -> str:
+        if self.choices is not None:
+            return 'one of ' + ', '.join(self.choices)
+        if self.low is None and self.high is None:
+            return 'any finite value'
+        lo = '(' if self.low_open else '['
+        return f'{lo}{self.low}, {self.high}]'
+
+
+ESTIMATOR_KINDS = ('none', 'perceptron', 'rbf_gd', 'rbf_pinv')
+
+_SPECS = (
+    # Plant, Eq. 2 (Section "Numerical results" gives m, c, sigma and the rates).
+    ParamSpec('mass', 'float', 'ROV mass m in Eq. 2 and in the FL law Eq. 4 [kg]', 0.0, 1e5, True),
+    ParamSpec('drag_coefficient', 'float', 'quadratic drag coefficient c in Eq. 2 [kg/m]', 0.0, 1e6),
+    ParamSpec('external_force', 'float',
+              'constant unmodelled force on the vehicle, positive down [N]', -1e5, 1e5),
+    ParamSpec('noise_std', 'float',
+              'std of the Gaussian noise added to the acceleration z_ddot [m/s^2]', 0.0, 100.0),
+    ParamSpec('plant_rate', 'float', 'plant integration (RK4) and state publication rate [Hz]',
+              0.0, 1e5, True),
+    ParamSpec('initial_depth', 'float', 'initial depth z(0), positive down [m]', -1e4, 1e4),
+    ParamSpec('initial_velocity', 'float', 'initial heave velocity z_dot(0) [m/s]', -100.0, 100.0),
+    ParamSpec('thrust_limit', 'float', 'actuator saturation |u| <= thrust_limit [N]',
+              0.0, 1e6, True),
+    ParamSpec('seed', 'int', 'seed of the plant noise generator', 0, 2**63 - 1),
+    # Reference trajectory z_d = A (1 - cos(2 pi t / T)).
+    ParamSpec('trajectory_amplitude', 'float', 'amplitude A of z_d = A(1 - cos(2 pi t/T)) [m]',
+              -1e3, 1e3),
+    ParamSpec('trajectory_period', 'float', 'period T of the reference trajectory [s]',
+              0.0, 1e6, True),
+    # FL law, Eq. 4.
+    ParamSpec('lambda', 'float', 'FL gain lambda > 0 in Eq. 4 [1/s]', 0.0, 1e3, True),
+    ParamSpec('control_rate', 'float', 'FL law and reference sampling rate [Hz]', 0.0, 1e5, True),
+    # Estimators, Algs. 1-3.
+    ParamSpec('estimator', 'str', 'disturbance estimator kind', choices=ESTIMATOR_KINDS),
+    ParamSpec('learning_rate', 'float',
+              'normalized learning rate eta of the inner training loop (Eq. 7), 0 < eta < 2',
+              0.0, 1.999, True),
+    ParamSpec('train_threshold', 'float',
+              'inner loop stops when e = (f - y)^2/2 <= threshold (Algs. 1-2, 1e-3 in the paper)',
+              0.0, 1e6, True),
+    ParamSpec('train_max_iterations', 'int', 'cap on inner training iterations per sample',
+              1, 100000),
+    ParamSpec('rbf_centers', 'float_array', 'centers c_i of the Gaussian RBFs, Eq. 11 [m/s]'),
+    ParamSpec('rbf_width', 'float', 'length-scale gamma of the Gaussian RBFs, Eq. 11 [m/s]',
+              0.0, 1e3, True),
+    ParamSpec('pinv_regularization', 'float', 'regularization phi of Eq. 9', 0.0, 1e6),
+    ParamSpec('pinv_window', 'int', 'number of recent samples (rows of G, Eq. 10) kept for Alg. 3',
+              1, 100000),
+    ParamSpec('weight_limit', 'float', 'estimator weights are clipped to |w_i| <= weight_limit',
+              0.0, 1e9, True),
+    # Experiment.
+    ParamSpec('duration', 'float', 'simulated duration of one experiment [s]', 0.0, 1e6, True),
+)
+
+SPECS: Dict[str, ParamSpec] = {s.name: s for s in _SPECS}
+
+
+def validate(name: str, value: Any) -> Any:
+    """Return ``value`` converted to the parameter's type, or raise :class:`ParameterError`."""
+    spec = SPECS.get(name)
+    if spec is None:
+        raise ParameterError(f"unknown parameter '{name}' (known: {', '.join(sorted(SPECS))})")
+    if spec.type == 'str':
+        if not isinstance(value, str) or (spec.choices and value not in spec.choices):
+            raise ParameterError(f"parameter '{name}' = {value!r} is not {spec.range_text()}")
+        return value
+    if spec.type == 'float_array':
+        if not isinstance(value, (list, tuple)) or not value or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value):
+            raise ParameterError(f"parameter '{name}' must be a non-empty list of finite numbers")
+        return [float(v) for v in value]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"parameter '{name}' = {value!r} is not a number")
+    if spec.type == 'int':
+        if isinstance(value, float) and not value.is_integer():
+            raise ParameterError(f"parameter '{name}' = {value!r} is not an integer")
+        value = int(value)
+    else:
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f"parameter '{name}' = {value!r} is not finite")
+    below = spec.low is not None and (value <= spec.low if spec.low_open else value < spec.low)
+    above = spec.high is not None and value > spec.high
+    if below or above:
+        raise ParameterError(f"parameter '{name}' = {value!r} is out of range {spec.range_text()}")
+    return value
+
+
+def default_params_path() -> Path:
+    """Locate ``config/default.yaml`` in a source checkout, a venv or a colcon install."""
+    here = Path(__file__).resolve()
+    candidates = [here.parents[2] / 'config' / 'default.yaml']
+    candidates += [p / 'share' / 'rov_depth_control' / 'config' / 'default.yaml'
+                   for p in here.parents]
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise ParameterError('config/default.yaml of rov_depth_control not found '
+                         '(is the package installed?)')
+
+
+def read_params_file(path: Path | str) -> Dict[str, Any]:
+    """Read a ROS 2 parameters YAML into a flat ``{name: value}`` dict, validated.
+
+    All node sections (``/**``, ``plant``, ``/rov/controller`` ...) are merged,
+    later ones winning, as every node of the graph reads the same names.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ParameterError(f"cannot read params file '{path}': {exc.strerror}") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        raise ParameterError(f"params file '{path}' is not valid YAML{where}") from None
+    if not isinstance(doc, dict) or not doc:
+        raise ParameterError(f"params file '{path}' is not a ROS 2 parameters file "
+                             "(expected '<node>: {ros__parameters: {...}}')")
+    out: Dict[str, Any] = {}
+    for node, section in doc.items():
+        if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
+            raise ParameterError(f"params file '{path}': section '{node}' has no "
+                                 "'ros__parameters' mapping")
+        for name, value in section['ros__parameters'].items():
+            out[name] = validate(name, value)
+    return out
+
+
+def defaults() -> Dict[str, Any]:
+    """The default scenario, from ``config/default.yaml``; every parameter has a value there."""
+    values = read_params_file(default_params_path())
+    missing = sorted(set(SPECS) - set(values))
+    if missing:
+        raise ParameterError(f"config/default.yaml lacks parameters: {', '.join(missing)}")
+    return values
+
+
+def load_scenario(params_file: Optional[Path | str] = None,
+                  overrides: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
+    """Defaults, updated by a params file, updated by explicit overrides; all validated."""
+    values = defaults()
+    if params_file is not None:
+        values.update(read_params_file(params_file))
+    for name, value in (overrides or {}).items():
+        values[name] = validate(name, value)
+    check_consistency(values)
+    return values
+
+
+def check_consistency(values: Mapping[str, Any]) -> None:
+    """Checks that involve more than one parameter."""
+    ratio = values['plant_rate'] / values['control_rate']
+    if ratio < 1.0:
+        raise ParameterError('plant_rate must be at least control_rate '
+                             f"({values['plant_rate']} < {values['control_rate']})")
+
+
+def subset(values: Mapping[str, Any], names: Iterable[str]) -> Dict[str, Any]:
+    return {n: values[n] for n in names}

@@ -1,0 +1,118 @@
+"""The closed loop of Figure 1 in one process: plant, reference, FL law, estimator.
+
+Timing semantics (shared with the ROS graph's lockstep mode; all times are
+integer nanoseconds so that no rounding decides an order):
+
+* plant sample j is at t_j = j Tp; the step j -> j+1 applies the command of
+  the latest control tick at or before t_j (zero-order hold);
+* control tick k is at t_k = k Tc and uses the latest plant sample at or
+  before t_k, the reference at t_k and the estimate d_hat published at tick
+  k-1 (zero before the first one): u_k by Eq. 4;
+* the estimator then runs for tick k on the same sample and reference, with
+  the target f = u - m z_ddot, u being the command the plant applied over the
+  step that ended at that sample, and publishes d_hat for tick k+1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Dict, Mapping, Optional
+
+import numpy as np
+
+from . import law, plant, trajectory
+from .estimators import EstimatorInput, make_estimator
+
+NS = 1_000_000_000
+
+
+def period_ns(rate_hz: float) -> int:
+    """Sample period [ns] of a rate [Hz]."""
+    return int(round(NS / rate_hz))
+
+
+@dataclass
+class SimulationResult:
+    """Time series of one run (or a batch: value arrays then have a trailing axis B).
+
+    ``plant_*`` are sampled at the plant rate, the others at the control ticks.
+    Times are in nanoseconds. ``d_hat`` at tick k is the estimate computed at
+    tick k (applied at tick k+1); ``u`` is the commanded thrust.
+    """
+
+    kind: str
+    plant_t_ns: np.ndarray
+    z: np.ndarray
+    z_dot: np.ndarray
+    z_ddot: np.ndarray
+    d: np.ndarray
+    t_ns: np.ndarray
+    z_d: np.ndarray
+    z_dot_d: np.ndarray
+    z_ddot_d: np.ndarray
+    u: np.ndarray
+    d_hat: np.ndarray
+    scenario: Dict[str, Any] = field(default_factory=dict)
+
+
+def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
+             ) -> SimulationResult:
+    """Run one scenario with estimator ``kind`` (default: ``values['estimator']``).
+
+    ``seeds`` None runs one vehicle with ``values['seed']`` on floats; an
+    array of seeds runs that many independent vehicles at once, vectorized.
+    """
+    kind = kind or values['estimator']
+    pp = plant.PlantParams.from_values(values)
+    lp = law.LawParams.from_values(values)
+    tp_ = trajectory.TrajectoryParams.from_values(values)
+    t_p, t_c = period_ns(values['plant_rate']), period_ns(values['control_rate'])
+    dt = t_p / NS
+    n_ticks = int(round(values['duration'] * NS)) // t_c
+    n_samples = (n_ticks - 1) * t_c // t_p + 1
+
+    single = seeds is None
+    batch = 1 if single else len(seeds)
+    noise = plant.NoiseSource(values['seed'] if single else np.asarray(seeds), pp.noise_std)
+    est = make_estimator(kind, values, batch)
+    shape = () if single else (batch,)
+
+    def buf(n):
+        return np.zeros((n,) + shape)
+
+    z_s, v_s, a_s, d_s, u_applied = (buf(n_samples) for _ in range(5))
+    z_d, zd_d, zdd_d, u_k, dh_k = (buf(n_ticks) for _ in range(5))
+    z = np.full(shape, float(values['initial_depth'])) if not single else float(
+        values['initial_depth'])
+    v = np.full(shape, float(values['initial_velocity'])) if not single else float(
+        values['initial_velocity'])
+    a = plant.acceleration(v, 0.0, pp)
+    z_s[0], v_s[0], a_s[0], d_s[0] = z, v, a, plant.disturbance(v, pp)
+
+    j = 0
+    d_hat = 0.0 if single else np.zeros(batch)
+    m = pp.mass
+    for k in range(n_ticks):
+        tk = k * t_c
+        while (j + 1) * t_p <= tk:
+            # ZOH: the command of the latest tick at or before t_j.
+            u = plant.saturate(u_k[(j * t_p) // t_c], pp)
+            u_applied[j] = u
+            z, v, a = plant.update(j * dt, (z, v), u, pp, dt, noise.next())
+            j += 1
+            z_s[j], v_s[j], a_s[j], d_s[j] = z, v, a, plant.disturbance(v, pp)
+        ref = trajectory.reference(tk / NS, tp_)
+        z_d[k], zd_d[k], zdd_d[k] = ref
+        u_k[k] = law.control(z, v, ref, d_hat, lp)
+        e, e_dot = law.tracking_error(z, v, ref)
+        # f of Algs. 1-3: what the model m z_ddot = u missed over the last step.
+        if j > 0:  # before the first plant step there is nothing to learn from
+            target = u_k[((j - 1) * t_p) // t_c] - m * a
+            d_hat = est.step(EstimatorInput(z, v, law.sliding_variable(e, e_dot, lp.lam), target))
+            # The law never applies a non-finite estimate (conventional FL instead).
+            d_hat = np.nan_to_num(d_hat, nan=0.0) if not single else (
+                d_hat if d_hat == d_hat else 0.0)
+        dh_k[k] = d_hat
+    return SimulationResult(kind, np.arange(n_samples, dtype=np.int64) * t_p, z_s, v_s, a_s,
+                            d_s, np.arange(n_ticks, dtype=np.int64) * t_c, z_d, zd_d, zdd_d,
+                            u_k, dh_k, dict(values, estimator=kind))
