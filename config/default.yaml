@@ -9,7 +9,7 @@
     external_force: 0.0
     noise_std: 0.02
     plant_rate: 500.0
-    initial_depth: 0.0
+    initial_depth: 0.5
     initial_velocity: 0.0
     thrust_limit: 1000.0
     seed: 1

@@ -1,0 +1,20 @@
+"""QoS profiles of the node graph, defined once and reused by nodes and tests."""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# Publishers offer reliable delivery with room for a burst, so that a reliable
+# subscriber (the recorder) can miss nothing while control subscribers choose
+# best effort (compatible with a reliable publisher).
+PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+# Control loops want the newest sample, never a backlog: sensor-data style.
+CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+# The recorder must miss nothing: reliable, with 4 s of the 500 Hz stream queued.
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# Lockstep: every message is a step of the simulation, none may be dropped.
+LOCKSTEP_QOS = RECORD_QOS

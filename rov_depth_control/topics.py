@@ -1,0 +1,39 @@
+"""Topic names, message types and frames of the node graph, defined once (no ROS import).
+
+Depth z is positive down (NED). Every message's ``header.stamp`` is the time
+of the sample (the plant's or the control tick's), not of publication.
+"""
+
+from __future__ import annotations
+
+# frame_id of positions and the reference: a world frame, z down.
+WORLD_FRAME = 'world_ned'
+# frame_id of velocities, accelerations and forces: the vehicle, forward-right-down.
+BODY_FRAME = 'base_link_frd'
+
+# topic -> (ROS type name, field holding the value). The field path is what the
+# analysis reads, so a real vehicle's driver only has to fill these.
+TOPICS = {
+    '/rov/depth': ('geometry_msgs/msg/PointStamped', 'point.z'),
+    '/rov/velocity': ('geometry_msgs/msg/TwistStamped', 'twist.linear.z'),
+    '/rov/acceleration': ('geometry_msgs/msg/AccelStamped', 'accel.linear.z'),
+    '/rov/disturbance': ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z'),
+    '/rov/reference/depth': ('geometry_msgs/msg/PointStamped', 'point.z'),
+    '/rov/reference/velocity': ('geometry_msgs/msg/TwistStamped', 'twist.linear.z'),
+    '/rov/reference/acceleration': ('geometry_msgs/msg/AccelStamped', 'accel.linear.z'),
+    '/rov/thrust': ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z'),
+    '/rov/disturbance_estimate': ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z'),
+}
+
+DEPTH = '/rov/depth'
+VELOCITY = '/rov/velocity'
+ACCELERATION = '/rov/acceleration'
+DISTURBANCE = '/rov/disturbance'
+REF_DEPTH = '/rov/reference/depth'
+REF_VELOCITY = '/rov/reference/velocity'
+REF_ACCELERATION = '/rov/reference/acceleration'
+THRUST = '/rov/thrust'
+DISTURBANCE_ESTIMATE = '/rov/disturbance_estimate'
+
+# What the analysis needs to compute Table 1 and Figure 3 from a bag.
+REQUIRED_FOR_TABLE1 = (DEPTH, REF_DEPTH, THRUST)
