@@ -1,16 +1,6 @@
 """The closed loop of Figure 1 in one process: plant, reference, FL law, estimator.
 
-Timing semantics (shared with the ROS graph's lockstep mode; all times are
-integer nanoseconds so that no rounding decides an order):
-
-* plant sample j is at t_j = j Tp; the step j -> j+1 applies the command of
-  the latest control tick at or before t_j (zero-order hold);
-* control tick k is at t_k = k Tc and uses the latest plant sample at or
-  before t_k, the reference at t_k and the estimate d_hat published at tick
-  k-1 (zero before the first one): u_k by Eq. 4;
-* the estimator then runs for tick k on the same sample and reference, with
-  the target f = u - m z_ddot, u being the command the plant applied over the
-  step that ended at that sample, and publishes d_hat for tick k+1.
+Samples are used as :mod:`.schedule` defines (shared with the node graph).
 """
 
 from __future__ import annotations
@@ -20,15 +10,11 @@ from typing import Any, Dict, Mapping, Optional
 
 import numpy as np
 
-from . import law, plant, trajectory
+from . import law, plant, schedule, trajectory
 from .estimators import EstimatorInput, make_estimator
 
-NS = 1_000_000_000
-
-
-def period_ns(rate_hz: float) -> int:
-    """Sample period [ns] of a rate [Hz]."""
-    return int(round(NS / rate_hz))
+NS = schedule.NS
+period_ns = schedule.period_ns
 
 
 @dataclass
@@ -69,7 +55,7 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
     t_p, t_c = period_ns(values['plant_rate']), period_ns(values['control_rate'])
     dt = t_p / NS
     n_ticks = int(round(values['duration'] * NS)) // t_c
-    n_samples = (n_ticks - 1) * t_c // t_p + 1
+    n_samples = schedule.sample_for_tick(n_ticks - 1, t_p, t_c) + 1
 
     single = seeds is None
     batch = 1 if single else len(seeds)
@@ -96,7 +82,7 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
         tk = k * t_c
         while (j + 1) * t_p <= tk:
             # ZOH: the command of the latest tick at or before t_j.
-            u = plant.saturate(u_k[(j * t_p) // t_c], pp)
+            u = plant.saturate(u_k[schedule.tick_for_step(j, t_p, t_c)], pp)
             u_applied[j] = u
             z, v, a = plant.update(j * dt, (z, v), u, pp, dt, noise.next())
             j += 1
@@ -107,7 +93,7 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
         e, e_dot = law.tracking_error(z, v, ref)
         # f of Algs. 1-3: what the model m z_ddot = u missed over the last step.
         if j > 0:  # before the first plant step there is nothing to learn from
-            target = u_k[((j - 1) * t_p) // t_c] - m * a
+            target = u_k[schedule.tick_for_target(j, t_p, t_c)] - m * a
             d_hat = est.step(EstimatorInput(z, v, law.sliding_variable(e, e_dot, lp.lam), target))
             # The law never applies a non-finite estimate (conventional FL instead).
             d_hat = np.nan_to_num(d_hat, nan=0.0) if not single else (

@@ -1,0 +1,42 @@
+"""Who uses which sample: the timing semantics of the loop, on integer nanoseconds.
+
+Shared by the in-process simulation and the node graph so that both use the
+same samples (and the lockstep mode gives the same numbers):
+
+* plant sample j is at t_j = j Tp; the step j -> j+1 applies the command of
+  the latest control tick at or before t_j (zero-order hold);
+* control tick k is at t_k = k Tc and uses the latest plant sample at or
+  before t_k, the reference at t_k and the d_hat published for tick k-1;
+* the estimator runs for tick k on that same sample and reference; its
+  training target f = u - m z_ddot takes u as the command in effect over the
+  plant step that ended at the sample, i.e. the latest one at or before t_j - Tp.
+"""
+
+from __future__ import annotations
+
+NS = 1_000_000_000
+
+
+def period_ns(rate_hz: float) -> int:
+    """Sample period [ns] of a rate [Hz]."""
+    return int(round(NS / rate_hz))
+
+
+def latest_at_or_before(t_ns: int, period: int) -> int:
+    """Index of the latest sample of a ``period`` grid at or before ``t_ns``."""
+    return t_ns // period
+
+
+def sample_for_tick(k: int, t_p: int, t_c: int) -> int:
+    """Plant sample j used by control tick k."""
+    return (k * t_c) // t_p
+
+
+def tick_for_step(j: int, t_p: int, t_c: int) -> int:
+    """Control tick whose command the plant applies over step j -> j+1."""
+    return (j * t_p) // t_c
+
+
+def tick_for_target(j: int, t_p: int, t_c: int) -> int:
+    """Control tick whose command produced the acceleration measured at sample j >= 1."""
+    return tick_for_step(j - 1, t_p, t_c)
