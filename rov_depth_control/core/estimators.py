@@ -2,18 +2,22 @@
 
 Every estimator sees, once per control step, an :class:`EstimatorInput`:
 the latest state, the sliding variable sigma = e_dot + lam e and the training
-target f = u_prev - m z_ddot_measured (Algs. 1-3, line "f <- u - m z_ddot"),
-the force the model of Eq. 4 did not explain. It first trains on (features, f),
-then returns d_hat = w . features for the next control step.
+target f = u - m z_ddot (Algs. 1-3, "f <- u - m z_ddot"), the force the model
+of Eq. 4 did not explain. It first trains on (features, f), then returns
+d_hat = w . features for the next control step.
 
-All estimators are batched: inputs may be floats (one run) or arrays of shape
-(B,) (B independent runs, e.g. Monte Carlo seeds); weights have shape (B, n).
+One implementation serves one run and a batch of runs: inputs are floats
+(one vehicle) or arrays of shape (B,) (B independent vehicles, e.g. Monte
+Carlo seeds). Weights are kept as a list of n columns, each a float or an
+array of shape (B,), so the per-sample algebra is the same code in both
+cases, and a single run does not pay numpy's per-call cost on 1-element arrays.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Dict, Mapping, NamedTuple
+import operator
+from typing import Any, Callable, Dict, List, Mapping, NamedTuple
 
 import numpy as np
 
@@ -31,66 +35,144 @@ class EstimatorInput(NamedTuple):
     target: Any
 
 
-def _as_batch(x) -> np.ndarray:
-    return np.asarray(x, dtype=float).reshape(-1)
+class _ScalarOps:
+    """Element-wise functions on floats (one vehicle)."""
+
+    exp = staticmethod(math.exp)
+    log = staticmethod(math.log)
+    ceil = staticmethod(math.ceil)
+
+    @staticmethod
+    def isfinite(x):
+        return math.isfinite(x)
+
+    @staticmethod
+    def where(cond, a, b):
+        return a if cond else b
+
+    @staticmethod
+    def clip_all(xs, lim):
+        if max(xs, default=0.0) <= lim and min(xs, default=0.0) >= -lim:
+            return xs
+        return [-lim if x < -lim else (lim if x > lim else x) for x in xs]
+
+    @staticmethod
+    def maximum(a, b):
+        return a if a > b else b
+
+    @staticmethod
+    def minimum(a, b):
+        return a if a < b else b
+
+    @staticmethod
+    def count(mask):
+        return int(bool(mask))
+
+    @staticmethod
+    def zeros(batch):
+        return 0.0
+
+    @staticmethod
+    def ones(batch):
+        return 1.0
+
+
+class _ArrayOps:
+    """The same functions on arrays of shape (B,) (a batch of vehicles)."""
+
+    exp = staticmethod(np.exp)
+    log = staticmethod(np.log)
+    ceil = staticmethod(np.ceil)
+    isfinite = staticmethod(np.isfinite)
+    where = staticmethod(np.where)
+    maximum = staticmethod(np.maximum)
+    minimum = staticmethod(np.minimum)
+
+    @staticmethod
+    def clip_all(xs, lim):
+        return [np.clip(x, -lim, lim) for x in xs]
+
+    @staticmethod
+    def count(mask):
+        return int(np.count_nonzero(mask))
+
+    @staticmethod
+    def zeros(batch):
+        return np.zeros(batch)
+
+    @staticmethod
+    def ones(batch):
+        return np.ones(batch)
 
 
 class Estimator:
-    """Interface: ``step(inp) -> d_hat``, ``reset()``, ``weights`` of shape (B, n)."""
+    """Interface: ``step(inp) -> d_hat``, ``reset()``, ``weights`` (n columns).
+
+    Parameters
+    ----------
+    values : mapping
+        Scenario parameters (see :mod:`.params`).
+    batch : int or None
+        None for one vehicle on floats, B for B vehicles on arrays.
+    """
 
     kind = 'abstract'
+    n_weights = 0
 
-    def __init__(self, values: Mapping[str, Any], batch: int = 1):
-        self.batch = int(batch)
+    def __init__(self, values: Mapping[str, Any], batch=None):
+        self.batch = batch
+        self.ops = _ScalarOps if batch is None else _ArrayOps
         self.weight_limit = float(values['weight_limit'])
         self.reset()
 
     def reset(self) -> None:
-        """Back to the initial weights (zero: no disturbance assumed)."""
-        self.weights = np.zeros((self.batch, self.n_weights))
+        """Back to the initial weights: zero, i.e. no disturbance assumed."""
+        self.weights: List[Any] = [self.ops.zeros(self.batch) for _ in range(self.n_weights)]
         self.rejected = 0
 
-    n_weights = 0
-
-    def features(self, inp: EstimatorInput) -> np.ndarray:
+    def features(self, inp: EstimatorInput) -> List[Any]:
+        """The network's inputs as n columns."""
         raise NotImplementedError
 
-    def train(self, phi: np.ndarray, target: np.ndarray, ok: np.ndarray) -> None:
-        """Learn from rows ``phi`` (B, n) and targets (B,) where ``ok``."""
+    def train(self, phi: List[Any], target, ok) -> None:
+        """Learn from features ``phi`` and ``target`` where ``ok`` (inputs finite)."""
         raise NotImplementedError
 
     def step(self, inp: EstimatorInput):
-        """Train on this sample, then return d_hat [N] (float for a single run)."""
-        scalar = np.ndim(inp.target) == 0
+        """Train on this sample, then return d_hat [N] (NaN where the input is not finite)."""
+        ops = self.ops
         phi = self.features(inp)
-        target = _as_batch(inp.target)
-        # Non-finite inputs are not learned from (a NaN would poison every weight).
-        ok = np.isfinite(phi).all(axis=1) & np.isfinite(target)
-        if not ok.all():
-            self.rejected += int((~ok).sum())
-            phi = np.where(ok[:, None], phi, 0.0)
+        # One test for all inputs: a sum is finite iff every term is (or it overflowed,
+        # which is as absurd an input).
+        ok = ops.isfinite(sum(phi, inp.target))
+        bad = ops.count(~ok if self.batch is not None else not ok)
+        target = inp.target
+        if bad:
+            # Non-finite inputs are not learned from (a NaN would poison every weight).
+            self.rejected += bad
+            if self.batch is None:
+                return math.nan
+            phi = [np.where(ok, p, 0.0) for p in phi]
             target = np.where(ok, target, 0.0)
         self.train(phi, target, ok)
-        np.clip(self.weights, -self.weight_limit, self.weight_limit, out=self.weights)
-        d_hat = np.einsum('bi,bi->b', self.weights, phi)
-        d_hat = np.where(ok, d_hat, np.nan)
-        return float(d_hat[0]) if scalar else d_hat
+        lim = self.weight_limit
+        # Bounded weights: a diverging update cannot grow without limit.
+        self.weights = ops.clip_all(self.weights, lim)
+        d_hat = _dot(self.weights, phi)
+        return d_hat if not bad else np.where(ok, d_hat, np.nan)
+
+
+def _dot(a: List[Any], b: List[Any]):
+    return sum(map(operator.mul, a, b))
 
 
 class NoEstimator(Estimator):
     """Conventional FL: d_hat = 0."""
 
     kind = 'none'
-    n_weights = 0
-
-    def features(self, inp):
-        return np.zeros((self.batch, 0))
-
-    def train(self, phi, target, ok):
-        pass
 
     def step(self, inp):
-        return 0.0 if np.ndim(inp.target) == 0 else np.zeros(self.batch)
+        return self.ops.zeros(self.batch)
 
 
 class _NormalizedInnerLoop(Estimator):
@@ -104,36 +186,37 @@ class _NormalizedInnerLoop(Estimator):
     n is the first count with r_n^2 / 2 <= threshold, capped at max_iterations.
     """
 
-    def __init__(self, values, batch=1):
+    def __init__(self, values, batch=None):
         self.eta = float(values['learning_rate'])
         self.threshold = float(values['train_threshold'])
         self.max_iterations = int(values['train_max_iterations'])
+        self._r_stop = math.sqrt(2.0 * self.threshold)
+        self._q = 1.0 - self.eta  # residual factor per inner iteration
+        self._inv_log_q = 1.0 / math.log(abs(self._q)) if self._q != 0.0 else 0.0
         super().__init__(values, batch)
-        self.last_iterations = np.zeros(self.batch, dtype=int)
+        self.last_iterations = self.ops.zeros(batch)
+
+    def iterations_needed(self, r0):
+        """Smallest n >= 0 with ((1-eta)^n r0)^2 / 2 <= threshold, at most the cap."""
+        ops = self.ops
+        a = abs(r0)
+        need = a > self._r_stop
+        if self._q == 0.0:  # eta = 1: one iteration fits the sample exactly
+            return ops.where(need, 1.0, 0.0)
+        ratio = self._r_stop / ops.maximum(a, self._r_stop)  # in (0, 1]: its log is <= 0
+        n = ops.minimum(ops.ceil(ops.log(ratio) * self._inv_log_q), self.max_iterations)
+        return ops.where(need, n, 0.0) * 1.0
 
     def train(self, phi, target, ok):
-        norm2 = np.einsum('bi,bi->b', phi, phi)
-        ok = ok & (norm2 > _MIN_FEATURE_NORM2)
-        r0 = target - np.einsum('bi,bi->b', self.weights, phi)
-        n = _iterations_needed(r0, self.eta, self.threshold, self.max_iterations)
-        n = np.where(ok, n, 0)
+        ops = self.ops
+        norm2 = _dot(phi, phi)
+        r0 = target - _dot(self.weights, phi)
+        n = self.iterations_needed(r0)
+        active = ok & (norm2 > _MIN_FEATURE_NORM2)
+        n = ops.where(active, n, 0.0)
         self.last_iterations = n
-        gain = (1.0 - (1.0 - self.eta) ** n) * r0 / np.where(ok, norm2, 1.0)
-        self.weights += gain[:, None] * phi
-
-
-def _iterations_needed(r0, eta, threshold, cap):
-    """Smallest n >= 0 with ((1-eta)^n r0)^2 / 2 <= threshold, at most ``cap``."""
-    r_stop = math.sqrt(2.0 * threshold)
-    a = abs(r0)
-    contraction = abs(1.0 - eta)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        if contraction == 0.0:
-            n = np.ones_like(a)
-        else:
-            n = np.ceil(np.log(r_stop / a) / math.log(contraction))
-    n = np.where(a <= r_stop, 0.0, n)
-    return np.clip(np.nan_to_num(n, nan=cap, posinf=cap), 0, cap).astype(int)
+        gain = (1.0 - self._q ** n) * r0 / ops.maximum(norm2, _MIN_FEATURE_NORM2)
+        self.weights = [w + gain * p for w, p in zip(self.weights, phi)]
 
 
 class Perceptron(_NormalizedInnerLoop):
@@ -143,24 +226,21 @@ class Perceptron(_NormalizedInnerLoop):
     n_weights = 3
 
     def features(self, inp):
-        z, z_dot = _as_batch(inp.z), _as_batch(inp.z_dot)
-        z, z_dot = np.broadcast_arrays(z, z_dot)
-        return np.stack([np.ones_like(z), z, z_dot], axis=1)
+        return [self.ops.ones(self.batch), inp.z, inp.z_dot]
 
 
 class _Rbf:
     """Gaussian RBF layer of Eq. 11 on sigma: phi_i = exp(-(sigma - c_i)^2 / (2 gamma^2))."""
 
     def _init_rbf(self, values):
-        self.centers = np.asarray(values['rbf_centers'], dtype=float)
+        self.centers = [float(c) for c in values['rbf_centers']]
         self.width = float(values['rbf_width'])
-        self.n_weights = self.centers.size
+        self._k = -0.5 / self.width ** 2
+        self.n_weights = len(self.centers)
 
     def features(self, inp):
-        s = _as_batch(inp.sigma)
-        if s.size != self.batch:
-            s = np.broadcast_to(s, (self.batch,))
-        return np.exp(-((s[:, None] - self.centers) ** 2) / (2.0 * self.width ** 2))
+        s, k, exp = inp.sigma, self._k, self.ops.exp
+        return [exp(k * (s - c) * (s - c)) for c in self.centers]
 
 
 class RbfGradientDescent(_Rbf, _NormalizedInnerLoop):
@@ -168,7 +248,7 @@ class RbfGradientDescent(_Rbf, _NormalizedInnerLoop):
 
     kind = 'rbf_gd'
 
-    def __init__(self, values, batch=1):
+    def __init__(self, values, batch=None):
         self._init_rbf(values)
         super().__init__(values, batch)
 
@@ -183,45 +263,89 @@ class RbfPseudoinverse(_Rbf, Estimator):
 
     kind = 'rbf_pinv'
 
-    def __init__(self, values, batch=1):
+    def __init__(self, values, batch=None):
         self._init_rbf(values)
         self.regularization = float(values['pinv_regularization'])
         self.window = int(values['pinv_window'])
-        diff = self.centers[:, None] - self.centers[None, :]
-        self.g_c = np.exp(-diff ** 2 / (2.0 * self.width ** 2))
+        c = np.asarray(self.centers)
+        self.g_c = np.exp(self._k * (c[:, None] - c[None, :]) ** 2)
+        self._reg_g_c = self.regularization * self.g_c
         super().__init__(values, batch)
 
     def reset(self):
         super().reset()
+        lead = () if self.batch is None else (self.batch,)
         n = self.n_weights
-        self._rows = np.zeros((self.window, self.batch, n))
-        self._targets = np.zeros((self.window, self.batch))
-        self._gtg = np.zeros((self.batch, n, n))
-        self._gtf = np.zeros((self.batch, n))
+        # Ring buffer of augmented rows [phi(sigma_k), f_k] and the sliding sum
+        # [G^T G | G^T f] of their outer products, updated by one row in, one out.
+        self._rows = np.zeros((self.window,) + lead + (n + 1,))
+        self._normal = np.zeros(lead + (n, n + 1))
+        self._gtg, self._gtf = self._normal[..., :n], self._normal[..., n]  # views
+        self._outer = np.empty_like(self._normal)
+        self._lhs = np.empty(lead + (n, n))
         self._count = 0
         self.solver_failures = 0
 
     def train(self, phi, target, ok):
+        phi.append(target)
+        row = np.array(phi) if self.batch is None else np.stack(phi, -1)
+        del phi[-1]
+        n = self.n_weights
         slot = self._count % self.window
+        outer = self._outer
         if self._count >= self.window:  # the oldest row leaves the window
-            old, old_f = self._rows[slot], self._targets[slot]
-            self._gtg -= old[:, :, None] * old[:, None, :]
-            self._gtf -= old * old_f[:, None]
-        phi = np.where(ok[:, None], phi, 0.0)  # a rejected sample enters as a zero row
-        self._rows[slot] = phi
-        self._targets[slot] = target
-        self._gtg += phi[:, :, None] * phi[:, None, :]
-        self._gtf += phi * target[:, None]
+            old = self._rows[slot]
+            np.multiply(old[..., :n, None], old[..., None, :], out=outer)
+            self._normal -= outer
+        # A rejected sample (not ok) enters as a zero row: it changes nothing.
+        self._rows[slot] = row
+        np.multiply(row[..., :n, None], row[..., None, :], out=outer)
+        self._normal += outer
         self._count += 1
-        lhs = self._gtg + self.regularization * self.g_c
+        lhs = np.add(self._gtg, self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
+        w = _solve(lhs, self._gtf, self.regularization <= 0.0)
+        if self.batch is None:
+            w = w.tolist()
+            if not math.isfinite(sum(w)):
+                w = self._fallback(lhs).tolist()
+            if math.isfinite(sum(w)):
+                self.weights = w
+        else:
+            finite = np.isfinite(w).all(axis=-1)
+            if not finite.all():
+                w = np.where(finite[:, None], w, self._fallback(lhs))
+                finite = np.isfinite(w).all(axis=-1)
+            old_w = np.stack(self.weights, -1)
+            self.weights = list(np.where(finite[:, None], w, old_w).T)
+
+    def _fallback(self, lhs):
+        """Singular system (phi = 0 and G rank deficient): minimum-norm solution."""
+        self.solver_failures += 1
+        return (np.linalg.pinv(lhs) @ self._gtf[..., None])[..., 0]
+
+
+try:  # the gufunc under np.linalg.solve; its Python wrapper costs more than a 7x7 solve
+    from numpy.linalg._umath_linalg import solve1 as _solve1
+except ImportError:  # pragma: no cover - other numpy layouts
+    _solve1 = None
+
+
+def _solve(a, b, may_be_singular=True):
+    """x with a x = b for (..., n, n) and (..., n); NaN where a is singular (no raise).
+
+    With phi > 0, G^T G + phi G_c is positive definite (G_c is a Gaussian
+    kernel matrix on distinct centers), so the guard against a singular matrix
+    can be skipped; it costs as much as the solve itself.
+    """
+    if _solve1 is not None and not may_be_singular:
+        return _solve1(a, b)
+    with np.errstate(all='ignore'):
+        if _solve1 is not None:
+            return _solve1(a, b)
         try:
-            w = np.linalg.solve(lhs, self._gtf[:, :, None])[:, :, 0]
+            return np.linalg.solve(a, b[..., None])[..., 0]
         except np.linalg.LinAlgError:
-            # Singular (phi = 0 and G rank deficient): minimum-norm solution instead.
-            self.solver_failures += 1
-            w = np.einsum('bij,bj->bi', np.linalg.pinv(lhs), self._gtf)
-        finite = np.isfinite(w).all(axis=1)
-        self.weights = np.where(finite[:, None], w, self.weights)
+            return np.full(b.shape, np.nan)
 
 
 ESTIMATORS: Dict[str, Callable[..., Estimator]] = {
@@ -232,8 +356,11 @@ ESTIMATORS: Dict[str, Callable[..., Estimator]] = {
 }
 
 
-def make_estimator(kind: str, values: Mapping[str, Any], batch: int = 1) -> Estimator:
-    """Build the estimator registered as ``kind``; unknown names are refused."""
+def make_estimator(kind: str, values: Mapping[str, Any], batch=None) -> Estimator:
+    """Build the estimator registered as ``kind``; unknown names are refused.
+
+    ``batch`` None: one vehicle (floats in, float out); an int B: B vehicles.
+    """
     try:
         cls = ESTIMATORS[kind]
     except KeyError:

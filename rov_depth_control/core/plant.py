@@ -64,22 +64,26 @@ def update(t: float, x: Tuple[Any, Any], u, params: PlantParams, dt: float, w=0.
     at the end of the step, i.e. ``acceleration(z_dot_new, u, params, w)``.
     """
     z, v = x
-    k1z, k1v = v, acceleration(v, u, params, w)
-    v2 = v + 0.5 * dt * k1v
-    k2z, k2v = v2, acceleration(v2, u, params, w)
-    v3 = v + 0.5 * dt * k2v
-    k3z, k3v = v3, acceleration(v3, u, params, w)
-    v4 = v + dt * k3v
-    k4z, k4v = v4, acceleration(v4, u, params, w)
-    z_new = z + dt / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z)
-    v_new = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-    return z_new, v_new, acceleration(v_new, u, params, w)
+    # Eq. 2 inlined: this is the innermost loop of every simulation.
+    c_m, b = params.drag_coefficient / params.mass, (u + params.external_force) / params.mass + w
+    k1 = b - c_m * v * abs(v)
+    v2 = v + 0.5 * dt * k1
+    k2 = b - c_m * v2 * abs(v2)
+    v3 = v + 0.5 * dt * k2
+    k3 = b - c_m * v3 * abs(v3)
+    v4 = v + dt * k3
+    k4 = b - c_m * v4 * abs(v4)
+    z_new = z + dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+    v_new = v + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return z_new, v_new, b - c_m * v_new * abs(v_new)
 
 
 def saturate(u, params: PlantParams):
     """Clamp the commanded thrust to the actuator limit (returns the applied thrust)."""
     lim = params.thrust_limit
-    return min(max(u, -lim), lim) if isinstance(u, float) else u.clip(-lim, lim)
+    if isinstance(u, float):
+        return -lim if u < -lim else (lim if u > lim else u)
+    return u.clip(-lim, lim)
 
 
 class NoiseSource:
@@ -104,12 +108,14 @@ class NoiseSource:
         """The next noise sample: a float for one seed, an array for a batch."""
         if self._pos == self.CHUNK:
             np = self._np
-            self._buf = np.stack([g.standard_normal(self.CHUNK) for g in self._gens], axis=1)
-            self._buf *= self._std
+            buf = np.stack([g.standard_normal(self.CHUNK) for g in self._gens], axis=1)
+            buf *= self._std
+            # One vehicle: plain floats, cheaper to hand out one at a time.
+            self._buf = buf[:, 0].tolist() if self._scalar else buf
             self._pos = 0
         row = self._buf[self._pos]
         self._pos += 1
-        return float(row[0]) if self._scalar else row
+        return row
 
 
 class Plant:

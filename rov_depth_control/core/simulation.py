@@ -60,37 +60,40 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
     single = seeds is None
     batch = 1 if single else len(seeds)
     noise = plant.NoiseSource(values['seed'] if single else np.asarray(seeds), pp.noise_std)
-    est = make_estimator(kind, values, batch)
+    est = make_estimator(kind, values, None if single else batch)
     shape = () if single else (batch,)
 
     def buf(n):
-        return np.zeros((n,) + shape)
+        # One vehicle: Python floats throughout (numpy scalars are several times slower).
+        return [0.0] * n if single else np.zeros((n,) + shape)
 
-    z_s, v_s, a_s, d_s, u_applied = (buf(n_samples) for _ in range(5))
+    z_s, v_s, a_s = (buf(n_samples) for _ in range(3))
     z_d, zd_d, zdd_d, u_k, dh_k = (buf(n_ticks) for _ in range(5))
     z = np.full(shape, float(values['initial_depth'])) if not single else float(
         values['initial_depth'])
     v = np.full(shape, float(values['initial_velocity'])) if not single else float(
         values['initial_velocity'])
     a = plant.acceleration(v, 0.0, pp)
-    z_s[0], v_s[0], a_s[0], d_s[0] = z, v, a, plant.disturbance(v, pp)
+    z_s[0], v_s[0], a_s[0] = z, v, a
 
     j = 0
     d_hat = 0.0 if single else np.zeros(batch)
     m = pp.mass
+    # Local names: this loop runs 10^4-10^5 times per case.
+    saturate, update, next_noise = plant.saturate, plant.update, noise.next
+    tick_for_step, reference, control = schedule.tick_for_step, trajectory.reference, law.control
     for k in range(n_ticks):
         tk = k * t_c
         while (j + 1) * t_p <= tk:
             # ZOH: the command of the latest tick at or before t_j.
-            u = plant.saturate(u_k[schedule.tick_for_step(j, t_p, t_c)], pp)
-            u_applied[j] = u
-            z, v, a = plant.update(j * dt, (z, v), u, pp, dt, noise.next())
+            u = saturate(u_k[tick_for_step(j, t_p, t_c)], pp)
+            z, v, a = update(j * dt, (z, v), u, pp, dt, next_noise())
             j += 1
-            z_s[j], v_s[j], a_s[j], d_s[j] = z, v, a, plant.disturbance(v, pp)
-        ref = trajectory.reference(tk / NS, tp_)
+            z_s[j], v_s[j], a_s[j] = z, v, a
+        ref = reference(tk / NS, tp_)
         z_d[k], zd_d[k], zdd_d[k] = ref
-        u_k[k] = law.control(z, v, ref, d_hat, lp)
-        e, e_dot = law.tracking_error(z, v, ref)
+        u_k[k] = control(z, v, ref, d_hat, lp)
+        e, e_dot = z - ref.z, v - ref.z_dot  # law.tracking_error
         # f of Algs. 1-3: what the model m z_ddot = u missed over the last step.
         if j > 0:  # before the first plant step there is nothing to learn from
             target = u_k[schedule.tick_for_target(j, t_p, t_c)] - m * a
@@ -99,6 +102,8 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
             d_hat = np.nan_to_num(d_hat, nan=0.0) if not single else (
                 d_hat if d_hat == d_hat else 0.0)
         dh_k[k] = d_hat
+    z_s, v_s, a_s, z_d, zd_d, zdd_d, u_k, dh_k = (
+        np.asarray(x, dtype=float) for x in (z_s, v_s, a_s, z_d, zd_d, zdd_d, u_k, dh_k))
     return SimulationResult(kind, np.arange(n_samples, dtype=np.int64) * t_p, z_s, v_s, a_s,
-                            d_s, np.arange(n_ticks, dtype=np.int64) * t_c, z_d, zd_d, zdd_d,
-                            u_k, dh_k, dict(values, estimator=kind))
+                            plant.disturbance(v_s, pp), np.arange(n_ticks, dtype=np.int64) * t_c,
+                            z_d, zd_d, zdd_d, u_k, dh_k, dict(values, estimator=kind))

@@ -18,3 +18,18 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                         durability=DurabilityPolicy.VOLATILE)
 # Lockstep: every message is a step of the simulation, none may be dropped.
 LOCKSTEP_QOS = RECORD_QOS
+# Lockstep publishers and subscriptions: reliable and transient_local with a deep
+# history, so a node that joins late (or matches after the first publication)
+# still receives every step from the start: the loop never loses sample 0.
+LOCKSTEP_LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                                  reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# A status is a state, not an event: latched so a late subscriber sees the current one.
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# /clock of the lockstep plant: reliable so no time step is skipped by a reliable
+# subscriber; rclpy's own time source subscribes best effort (compatible).
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)

@@ -1,0 +1,93 @@
+"""Table 1 of the paper from topic series: mean squares of u and of the position error.
+
+Samples are aligned by header stamps on the reference's grid (the control
+ticks): at each reference stamp t, z is the latest depth sample at or before
+t, exactly what the controller used, so in-process and recorded runs are
+measured the same way.
+"""
+
+from __future__ import annotations
+
+from typing import Dict, Mapping, NamedTuple
+
+import numpy as np
+
+from .. import topics
+from .series import Series
+
+# Table 1 of the paper: (control signal u, position error z~) mean squares.
+PAPER_TABLE1 = {
+    'none': {'u_mse': 13.7273200, 'z_err_mse': 0.0109357},
+    'perceptron': {'u_mse': 20.7434139, 'z_err_mse': 0.0074528},
+    'rbf_gd': {'u_mse': 20.7395211, 'z_err_mse': 0.0074494},
+    'rbf_pinv': {'u_mse': 20.6879134, 'z_err_mse': 0.0074569},
+}
+CASE_TITLES = {'none': 'Conventional FL', 'perceptron': "Rosenblatt's perceptron",
+               'rbf_gd': 'RBF - delta rule', 'rbf_pinv': 'RBF - pseudoinverse'}
+
+
+class MissingData(ValueError):
+    """The series lack what Table 1 needs; the message names it."""
+
+
+class Aligned(NamedTuple):
+    """Series resampled on the reference grid; t [s] from the first reference sample."""
+
+    t: np.ndarray
+    z: np.ndarray
+    z_d: np.ndarray
+    z_err: np.ndarray
+    z_err_dot: np.ndarray
+
+
+def latest_at_or_before(series: Series, stamps_ns: np.ndarray) -> np.ndarray:
+    """Value of the latest sample of ``series`` at or before each stamp (NaN if none)."""
+    idx = np.searchsorted(series.stamp_ns, stamps_ns, side='right') - 1
+    out = series.value[np.clip(idx, 0, None)].astype(float)
+    out[idx < 0] = np.nan
+    return out
+
+
+def _require(data: Mapping[str, Series], names) -> None:
+    missing = [n for n in names if n not in data or len(data[n].stamp_ns) == 0]
+    if missing:
+        raise MissingData('missing or empty topic(s): ' + ', '.join(missing))
+
+
+def align(data: Mapping[str, Series]) -> Aligned:
+    """Depth and velocity errors on the reference grid."""
+    _require(data, (topics.DEPTH, topics.REF_DEPTH))
+    ref = data[topics.REF_DEPTH]
+    stamps = ref.stamp_ns
+    z = latest_at_or_before(data[topics.DEPTH], stamps)
+    z_err = z - ref.value
+    if topics.VELOCITY in data and topics.REF_VELOCITY in data and len(
+            data[topics.REF_VELOCITY].stamp_ns):
+        z_dot = latest_at_or_before(data[topics.VELOCITY], stamps)
+        z_dot_d = latest_at_or_before(data[topics.REF_VELOCITY], stamps)
+        z_err_dot = z_dot - z_dot_d
+    else:
+        z_err_dot = np.full_like(z_err, np.nan)
+    t = (stamps - stamps[0]) / 1e9
+    return Aligned(t, z, ref.value, z_err, z_err_dot)
+
+
+def table1_cell(data: Mapping[str, Series]) -> Dict[str, float]:
+    """{'u_mse', 'z_err_mse', 'samples'} of one run (one column of Table 1)."""
+    _require(data, topics.REQUIRED_FOR_TABLE1)
+    al = align(data)
+    ok = np.isfinite(al.z_err)
+    if not ok.any():
+        raise MissingData(f'no depth sample at or before any {topics.REF_DEPTH} stamp')
+    ref = data[topics.REF_DEPTH].stamp_ns
+    thrust = data[topics.THRUST]
+    in_window = (thrust.stamp_ns >= ref[0]) & (thrust.stamp_ns <= ref[-1])
+    if not in_window.any():
+        raise MissingData(f'no {topics.THRUST} sample within the reference\'s time span')
+    u = thrust.value[in_window]
+    return {'u_mse': float(np.mean(u * u)), 'z_err_mse': float(np.mean(al.z_err[ok] ** 2)),
+            'samples': int(ok.sum())}
+
+
+def relative_difference(ours: float, paper: float) -> float:
+    return (ours - paper) / paper

@@ -1,0 +1,58 @@
+"""Argument helpers shared by the rov-depth verbs."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import List
+
+from ..cli import UsageError
+from ..core.estimators import ESTIMATORS
+
+
+def add_scenario_arguments(parser) -> None:
+    parser.add_argument('--out', required=True, type=Path, metavar='DIR',
+                        help='output directory (created if needed)')
+    parser.add_argument('--params-file', type=Path, metavar='FILE',
+                        help='ROS 2 parameters YAML overriding config/default.yaml')
+    parser.add_argument('--estimators', default=','.join(ESTIMATORS), metavar='LIST',
+                        help='comma-separated estimator cases (default: %(default)s)')
+    parser.add_argument('--seed', type=int, metavar='N', help='noise seed (default: from params)')
+    parser.add_argument('--duration', type=float, metavar='S',
+                        help='simulated duration in seconds (default: from params)')
+
+
+def estimator_list(text: str) -> List[str]:
+    """Parse ``--estimators``; unknown names are refused."""
+    names = [n.strip() for n in text.split(',') if n.strip()]
+    if not names:
+        raise UsageError('--estimators is empty')
+    unknown = [n for n in names if n not in ESTIMATORS]
+    if unknown:
+        raise UsageError(f"unknown estimator '{unknown[0]}' (known: {', '.join(ESTIMATORS)})")
+    if len(set(names)) != len(names):
+        raise UsageError('--estimators names a case twice')
+    return names
+
+
+def writable_dir(path: Path) -> Path:
+    """Create ``path`` if needed and prove it writable, before any work starts."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix='.write-test-'):
+            pass
+    except OSError as exc:
+        raise UsageError(f"cannot write to --out '{path}': {exc.strerror or exc}") from None
+    if not os.access(path, os.W_OK):
+        raise UsageError(f"cannot write to --out '{path}'")
+    return path
+
+
+def scenario_overrides(args) -> dict:
+    over = {}
+    if getattr(args, 'seed', None) is not None:
+        over['seed'] = args.seed
+    if getattr(args, 'duration', None) is not None:
+        over['duration'] = args.duration
+    return over

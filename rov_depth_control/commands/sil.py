@@ -1,0 +1,57 @@
+"""``rov-depth sil``: the paper's cases on the ROS 2 node graph, one process per node.
+
+Each case runs on a private ROS_DOMAIN_ID; the bags go to DIR/<case>, the
+nodes' logs to DIR/logs/<case>/<node>.log, the run's record to DIR/sil_run.json,
+Table 1 and Figure 3 to DIR (as ``rov-depth simulate`` writes them).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+
+from ..cli import UsageError
+from .common import add_scenario_arguments, estimator_list, scenario_overrides, writable_dir
+
+
+def add_arguments(parser) -> None:
+    add_scenario_arguments(parser)
+    parser.add_argument('--lockstep', action='store_true',
+                        help='step the nodes in lockstep on simulated time (use_sim_time) '
+                             'instead of real time')
+    parser.add_argument('--timeout', type=float, default=30.0, metavar='S',
+                        help='seconds allowed for the graph to come up, and without progress '
+                             '(default: %(default)s)')
+
+
+def _terminate(signum, _frame):
+    # SIGTERM/SIGHUP end the run like Ctrl-C: children are stopped in order.
+    raise KeyboardInterrupt
+
+
+def run(args) -> int:
+    from .. import sil
+
+    cases = estimator_list(args.estimators)
+    try:  # every check before anything is created or started
+        cfg = sil.prepare(args.out, cases, args.params_file, scenario_overrides(args),
+                          lockstep=args.lockstep, timeout=args.timeout)
+    except sil.SilError as exc:
+        raise UsageError(str(exc)) from None
+    out = writable_dir(args.out)
+    old = {s: signal.signal(s, _terminate) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        sil.run_sil(cfg)
+    except sil.UnavailableError as exc:
+        print(f'rov-depth sil: error: {exc}', file=sys.stderr)
+        return 2
+    except sil.SilError as exc:
+        print(f'rov-depth sil: error: {exc}', file=sys.stderr)
+        print(f'rov-depth sil: logs in {out / "logs"}, record in {out / "sil_run.json"}',
+              file=sys.stderr)
+        return 1
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    print((out / 'table1.md').read_text(), end='')
+    return 0

@@ -1,0 +1,419 @@
+"""Shared plumbing of the control-loop nodes: parameters, messages, buffers, ``main``.
+
+Nothing here computes control or estimation: it converts between ROS and the
+core's types (:mod:`rov_depth_control.core`) and handles the ROS life cycle.
+"""
+
+from __future__ import annotations
+
+import bisect
+import importlib
+import math
+import sys
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+
+import yaml
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.parameter import Parameter
+
+from .. import topics
+from ..core import params as core_params
+from ..core.params import ParameterError, ParamSpec
+from ..core.schedule import NS
+
+# Topics of the node graph not (yet) in :mod:`rov_depth_control.topics`.
+THRUST_APPLIED = '/rov/thrust_applied'
+CONTROLLER_STATUS = '/rov/controller/status'
+CLOCK = '/clock'
+TOPICS = dict(topics.TOPICS)
+TOPICS[THRUST_APPLIED] = ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z')
+
+# Positions and the whole reference are in the world frame (topics.py); velocities,
+# accelerations and forces of the vehicle in its body frame.
+_WORLD_TOPICS = (topics.DEPTH, topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
+
+
+# --------------------------------------------------------------------------- time
+
+def stamp_to_ns(stamp: Time) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return stamp.sec * NS + stamp.nanosec
+
+
+def ns_to_stamp(t_ns: int) -> Time:
+    """Integer nanoseconds (>= 0) -> builtin_interfaces/Time."""
+    sec, nanosec = divmod(int(t_ns), NS)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+# ----------------------------------------------------------------------- messages
+
+_TYPE_CACHE: Dict[str, type] = {}
+
+
+def msg_type(topic: str) -> type:
+    """The message class of a topic of the graph."""
+    name = TOPICS[topic][0]
+    cls = _TYPE_CACHE.get(name)
+    if cls is None:
+        pkg, _, cls_name = name.split('/')
+        cls = getattr(importlib.import_module(f'{pkg}.msg'), cls_name)
+        _TYPE_CACHE[name] = cls
+    return cls
+
+
+def frame_id(topic: str) -> str:
+    return topics.WORLD_FRAME if topic in _WORLD_TOPICS else topics.BODY_FRAME
+
+
+def make_msg(topic: str, t_ns: int, value: float):
+    """A stamped message of ``topic`` carrying ``value`` in the topic's value field."""
+    msg = msg_type(topic)()
+    msg.header.stamp = ns_to_stamp(t_ns)
+    msg.header.frame_id = frame_id(topic)
+    *path, leaf = TOPICS[topic][1].split('.')
+    obj = msg
+    for part in path:
+        obj = getattr(obj, part)
+    setattr(obj, leaf, float(value))
+    return msg
+
+
+def read_msg(topic: str, msg) -> Tuple[int, float]:
+    """(stamp [ns], value) of a message of ``topic``."""
+    obj = msg
+    for part in TOPICS[topic][1].split('.'):
+        obj = getattr(obj, part)
+    return stamp_to_ns(msg.header.stamp), float(obj)
+
+
+def finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class StampedRecords:
+    """Samples that arrive on several topics, assembled by header stamp.
+
+    The plant publishes depth, velocity and acceleration of one sample as
+    separate messages with one stamp; their cross-topic arrival order is not
+    guaranteed, so a record is usable once every field of its stamp is in.
+    Only the newest ``capacity`` stamps are kept.
+    """
+
+    def __init__(self, fields: Sequence[str], capacity: int = 512):
+        self.fields = tuple(fields)
+        self.capacity = int(capacity)
+        self._stamps: List[int] = []
+        self._records: Dict[int, Dict[str, float]] = {}
+
+    def put(self, t_ns: int, field: str, value: float) -> None:
+        rec = self._records.get(t_ns)
+        if rec is None:
+            if self._stamps and len(self._stamps) >= self.capacity and t_ns < self._stamps[0]:
+                return  # older than everything kept: useless
+            rec = self._records[t_ns] = {}
+            bisect.insort(self._stamps, t_ns)
+            while len(self._stamps) > self.capacity:
+                del self._records[self._stamps.pop(0)]
+        rec[field] = value
+
+    def get(self, t_ns: int) -> Optional[Tuple[float, ...]]:
+        """The complete record stamped exactly ``t_ns``, or None."""
+        rec = self._records.get(t_ns)
+        if rec is None or len(rec) < len(self.fields):
+            return None
+        return tuple(rec[f] for f in self.fields)
+
+    def latest(self, at_or_before: Optional[int] = None, finite_only: bool = True
+               ) -> Optional[Tuple[int, Tuple[float, ...]]]:
+        """(stamp, values) of the newest complete record at or before a time, or None."""
+        i = len(self._stamps) if at_or_before is None else bisect.bisect_right(
+            self._stamps, at_or_before)
+        while i > 0:
+            i -= 1
+            t = self._stamps[i]
+            values = self.get(t)
+            if values is not None and (not finite_only or finite(*values)):
+                return t, values
+        return None
+
+    def prune(self, before_ns: int) -> None:
+        """Forget every stamp older than ``before_ns``."""
+        i = bisect.bisect_left(self._stamps, before_ns)
+        for t in self._stamps[:i]:
+            del self._records[t]
+        del self._stamps[:i]
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+
+# --------------------------------------------------------------------- parameters
+
+def node_param(name: str, type_: str, description: str, low=None, high=None,
+               low_open: bool = False) -> ParamSpec:
+    """Spec of a node-specific parameter (not a scenario value of core/params.py)."""
+    return ParamSpec(name, type_, description, low, high, low_open)
+
+
+def _descriptor(spec: ParamSpec, read_only: bool) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=spec.description, read_only=read_only)
+    if spec.type != 'bool':
+        d.additional_constraints = spec.range_text()
+    if spec.low is not None and spec.high is not None:
+        # rclpy enforces closed ranges; an open lower bound is checked by validate().
+        if spec.type == 'float':
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+        elif spec.type == 'int':
+            d.integer_range = [IntegerRange(
+                from_value=int(spec.low), to_value=int(spec.high), step=1)]
+    return d
+
+
+def _validate(spec: ParamSpec, value: Any) -> Any:
+    """core.params.validate for scenario names; the same checks for node-specific ones."""
+    if spec.name in core_params.SPECS:
+        return core_params.validate(spec.name, value)
+    if spec.type == 'bool':
+        if not isinstance(value, bool):
+            raise ParameterError(f"parameter '{spec.name}' = {value!r} is not true or false")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"parameter '{spec.name}' = {value!r} is not a number")
+    value = float(value) if spec.type == 'float' else int(value)
+    if not math.isfinite(value):
+        raise ParameterError(f"parameter '{spec.name}' = {value!r} is not finite")
+    below = spec.low is not None and (value <= spec.low if spec.low_open else value < spec.low)
+    if below or (spec.high is not None and value > spec.high):
+        raise ParameterError(
+            f"parameter '{spec.name}' = {value!r} is out of range {spec.range_text()}")
+    return value
+
+
+_DEFAULTS: Optional[Dict[str, Any]] = None
+
+
+def scenario_defaults() -> Dict[str, Any]:
+    """config/default.yaml, read once per process."""
+    global _DEFAULTS
+    if _DEFAULTS is None:
+        _DEFAULTS = core_params.defaults()
+    return dict(_DEFAULTS)
+
+
+class NodeParameters:
+    """Declares a node's parameters with descriptors and keeps their validated values.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    scenario : names of core/params.py SPECS the node uses (defaults from config/default.yaml)
+    extra : (ParamSpec, default) pairs of node-specific parameters
+    read_only : names that cannot change once the node runs (rates, schedule, seed ...)
+    on_change : called with {name: value} after an accepted runtime change
+
+    Raises
+    ------
+    ParameterError
+        One line naming the parameter and its allowed range, if a value given by
+        ``-p``, a params file or the constructor is refused.
+    """
+
+    def __init__(self, node, scenario: Iterable[str],
+                 extra: Iterable[Tuple[ParamSpec, Any]] = (),
+                 read_only: Iterable[str] = (),
+                 on_change: Optional[Callable[[Dict[str, Any]], None]] = None):
+        self._node = node
+        defaults = scenario_defaults()
+        self.specs: Dict[str, ParamSpec] = {}
+        wanted: List[Tuple[ParamSpec, Any]] = [(core_params.SPECS[n], defaults[n])
+                                               for n in scenario]
+        wanted += list(extra)
+        read_only = set(read_only)
+        self.values: Dict[str, Any] = {}
+        for spec, default in wanted:
+            self.specs[spec.name] = spec
+            self.values[spec.name] = self._declare(spec, default, spec.name in read_only)
+        if 'plant_rate' in self.values and 'control_rate' in self.values:
+            core_params.check_consistency(self.values)
+        self._on_change = on_change
+        node.add_on_set_parameters_callback(self._check_change)
+        node.add_post_set_parameters_callback(self._apply_change)
+
+    def __getitem__(self, name: str) -> Any:
+        return self.values[name]
+
+    def _declare(self, spec: ParamSpec, default: Any, read_only: bool) -> Any:
+        node = self._node
+        override = getattr(node, '_parameter_overrides', {}).get(spec.name)
+        given = override.value if override is not None else default
+        value, ignore_override = default, False
+        # `-p mass:=50` arrives as an INTEGER: accept whole numbers for a double
+        # (and integer lists for a double array) instead of a type error.
+        if override is not None and spec.type in ('float', 'float_array'):
+            if override.type_ == Parameter.Type.INTEGER:
+                value, ignore_override = float(given), True
+            elif override.type_ == Parameter.Type.INTEGER_ARRAY:
+                value, ignore_override = [float(v) for v in given], True
+        try:
+            param = node.declare_parameter(spec.name, value, _descriptor(spec, read_only),
+                                           ignore_override=ignore_override)
+        except (InvalidParameterTypeException, InvalidParameterValueException):
+            try:
+                _validate(spec, given)
+            except ParameterError as exc:
+                raise ParameterError(str(exc)) from None
+            raise ParameterError(f"parameter '{spec.name}' = {given!r} is not "
+                                 f"{_type_text(spec)} in {spec.range_text()}") from None
+        value = param.value
+        if spec.type == 'float_array':
+            value = list(value)
+        return _validate(spec, value)
+
+    def _check_change(self, params: List[Parameter]) -> SetParametersResult:
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is None:
+                continue
+            try:
+                _validate(spec, list(p.value) if spec.type == 'float_array' else p.value)
+            except ParameterError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_change(self, params: List[Parameter]) -> None:
+        changed = {}
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is None:
+                continue
+            value = _validate(spec, list(p.value) if spec.type == 'float_array' else p.value)
+            if self.values.get(p.name) != value:
+                changed[p.name] = self.values[p.name] = value
+        if changed and self._on_change is not None:
+            self._on_change(changed)
+
+
+def _type_text(spec: ParamSpec) -> str:
+    return {'float': 'a floating-point number', 'int': 'an integer', 'str': 'a string',
+            'float_array': 'a list of numbers', 'bool': 'true or false'}.get(spec.type, spec.type)
+
+
+# Parameters every node has.
+LOCKSTEP = node_param('lockstep', 'bool',
+                      'lockstep mode: step on messages (deterministic, equals the in-process '
+                      'simulation) instead of wall-clock timers')
+STALL_WARNING = node_param('stall_warning', 'float',
+                           'lockstep: warn when no step was possible for this long (wall) [s]',
+                           0.0, 3600.0, True)
+
+
+# ------------------------------------------------------------------------- main
+
+def _params_files(argv: Sequence[str]) -> List[str]:
+    """The ``--params-file`` arguments of the ``--ros-args`` sections of ``argv``."""
+    files, in_ros = [], False
+    for i, arg in enumerate(argv):
+        if arg == '--ros-args':
+            in_ros = True
+        elif arg == '--':
+            in_ros = False
+        elif in_ros and arg == '--params-file' and i + 1 < len(argv):
+            files.append(argv[i + 1])
+    return files
+
+
+def check_params_file(path: str) -> None:
+    """Refuse a params file rcl could not parse, with one line (rcl's error is a traceback).
+
+    Only the structure is checked here; the values are checked when declared.
+    """
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ParameterError(f"cannot read params file '{path}': {exc.strerror}") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        raise ParameterError(f"params file '{path}' is not valid YAML{where}") from None
+    if not isinstance(doc, dict) or not doc:
+        raise ParameterError(f"params file '{path}' is not a ROS 2 parameters file "
+                             "(expected '<node>: {ros__parameters: {...}}')")
+    for node, section in doc.items():
+        if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'),
+                                                           dict):
+            raise ParameterError(f"params file '{path}': section '{node}' has no "
+                                 "'ros__parameters' mapping")
+
+
+def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
+        name: str = 'node') -> int:
+    """Entry point of a node executable: the Jazzy life cycle around ``node_factory``.
+
+    A refused parameter (or params file) ends the process with one line on
+    stderr and exit code 2, without a traceback; SIGINT ends it with 0.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
+
+    argv = sys.argv if args is None else args
+    try:
+        for path in _params_files(argv):
+            check_params_file(path)
+    except ParameterError as exc:
+        print(f'{name}: error: {exc}', file=sys.stderr)
+        return 2
+    try:
+        rclpy.init(args=args)
+    except _impl.RCLError as exc:
+        # rcl appends source locations (", at /path/file.c:123"): keep the message only.
+        print(f'{name}: error: {str(exc).split(", at ")[0]}', file=sys.stderr)
+        return 2
+    node, code = None, 0
+    try:
+        node = node_factory()
+        rclpy.spin(node)
+    except ParameterError as exc:
+        print(f'{name}: error: {exc}', file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+class StallMonitor:
+    """Lockstep watchdog on the wall clock: warns when a node stops making progress.
+
+    ``waiting_for()`` returns what the node waits for (with indices), or None
+    when it waits for nothing (done or idle by design); the same answer at two
+    checks in a row means no step happened in between.
+    """
+
+    def __init__(self, node, period_s: float, waiting_for: Callable[[], Optional[str]]):
+        from rclpy.clock import Clock, ClockType
+        self._node = node
+        self._period = period_s
+        self._waiting_for = waiting_for
+        self._last: Optional[str] = None
+        # Steady clock: with use_sim_time a stalled loop also stalls ROS time.
+        self._timer = node.create_timer(period_s, self._check,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _check(self) -> None:
+        what = self._waiting_for()
+        if what is not None and what == self._last:
+            self._node.get_logger().warning(
+                f'lockstep: no step for {self._period:g} s, waiting for {what}')
+        self._last = what

@@ -1,0 +1,205 @@
+"""Plant node: the ROV heave dynamics of Eq. 2 (core Plant, RK4) on topics.
+
+Each step integrates one plant period with the latest thrust command and
+publishes depth, velocity, measured acceleration and the true disturbance d,
+all stamped with the sample's time. Saturation lives in the core plant; this
+node makes it visible (/rov/thrust_applied, a counter, a throttled warning).
+
+Non-finite thrust (NaN/inf) is never integrated: the last valid command stays
+in effect, as if the bad message had been lost (zero-order hold). Holding,
+rather than dropping to zero, keeps one corrupted message from kicking the
+vehicle; a command that stays bad is handled by ``thrust_timeout`` (real-time:
+zero thrust once no valid command arrived for that long).
+"""
+
+from __future__ import annotations
+
+import math
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from .. import topics
+from ..core import schedule
+from ..core.plant import Plant, PlantParams
+from ..core.schedule import NS
+from . import common
+from .qos import CLOCK_QOS, CONTROL_QOS, LOCKSTEP_LATCHED_QOS, PUBLISH_QOS
+
+SCENARIO = ('mass', 'drag_coefficient', 'external_force', 'noise_std', 'plant_rate',
+            'initial_depth', 'initial_velocity', 'thrust_limit', 'seed', 'control_rate',
+            'duration')
+# Physical constants may change while running (e.g. a step in external_force);
+# rates, initial state, seed and noise fix the schedule and the noise sequence.
+READ_ONLY = ('noise_std', 'plant_rate', 'initial_depth', 'initial_velocity', 'seed',
+             'control_rate', 'duration', 'lockstep', 'stall_warning')
+THRUST_TIMEOUT = common.node_param(
+    'thrust_timeout', 'float',
+    'real-time: with no valid thrust command for this long the plant applies zero thrust [s]',
+    0.0, 3600.0, True)
+SAMPLE_TOPICS = (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION, topics.DISTURBANCE)
+
+
+class PlantNode(Node):
+    """Eq. 2 integrated at ``plant_rate`` (real-time timer) or one step per command (lockstep)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('plant', **kwargs)
+        self.params = common.NodeParameters(
+            self, SCENARIO,
+            [(common.LOCKSTEP, False), (THRUST_TIMEOUT, 0.5), (common.STALL_WARNING, 2.0)],
+            READ_ONLY, self._on_params)
+        v = self.params.values
+        self.t_p = schedule.period_ns(v['plant_rate'])
+        self.t_c = schedule.period_ns(v['control_rate'])
+        # dt from the integer period, exactly as core.simulation does.
+        self.plant = Plant(PlantParams.from_values(v), v['initial_depth'],
+                           v['initial_velocity'], self.t_p / NS, v['seed'])
+        self.lockstep = v['lockstep']
+
+        pub_qos = LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS
+        self._pubs = {t: self.create_publisher(common.msg_type(t), t, pub_qos)
+                      for t in SAMPLE_TOPICS + (common.THRUST_APPLIED,)}
+        self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST, self._on_thrust,
+                                 LOCKSTEP_LATCHED_QOS if self.lockstep else CONTROL_QOS)
+
+        self.u_cmd = 0.0            # command in effect (the last valid one)
+        self._u_cmd_ns = None       # receipt time of that command (real-time timeout)
+        self._timed_out = False
+        self.nonfinite_thrusts = 0  # non-finite commands ignored since start
+        self._burst = 0             # ... in the current burst
+        self.late_ticks = 0         # real-time: timer callbacks later than 1.5 periods
+        self._last_tick_ns = None
+
+        if self.lockstep:
+            self._clock_pub = self.create_publisher(Clock, common.CLOCK, CLOCK_QOS)
+            n_ticks = int(round(v['duration'] * NS)) // self.t_c
+            self.n_samples = schedule.sample_for_tick(n_ticks - 1, self.t_p, self.t_c) + 1
+            self._thrusts = {}  # tick index -> commanded thrust
+            self.j = 0
+            self.done = False
+            self._publish_sample(0)
+            common.StallMonitor(self, v['stall_warning'], self._waiting_for)
+            self.get_logger().info(
+                f'lockstep: {self.n_samples} samples at {v["plant_rate"]:g} Hz, '
+                f'waiting for thrust')
+        else:
+            self.create_timer(self.t_p / NS, self._on_timer)
+
+    # ------------------------------------------------------------- commands
+
+    def _on_thrust(self, msg) -> None:
+        t_ns, u = common.read_msg(topics.THRUST, msg)
+        if self.lockstep:
+            k, rem = divmod(t_ns, self.t_c)
+            if rem or k in self._thrusts:
+                self.get_logger().warning(
+                    f'lockstep: ignored thrust stamped {t_ns} ns (not a new control tick)',
+                    throttle_duration_sec=1.0)
+                return
+            self._thrusts[k] = u
+            self._advance()
+        elif self._accept(u):
+            self._u_cmd_ns = self.get_clock().now().nanoseconds
+
+    def _accept(self, u: float) -> bool:
+        """Make ``u`` the command in effect if finite; otherwise count it and hold."""
+        log = self.get_logger()
+        if not math.isfinite(u):
+            self.nonfinite_thrusts += 1
+            self._burst += 1
+            if self._burst == 1:
+                log.warning(f'non-finite thrust command ({u}) ignored: holding the last '
+                            f'valid command {self.u_cmd:.3f} N')
+            else:
+                log.warning(f'non-finite thrust burst continues: {self._burst} ignored',
+                            throttle_duration_sec=1.0)
+            return False
+        if self._burst:
+            log.warning(f'non-finite thrust burst over: {self._burst} commands ignored '
+                        f'({self.nonfinite_thrusts} since start); resuming at {u:.3f} N')
+            self._burst = 0
+        self.u_cmd = u
+        return True
+
+    def _command_now(self, now_ns: int) -> float:
+        """Real-time: the command in effect, zero once it is older than thrust_timeout."""
+        if self._u_cmd_ns is None:
+            return 0.0  # no command yet: the plant starts unactuated
+        age = (now_ns - self._u_cmd_ns) / NS
+        if age > self.params['thrust_timeout']:
+            if not self._timed_out:
+                self._timed_out = True
+                self.get_logger().warning(
+                    f'no valid thrust command for {age:.3f} s (thrust_timeout '
+                    f'{self.params["thrust_timeout"]:g} s): applying zero thrust')
+            return 0.0
+        if self._timed_out:
+            self._timed_out = False
+            self.get_logger().info('valid thrust commands again: timeout resolved')
+        return self.u_cmd
+
+    # ---------------------------------------------------------------- steps
+
+    def _step(self, t_ns: int, u: float) -> None:
+        """Integrate the step starting at ``t_ns`` with command ``u``; publish what was applied."""
+        applied = self.plant.step(u)
+        if applied != u:
+            self.get_logger().warning(
+                f'thrust {u:.1f} N beyond thrust_limit {self.plant.params.thrust_limit:g} N: '
+                f'saturated ({self.plant.saturated_steps} steps so far)',
+                throttle_duration_sec=1.0)
+        self._pubs[common.THRUST_APPLIED].publish(
+            common.make_msg(common.THRUST_APPLIED, t_ns, applied))
+
+    def _publish_sample(self, t_ns: int) -> None:
+        p = self.plant
+        for topic, value in zip(SAMPLE_TOPICS, (p.z, p.z_dot, p.z_ddot, p.disturbance)):
+            self._pubs[topic].publish(common.make_msg(topic, t_ns, value))
+        if self.lockstep:
+            self._clock_pub.publish(Clock(clock=common.ns_to_stamp(t_ns)))
+
+    def _on_timer(self) -> None:
+        # Real-time: publish the state at this instant, then integrate the step that
+        # starts now with the command in effect now (zero-order hold, core/schedule.py).
+        now = self.get_clock().now().nanoseconds
+        if self._last_tick_ns is not None and now - self._last_tick_ns > 1.5 * self.t_p:
+            self.late_ticks += 1
+        self._last_tick_ns = now
+        self._publish_sample(now)
+        self._step(now, self._command_now(now))
+
+    def _advance(self) -> None:
+        """Lockstep: step j -> j+1 as long as the thrust of tick_for_step(j) is known."""
+        while self.j + 1 < self.n_samples:
+            k = schedule.tick_for_step(self.j, self.t_p, self.t_c)
+            u = self._thrusts.get(k)
+            if u is None:
+                return
+            self._accept(u)
+            self._step(self.j * self.t_p, self.u_cmd)
+            self.j += 1
+            self._publish_sample(self.j * self.t_p)
+            for old in [i for i in self._thrusts if i < k]:
+                del self._thrusts[old]
+        if not self.done:
+            self.done = True
+            self.get_logger().info(f'lockstep: done, last sample {self.j} '
+                                   f'(t = {self.j * self.t_p / NS:g} s)')
+
+    def _waiting_for(self):
+        if self.done:
+            return None
+        return (f'the thrust of tick {schedule.tick_for_step(self.j, self.t_p, self.t_c)} '
+                f'(sample {self.j})')
+
+    def _on_params(self, changed) -> None:
+        self.plant.params = PlantParams.from_values(self.params.values)
+
+
+def main(args=None):
+    return common.run(PlantNode, args, 'plant')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,88 @@
+"""Trajectory node: the desired depth z_d = A (1 - cos(2 pi t / T)) and its derivatives.
+
+Real-time: published at ``control_rate`` with t = 0 at the first publication.
+Lockstep: ref(t_0) at start, then ref(t_{k+1}) on receiving the thrust of tick k,
+with t_k = k Tc exactly (core/schedule.py).
+"""
+
+from __future__ import annotations
+
+from rclpy.node import Node
+
+from .. import topics
+from ..core import schedule
+from ..core.schedule import NS
+from ..core.trajectory import TrajectoryParams, reference
+from . import common
+from .qos import LOCKSTEP_LATCHED_QOS, PUBLISH_QOS
+
+SCENARIO = ('trajectory_amplitude', 'trajectory_period', 'control_rate', 'duration')
+READ_ONLY = ('control_rate', 'duration', 'lockstep', 'stall_warning')
+REF_TOPICS = (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
+
+
+class TrajectoryNode(Node):
+    """Publishes the reference of the paper's "Numerical results" section."""
+
+    def __init__(self, **kwargs):
+        super().__init__('trajectory', **kwargs)
+        self.params = common.NodeParameters(
+            self, SCENARIO, [(common.LOCKSTEP, False), (common.STALL_WARNING, 2.0)],
+            READ_ONLY, self._on_params)
+        v = self.params.values
+        self.traj = TrajectoryParams.from_values(v)
+        self.t_c = schedule.period_ns(v['control_rate'])
+        self.lockstep = v['lockstep']
+        qos = LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS
+        self._pubs = {t: self.create_publisher(common.msg_type(t), t, qos) for t in REF_TOPICS}
+        self._t0_ns = None
+        if self.lockstep:
+            self.n_ticks = int(round(v['duration'] * NS)) // self.t_c
+            self.next_k = 0
+            self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
+                                     self._on_thrust, LOCKSTEP_LATCHED_QOS)
+            self._publish_up_to(0)
+            common.StallMonitor(self, v['stall_warning'], self._waiting_for)
+        else:
+            self.create_timer(self.t_c / NS, self._on_timer)
+
+    def _publish(self, stamp_ns: int, t_s: float) -> None:
+        for topic, value in zip(REF_TOPICS, reference(t_s, self.traj)):
+            self._pubs[topic].publish(common.make_msg(topic, stamp_ns, value))
+
+    def _on_timer(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if self._t0_ns is None:
+            self._t0_ns = now
+        self._publish(now, (now - self._t0_ns) / NS)
+
+    def _publish_up_to(self, k: int) -> None:
+        while self.next_k <= min(k, self.n_ticks - 1):
+            t_k = self.next_k * self.t_c
+            self._publish(t_k, t_k / NS)  # the same float t as core.simulation
+            self.next_k += 1
+
+    def _on_thrust(self, msg) -> None:
+        t_ns, _ = common.read_msg(topics.THRUST, msg)
+        k, rem = divmod(t_ns, self.t_c)
+        if rem:
+            self.get_logger().warning(f'lockstep: ignored thrust stamped {t_ns} ns '
+                                      '(not a control tick)', throttle_duration_sec=1.0)
+            return
+        self._publish_up_to(k + 1)
+
+    def _waiting_for(self):
+        if self.next_k >= self.n_ticks:
+            return None
+        return f'the thrust of tick {self.next_k - 1}'
+
+    def _on_params(self, changed) -> None:
+        self.traj = TrajectoryParams.from_values(self.params.values)
+
+
+def main(args=None):
+    return common.run(TrajectoryNode, args, 'trajectory')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

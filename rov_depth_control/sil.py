@@ -1,0 +1,1059 @@
+"""Experiments on the node graph as separate processes: start, watch, stop, record, report.
+
+What ``rov-depth sil`` (and ``scripts/rov_depth_sil``) runs. For each estimator
+case, on a private ``ROS_DOMAIN_ID`` held for the whole case:
+
+1. the recorder, then the plant, the estimator and the controller are started as
+   separate processes, the same executables ``ros2 run rov_depth_control <name>``
+   runs (:func:`find_executable`);
+2. an observer node in this process (:class:`GraphProbe`) waits, with a deadline,
+   until every node's endpoints are in the graph and depth samples flow;
+3. the trajectory node is started: its start is t = 0 of the experiment;
+4. the run lasts ``duration`` seconds of the reference (real time), or, in
+   lockstep, until the plant has published its last sample;
+5. the nodes are stopped with SIGINT in :data:`STOP_ORDER`, the recorder last so
+   that it records until the end; SIGTERM, then SIGKILL, if one does not exit.
+
+A child that dies, or a graph that does not come up or stops progressing, ends
+the run with one line (:class:`SilError`) naming the node and its last log line;
+every child is stopped on every path out (exceptions, Ctrl-C, SIGTERM), and a
+child outlives a killed orchestrator by no more than its own shutdown: it is
+started with a parent-death signal.
+
+Nothing here imports a node module: the nodes are only ever separate processes.
+rclpy is imported lazily, so bad input fails fast and without ROS.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence
+
+import yaml
+
+from . import topics
+from .core import params as core_params
+from .core import schedule
+
+PACKAGE = 'rov_depth_control'
+NODES = ('recorder', 'plant', 'estimator', 'controller', 'trajectory')
+# Started before t = 0, in this order: the recorder first so that it misses nothing.
+GRAPH_NODES = ('recorder', 'plant', 'estimator', 'controller')
+# SIGINT order at the end; the recorder comes after all of these.
+STOP_ORDER = ('trajectory', 'controller', 'estimator', 'plant')
+STATUS_TOPIC = '/rov/controller/status'
+THRUST_APPLIED_TOPIC = '/rov/thrust_applied'
+# Topics whose counts sil_run.json compares (bag vs publishers).
+COUNTED_TOPICS = (topics.DEPTH, topics.THRUST, topics.DISTURBANCE_ESTIMATE)
+# Who publishes what (the graph is up when these endpoints are visible).
+PUBLISHES = {
+    'plant': (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION, topics.DISTURBANCE),
+    'controller': (topics.THRUST,),
+    'estimator': (topics.DISTURBANCE_ESTIMATE,),
+    'trajectory': (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION),
+}
+# Environment marker on every child: tells a run's processes apart (tests look for orphans).
+RUN_MARKER_ENV = 'ROV_DEPTH_SIL_RUN'
+
+DEFAULT_TIMEOUT = 30.0
+STOP_TIMEOUT = 5.0          # per node, after SIGINT, before SIGTERM
+RECORDER_STOP_TIMEOUT = 20.0  # the recorder finalizes the bag on SIGINT
+KILL_TIMEOUT = 3.0          # after SIGTERM before SIGKILL, and after SIGKILL
+
+# Run in the child between fork and exec of the node: ask the kernel for SIGTERM
+# when the orchestrator dies (even by SIGKILL), so no child is ever orphaned.
+# A separate interpreter (-S: no site, ~20 ms) because preexec_fn is unsafe with
+# the DDS threads of this process.
+_GUARD = (
+    'import ctypes, os, sys\n'
+    'if sys.platform.startswith("linux"):\n'
+    '    ctypes.CDLL(None, use_errno=True).prctl(1, 15)  # PR_SET_PDEATHSIG, SIGTERM\n'
+    '    if os.getppid() != int(sys.argv[1]):\n'
+    '        os._exit(70)  # the orchestrator is already gone\n'
+    'os.execv(sys.argv[2], sys.argv[2:])\n'
+)
+
+
+class SilError(RuntimeError):
+    """A run failed; the message is one line naming what and where."""
+
+
+class UnavailableError(SilError):
+    """A requested mode does not exist in the installed nodes."""
+
+
+# ---------------------------------------------------------------- executables
+
+
+def executable_dirs() -> List[Path]:
+    """Where node executables are looked for, in order.
+
+    The install prefix of this very package first (a colcon install puts them in
+    ``<prefix>/lib/rov_depth_control``), then the running interpreter's directory
+    (a venv's ``bin/``), then ``<prefix>/lib/rov_depth_control`` of every
+    ``AMENT_PREFIX_PATH`` entry.
+    """
+    here = Path(__file__).absolute().parent  # not resolved: symlink installs point to src
+    dirs = [p / 'lib' / PACKAGE for p in list(here.parents)[:6]]
+    dirs.append(Path(sys.executable).absolute().parent)
+    dirs += [Path(p) / 'lib' / PACKAGE
+             for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    out: List[Path] = []
+    for d in dirs:
+        if d not in out and d.is_dir():
+            out.append(d)
+    return out
+
+
+def _is_our_script(path: Path) -> bool:
+    """A bin/ directory is shared with everything: check the script is this package's."""
+    try:
+        with open(path, 'rb') as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    return PACKAGE.encode() in head
+
+
+def find_executable(name: str) -> Path:
+    """The executable ``ros2 run rov_depth_control <name>`` would run."""
+    looked = []
+    for d in executable_dirs():
+        cand = d / name
+        looked.append(str(d))
+        if not (cand.is_file() and os.access(cand, os.X_OK)):
+            continue
+        if d.name == PACKAGE or _is_our_script(cand):
+            return cand
+    raise SilError(f"node executable '{name}' of {PACKAGE} not found "
+                   f"(looked in: {', '.join(looked) or 'nothing'}); is the package installed?")
+
+
+def child_env(domain_id: int, marker: str, base: Optional[Mapping[str, str]] = None
+              ) -> Dict[str, str]:
+    """Environment of a case's children: private domain, localhost discovery, plain logs."""
+    env = dict(os.environ if base is None else base)
+    env.update({
+        'ROS_DOMAIN_ID': str(domain_id),
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+        'PYTHONUNBUFFERED': '1',
+        'RCUTILS_COLORIZED_OUTPUT': '0',
+        'RCUTILS_LOGGING_BUFFERED_STREAM': '0',
+        RUN_MARKER_ENV: marker,
+    })
+    env.pop('ROS_STATIC_PEERS', None)
+    return env
+
+
+# ---------------------------------------------------------------- supervision
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, poll: float = 0.02) -> bool:
+    """Poll ``condition`` until true (returns True) or ``timeout`` s passed (False)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(poll)
+    return True
+
+
+def last_line(path: Path, limit: int = 240) -> str:
+    """Last non-empty line of a log file, shortened (``''`` if none)."""
+    try:
+        with open(path, 'rb') as f:
+            f.seek(0, os.SEEK_END)
+            size = f.tell()
+            f.seek(max(0, size - 16384))
+            tail = f.read().decode('utf-8', 'replace')
+    except OSError:
+        return ''
+    for line in reversed(tail.splitlines()):
+        line = line.strip()
+        if line:
+            return line if len(line) <= limit else line[:limit - 3] + '...'
+    return ''
+
+
+def _describe_exit(code: Optional[int]) -> str:
+    if code is None:
+        return 'is running'
+    if code < 0:
+        try:
+            return f'was killed by {signal.Signals(-code).name}'
+        except ValueError:
+            return f'was killed by signal {-code}'
+    return f'exited with code {code}'
+
+
+@dataclass
+class Child:
+    """One node process, its log file, and how it ended."""
+
+    name: str
+    argv: List[str]
+    log_path: Path
+    popen: Optional[subprocess.Popen] = None
+    started: float = 0.0
+    ended: Optional[float] = None
+    signals: List[str] = field(default_factory=list)  # what the supervisor sent, in order
+    expected_exit: bool = False  # a stop was asked (or the run accepts its exit)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid if self.popen else -1
+
+    def poll(self) -> Optional[int]:
+        if self.popen is None:
+            return None
+        code = self.popen.poll()
+        if code is not None and self.ended is None:
+            self.ended = time.monotonic()
+        return code
+
+    @property
+    def returncode(self) -> Optional[int]:
+        return self.poll()
+
+    def alive(self) -> bool:
+        return self.popen is not None and self.poll() is None
+
+    def send(self, sig: int) -> None:
+        """Signal the child's process group (it leads its own session)."""
+        if not self.alive():
+            return
+        self.signals.append(signal.Signals(sig).name)
+        try:
+            os.killpg(self.popen.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def wait(self, timeout: float) -> Optional[int]:
+        try:
+            self.popen.wait(timeout=max(0.0, timeout))
+        except subprocess.TimeoutExpired:
+            pass
+        return self.poll()
+
+    def last_line(self) -> str:
+        return last_line(self.log_path)
+
+    def failure(self) -> str:
+        """One line: which node, how it ended, its last log line."""
+        line = self.last_line()
+        tail = f': {line}' if line else ' (no output)'
+        return f"node '{self.name}' {_describe_exit(self.poll())}{tail}"
+
+    def escalated(self) -> Optional[str]:
+        """The strongest signal it needed beyond SIGINT, if any."""
+        for sig in ('SIGKILL', 'SIGTERM'):
+            if sig in self.signals:
+                return sig
+        return None
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT/SIGTERM while children are being stopped (a second Ctrl-C must
+    not leave orphans); yields a list that records what arrived."""
+    pending: List[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield pending
+        return
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        old[sig] = signal.signal(sig, lambda s, _f: pending.append(s))
+    try:
+        yield pending
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+class Supervisor:
+    """Owns the processes of one graph; on exit, every one of them is stopped.
+
+    Parameters
+    ----------
+    log_dir
+        Each child's stdout and stderr go to ``log_dir/<name>.log``.
+    env
+        Environment of the children (see :func:`child_env`).
+    stop_timeout, recorder_stop_timeout, kill_timeout
+        Seconds to wait after SIGINT (nodes / the recorder), then after SIGTERM
+        and SIGKILL.
+    """
+
+    def __init__(self, log_dir: Path, env: Mapping[str, str], stop_timeout: float = STOP_TIMEOUT,
+                 recorder_stop_timeout: float = RECORDER_STOP_TIMEOUT,
+                 kill_timeout: float = KILL_TIMEOUT):
+        self.log_dir = Path(log_dir)
+        self.env = dict(env)
+        self.stop_timeout = stop_timeout
+        self.recorder_stop_timeout = recorder_stop_timeout
+        self.kill_timeout = kill_timeout
+        self.children: Dict[str, Child] = {}
+        self.retired: List[Child] = []  # replaced by a restart, kept for the record
+
+    def __enter__(self) -> 'Supervisor':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop_all()
+
+    def start(self, name: str, argv: Sequence[str]) -> Child:
+        """Start ``argv`` as child ``name`` (in its own session, parent-death guarded)."""
+        old = self.children.get(name)
+        if old is not None:
+            if old.alive():
+                raise SilError(f"node '{name}' is already running")
+            self.retired.append(old)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log_path = self.log_dir / f'{name}.log'
+        child = Child(name, list(argv), log_path)
+        with open(log_path, 'ab') as log:
+            if old is not None:
+                log.write(f'--- restarted by the supervisor ---\n'.encode())
+                log.flush()
+            child.popen = subprocess.Popen(
+                [sys.executable, '-S', '-c', _GUARD, str(os.getpid()), *child.argv],
+                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                env=self.env, start_new_session=True, close_fds=True)
+        child.started = time.monotonic()
+        self.children[name] = child
+        return child
+
+    def check(self) -> None:
+        """Raise :class:`SilError` for the first child that ended without being asked to."""
+        for child in self.children.values():
+            if not child.expected_exit and child.poll() is not None:
+                raise SilError(child.failure())
+
+    def running(self) -> List[str]:
+        return [n for n, c in self.children.items() if c.alive()]
+
+    def stop(self, name: str, timeout: Optional[float] = None) -> Optional[int]:
+        """SIGINT, wait; then SIGTERM and SIGKILL if needed. Returns the exit code."""
+        child = self.children.get(name)
+        if child is None:
+            return None
+        child.expected_exit = True
+        if not child.alive():
+            return child.poll()
+        if timeout is None:
+            timeout = self.recorder_stop_timeout if name == 'recorder' else self.stop_timeout
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, self.kill_timeout),
+                          (signal.SIGKILL, self.kill_timeout)):
+            child.send(sig)
+            if child.wait(wait) is not None:
+                break
+        return child.poll()
+
+    def kill(self, name: str, sig: int = signal.SIGKILL, timeout: Optional[float] = None
+             ) -> Optional[int]:
+        """Fault injection: send ``sig`` now and (for SIGKILL) reap it. Not a failure."""
+        child = self.children[name]
+        child.expected_exit = True
+        child.send(sig)
+        return child.wait(self.kill_timeout if timeout is None else timeout)
+
+    def stop_all(self) -> None:
+        """Stop every child: nodes in :data:`STOP_ORDER` (others after), the recorder last.
+
+        SIGINT/SIGTERM sent to this process meanwhile are held; once they arrive,
+        the remaining waits are shortened (a second Ctrl-C means hurry).
+        """
+        order = [n for n in STOP_ORDER if n in self.children]
+        order += [n for n in self.children if n not in order and n != 'recorder']
+        if 'recorder' in self.children:
+            order.append('recorder')
+        with _signals_deferred() as pending:
+            for name in order:
+                timeout = None if not pending else min(1.0, self.stop_timeout)
+                self.stop(name, timeout)
+        if pending and sys.exc_info()[0] is None:
+            raise KeyboardInterrupt
+
+    def exit_codes(self) -> Dict[str, Optional[int]]:
+        return {n: c.poll() for n, c in self.children.items()}
+
+    def escalations(self) -> Dict[str, str]:
+        out = {}
+        for c in self.children.values():
+            e = c.escalated()
+            if e:
+                out[c.name] = e
+        return out
+
+
+# ---------------------------------------------------------------- observer node
+
+
+def _message_class(type_name: str):
+    import importlib
+    pkg, kind, cls = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), cls)
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * schedule.NS + msg.header.stamp.nanosec
+
+
+class TopicWatch:
+    """Count, first and last header stamp of one topic, as seen by the probe."""
+
+    def __init__(self):
+        self.count = 0
+        self.first_ns: Optional[int] = None
+        self.last_ns: Optional[int] = None
+        self.last_value: Optional[float] = None
+        self.last_wall: Optional[float] = None
+        self.nonfinite = 0
+
+    def add(self, stamp_ns: int, value: float) -> None:
+        self.count += 1
+        if self.first_ns is None:
+            self.first_ns = stamp_ns
+        self.last_ns = stamp_ns
+        self.last_value = value
+        self.last_wall = time.monotonic()
+        if not math.isfinite(value):
+            self.nonfinite += 1
+
+
+class GraphProbe:
+    """An observer node in this process, on the case's domain.
+
+    It sees the graph (node names, endpoints) and watches a few topics: header
+    stamps and values of stamped topics, the controller's status strings. It
+    never publishes to the graph.
+    """
+
+    def __init__(self, domain_id: int, watch: Iterable[str] = (topics.DEPTH, topics.REF_DEPTH,
+                                                                  topics.THRUST,
+                                                                  topics.DISTURBANCE_ESTIMATE),
+                 status_topics: Iterable[str] = (STATUS_TOPIC,), name: str = 'sil_probe'):
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from .nodes.qos import RECORD_QOS
+
+        self.domain_id = domain_id
+        self.context = Context()
+        # No rclpy signal handlers: Ctrl-C must reach the orchestrator as KeyboardInterrupt.
+        rclpy.init(context=self.context, domain_id=domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, context=self.context, enable_rosout=False,
+                                      start_parameter_services=False)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.watches: Dict[str, TopicWatch] = {}
+        self.statuses: Dict[str, List[tuple]] = {}
+        self._subs = []
+        for topic in watch:
+            type_name, field_path = topics.TOPICS[topic]
+            w = self.watches[topic] = TopicWatch()
+            self._subs.append(self.node.create_subscription(
+                _message_class(type_name), topic, self._stamped_cb(w, field_path), RECORD_QOS))
+        from std_msgs.msg import String
+        for topic in status_topics:
+            log = self.statuses[topic] = []
+            self._subs.append(self.node.create_subscription(
+                String, topic, lambda msg, log=log: log.append((time.monotonic(), msg.data)),
+                RECORD_QOS))
+
+    @staticmethod
+    def _stamped_cb(watch: TopicWatch, field_path: str) -> Callable:
+        parts = field_path.split('.')
+
+        def cb(msg):
+            v = msg
+            for p in parts:
+                v = getattr(v, p)
+            watch.add(_stamp_ns(msg), float(v))
+        return cb
+
+    def close(self) -> None:
+        import rclpy
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self) -> 'GraphProbe':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def spin(self, timeout: float = 0.05) -> None:
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def node_names(self) -> set:
+        return {n for n, _ns in self.node.get_node_names_and_namespaces()}
+
+    def endpoints(self, node_name: str, namespace: str = '/') -> tuple:
+        """(published topics, subscribed topics) of a node, as the graph knows them."""
+        try:
+            pubs = self.node.get_publisher_names_and_types_by_node(node_name, namespace)
+            subs = self.node.get_subscriber_names_and_types_by_node(node_name, namespace)
+        except Exception:  # NodeNameNonExistentError until discovered
+            return set(), set()
+        return {t for t, _ in pubs}, {t for t, _ in subs}
+
+    def publisher_nodes(self, topic: str) -> List[str]:
+        return [i.node_name for i in self.node.get_publishers_info_by_topic(topic)]
+
+    def subscriber_nodes(self, topic: str) -> List[str]:
+        return [i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)]
+
+    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str,
+                 supervisor: Optional[Supervisor] = None,
+                 on_timeout: Optional[Callable[[], str]] = None) -> float:
+        """Spin until ``condition()``; raise :class:`SilError` at the deadline or if a
+        supervised child dies. Returns the seconds it took."""
+        t0 = time.monotonic()
+        deadline = t0 + timeout
+        while not condition():
+            if supervisor is not None:
+                supervisor.check()
+            now = time.monotonic()
+            if now >= deadline:
+                detail = on_timeout() if on_timeout else ''
+                raise SilError(f'{what} not reached within {timeout:g} s'
+                               + (f': {detail}' if detail else ''))
+            self.spin(min(0.05, deadline - now))
+        return time.monotonic() - t0
+
+    def get_parameter(self, node_name: str, name: str, timeout: float = 5.0):
+        """Value of a node's parameter through its parameter service (None if undeclared)."""
+        from rcl_interfaces.msg import ParameterType
+        from rcl_interfaces.srv import GetParameters
+        client = self.node.create_client(GetParameters, f'/{node_name}/get_parameters')
+        try:
+            self.wait_for(client.service_is_ready, timeout,
+                          f"parameter service of node '{node_name}'")
+            future = client.call_async(GetParameters.Request(names=[name]))
+            self.wait_for(future.done, timeout, f"answer of node '{node_name}' for '{name}'")
+            values = future.result().values
+        finally:
+            self.node.destroy_client(client)
+        if not values or values[0].type == ParameterType.PARAMETER_NOT_SET:
+            return None
+        v = values[0]
+        return {ParameterType.PARAMETER_BOOL: v.bool_value,
+                ParameterType.PARAMETER_INTEGER: v.integer_value,
+                ParameterType.PARAMETER_DOUBLE: v.double_value,
+                ParameterType.PARAMETER_STRING: v.string_value}.get(v.type)
+
+
+# ---------------------------------------------------------------- lockstep diagnosis
+
+
+def stalled_nodes(last: Mapping[str, Optional[int]], t_p: int, t_c: int) -> List[str]:
+    """Nodes that have every input of their next output but did not produce it.
+
+    ``last`` maps 'plant', 'controller', 'estimator', 'trajectory' to the index
+    of their last output seen (plant sample j, control tick k; None: none yet).
+    The inputs are those of :mod:`.core.schedule`: plant step j -> j+1 applies
+    tick ``tick_for_step(j)``; tick k uses sample ``sample_for_tick(k)``, the
+    reference of tick k and (controller) the estimate of tick k - 1; the
+    reference of tick k needs the clock (the plant) at t_k.
+    """
+    def have(node, idx):
+        return idx < 0 or (last.get(node) is not None and last[node] >= idx)
+
+    def nxt(node):
+        return 0 if last.get(node) is None else last[node] + 1
+
+    out = []
+    j = nxt('plant')
+    if j == 0 or have('controller', schedule.tick_for_step(j - 1, t_p, t_c)):
+        out.append('plant')
+    k = nxt('estimator')
+    if have('plant', schedule.sample_for_tick(k, t_p, t_c)) and have('trajectory', k):
+        out.append('estimator')
+    k = nxt('controller')
+    if (have('plant', schedule.sample_for_tick(k, t_p, t_c)) and have('trajectory', k)
+            and have('estimator', k - 1)):
+        out.append('controller')
+    k = nxt('trajectory')
+    if have('plant', schedule.sample_for_tick(k, t_p, t_c)):
+        out.append('trajectory')
+    return out
+
+
+# ---------------------------------------------------------------- progress display
+
+
+class Progress:
+    """Progress on stderr: a one-line bar on a terminal, else a line every ``every`` s."""
+
+    def __init__(self, stream=None, every: float = 10.0):
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = bool(getattr(self.stream, 'isatty', lambda: False)())
+        self.every = every
+        self._last = 0.0
+        self._shown = False
+
+    def update(self, case: str, done: float, total: float, unit: str = 's') -> None:
+        now = time.monotonic()
+        if now - self._last < (0.2 if self.tty else self.every):
+            return
+        self._last = now
+        frac = min(1.0, done / total) if total > 0 else 0.0
+        if self.tty:
+            bar = '#' * int(30 * frac)
+            self.stream.write(f'\r{case:>10} [{bar:<30}] {done:7.1f}/{total:g} {unit}')
+            self._shown = True
+        else:
+            self.stream.write(f'sil {case}: {done:.1f}/{total:g} {unit}\n')
+        self.stream.flush()
+
+    def line(self, text: str) -> None:
+        self.clear()
+        self.stream.write(text + '\n')
+        self.stream.flush()
+
+    def clear(self) -> None:
+        if self._shown:
+            self.stream.write('\r' + ' ' * 60 + '\r')
+            self._shown = False
+        self._last = 0.0
+
+
+# ---------------------------------------------------------------- one experiment
+
+
+def _param_text(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def node_arguments(params_file: Path, overrides: Mapping[str, Any]) -> List[str]:
+    """``--ros-args --params-file FILE -p name:=value ...``, as ``ros2 run`` takes them."""
+    args = ['--ros-args', '--params-file', str(params_file)]
+    for name, value in overrides.items():
+        args += ['-p', f'{name}:={_param_text(value)}']
+    return args
+
+
+def write_params_file(path: Path, values: Mapping[str, Any]) -> Path:
+    """The resolved scenario as a ROS 2 params file for every node (``/**``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text('# Scenario of this rov-depth sil run, resolved (defaults + params file '
+                    '+ options).\n' + yaml.safe_dump({'/**': {'ros__parameters': dict(values)}},
+                                                    sort_keys=False))
+    return path
+
+
+@dataclass
+class SilConfig:
+    """Everything a run needs, validated before anything starts (see :func:`prepare`)."""
+
+    out: Path
+    cases: List[str]
+    scenario: Dict[str, Any]
+    params_file: Path
+    executables: Dict[str, Path]
+    lockstep: bool = False
+    timeout: float = DEFAULT_TIMEOUT
+    source_params_file: Optional[Path] = None
+
+    @property
+    def t_p(self) -> int:
+        return schedule.period_ns(self.scenario['plant_rate'])
+
+    @property
+    def t_c(self) -> int:
+        return schedule.period_ns(self.scenario['control_rate'])
+
+    @property
+    def n_ticks(self) -> int:
+        return int(round(self.scenario['duration'] * schedule.NS)) // self.t_c
+
+    @property
+    def n_samples(self) -> int:
+        return schedule.sample_for_tick(self.n_ticks - 1, self.t_p, self.t_c) + 1
+
+
+def prepare(out: Path, cases: Sequence[str], params_file: Optional[Path] = None,
+            overrides: Optional[Mapping[str, Any]] = None, lockstep: bool = False,
+            timeout: float = DEFAULT_TIMEOUT) -> SilConfig:
+    """Validate the whole run; raises ParameterError/SilError (one line) before any start.
+
+    Nothing is created here. The bags of the cases must not exist yet in
+    ``out`` (a run never overwrites a recording).
+    """
+    scenario = core_params.load_scenario(params_file, overrides)
+    if not timeout > 0 or not math.isfinite(timeout):
+        raise SilError(f'--timeout must be a positive number of seconds, not {timeout:g}')
+    for case in cases:
+        core_params.validate('estimator', case)
+        bag = out / case
+        if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
+            raise SilError(f"'{bag}' exists already: choose a new --out (a run never "
+                           'overwrites a recording)')
+    exes = {name: find_executable(name) for name in NODES}
+    cfg = SilConfig(out=out, cases=list(cases), scenario=scenario,
+                    params_file=out / 'logs' / 'scenario.yaml', executables=exes,
+                    lockstep=lockstep, timeout=timeout, source_params_file=params_file)
+    if cfg.n_ticks < 1:
+        raise SilError(f"duration {scenario['duration']:g} s is shorter than one control period")
+    return cfg
+
+
+class CaseRun:
+    """One estimator case on one private domain: start, connect, run, stop.
+
+    Usable alone (tests drive it step by step: :meth:`start_graph`,
+    :meth:`start_trajectory`, ...), or through :meth:`run`.
+    """
+
+    def __init__(self, cfg: SilConfig, case: str, domain_id: int,
+                 progress: Optional[Progress] = None, marker: Optional[str] = None,
+                 extra_params: Optional[Mapping[str, Mapping[str, Any]]] = None):
+        self.cfg = cfg
+        self.case = case
+        self.domain_id = domain_id
+        self.bag_dir = cfg.out / case
+        self.log_dir = cfg.out / 'logs' / case
+        self.progress = progress or Progress(open(os.devnull, 'w'))
+        self.env = child_env(domain_id, marker or str(cfg.out.absolute()))
+        self.extra_params = extra_params or {}
+        self.sup = Supervisor(self.log_dir, self.env)
+        self.probe: Optional[GraphProbe] = None
+        self.times: Dict[str, float] = {}
+        self.t0_ns: Optional[int] = None
+
+    # -- pieces
+
+    def overrides(self, name: str) -> Dict[str, Any]:
+        over: Dict[str, Any] = {}
+        if name == 'recorder':
+            over['bag_path'] = str(self.bag_dir)
+        else:
+            over['estimator'] = self.case
+        if self.cfg.lockstep:
+            over['lockstep'] = True
+            over['use_sim_time'] = True
+        over.update(self.extra_params.get(name, {}))
+        return over
+
+    def argv(self, name: str) -> List[str]:
+        return [str(self.cfg.executables[name]),
+                *node_arguments(self.cfg.params_file, self.overrides(name))]
+
+    def start_node(self, name: str) -> Child:
+        return self.sup.start(name, self.argv(name))
+
+    def open(self) -> 'CaseRun':
+        self.probe = GraphProbe(self.domain_id)
+        return self
+
+    def close(self) -> None:
+        """Stop every child (recorder last), then the probe. Safe to call twice."""
+        try:
+            self.sup.stop_all()
+        finally:
+            if self.probe is not None:
+                self.probe.close()
+                self.probe = None
+
+    def __enter__(self) -> 'CaseRun':
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _graph_report(self, names: Iterable[str]) -> str:
+        """What is missing from the graph, one line."""
+        seen = self.probe.node_names()
+        missing = [n for n in names if n not in seen]
+        if missing:
+            return 'not in the graph: ' + ', '.join(missing)
+        gaps = []
+        for node, pubs in PUBLISHES.items():
+            if node not in names:
+                continue
+            have, _ = self.probe.endpoints(node)
+            gaps += [f'{node} -> {t}' for t in pubs if t not in have]
+        if gaps:
+            return 'publishers not seen: ' + ', '.join(gaps)
+        _, rec = self.probe.endpoints('recorder') if 'recorder' in names else (set(), set())
+        unrec = [t for n in names for t in PUBLISHES.get(n, ()) if 'recorder' in names
+                 and t not in rec]
+        if unrec:
+            return 'recorder does not subscribe: ' + ', '.join(unrec)
+        if topics.DEPTH in self.probe.watches and not self.probe.watches[topics.DEPTH].count:
+            return f'no {topics.DEPTH} sample received'
+        return ''
+
+    def graph_ready(self, names: Sequence[str]) -> bool:
+        return self._graph_report(names) == ''
+
+    def wait_graph(self, names: Sequence[str] = GRAPH_NODES, timeout: Optional[float] = None
+                   ) -> float:
+        """Wait until the named nodes, their publishers, the recorder's subscriptions
+        and depth samples are seen; raise :class:`SilError` naming what is missing."""
+        timeout = self.cfg.timeout if timeout is None else timeout
+        return self.probe.wait_for(lambda: self.graph_ready(names), timeout,
+                                   'graph connected', self.sup,
+                                   lambda: self._graph_report(names))
+
+    def start_graph(self) -> float:
+        """Recorder, then plant, estimator, controller; returns the seconds until connected."""
+        t0 = time.monotonic()
+        self.start_node('recorder')
+        self.probe.wait_for(lambda: 'recorder' in self.probe.node_names(), self.cfg.timeout,
+                            "node 'recorder' in the graph", self.sup)
+        for name in GRAPH_NODES[1:]:
+            self.start_node(name)
+        self.wait_graph(GRAPH_NODES)
+        if self.cfg.lockstep:
+            self.check_lockstep()
+        self.times['startup_s'] = time.monotonic() - t0
+        return self.times['startup_s']
+
+    def check_lockstep(self) -> None:
+        for name in GRAPH_NODES[1:]:
+            if self.probe.get_parameter(name, 'lockstep') is None:
+                raise UnavailableError(f"--lockstep is not available: node '{name}' has no "
+                                       "'lockstep' parameter")
+
+    def start_trajectory(self) -> None:
+        """t = 0 of the experiment; returns once the first reference sample is seen."""
+        self.start_node('trajectory')
+        self.times['trajectory_start'] = time.monotonic()
+        ref = self.probe.watches[topics.REF_DEPTH]
+        self.probe.wait_for(lambda: ref.count > 0, self.cfg.timeout,
+                            f'first {topics.REF_DEPTH} sample', self.sup)
+        self.t0_ns = ref.first_ns
+
+    # -- the run
+
+    def _reached(self, topic: str, t_ns: int) -> bool:
+        w = self.probe.watches[topic]
+        return w.last_ns is not None and w.last_ns >= t_ns
+
+    def run_realtime(self) -> None:
+        """Until the reference, the thrust and the depth reach the last control tick."""
+        cfg = self.cfg
+        last_tick = self.t0_ns + (cfg.n_ticks - 1) * cfg.t_c
+        duration = cfg.scenario['duration']
+        deadline = self.times['trajectory_start'] + duration + cfg.timeout
+        traj = self.sup.children['trajectory']
+        ref = self.probe.watches[topics.REF_DEPTH]
+        while not all(self._reached(t, last_tick)
+                      for t in (topics.REF_DEPTH, topics.THRUST, topics.DEPTH)):
+            if traj.poll() == 0 and self._reached(topics.REF_DEPTH, last_tick):
+                traj.expected_exit = True  # it ended by itself after the last tick
+            self.sup.check()
+            now = time.monotonic()
+            if now > deadline:
+                raise SilError(self._stall_message(f'{duration:g} s of reference not reached '
+                                                   f'{cfg.timeout:g} s after the end'))
+            if ref.last_wall is not None and now - ref.last_wall > cfg.timeout:
+                raise SilError(f"node 'trajectory' stopped publishing {topics.REF_DEPTH} "
+                               f'for {cfg.timeout:g} s: {traj.last_line() or "no output"}')
+            self.probe.spin(0.05)
+            if ref.last_ns is not None:
+                self.progress.update(self.case, (ref.last_ns - self.t0_ns) / schedule.NS,
+                                     duration)
+
+    def _last_indices(self) -> Dict[str, Optional[int]]:
+        origin = self.t0_ns or 0
+        out: Dict[str, Optional[int]] = {}
+        for node, topic, period in (('plant', topics.DEPTH, self.cfg.t_p),
+                                    ('controller', topics.THRUST, self.cfg.t_c),
+                                    ('estimator', topics.DISTURBANCE_ESTIMATE, self.cfg.t_c),
+                                    ('trajectory', topics.REF_DEPTH, self.cfg.t_c)):
+            w = self.probe.watches[topic]
+            out[node] = None if w.last_ns is None else int(round((w.last_ns - origin) / period))
+        return out
+
+    def _stall_message(self, what: str) -> str:
+        last = self._last_indices()
+        stalled = stalled_nodes(last, self.cfg.t_p, self.cfg.t_c) if self.cfg.lockstep else []
+        pos = ', '.join(f'{n} {"-" if i is None else i}' for n, i in last.items())
+        if stalled:
+            name = stalled[0]
+            line = self.sup.children[name].last_line() if name in self.sup.children else ''
+            return (f"node '{name}' stopped progressing ({what}; last outputs: {pos})"
+                    + (f': {line}' if line else ''))
+        return f'{what} (last outputs: {pos})'
+
+    def run_lockstep(self) -> None:
+        """Until the plant has published its last sample; no progress for --timeout is an error."""
+        cfg = self.cfg
+        depth = self.probe.watches[topics.DEPTH]
+        origin = self.t0_ns or 0
+        last_sample = origin + (cfg.n_samples - 1) * cfg.t_p
+        last_tick = origin + (cfg.n_ticks - 1) * cfg.t_c
+        progress_at, seen = time.monotonic(), None
+        while not (self._reached(topics.DEPTH, last_sample)
+                   and self._reached(topics.THRUST, last_tick)):
+            self.sup.check()
+            stamps = tuple(w.last_ns for w in self.probe.watches.values())
+            now = time.monotonic()
+            if stamps != seen:
+                seen, progress_at = stamps, now
+            elif now - progress_at > cfg.timeout:
+                raise SilError(self._stall_message(f'no progress for {cfg.timeout:g} s'))
+            self.probe.spin(0.05)
+            if depth.last_ns is not None:
+                self.progress.update(self.case, (depth.last_ns - origin) / schedule.NS,
+                                     cfg.scenario['duration'], 's simulated')
+
+    def run(self) -> Dict[str, Any]:
+        """The whole case; returns its record for sil_run.json (also on failure: raises
+        :class:`SilError` after filling ``self.record``)."""
+        t_start = time.monotonic()
+        self.record: Dict[str, Any] = {'domain_id': self.domain_id, 'bag': str(self.bag_dir),
+                                       'logs': str(self.log_dir), 'status': 'running'}
+        try:
+            with self:
+                self.start_graph()
+                self.start_trajectory()
+                (self.run_lockstep if self.cfg.lockstep else self.run_realtime)()
+                self.times['run_s'] = time.monotonic() - self.times['trajectory_start']
+                self.progress.clear()
+            self.record['status'] = 'ok'
+        except BaseException as exc:
+            self.record['status'] = 'failed'
+            self.record['error'] = str(exc) or type(exc).__name__
+            raise
+        finally:
+            self.progress.clear()
+            self.record['wall_time_s'] = round(time.monotonic() - t_start, 3)
+            self.record.update({k: round(v, 3) for k, v in self.times.items()
+                                if k != 'trajectory_start'})
+            self.record['exit_codes'] = self.sup.exit_codes()
+            esc = self.sup.escalations()
+            if esc:
+                self.record['escalations'] = esc
+        return self.record
+
+
+# ---------------------------------------------------------------- counts and the whole run
+
+
+def bag_message_counts(bag_dir: Path) -> Dict[str, int]:
+    """Message count per topic from the bag's metadata.yaml (rosbag2 format)."""
+    meta = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())
+    info = meta['rosbag2_bagfile_information']
+    return {t['topic_metadata']['name']: int(t['message_count'])
+            for t in info.get('topics_with_message_count', [])}
+
+
+def grid_check(stamp_ns, period_ns: int) -> Dict[str, int]:
+    """Samples on a fixed grid: how many the span holds vs. how many there are.
+
+    A missed message shows as a gap; a second publisher (cross-talk) as
+    duplicates or off-grid stamps.
+    """
+    import numpy as np
+    s = np.asarray(stamp_ns, dtype=np.int64)
+    if s.size == 0:
+        return {'count': 0, 'span_samples': 0, 'missing': 0, 'duplicates': 0, 'off_grid': 0}
+    d = np.diff(s)
+    steps = np.rint(d / period_ns).astype(np.int64)
+    return {'count': int(s.size), 'span_samples': int(round((s[-1] - s[0]) / period_ns)) + 1,
+            'missing': int(np.clip(steps - 1, 0, None).sum()),
+            'duplicates': int((d <= 0).sum()),
+            'off_grid': int((np.abs(d - steps * period_ns) > period_ns // 100).sum())}
+
+
+def _write_json(path: Path, doc: Mapping[str, Any]) -> None:
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(doc, indent=2, default=str) + '\n')
+    os.replace(tmp, path)
+
+
+def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
+            domain_id_source: Optional[Callable] = None) -> Dict[str, Any]:
+    """All cases, sequentially, then Table 1 / Figure 3 from the bags.
+
+    Writes ``DIR/sil_run.json`` after every case (a failed run leaves its record)
+    and ``DIR/table1.json``, ``table1.md``, ``figure3.png``. Returns the table.
+    """
+    import domain_coordinator
+
+    progress = progress or Progress()
+    domain_id_source = domain_id_source or domain_coordinator.domain_id
+    write_params_file(cfg.params_file, cfg.scenario)
+    run_doc: Dict[str, Any] = {
+        'status': 'running', 'lockstep': cfg.lockstep, 'duration': cfg.scenario['duration'],
+        'estimators': cfg.cases, 'params_file': str(cfg.params_file),
+        'source_params_file': str(cfg.source_params_file) if cfg.source_params_file else None,
+        'executables': {n: str(p) for n, p in cfg.executables.items()}, 'cases': {}}
+    run_json = cfg.out / 'sil_run.json'
+    try:
+        for case in cfg.cases:
+            with domain_id_source() as dom:
+                progress.line(f'sil {case}: starting on ROS_DOMAIN_ID {dom}')
+                cr = CaseRun(cfg, case, dom, progress)
+                run_doc['cases'][case] = cr.record = {'domain_id': dom, 'status': 'running'}
+                try:
+                    rec = cr.run()
+                finally:
+                    run_doc['cases'][case] = cr.record
+                    _write_json(run_json, run_doc)
+            esc = rec.get('escalations')
+            if esc:
+                progress.line(f'sil {case}: warning: needed ' + ', '.join(
+                    f'{s} for {n}' for n, s in esc.items()) + ' to stop')
+            progress.line(f"sil {case}: done in {rec['wall_time_s']:.1f} s")
+        table = finish(cfg, run_doc)
+        run_doc['status'] = 'ok'
+        return table
+    except BaseException as exc:
+        run_doc['status'] = 'failed'
+        run_doc['error'] = str(exc) or type(exc).__name__
+        raise
+    finally:
+        _write_json(run_json, run_doc)
+
+
+def finish(cfg: SilConfig, run_doc: Dict[str, Any]) -> Dict[str, Any]:
+    """Read every bag, add the counts to ``run_doc``, write Table 1 and Figure 3."""
+    from .analysis.report import write_report
+    from .bag import BagError, read_series
+
+    periods = {topics.DEPTH: cfg.t_p, topics.THRUST: cfg.t_c,
+               topics.DISTURBANCE_ESTIMATE: cfg.t_c, topics.REF_DEPTH: cfg.t_c}
+    series = {}
+    for case in cfg.cases:
+        bag = cfg.out / case
+        try:
+            series[case] = read_series(bag)
+            meta = bag_message_counts(bag)
+        except (BagError, OSError, KeyError, yaml.YAMLError) as exc:
+            raise SilError(f"bag of case '{case}' ({bag}) unreadable: {exc}") from None
+        rec = run_doc['cases'][case]
+        counts = {}
+        for topic, period in periods.items():
+            s = series[case].get(topic)
+            entry = {'bag': meta.get(topic, 0)}
+            if s is not None:
+                entry.update(grid_check(s.stamp_ns, period))
+            counts[topic] = entry
+        rec['message_counts'] = counts
+    return write_report(cfg.out, series, dict(cfg.scenario, estimator=None), source='sil')
