@@ -168,8 +168,8 @@ def test_stalled_node_diagnosis():
     # plant waits at sample 11 for tick 4: the controller.
     last = {'plant': 11, 'controller': 3, 'estimator': 4, 'trajectory': 4}
     assert sil.stalled_nodes(last, t_p, t_c) == ['controller']
-    # Nothing from the estimator although sample 0 and reference 0 exist.
-    last = {'plant': 0, 'controller': None, 'estimator': None, 'trajectory': 0}
+    # No estimate for tick 0 although sample 0 and reference 0 exist; the others wait.
+    last = {'plant': 5, 'controller': 0, 'estimator': None, 'trajectory': 2}
     assert sil.stalled_nodes(last, t_p, t_c) == ['estimator']
     # Nothing at all: the plant (the clock) is first to blame.
     assert sil.stalled_nodes(dict.fromkeys(last), t_p, t_c)[0] == 'plant'
