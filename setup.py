@@ -20,7 +20,6 @@ setup(
     maintainer_email='maintainers@rov-depth-control.invalid',
     description='FL depth control of a ROV with online neural disturbance estimators (ROS 2 Jazzy SIL).',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'plant = rov_depth_control.nodes.plant:main',

@@ -410,21 +410,28 @@ def _stamp_ns(msg) -> int:
 
 
 class TopicWatch:
-    """Count, first and last header stamp of one topic, as seen by the probe."""
+    """Header stamps (and the last value) of one topic, as seen by the probe."""
 
     def __init__(self):
-        self.count = 0
-        self.first_ns: Optional[int] = None
-        self.last_ns: Optional[int] = None
+        self.stamps: List[int] = []
         self.last_value: Optional[float] = None
         self.last_wall: Optional[float] = None
         self.nonfinite = 0
 
+    @property
+    def count(self) -> int:
+        return len(self.stamps)
+
+    @property
+    def first_ns(self) -> Optional[int]:
+        return self.stamps[0] if self.stamps else None
+
+    @property
+    def last_ns(self) -> Optional[int]:
+        return self.stamps[-1] if self.stamps else None
+
     def add(self, stamp_ns: int, value: float) -> None:
-        self.count += 1
-        if self.first_ns is None:
-            self.first_ns = stamp_ns
-        self.last_ns = stamp_ns
+        self.stamps.append(stamp_ns)
         self.last_value = value
         self.last_wall = time.monotonic()
         if not math.isfinite(value):
@@ -436,20 +443,24 @@ class GraphProbe:
 
     It sees the graph (node names, endpoints) and watches a few topics: header
     stamps and values of stamped topics, the controller's status strings. It
-    never publishes to the graph.
+    never publishes to the graph. Its subscriptions are reliable (it misses
+    nothing the recorder should have) and, with ``latched`` (lockstep, whose
+    publishers are transient-local), also receive what was published before
+    they matched.
     """
 
     def __init__(self, domain_id: int, watch: Iterable[str] = (topics.DEPTH, topics.REF_DEPTH,
                                                                   topics.THRUST,
                                                                   topics.DISTURBANCE_ESTIMATE),
-                 status_topics: Iterable[str] = (STATUS_TOPIC,), name: str = 'sil_probe'):
+                 status_topics: Iterable[str] = (STATUS_TOPIC,), name: str = 'sil_probe',
+                 latched: bool = False):
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
-        from .nodes.qos import RECORD_QOS
+        from .nodes.qos import LOCKSTEP_LATCHED_QOS, RECORD_QOS, STATUS_QOS
 
         self.domain_id = domain_id
         self.context = Context()
@@ -467,13 +478,14 @@ class GraphProbe:
             type_name, field_path = topics.TOPICS[topic]
             w = self.watches[topic] = TopicWatch()
             self._subs.append(self.node.create_subscription(
-                _message_class(type_name), topic, self._stamped_cb(w, field_path), RECORD_QOS))
+                _message_class(type_name), topic, self._stamped_cb(w, field_path),
+                LOCKSTEP_LATCHED_QOS if latched else RECORD_QOS))
         from std_msgs.msg import String
         for topic in status_topics:
             log = self.statuses[topic] = []
             self._subs.append(self.node.create_subscription(
                 String, topic, lambda msg, log=log: log.append((time.monotonic(), msg.data)),
-                RECORD_QOS))
+                STATUS_QOS))
 
     @staticmethod
     def _stamped_cb(watch: TopicWatch, field_path: str) -> Callable:
@@ -742,6 +754,7 @@ class CaseRun:
         self.probe: Optional[GraphProbe] = None
         self.times: Dict[str, float] = {}
         self.t0_ns: Optional[int] = None
+        self.observed: Dict[str, List[int]] = {}  # topic -> stamps the probe received
 
     # -- pieces
 
@@ -765,7 +778,7 @@ class CaseRun:
         return self.sup.start(name, self.argv(name))
 
     def open(self) -> 'CaseRun':
-        self.probe = GraphProbe(self.domain_id)
+        self.probe = GraphProbe(self.domain_id, latched=self.cfg.lockstep)
         return self
 
     def close(self) -> None:
@@ -774,6 +787,8 @@ class CaseRun:
             self.sup.stop_all()
         finally:
             if self.probe is not None:
+                self.probe.spin(0.0)
+                self.observed = {t: list(w.stamps) for t, w in self.probe.watches.items()}
                 self.probe.close()
                 self.probe = None
 
@@ -1005,6 +1020,7 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
         'source_params_file': str(cfg.source_params_file) if cfg.source_params_file else None,
         'executables': {n: str(p) for n, p in cfg.executables.items()}, 'cases': {}}
     run_json = cfg.out / 'sil_run.json'
+    observed: Dict[str, Dict[str, List[int]]] = {}
     try:
         for case in cfg.cases:
             with domain_id_source() as dom:
@@ -1015,13 +1031,14 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
                     rec = cr.run()
                 finally:
                     run_doc['cases'][case] = cr.record
+                    observed[case] = cr.observed
                     _write_json(run_json, run_doc)
             esc = rec.get('escalations')
             if esc:
                 progress.line(f'sil {case}: warning: needed ' + ', '.join(
                     f'{s} for {n}' for n, s in esc.items()) + ' to stop')
             progress.line(f"sil {case}: done in {rec['wall_time_s']:.1f} s")
-        table = finish(cfg, run_doc)
+        table = finish(cfg, run_doc, observed)
         run_doc['status'] = 'ok'
         return table
     except BaseException as exc:
@@ -1032,28 +1049,82 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
         _write_json(run_json, run_doc)
 
 
-def finish(cfg: SilConfig, run_doc: Dict[str, Any]) -> Dict[str, Any]:
-    """Read every bag, add the counts to ``run_doc``, write Table 1 and Figure 3."""
+def trim(series: Mapping[str, Any], start_ns: int, end_ns: int) -> Dict[str, Any]:
+    """The experiment's window [start, end) of every series, plus the latest sample
+    at or before ``start`` (the depth the first control tick used)."""
+    import numpy as np
+    from .analysis.series import Series
+
+    out = {}
+    for topic, s in series.items():
+        st = np.asarray(s.stamp_ns)
+        i0 = max(0, int(np.searchsorted(st, start_ns, side='right')) - 1)
+        if i0 < st.size and st[i0] < start_ns and topic in (topics.REF_DEPTH,
+                                                              topics.REF_VELOCITY,
+                                                              topics.REF_ACCELERATION):
+            i0 += 1  # the reference defines the window: nothing of it before t = 0
+        i1 = int(np.searchsorted(st, end_ns, side='left'))
+        out[topic] = Series(st[i0:i1], np.asarray(s.value)[i0:i1],
+                            None if s.recv_ns is None else np.asarray(s.recv_ns)[i0:i1])
+    return out
+
+
+def compare_counts(bag_stamps, observed_stamps) -> Dict[str, int]:
+    """Bag vs. the probe (an independent reliable subscriber) over the bag's span.
+
+    ``missed_by_recorder``: stamps the probe received within the bag's first..last
+    stamp that the bag lacks (0 when the recorder missed nothing).
+    """
+    import numpy as np
+    b = np.asarray(bag_stamps, dtype=np.int64)
+    o = np.asarray(observed_stamps, dtype=np.int64)
+    if b.size:
+        o_in = o[(o >= b[0]) & (o <= b[-1])]
+    else:
+        o_in = o
+    return {'probe': int(o.size), 'probe_in_bag_span': int(o_in.size),
+            'missed_by_recorder': int(np.setdiff1d(o_in, b).size),
+            'missed_by_probe': int(np.setdiff1d(b, o).size)}
+
+
+def finish(cfg: SilConfig, run_doc: Dict[str, Any],
+           observed: Optional[Mapping[str, Mapping[str, List[int]]]] = None) -> Dict[str, Any]:
+    """Read every bag, add the counts to ``run_doc``, write Table 1 and Figure 3.
+
+    Table 1 is computed over the experiment's window: ``duration`` seconds from
+    the first reference sample of the bag (the real-time trajectory runs on
+    until it is stopped).
+    """
     from .analysis.report import write_report
     from .bag import BagError, read_series
 
     periods = {topics.DEPTH: cfg.t_p, topics.THRUST: cfg.t_c,
                topics.DISTURBANCE_ESTIMATE: cfg.t_c, topics.REF_DEPTH: cfg.t_c}
-    series = {}
+    windows = {}
     for case in cfg.cases:
         bag = cfg.out / case
         try:
-            series[case] = read_series(bag)
+            full = read_series(bag)
             meta = bag_message_counts(bag)
-        except (BagError, OSError, KeyError, yaml.YAMLError) as exc:
+        except (BagError, OSError, KeyError, TypeError, yaml.YAMLError) as exc:
             raise SilError(f"bag of case '{case}' ({bag}) unreadable: {exc}") from None
+        ref = full.get(topics.REF_DEPTH)
+        if ref is None or len(ref.stamp_ns) == 0:
+            raise SilError(f"bag of case '{case}' ({bag}) holds no {topics.REF_DEPTH} sample")
+        start = int(ref.stamp_ns[0])
+        windows[case] = trim(full, start, start + cfg.n_ticks * cfg.t_c)
         rec = run_doc['cases'][case]
         counts = {}
         for topic, period in periods.items():
-            s = series[case].get(topic)
-            entry = {'bag': meta.get(topic, 0)}
-            if s is not None:
-                entry.update(grid_check(s.stamp_ns, period))
+            s = full.get(topic)
+            entry: Dict[str, Any] = {'bag': meta.get(topic, 0),
+                                     'window': int(len(windows[case][topic].stamp_ns))
+                                     if topic in windows[case] else 0}
+            if s is not None and observed and topic in observed.get(case, {}):
+                entry.update(compare_counts(s.stamp_ns, observed[case][topic]))
+            if s is not None and cfg.lockstep:
+                entry['grid'] = grid_check(s.stamp_ns, period)
             counts[topic] = entry
         rec['message_counts'] = counts
-    return write_report(cfg.out, series, dict(cfg.scenario, estimator=None), source='sil')
+        rec['window_start_ns'] = start
+    return write_report(cfg.out, windows, dict(cfg.scenario, estimator=None), source='sil')

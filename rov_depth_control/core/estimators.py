@@ -21,6 +21,9 @@ from typing import Any, Callable, Dict, List, Mapping, NamedTuple
 
 import numpy as np
 
+# Smallest diagonal added to the normal equations of Alg. 3 (see RbfPseudoinverse).
+_RIDGE = 1e-9
+
 # Below this squared feature norm no neuron is active and a sample carries no
 # information about the weights; normalizing by it would blow the step up.
 _MIN_FEATURE_NORM2 = 1e-9
@@ -144,7 +147,7 @@ class Estimator:
         phi = self.features(inp)
         # One test for all inputs: a sum is finite iff every term is (or it overflowed,
         # which is as absurd an input).
-        ok = ops.isfinite(sum(phi, inp.target))
+        ok = ops.isfinite(sum(phi, inp.z + inp.z_dot + inp.sigma + inp.target))
         bad = ops.count(~ok if self.batch is not None else not ok)
         target = inp.target
         if bad:
@@ -269,7 +272,10 @@ class RbfPseudoinverse(_Rbf, Estimator):
         self.window = int(values['pinv_window'])
         c = np.asarray(self.centers)
         self.g_c = np.exp(self._k * (c[:, None] - c[None, :]) ** 2)
-        self._reg_g_c = self.regularization * self.g_c
+        # phi G_c of Eq. 9, plus a ridge far below any data term (features are <= 1):
+        # with phi = 0 or a numerically singular G_c, a rank-deficient G (e.g. a
+        # constant sigma) still gives a unique, minimum-norm-like solution.
+        self._reg_g_c = self.regularization * self.g_c + _RIDGE * np.eye(len(c))
         super().__init__(values, batch)
 
     def reset(self):
@@ -303,7 +309,7 @@ class RbfPseudoinverse(_Rbf, Estimator):
         self._normal += outer
         self._count += 1
         lhs = np.add(self._gtg, self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
-        w = _solve(lhs, self._gtf, self.regularization <= 0.0)
+        w = _solve(lhs, self._gtf)
         if self.batch is None:
             w = w.tolist()
             if not math.isfinite(sum(w)):
@@ -319,9 +325,11 @@ class RbfPseudoinverse(_Rbf, Estimator):
             self.weights = list(np.where(finite[:, None], w, old_w).T)
 
     def _fallback(self, lhs):
-        """Singular system (phi = 0 and G rank deficient): minimum-norm solution."""
+        """Non-finite solution (overflowing sums): minimum-norm least squares instead."""
         self.solver_failures += 1
-        return (np.linalg.pinv(lhs) @ self._gtf[..., None])[..., 0]
+        with np.errstate(all='ignore'):
+            return (np.linalg.pinv(np.nan_to_num(lhs)) @ np.nan_to_num(self._gtf)[..., None])[
+                ..., 0]
 
 
 try:  # the gufunc under np.linalg.solve; its Python wrapper costs more than a 7x7 solve
@@ -330,22 +338,11 @@ except ImportError:  # pragma: no cover - other numpy layouts
     _solve1 = None
 
 
-def _solve(a, b, may_be_singular=True):
-    """x with a x = b for (..., n, n) and (..., n); NaN where a is singular (no raise).
-
-    With phi > 0, G^T G + phi G_c is positive definite (G_c is a Gaussian
-    kernel matrix on distinct centers), so the guard against a singular matrix
-    can be skipped; it costs as much as the solve itself.
-    """
-    if _solve1 is not None and not may_be_singular:
+def _solve(a, b):
+    """x with a x = b for (..., n, n) and (..., n); a is positive definite here."""
+    if _solve1 is not None:
         return _solve1(a, b)
-    with np.errstate(all='ignore'):
-        if _solve1 is not None:
-            return _solve1(a, b)
-        try:
-            return np.linalg.solve(a, b[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            return np.full(b.shape, np.nan)
+    return np.linalg.solve(a, b[..., None])[..., 0]
 
 
 ESTIMATORS: Dict[str, Callable[..., Estimator]] = {

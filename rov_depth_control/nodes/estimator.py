@@ -1,0 +1,205 @@
+"""Estimator node: the online disturbance estimate d_hat of Algs. 1-3 on topics.
+
+Runs once per control tick, triggered by the thrust u_k (stamp t_k), on the
+samples core/schedule.py prescribes: the latest plant sample j with t_j <= t_k,
+the reference at or before t_k, sigma = e_dot + lam e, and the training target
+f = u - m z_ddot_j with u the latest thrust at or before t_j - Tp (the command
+that produced the acceleration measured at sample j). It trains, then
+publishes d_hat on /rov/disturbance_estimate stamped t_k, for tick k+1.
+
+The kind (``estimator`` = none | perceptron | rbf_gd | rbf_pinv) comes from
+core.estimators.make_estimator; changing it (or any hyperparameter) at run
+time, or calling ``~/reset`` (std_srvs/Trigger), restarts from the initial
+weights. No other node depends on the kind.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from .. import topics
+from ..core import law, schedule
+from ..core.estimators import EstimatorInput, make_estimator
+from ..core.schedule import NS
+from ..core.trajectory import Reference
+from . import common
+from .qos import CONTROL_QOS, LOCKSTEP_LATCHED_QOS, PUBLISH_QOS
+
+ESTIMATOR_PARAMS = ('estimator', 'learning_rate', 'train_threshold', 'train_max_iterations',
+                    'rbf_centers', 'rbf_width', 'pinv_regularization', 'pinv_window',
+                    'weight_limit')
+SCENARIO = ESTIMATOR_PARAMS + ('mass', 'lambda', 'plant_rate', 'control_rate', 'duration')
+READ_ONLY = ('plant_rate', 'control_rate', 'duration', 'lockstep', 'stall_warning')
+TARGET_LIMIT = common.node_param(
+    'target_limit', 'float',
+    'sanity bound: a training target |f| = |u - m z_ddot| above this is not learned from [N]',
+    0.0, 1e12, True)
+STATE_TIMEOUT = common.node_param(
+    'state_timeout', 'float',
+    'real-time: no estimate from a plant sample older than this at the control tick [s]',
+    0.0, 3600.0, True)
+EXTRA = [(common.LOCKSTEP, False), (TARGET_LIMIT, 1e5), (STATE_TIMEOUT, 0.1),
+         (common.STALL_WARNING, 2.0)]
+
+SAMPLE_FIELDS = ((topics.DEPTH, 'z'), (topics.VELOCITY, 'z_dot'), (topics.ACCELERATION, 'z_ddot'))
+REF_FIELDS = ((topics.REF_DEPTH, 'z'), (topics.REF_VELOCITY, 'z_dot'),
+              (topics.REF_ACCELERATION, 'z_ddot'))
+
+
+class EstimatorNode(Node):
+    """d_hat for the FL law, from a core estimator chosen by the ``estimator`` parameter."""
+
+    def __init__(self, **kwargs):
+        super().__init__('estimator', **kwargs)
+        self.params = common.NodeParameters(self, SCENARIO, EXTRA, READ_ONLY, self._on_params)
+        v = self.params.values
+        self.t_p = schedule.period_ns(v['plant_rate'])
+        self.t_c = schedule.period_ns(v['control_rate'])
+        self.lockstep = v['lockstep']
+        self.est = make_estimator(v['estimator'], v)
+        self.d_hat = 0.0             # last finite estimate (the initial weights give 0)
+        self._last_sample_ns = None  # real-time: sample last learned from
+        self.steps = 0               # samples trained on
+        self.rejected_targets = 0    # targets refused by the sanity bound
+        self.skipped = 0             # ticks without a usable sample / reference
+        self.nonfinite_thrusts = 0
+
+        self.samples = common.StampedRecords([f for _, f in SAMPLE_FIELDS])
+        self.refs = common.StampedRecords([f for _, f in REF_FIELDS])
+        self.thrusts = common.StampedRecords(('u',))
+        sub_qos = LOCKSTEP_LATCHED_QOS if self.lockstep else CONTROL_QOS
+        for records, fields in ((self.samples, SAMPLE_FIELDS), (self.refs, REF_FIELDS)):
+            for topic, field in fields:
+                self.create_subscription(
+                    common.msg_type(topic), topic,
+                    lambda msg, t=topic, r=records, f=field: self._on_input(t, r, f, msg),
+                    sub_qos)
+        self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
+                                 self._on_thrust, sub_qos)
+        self._pub = self.create_publisher(
+            common.msg_type(topics.DISTURBANCE_ESTIMATE), topics.DISTURBANCE_ESTIMATE,
+            LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._pending = collections.deque()  # lockstep: thrust stamps still to process
+        if self.lockstep:
+            self.n_ticks = int(round(v['duration'] * NS)) // self.t_c
+            common.StallMonitor(self, v['stall_warning'], self._waiting_for)
+        self.get_logger().info(f'estimator: {self.est.kind}')
+
+    # --------------------------------------------------------------- inputs
+
+    def _on_input(self, topic, records, field, msg) -> None:
+        t_ns, value = common.read_msg(topic, msg)
+        records.put(t_ns, field, value)
+        if self.lockstep:
+            self._lockstep_process()
+
+    def _on_thrust(self, msg) -> None:
+        t_k, u_k = common.read_msg(topics.THRUST, msg)
+        if not math.isfinite(u_k):
+            # The plant holds its last valid command, so the thrust history skips it too.
+            self.nonfinite_thrusts += 1
+            self.get_logger().warning(f'non-finite thrust ignored ({self.nonfinite_thrusts} '
+                                      'since start)', throttle_duration_sec=1.0)
+            return
+        self.thrusts.put(t_k, 'u', u_k)
+        if self.lockstep:
+            self._pending.append(t_k)
+            self._lockstep_process()
+            return
+        sample = self.samples.latest(at_or_before=t_k)
+        ref = self.refs.latest(at_or_before=t_k)
+        if sample is None or ref is None or (t_k - sample[0]) / NS > self.params['state_timeout']:
+            self.skipped += 1
+            self.get_logger().warning(
+                'no fresh plant sample or reference at the control tick: no estimate '
+                f'({self.skipped} ticks so far)', throttle_duration_sec=1.0)
+            return
+        if sample[0] == self._last_sample_ns:
+            d_hat = self.d_hat  # the plant has not moved since: nothing new to learn
+        else:
+            d_hat = self._estimate(*sample, ref[1])
+        self._publish(t_k, d_hat)
+
+    def _lockstep_process(self) -> None:
+        while self._pending:
+            t_k = self._pending[0]
+            k = t_k // self.t_c
+            t_j = schedule.sample_for_tick(k, self.t_p, self.t_c) * self.t_p
+            sample, ref = self.samples.get(t_j), self.refs.get(t_k)
+            if sample is None or ref is None:
+                return
+            self._pending.popleft()
+            self._publish(t_k, self._estimate(t_j, sample, ref))
+            self.samples.prune(t_j)
+            self.refs.prune(t_k)
+            self.thrusts.prune(t_j - self.t_p - self.t_c)
+
+    def _waiting_for(self):
+        if not self._pending:
+            return None
+        t_k = self._pending[0]
+        k = t_k // self.t_c
+        j = schedule.sample_for_tick(k, self.t_p, self.t_c)
+        return f'sample {j} and ref(t_{k}) for the thrust of tick {k}'
+
+    # ----------------------------------------------------------- estimation
+
+    def _estimate(self, t_j: int, sample, ref) -> float:
+        """Train on plant sample ``t_j`` (Algs. 1-3), return d_hat (NaN if rejected)."""
+        z, z_dot, z_ddot = sample
+        prev = self.thrusts.latest(at_or_before=t_j - self.t_p)
+        if prev is None:
+            return self.d_hat  # the command behind this sample is unknown: nothing to learn
+        p = self.params
+        e, e_dot = law.tracking_error(z, z_dot, Reference(*ref))
+        sigma = law.sliding_variable(e, e_dot, p['lambda'])
+        target = prev[1][0] - p['mass'] * z_ddot
+        if math.isfinite(target) and abs(target) > p['target_limit']:
+            self.rejected_targets += 1
+            self.get_logger().warning(
+                f'training target {target:.3g} N beyond target_limit {p["target_limit"]:g} N '
+                f'not learned from ({self.rejected_targets} so far)', throttle_duration_sec=1.0)
+            target = math.nan  # the core refuses non-finite samples (no training)
+        d_hat = float(self.est.step(EstimatorInput(z, z_dot, sigma, target)))
+        self.steps += 1
+        self._last_sample_ns = t_j
+        if math.isfinite(d_hat):
+            self.d_hat = d_hat
+        return d_hat
+
+    def _publish(self, t_k: int, d_hat: float) -> None:
+        self._pub.publish(common.make_msg(topics.DISTURBANCE_ESTIMATE, t_k, d_hat))
+
+    # ---------------------------------------------------------------- reset
+
+    def _restart(self, why: str) -> None:
+        self.est = make_estimator(self.params['estimator'], self.params.values)
+        self.d_hat = 0.0
+        self._last_sample_ns = None
+        self.get_logger().info(f'estimator {self.est.kind}: initial weights ({why})')
+
+    def _on_reset(self, request, response):
+        self.est.reset()
+        self.d_hat = 0.0
+        self._last_sample_ns = None
+        response.success = True
+        response.message = f'{self.est.kind}: weights reset to their initial values'
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_params(self, changed) -> None:
+        if any(name in ESTIMATOR_PARAMS for name in changed):
+            self._restart('parameters changed: ' + ', '.join(sorted(changed)))
+
+
+def main(args=None):
+    return common.run(EstimatorNode, args, 'estimator')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,266 @@
+"""Recorder node: writes the graph's topics into a rosbag2 (MCAP) bag, as received.
+
+Subscriptions are raw (serialized CDR, never decoded here) and reliable
+(RECORD_QOS); the bag layer (:mod:`rov_depth_control.bag.writer`) stores each
+message with its receive time as log time and its header stamp as publish
+time, flushing every ``flush_interval`` so a crash loses at most that much.
+
+Missed messages are counted two ways and written to metadata.yaml's
+``custom_data`` (and logged) on close:
+
+* gaps in the publisher's sequence numbers (``publication_sequence_number`` of
+  the message info), counted while a topic has a single matched publisher
+  (sequence numbers are per publisher and the info does not say which one);
+* the middleware's ``message_lost`` QoS event.
+
+The bag is finalized on SIGINT and SIGTERM (rclpy's handlers end ``spin``,
+``main``'s ``finally`` closes the bag) and on node destruction.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from functools import partial
+from typing import Dict, List, Optional, Tuple
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from .. import topics
+from ..bag import BagWriteError
+from ..bag.writer import DEFAULT_FLUSH_INTERVAL, BagWriter, qos_dict
+from ..core.params import ParameterError
+from . import common
+from .qos import RECORD_QOS
+
+# rmw reports an unsupported sequence number as a huge value (or rclpy as None).
+_SEQUENCE_UNSUPPORTED = 2 ** 63
+CUSTOM_PREFIX = 'rov_depth_control.recorder.'
+
+
+def qos_profile_dict(qos) -> dict:
+    """An rclpy QoSProfile (as discovered for a publisher) in rosbag2's v9 metadata form."""
+    return qos_dict(history=qos.history.name, depth=qos.depth,
+                    reliability=qos.reliability.name, durability=qos.durability.name,
+                    deadline_ns=qos.deadline.nanoseconds, lifespan_ns=qos.lifespan.nanoseconds,
+                    liveliness=qos.liveliness.name,
+                    liveliness_lease_duration_ns=qos.liveliness_lease_duration.nanoseconds,
+                    avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
+
+
+def parse_topics(entries: List[str]) -> List[Tuple[str, str]]:
+    """``topics`` parameter -> [(topic, type)]: a graph topic, or ``name:pkg/msg/Type``."""
+    known = dict(topics.TOPICS)
+    known.update({k: v for k, v in common.TOPICS.items() if k not in known})
+    out: List[Tuple[str, str]] = []
+    for entry in entries:
+        name, sep, msgtype = entry.partition(':')
+        if not sep:
+            if name not in known:
+                raise ParameterError(
+                    f"parameter 'topics': unknown topic {name!r}; give its type as "
+                    f"'{name}:pkg/msg/Type' or use one of {', '.join(known)}")
+            msgtype = known[name][0]
+        if len(msgtype.split('/')) != 3:
+            raise ParameterError(f"parameter 'topics': type {msgtype!r} of {name} is not "
+                                 'pkg/msg/Type')
+        if name not in (t for t, _ in out):
+            out.append((name, msgtype))
+    if not out:
+        raise ParameterError("parameter 'topics' is empty: nothing to record")
+    return out
+
+
+def _message_class(msgtype: str) -> type:
+    import importlib
+    pkg, namespace, name = msgtype.split('/')
+    try:
+        return getattr(importlib.import_module(f'{pkg}.{namespace}'), name)
+    except (ImportError, AttributeError):
+        raise ParameterError(f"parameter 'topics': message type {msgtype} is not "
+                             'installed') from None
+
+
+class Recorder(Node):
+    """Records topics of the graph into a rosbag2 bag directory (``bag_path``)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        bag_path = self.declare_parameter(
+            'bag_path', '', ParameterDescriptor(
+                type=ParameterType.PARAMETER_STRING, read_only=True,
+                description='output bag directory (created; refused if it exists and is '
+                            'not empty)')).value
+        flush_interval = self.declare_parameter(
+            'flush_interval', DEFAULT_FLUSH_INTERVAL, ParameterDescriptor(
+                type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+                description='[s] period of closing the MCAP chunk and syncing the file: '
+                            'a crash loses at most this much',
+                additional_constraints='0 < flush_interval <= 60',
+                floating_point_range=[FloatingPointRange(
+                    from_value=0.0, to_value=60.0, step=0.0)])).value
+        entries = self.declare_parameter(
+            'topics', list(topics.TOPICS), ParameterDescriptor(
+                type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+                description="topics to record: graph topics, or 'name:pkg/msg/Type'")).value
+        if not bag_path:
+            raise ParameterError("parameter 'bag_path' is required: the output bag directory")
+        if not flush_interval > 0.0:  # the descriptor's range is closed at 0
+            raise ParameterError(
+                f"parameter 'flush_interval' = {flush_interval!r} is out of range (0, 60]")
+        wanted = parse_topics(list(entries))
+        classes = {name: _message_class(msgtype) for name, msgtype in wanted}
+        self.types: Dict[str, str] = dict(wanted)
+
+        self.bag = BagWriter(bag_path, flush_interval=flush_interval)
+        self.failed = False
+        self._last_seq: Dict[str, Optional[int]] = {t: None for t in self.types}
+        self.sequence_gaps: Dict[str, int] = {t: 0 for t in self.types}
+        self.lost_events: Dict[str, int] = {t: 0 for t in self.types}
+        self._matched: Dict[str, int] = {t: 0 for t in self.types}
+        for name in self.types:
+            self.create_subscription(
+                classes[name], name, partial(self._on_message, name), RECORD_QOS, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(
+                    message_lost=partial(self._on_message_lost, name),
+                    matched=partial(self._on_matched, name)))
+        self.get_logger().info(f'recording {len(self.types)} topics to {bag_path} '
+                               f'(flush every {flush_interval:g} s)')
+
+    # -- callbacks --
+
+    def _on_message(self, topic: str, data: bytes, info: dict) -> None:
+        log_time = self.get_clock().now().nanoseconds
+        if not self.bag.has_topic(topic):
+            self._add_topic(topic)
+        seq = info.get('publication_sequence_number')
+        if seq is not None and seq >= _SEQUENCE_UNSUPPORTED:
+            seq = None
+        self._count_gap(topic, seq)
+        try:
+            self.bag.write(topic, data, log_time, sequence=seq)
+        except BagWriteError:
+            self.failed = True
+            raise  # ends spin; main reports it in one line
+
+    def _count_gap(self, topic: str, seq: Optional[int]) -> None:
+        if seq is None or self._matched[topic] > 1:
+            self._last_seq[topic] = None  # cannot attribute numbers to one publisher
+            return
+        last = self._last_seq[topic]
+        if last is not None and seq > last + 1:
+            self.sequence_gaps[topic] += seq - last - 1
+            self.get_logger().warning(
+                f'{topic}: {seq - last - 1} messages missed (sequence {last} -> {seq})',
+                throttle_duration_sec=1.0)
+        self._last_seq[topic] = seq  # a lower number: a new publisher, start again
+
+    def _on_message_lost(self, topic: str, info) -> None:
+        self.lost_events[topic] += info.total_count_change
+        self.get_logger().warning(f'{topic}: middleware lost {info.total_count_change} '
+                                  'messages', throttle_duration_sec=1.0)
+
+    def _on_matched(self, topic: str, info) -> None:
+        self._matched[topic] = info.current_count
+
+    def _add_topic(self, topic: str) -> None:
+        # The first message: its publishers are discovered, so record their offered QoS
+        # and type hash as rosbag2 does.
+        endpoints = self.get_publishers_info_by_topic(topic)
+        type_hash = next((str(e.topic_type_hash) for e in endpoints
+                          if str(e.topic_type_hash) != 'INVALID'), None)
+        self.bag.add_topic(topic, self.types[topic],
+                           offered_qos_profiles=[qos_profile_dict(e.qos_profile)
+                                                 for e in endpoints],
+                           type_description_hash=type_hash)
+
+    # -- closing --
+
+    @property
+    def missed(self) -> int:
+        """Messages counted as missed so far (sequence gaps plus lost events)."""
+        return sum(self.sequence_gaps.values()) + sum(self.lost_events.values())
+
+    def close_bag(self) -> None:
+        """Finalize the bag (footer, metadata.yaml with the missed counts); idempotent."""
+        if self.bag.closed:
+            return
+        self.bag.set_custom_data(CUSTOM_PREFIX + 'missed_messages', str(self.missed))
+        self.bag.set_custom_data(CUSTOM_PREFIX + 'sequence_gaps', json.dumps(self.sequence_gaps))
+        self.bag.set_custom_data(CUSTOM_PREFIX + 'message_lost_events',
+                                 json.dumps(self.lost_events))
+        # After SIGINT/SIGTERM the context is shut down: the node's logger would try /rosout.
+        logger = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(
+            self.get_logger().name)
+        try:
+            self.bag.close()
+        except BagWriteError as exc:
+            self.failed = True
+            _report(logger, 'error', f'{exc}; the bag was not finalized: run '
+                                     f'`rov-depth bag-repair {self.bag.path}`')
+            return
+        counts = self.bag.counts
+        _report(logger, 'info', f'closed {self.bag.path}: {self.bag.message_count} messages, '
+                                f'{self.missed} missed')
+        if self.missed:
+            detail = ', '.join(f'{t}: {self.sequence_gaps[t] + self.lost_events[t]}'
+                               for t in self.types if self.sequence_gaps[t] + self.lost_events[t])
+            _report(logger, 'warning', f'missed messages per topic: {detail}')
+        silent = [t for t in self.types if not counts.get(t)]
+        if len(silent) == len(self.types):
+            _report(logger, 'error', f'the bag {self.bag.path} holds no messages: no publisher '
+                                     'on any recorded topic')
+        elif silent:
+            _report(logger, 'warning', f'no messages on {", ".join(silent)}')
+
+    def destroy_node(self) -> None:
+        self.close_bag()
+        super().destroy_node()
+
+
+def _report(logger, level: str, text: str) -> None:
+    # After a signal the context (and with it rcl logging) may be shut down already.
+    try:
+        getattr(logger, level)(text)
+    except Exception:
+        print(f'[{level.upper()}] [recorder]: {text}', file=sys.stderr)
+
+
+def main(args=None):
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # bad --ros-args: rcl's message, without its source location
+        print(f'recorder: error: {str(exc).split(", at ")[0]}', file=sys.stderr)
+        return 2
+    node, code = None, 0
+    try:
+        node = Recorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        print(f'recorder: error: {str(exc).splitlines()[0]}', file=sys.stderr)
+        code = 2
+    except BagWriteError as exc:
+        print(f'recorder: error: {exc}', file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            # A second Ctrl-C must not interrupt the few milliseconds of finalizing.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            node.destroy_node()
+            if node.failed:
+                code = code or 1
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
