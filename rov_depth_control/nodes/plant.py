@@ -5,11 +5,18 @@ publishes depth, velocity, measured acceleration and the true disturbance d,
 all stamped with the sample's time. Saturation lives in the core plant; this
 node makes it visible (/rov/thrust_applied, a counter, a throttled warning).
 
+Both modes follow core/schedule.py: sample j is at t_j = t_0 + j Tp and the
+step j -> j+1 applies the command of the latest control tick stamped at or
+before t_j. Real-time: a wall timer; a late callback integrates the steps that
+fell due (stamps stay on the t_0 + j Tp grid, so simulated time keeps up with
+the clock) and applies, for each, the latest command received with a stamp at
+or before t_j. Lockstep: the step waits for exactly that command.
+
 Non-finite thrust (NaN/inf) is never integrated: the last valid command stays
 in effect, as if the bad message had been lost (zero-order hold). Holding,
 rather than dropping to zero, keeps one corrupted message from kicking the
 vehicle; a command that stays bad is handled by ``thrust_timeout`` (real-time:
-zero thrust once no valid command arrived for that long).
+zero thrust once the command in effect is older than that, by its stamp).
 """
 
 from __future__ import annotations
@@ -64,19 +71,17 @@ class PlantNode(Node):
                                  LOCKSTEP_LATCHED_QOS if self.lockstep else CONTROL_QOS)
 
         self.u_cmd = 0.0            # command in effect (the last valid one)
-        self._u_cmd_ns = None       # receipt time of that command (real-time timeout)
         self._timed_out = False
         self.nonfinite_thrusts = 0  # non-finite commands ignored since start
         self._burst = 0             # ... in the current burst
-        self.late_ticks = 0         # real-time: timer callbacks later than 1.5 periods
-        self._last_tick_ns = None
+        self.late_ticks = 0         # real-time: timer callbacks that had steps to catch up
+        self.j = 0                  # index of the latest published sample
 
         if self.lockstep:
             self._clock_pub = self.create_publisher(Clock, common.CLOCK, CLOCK_QOS)
             n_ticks = int(round(v['duration'] * NS)) // self.t_c
             self.n_samples = schedule.sample_for_tick(n_ticks - 1, self.t_p, self.t_c) + 1
             self._thrusts = {}  # tick index -> commanded thrust
-            self.j = 0
             self.done = False
             self._publish_sample(0)
             common.StallMonitor(self, v['stall_warning'], self._waiting_for)
@@ -84,6 +89,11 @@ class PlantNode(Node):
                 f'lockstep: {self.n_samples} samples at {v["plant_rate"]:g} Hz, '
                 f'waiting for thrust')
         else:
+            self._commands = common.StampedRecords(('u',))  # valid commands by stamp
+            self._t0_ns = None
+            # More than this behind (a suspended process): skip the lost time, do not
+            # integrate a burst of steps with stale commands.
+            self._max_catch_up = max(1, int(0.1 * NS) // self.t_p)
             self.create_timer(self.t_p / NS, self._on_timer)
 
     # ------------------------------------------------------------- commands
@@ -100,7 +110,7 @@ class PlantNode(Node):
             self._thrusts[k] = u
             self._advance()
         elif self._accept(u):
-            self._u_cmd_ns = self.get_clock().now().nanoseconds
+            self._commands.put(t_ns, 'u', u)
 
     def _accept(self, u: float) -> bool:
         """Make ``u`` the command in effect if finite; otherwise count it and hold."""
@@ -122,11 +132,12 @@ class PlantNode(Node):
         self.u_cmd = u
         return True
 
-    def _command_now(self, now_ns: int) -> float:
-        """Real-time: the command in effect, zero once it is older than thrust_timeout."""
-        if self._u_cmd_ns is None:
+    def _command_at(self, t_ns: int) -> float:
+        """Real-time: the latest valid command stamped at or before ``t_ns``, zero if too old."""
+        latest = self._commands.latest(at_or_before=t_ns)
+        if latest is None:
             return 0.0  # no command yet: the plant starts unactuated
-        age = (now_ns - self._u_cmd_ns) / NS
+        age = (t_ns - latest[0]) / NS
         if age > self.params['thrust_timeout']:
             if not self._timed_out:
                 self._timed_out = True
@@ -137,7 +148,7 @@ class PlantNode(Node):
         if self._timed_out:
             self._timed_out = False
             self.get_logger().info('valid thrust commands again: timeout resolved')
-        return self.u_cmd
+        return latest[1][0]
 
     # ---------------------------------------------------------------- steps
 
@@ -160,14 +171,25 @@ class PlantNode(Node):
             self._clock_pub.publish(Clock(clock=common.ns_to_stamp(t_ns)))
 
     def _on_timer(self) -> None:
-        # Real-time: publish the state at this instant, then integrate the step that
-        # starts now with the command in effect now (zero-order hold, core/schedule.py).
         now = self.get_clock().now().nanoseconds
-        if self._last_tick_ns is not None and now - self._last_tick_ns > 1.5 * self.t_p:
+        if self._t0_ns is None:
+            self._t0_ns = now
+            self._publish_sample(now)
+            return
+        due = (now - self._t0_ns) // self.t_p  # latest sample index whose time has come
+        if due - self.j > self._max_catch_up:
+            self.get_logger().warning(
+                f'plant {(due - self.j) * self.t_p / NS:.3f} s behind the clock: '
+                'skipping the lost time', throttle_duration_sec=1.0)
+            self._t0_ns += (due - self.j - 1) * self.t_p
+            due = self.j + 1
+        if due - self.j > 1:
             self.late_ticks += 1
-        self._last_tick_ns = now
-        self._publish_sample(now)
-        self._step(now, self._command_now(now))
+        while self.j < due:
+            t_j = self._t0_ns + self.j * self.t_p
+            self._step(t_j, self._command_at(t_j))
+            self.j += 1
+            self._publish_sample(t_j + self.t_p)
 
     def _advance(self) -> None:
         """Lockstep: step j -> j+1 as long as the thrust of tick_for_step(j) is known."""
