@@ -31,6 +31,7 @@ import json
 import math
 import os
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -405,15 +406,38 @@ def _message_class(type_name: str):
     return getattr(importlib.import_module(f'{pkg}.{kind}'), cls)
 
 
-def _stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * schedule.NS + msg.header.stamp.nanosec
+def parse_stamped(data: bytes) -> tuple:
+    """(header stamp [ns], value) of a serialized message of the graph's topics.
+
+    CDR (little or big endian): 4-byte encapsulation, header (stamp sec int32,
+    nanosec uint32, frame_id string), then the topic's vector; every value
+    field of :data:`topics.TOPICS` is the third float64 after the header
+    (``point.z``, ``wrench.force.z``, ``twist.linear.z``, ``accel.linear.z``).
+    Parsing only this is ~10x cheaper than deserializing.
+    """
+    e = '<' if data[1] == 1 else '>'
+    sec, nanosec = struct.unpack_from(e + 'iI', data, 4)
+    n = struct.unpack_from(e + 'I', data, 12)[0]
+    pos = 16 + n
+    pos = 4 + -(-(pos - 4) // 8) * 8  # float64 alignment, relative to the payload
+    return sec * schedule.NS + nanosec, struct.unpack_from(e + 'd', data, pos + 16)[0]
+
+
+def parse_string(data: bytes) -> str:
+    """The text of a serialized std_msgs/String."""
+    e = '<' if data[1] == 1 else '>'
+    n = struct.unpack_from(e + 'I', data, 4)[0]
+    return data[8:8 + max(0, n - 1)].decode('utf-8', 'replace')
 
 
 class TopicWatch:
-    """Header stamps (and the last value) of one topic, as seen by the probe."""
+    """What the probe received on one topic: header stamps, the publishers' sequence
+    numbers (``publication_sequence_number``: how many messages the publisher had
+    sent), the last value and when it arrived."""
 
     def __init__(self):
         self.stamps: List[int] = []
+        self.seqs: List[Optional[int]] = []
         self.last_value: Optional[float] = None
         self.last_wall: Optional[float] = None
         self.nonfinite = 0
@@ -430,8 +454,9 @@ class TopicWatch:
     def last_ns(self) -> Optional[int]:
         return self.stamps[-1] if self.stamps else None
 
-    def add(self, stamp_ns: int, value: float) -> None:
+    def add(self, stamp_ns: int, value: float, seq: Optional[int] = None) -> None:
         self.stamps.append(stamp_ns)
+        self.seqs.append(seq)
         self.last_value = value
         self.last_wall = time.monotonic()
         if not math.isfinite(value):
@@ -442,11 +467,13 @@ class GraphProbe:
     """An observer node in this process, on the case's domain.
 
     It sees the graph (node names, endpoints) and watches a few topics: header
-    stamps and values of stamped topics, the controller's status strings. It
-    never publishes to the graph. Its subscriptions are reliable (it misses
-    nothing the recorder should have) and, with ``latched`` (lockstep, whose
-    publishers are transient-local), also receive what was published before
-    they matched.
+    stamps, values and publication sequence numbers of stamped topics, and
+    status strings. It never publishes. Subscriptions are raw and drained by
+    :meth:`poll` without an executor (rclpy's per-message dispatch would cost
+    a third of a core at these rates on a 2-core machine; this costs ~3 %).
+    They are reliable with a deep queue and, with ``latched`` (lockstep,
+    whose publishers are transient-local), also receive what was published
+    before they matched.
     """
 
     def __init__(self, domain_id: int, watch: Iterable[str] = (topics.DEPTH, topics.REF_DEPTH,
@@ -457,8 +484,8 @@ class GraphProbe:
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
+        from std_msgs.msg import String
 
         from .nodes.qos import LOCKSTEP_LATCHED_QOS, RECORD_QOS, STATUS_QOS
 
@@ -469,39 +496,56 @@ class GraphProbe:
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(name, context=self.context, enable_rosout=False,
                                       start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
         self.watches: Dict[str, TopicWatch] = {}
         self.statuses: Dict[str, List[tuple]] = {}
-        self._subs = []
+        self._subs: List[tuple] = []  # (subscription, handler of (bytes, info))
+        qos = LOCKSTEP_LATCHED_QOS if latched else RECORD_QOS
         for topic in watch:
-            type_name, field_path = topics.TOPICS[topic]
-            w = self.watches[topic] = TopicWatch()
-            self._subs.append(self.node.create_subscription(
-                _message_class(type_name), topic, self._stamped_cb(w, field_path),
-                LOCKSTEP_LATCHED_QOS if latched else RECORD_QOS))
-        from std_msgs.msg import String
+            self.add_watch(topic, qos)
         for topic in status_topics:
             log = self.statuses[topic] = []
-            self._subs.append(self.node.create_subscription(
-                String, topic, lambda msg, log=log: log.append((time.monotonic(), msg.data)),
-                STATUS_QOS))
+            sub = self.node.create_subscription(String, topic, _never_called, STATUS_QOS,
+                                                raw=True)
+            self._subs.append((sub, lambda data, _info, log=log:
+                               log.append((time.monotonic(), parse_string(data)))))
 
-    @staticmethod
-    def _stamped_cb(watch: TopicWatch, field_path: str) -> Callable:
-        parts = field_path.split('.')
+    def add_watch(self, topic: str, qos=None) -> TopicWatch:
+        from .nodes.qos import RECORD_QOS
+        type_name = topics.TOPICS[topic][0] if topic in topics.TOPICS else \
+            'geometry_msgs/msg/WrenchStamped'
+        w = self.watches[topic] = TopicWatch()
+        sub = self.node.create_subscription(_message_class(type_name), topic, _never_called,
+                                            qos or RECORD_QOS, raw=True)
 
-        def cb(msg):
-            v = msg
-            for p in parts:
-                v = getattr(v, p)
-            watch.add(_stamp_ns(msg), float(v))
-        return cb
+        def handle(data, info, w=w):
+            stamp, value = parse_stamped(data)
+            w.add(stamp, value, info.get('publication_sequence_number'))
+        self._subs.append((sub, handle))
+        return w
+
+    def poll(self) -> int:
+        """Take every message waiting on every subscription; returns how many."""
+        n = 0
+        for sub, handle in self._subs:
+            while True:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+                if got is None:
+                    break
+                handle(*got)
+                n += 1
+        return n
+
+    def spin(self, timeout: float = 0.05) -> None:
+        """Poll, then wait ``timeout`` s (the queues hold seconds of every stream)."""
+        self.poll()
+        if timeout > 0:
+            time.sleep(timeout)
 
     def close(self) -> None:
         import rclpy
         try:
-            self.executor.shutdown(timeout_sec=1.0)
+            self.poll()
             self.node.destroy_node()
         finally:
             rclpy.try_shutdown(context=self.context)
@@ -511,9 +555,6 @@ class GraphProbe:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-    def spin(self, timeout: float = 0.05) -> None:
-        self.executor.spin_once(timeout_sec=timeout)
 
     def node_names(self) -> set:
         return {n for n, _ns in self.node.get_node_names_and_namespaces()}
@@ -535,11 +576,12 @@ class GraphProbe:
 
     def wait_for(self, condition: Callable[[], bool], timeout: float, what: str,
                  supervisor: Optional[Supervisor] = None,
-                 on_timeout: Optional[Callable[[], str]] = None) -> float:
-        """Spin until ``condition()``; raise :class:`SilError` at the deadline or if a
+                 on_timeout: Optional[Callable[[], str]] = None, poll: float = 0.02) -> float:
+        """Poll until ``condition()``; raise :class:`SilError` at the deadline or if a
         supervised child dies. Returns the seconds it took."""
         t0 = time.monotonic()
         deadline = t0 + timeout
+        self.poll()
         while not condition():
             if supervisor is not None:
                 supervisor.check()
@@ -548,22 +590,39 @@ class GraphProbe:
                 detail = on_timeout() if on_timeout else ''
                 raise SilError(f'{what} not reached within {timeout:g} s'
                                + (f': {detail}' if detail else ''))
-            self.spin(min(0.05, deadline - now))
+            self.spin(min(poll, deadline - now))
         return time.monotonic() - t0
 
     def get_parameter(self, node_name: str, name: str, timeout: float = 5.0):
         """Value of a node's parameter through its parameter service (None if undeclared)."""
+        import rclpy
         from rcl_interfaces.msg import ParameterType
         from rcl_interfaces.srv import GetParameters
-        client = self.node.create_client(GetParameters, f'/{node_name}/get_parameters')
+        from rclpy.executors import SingleThreadedExecutor
+
+        node = rclpy.create_node('sil_probe_client', context=self.context,
+                                 enable_rosout=False, start_parameter_services=False)
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(node)
         try:
-            self.wait_for(client.service_is_ready, timeout,
-                          f"parameter service of node '{node_name}'")
+            client = node.create_client(GetParameters, f'/{node_name}/get_parameters')
+            deadline = time.monotonic() + timeout
+            while not client.service_is_ready():
+                if time.monotonic() > deadline:
+                    raise SilError(f"parameter service of node '{node_name}' not ready within "
+                                   f'{timeout:g} s')
+                self.spin(0.02)
             future = client.call_async(GetParameters.Request(names=[name]))
-            self.wait_for(future.done, timeout, f"answer of node '{node_name}' for '{name}'")
+            while not future.done():
+                if time.monotonic() > deadline:
+                    raise SilError(f"node '{node_name}' did not answer for parameter "
+                                   f"'{name}' within {timeout:g} s")
+                executor.spin_once(timeout_sec=0.02)
+                self.poll()
             values = future.result().values
         finally:
-            self.node.destroy_client(client)
+            executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
         if not values or values[0].type == ParameterType.PARAMETER_NOT_SET:
             return None
         v = values[0]
@@ -571,6 +630,10 @@ class GraphProbe:
                 ParameterType.PARAMETER_INTEGER: v.integer_value,
                 ParameterType.PARAMETER_DOUBLE: v.double_value,
                 ParameterType.PARAMETER_STRING: v.string_value}.get(v.type)
+
+
+def _never_called(_msg) -> None:
+    """Probe subscriptions are drained by GraphProbe.poll, not by an executor."""
 
 
 # ---------------------------------------------------------------- lockstep diagnosis

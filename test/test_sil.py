@@ -184,3 +184,21 @@ def test_grid_check_finds_gaps_and_duplicates():
     two_graphs = sorted(t + [x + 700_000 for x in t])  # a second plant, offset clock
     g = sil.grid_check(two_graphs, 2_000_000)
     assert g['off_grid'] > 0 and g['count'] == 200
+
+
+@pytest.mark.parametrize('topic', sorted(topics.TOPICS))
+@pytest.mark.parametrize('frame', ['', 'w', 'world_ned', 'base_link_frd'])
+def test_probe_parses_what_rclpy_serializes(topic, frame):
+    from rclpy.serialization import serialize_message
+
+    from rov_depth_control.nodes import common
+    msg = common.make_msg(topic, 12 * 10**9 + 345, -0.125)
+    msg.header.frame_id = frame
+    assert sil.parse_stamped(serialize_message(msg)) == (12 * 10**9 + 345, -0.125)
+
+
+def test_probe_parses_status_strings():
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+    for text in ('', 'ok', 'fallback: estimate stale; hold: reference stale'):
+        assert sil.parse_string(serialize_message(String(data=text))) == text
