@@ -260,8 +260,8 @@ class RbfPseudoinverse(_Rbf, Estimator):
     """RBF network of Eq. 6 with regularized least squares, Eqs. 8-10 and Alg. 3.
 
     w = (G^T G + phi G_c)^-1 G^T f over the last ``pinv_window`` samples, with
-    G_c[i, j] = phi(c_i, c_j) (Haykin's regularization network). G^T G and
-    G^T f are kept as sliding sums, so a step costs O(n^2) plus an n x n solve.
+    G_c[i, j] = phi(c_i, c_j) (Haykin's regularization network). A step costs
+    one (n x N) (N x n+1) product and an n x n solve.
     """
 
     kind = 'rbf_pinv'
@@ -280,36 +280,33 @@ class RbfPseudoinverse(_Rbf, Estimator):
 
     def reset(self):
         super().reset()
-        lead = () if self.batch is None else (self.batch,)
         n = self.n_weights
-        # Ring buffer of augmented rows [phi(sigma_k), f_k] and the sliding sum
-        # [G^T G | G^T f] of their outer products, updated by one row in, one out.
-        self._rows = np.zeros((self.window,) + lead + (n + 1,))
-        self._normal = np.zeros(lead + (n, n + 1))
-        self._gtg, self._gtf = self._normal[..., :n], self._normal[..., n]  # views
-        self._outer = np.empty_like(self._normal)
+        # Ring buffer of augmented rows [phi(sigma_k), f_k] (Eq. 10's G with f beside
+        # it); empty rows are zero and add nothing to the normal equations.
+        lead = () if self.batch is None else (self.batch,)
+        self._rows = np.zeros(lead + (self.window, n + 1))
+        self._g_t = np.swapaxes(self._rows[..., :n], -1, -2)  # G^T, a view
+        self._normal = np.empty(lead + (n, n + 1))  # [G^T G | G^T f]
         self._lhs = np.empty(lead + (n, n))
         self._count = 0
         self.solver_failures = 0
 
     def train(self, phi, target, ok):
-        phi.append(target)
-        row = np.array(phi) if self.batch is None else np.stack(phi, -1)
-        del phi[-1]
         n = self.n_weights
         slot = self._count % self.window
-        outer = self._outer
-        if self._count >= self.window:  # the oldest row leaves the window
-            old = self._rows[slot]
-            np.multiply(old[..., :n, None], old[..., None, :], out=outer)
-            self._normal -= outer
-        # A rejected sample (not ok) enters as a zero row: it changes nothing.
-        self._rows[slot] = row
-        np.multiply(row[..., :n, None], row[..., None, :], out=outer)
-        self._normal += outer
         self._count += 1
-        lhs = np.add(self._gtg, self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
-        w = _solve(lhs, self._gtf)
+        # A rejected sample (not ok) enters as a zero row: it changes nothing.
+        if self.batch is None:
+            row = self._rows[slot]
+            row[:n] = phi
+            row[n] = target
+        else:
+            self._rows[:, slot, :n] = np.stack(phi, -1)
+            self._rows[:, slot, n] = target
+        # Recomputed from the window each step: exact, no drift of running sums.
+        normal = np.matmul(self._g_t, self._rows, out=self._normal)
+        lhs = np.add(normal[..., :n], self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
+        w = _solve(lhs, normal[..., n])
         if self.batch is None:
             w = w.tolist()
             if not math.isfinite(sum(w)):
@@ -328,8 +325,8 @@ class RbfPseudoinverse(_Rbf, Estimator):
         """Non-finite solution (overflowing sums): minimum-norm least squares instead."""
         self.solver_failures += 1
         with np.errstate(all='ignore'):
-            return (np.linalg.pinv(np.nan_to_num(lhs)) @ np.nan_to_num(self._gtf)[..., None])[
-                ..., 0]
+            rhs = np.nan_to_num(self._normal[..., self.n_weights])
+            return (np.linalg.pinv(np.nan_to_num(lhs)) @ rhs[..., None])[..., 0]
 
 
 try:  # the gufunc under np.linalg.solve; its Python wrapper costs more than a 7x7 solve

@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""Benchmark of the ROS-free core (not a test): speed of each estimator.
+
+Reports, for every estimator, the compute time of one control step of the
+estimator alone (``step``: train + predict, the paper's "time" comparison) as
+median and p99 in microseconds, and the speed of a whole in-process run in
+simulated seconds per wall-clock second, with the machine it ran on.
+
+    .venv/bin/python scripts/bench_core.py [--duration 40] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+from rov_depth_control.core import estimators, law, params, simulation
+from rov_depth_control.core.estimators import EstimatorInput
+
+
+def machine() -> dict:
+    cpu = platform.processor() or 'unknown'
+    try:
+        with open('/proc/cpuinfo') as f:
+            cpu = next(line.split(':', 1)[1].strip() for line in f if line.startswith('model name'))
+    except (OSError, StopIteration):
+        pass
+    return {'cpu': cpu, 'cores': os.cpu_count(), 'python': platform.python_version(),
+            'numpy': np.__version__, 'os': platform.platform()}
+
+
+def step_times(kind: str, values: dict, n: int) -> np.ndarray:
+    """Per-call time [us] of est.step on the inputs of a real closed-loop run."""
+    run = simulation.simulate(values, kind)
+    t_p = simulation.period_ns(values['plant_rate'])
+    j = run.t_ns // t_p
+    lam = values['lambda']
+    z, z_dot = run.z[j], run.z_dot[j]
+    sigma = law.sliding_variable(z - run.z_d, z_dot - run.z_dot_d, lam)
+    target = run.u - values['mass'] * run.z_ddot[j]
+    est = estimators.make_estimator(kind, values)
+    out = np.empty(n)
+    clock = time.perf_counter_ns
+    for i in range(n):
+        k = i % len(z)
+        inp = EstimatorInput(float(z[k]), float(z_dot[k]), float(sigma[k]), float(target[k]))
+        t0 = clock()
+        est.step(inp)
+        out[i] = clock() - t0
+    return out / 1e3
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--duration', type=float, default=40.0)
+    ap.add_argument('--steps', type=int, default=20000)
+    ap.add_argument('--json', help='also write the results here')
+    args = ap.parse_args()
+    values = params.load_scenario(overrides={'duration': args.duration})
+    rows = {}
+    for kind in estimators.ESTIMATORS:
+        us = step_times(kind, values, args.steps)
+        t0 = time.perf_counter()
+        simulation.simulate(values, kind)
+        wall = time.perf_counter() - t0
+        rows[kind] = {'step_us_median': float(np.median(us)),
+                      'step_us_p99': float(np.percentile(us, 99)),
+                      'sim_seconds_per_wall_second': args.duration / wall}
+    doc = {'machine': machine(), 'duration_s': args.duration, 'estimators': rows}
+    print(f"machine: {doc['machine']['cpu']}, {doc['machine']['cores']} cores, "
+          f"Python {doc['machine']['python']}, numpy {doc['machine']['numpy']}")
+    print('| estimator | step median [us] | step p99 [us] | sim s / wall s |')
+    print('|---|---|---|---|')
+    for kind, r in rows.items():
+        print(f"| {kind} | {r['step_us_median']:.1f} | {r['step_us_p99']:.1f} | "
+              f"{r['sim_seconds_per_wall_second']:.0f} |")
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(doc, f, indent=2)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
