@@ -189,46 +189,61 @@ class Recorder(Node):
 
     def close_bag(self) -> None:
         """Finalize the bag (footer, metadata.yaml with the missed counts); idempotent."""
+        logger = self.get_logger()
+        for level, text in self._finalize():
+            _report(logger, level, text)
+
+    def _finalize(self) -> List[Tuple[str, str]]:
+        """Close the bag; return what to log as (level, text)."""
         if self.bag.closed:
-            return
+            return []
         self.bag.set_custom_data(CUSTOM_PREFIX + 'missed_messages', str(self.missed))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'sequence_gaps', json.dumps(self.sequence_gaps))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'message_lost_events',
                                  json.dumps(self.lost_events))
-        # After SIGINT/SIGTERM the context is shut down: the node's logger would try /rosout.
-        logger = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(
-            self.get_logger().name)
         try:
             self.bag.close()
         except BagWriteError as exc:
             self.failed = True
-            _report(logger, 'error', f'{exc}; the bag was not finalized: run '
-                                     f'`rov-depth bag-repair {self.bag.path}`')
-            return
+            return [('error', f'{exc}; the bag was not finalized: run '
+                              f'`rov-depth bag-repair {self.bag.path}`')]
         counts = self.bag.counts
-        _report(logger, 'info', f'closed {self.bag.path}: {self.bag.message_count} messages, '
-                                f'{self.missed} missed')
+        out = [('info', f'closed {self.bag.path}: {self.bag.message_count} messages, '
+                        f'{self.missed} missed')]
         if self.missed:
             detail = ', '.join(f'{t}: {self.sequence_gaps[t] + self.lost_events[t]}'
                                for t in self.types if self.sequence_gaps[t] + self.lost_events[t])
-            _report(logger, 'warning', f'missed messages per topic: {detail}')
+            out.append(('warning', f'missed messages per topic: {detail}'))
         silent = [t for t in self.types if not counts.get(t)]
         if len(silent) == len(self.types):
-            _report(logger, 'error', f'the bag {self.bag.path} holds no messages: no publisher '
-                                     'on any recorded topic')
+            self.failed = True  # a run that recorded nothing must not look like a success
+            out.append(('error', f'the bag {self.bag.path} holds no messages: no publisher '
+                                 'on any recorded topic'))
         elif silent:
-            _report(logger, 'warning', f'no messages on {", ".join(silent)}')
+            out.append(('warning', f'no messages on {", ".join(silent)}'))
+        return out
 
     def destroy_node(self) -> None:
-        self.close_bag()
+        report = self._finalize()
+        name = self.get_logger().name
         super().destroy_node()
+        # Logged once the node is gone: after SIGINT/SIGTERM the context is shut down and
+        # the node's logger would fail publishing to /rosout.
+        logger = rclpy.logging.get_logger(name)
+        for level, text in report:
+            _report(logger, level, text)
 
 
 def _report(logger, level: str, text: str) -> None:
-    # After a signal the context (and with it rcl logging) may be shut down already.
+    # One call site per severity: rclpy refuses a call site whose severity changes.
     try:
-        getattr(logger, level)(text)
-    except Exception:
+        if level == 'info':
+            logger.info(text)
+        elif level == 'warning':
+            logger.warning(text)
+        else:
+            logger.error(text)
+    except Exception:  # logging already shut down: the line must still reach the user
         print(f'[{level.upper()}] [recorder]: {text}', file=sys.stderr)
 
 
