@@ -73,7 +73,10 @@ def align(data: Mapping[str, Series]) -> Aligned:
 
 
 def table1_cell(data: Mapping[str, Series]) -> Dict[str, float]:
-    """{'u_mse', 'z_err_mse', 'samples'} of one run (one column of Table 1)."""
+    """{'u_mse', 'z_err_mse', 'samples'} of one run (one column of Table 1).
+
+    Values of shape (n, B) (a batch of runs on one time grid) give arrays of B cells.
+    """
     _require(data, topics.REQUIRED_FOR_TABLE1)
     al = align(data)
     ok = np.isfinite(al.z_err)
@@ -85,8 +88,10 @@ def table1_cell(data: Mapping[str, Series]) -> Dict[str, float]:
     if not in_window.any():
         raise MissingData(f'no {topics.THRUST} sample within the reference\'s time span')
     u = thrust.value[in_window]
-    return {'u_mse': float(np.mean(u * u)), 'z_err_mse': float(np.mean(al.z_err[ok] ** 2)),
-            'samples': int(ok.sum())}
+    u_mse, z_mse = np.mean(u * u, axis=0), np.nanmean(al.z_err ** 2, axis=0)
+    if np.ndim(u_mse) == 0:
+        return {'u_mse': float(u_mse), 'z_err_mse': float(z_mse), 'samples': int(ok.sum())}
+    return {'u_mse': u_mse, 'z_err_mse': z_mse, 'samples': int(ok.all(axis=1).sum())}
 
 
 def relative_difference(ours: float, paper: float) -> float:

@@ -9,17 +9,25 @@ from ..analysis.report import write_report
 from ..analysis.series import from_simulation
 from ..core.params import load_scenario
 from ..core.simulation import simulate
+from ..cli import UsageError
 from .common import add_scenario_arguments, estimator_list, scenario_overrides, writable_dir
 
 
 def add_arguments(parser) -> None:
     add_scenario_arguments(parser)
+    parser.add_argument('--seeds', type=int, default=1, metavar='N',
+                        help='Monte Carlo: N noise seeds (seed, seed+1, ...) run at once, '
+                             'vectorized; reports mean, std and 95%% CI of each cell')
 
 
 def run(args) -> int:
     cases = estimator_list(args.estimators)
     scenario = load_scenario(args.params_file, scenario_overrides(args))
+    if args.seeds < 1:
+        raise UsageError(f'--seeds must be at least 1 (got {args.seeds})')
     out = writable_dir(args.out)
+    if args.seeds > 1:
+        return _montecarlo(out, scenario, cases, args.seeds)
     series = {}
     for case in cases:
         t0 = time.perf_counter()
@@ -29,3 +37,14 @@ def run(args) -> int:
     result = write_report(out, series, dict(scenario, estimator=None), source='simulate')
     print((out / 'table1.md').read_text(), end='')
     return 0 if result['cases'] else 1
+
+
+def _montecarlo(out, scenario, cases, n_seeds) -> int:
+    from ..analysis.montecarlo import markdown, run_montecarlo, write_montecarlo
+    t0 = time.perf_counter()
+    mc = run_montecarlo(scenario, cases, n_seeds)
+    print(f'{n_seeds} seeds x {len(cases)} cases in {time.perf_counter() - t0:.1f} s',
+          file=sys.stderr)
+    write_montecarlo(out, mc, dict(scenario, estimator=None))
+    print(markdown(mc), end='')
+    return 0
