@@ -39,3 +39,12 @@ def from_simulation(result) -> Dict[str, Series]:
         topics.THRUST: Series(ts, result.u),
         topics.DISTURBANCE_ESTIMATE: Series(ts, result.d_hat),
     }
+
+
+def by_stamp(series: Series) -> Series:
+    """The series ordered by header stamp (bags are in arrival order)."""
+    if series.stamp_ns.size < 2 or (series.stamp_ns[1:] >= series.stamp_ns[:-1]).all():
+        return series
+    order = np.argsort(series.stamp_ns, kind='stable')
+    recv = None if series.recv_ns is None else series.recv_ns[order]
+    return Series(series.stamp_ns[order], series.value[order], recv)

@@ -13,7 +13,7 @@ from typing import Dict, Mapping, NamedTuple
 import numpy as np
 
 from .. import topics
-from .series import Series
+from .series import Series, by_stamp
 
 # Table 1 of the paper: (control signal u, position error z~) mean squares.
 PAPER_TABLE1 = {
@@ -57,6 +57,7 @@ def _require(data: Mapping[str, Series], names) -> None:
 def align(data: Mapping[str, Series]) -> Aligned:
     """Depth and velocity errors on the reference grid."""
     _require(data, (topics.DEPTH, topics.REF_DEPTH))
+    data = {k: by_stamp(v) for k, v in data.items()}
     ref = data[topics.REF_DEPTH]
     stamps = ref.stamp_ns
     z = latest_at_or_before(data[topics.DEPTH], stamps)
@@ -82,7 +83,7 @@ def table1_cell(data: Mapping[str, Series]) -> Dict[str, float]:
     ok = np.isfinite(al.z_err)
     if not ok.any():
         raise MissingData(f'no depth sample at or before any {topics.REF_DEPTH} stamp')
-    ref = data[topics.REF_DEPTH].stamp_ns
+    ref = by_stamp(data[topics.REF_DEPTH]).stamp_ns
     thrust = data[topics.THRUST]
     in_window = (thrust.stamp_ns >= ref[0]) & (thrust.stamp_ns <= ref[-1])
     if not in_window.any():

@@ -18,6 +18,9 @@ def add_arguments(parser) -> None:
     parser.add_argument('--seeds', type=int, default=1, metavar='N',
                         help='Monte Carlo: N noise seeds (seed, seed+1, ...) run at once, '
                              'vectorized; reports mean, std and 95%% CI of each cell')
+    parser.add_argument('--bags', action='store_true',
+                        help='also write each case as a rosbag2 bag DIR/bags/<case>/, the '
+                             'recorder\'s layout (for rov-depth analyze or any ROS 2 tool)')
 
 
 def run(args) -> int:
@@ -32,6 +35,9 @@ def run(args) -> int:
     for case in cases:
         t0 = time.perf_counter()
         series[case] = from_simulation(simulate(scenario, case))
+        if args.bags:
+            from ..bag.export import write_series_bag
+            write_series_bag(out / 'bags' / case, series[case])
         print(f'{case}: {scenario["duration"]:g} s simulated in '
               f'{time.perf_counter() - t0:.2f} s', file=sys.stderr)
     result = write_report(out, series, dict(scenario, estimator=None), source='simulate')
