@@ -36,7 +36,11 @@ class Graph:
     def add(self, factory, **params):
         """Construct ``factory`` in this context with parameter overrides and spin it."""
         overrides = [Parameter(k, value=v) for k, v in params.items()]
-        node = factory(context=self.context, parameter_overrides=overrides)
+        # Every service is an entity the executor waits on at each spin: the graph
+        # shares one Python thread here, so leave out the ones the tests do not call.
+        overrides.append(Parameter('start_type_description_service', value=False))
+        node = factory(context=self.context, parameter_overrides=overrides,
+                       start_parameter_services=False)
         self.nodes.append(node)
         self.executor.add_node(node)
         return node

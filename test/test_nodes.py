@@ -1,0 +1,173 @@
+"""The four control-loop nodes in one process: closed loop, estimator swap, lockstep = simulate."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from node_harness import graph
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+
+from rov_depth_control import topics
+from rov_depth_control.core import params, simulation
+from rov_depth_control.core.schedule import period_ns
+from rov_depth_control.nodes import common
+from rov_depth_control.nodes.controller import ControllerNode
+from rov_depth_control.nodes.estimator import EstimatorNode
+from rov_depth_control.nodes.plant import PlantNode
+from rov_depth_control.nodes.qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, RECORD_QOS
+from rov_depth_control.nodes.trajectory import TrajectoryNode
+
+# Real-time runs share one Python executor between all nodes: rates below the
+# paper's 500/200 Hz keep it ahead of the wall clock on a loaded 2-core machine.
+# lambda = 2 and a 20 N unmodelled force make convergence and estimation
+# visible within seconds (the FL error decays like (1 + lam t) exp(-lam t)).
+REALTIME = {'plant_rate': 100.0, 'control_rate': 50.0, 'lambda': 2.0, 'external_force': 20.0}
+
+
+def _start_loop(g, kind='perceptron', **extra):
+    sc = dict(REALTIME, **extra)
+
+    def pick(*names):
+        return {n: sc[n] for n in names if n in sc}
+
+    plant = g.add(PlantNode, **pick('plant_rate', 'control_rate', 'external_force',
+                                    'thrust_limit'))
+    g.add(TrajectoryNode, **pick('control_rate'))
+    ctl = g.add(ControllerNode, **pick('plant_rate', 'control_rate', 'lambda'))
+    est = g.add(EstimatorNode, estimator=kind, **pick('plant_rate', 'control_rate', 'lambda'))
+    return plant, ctl, est
+
+
+def _span(probe, topic):
+    """Time covered by the stamps received on ``topic`` [s]."""
+    rows = probe.data[topic]
+    return (rows[-1][0] - rows[0][0]) / 1e9 if rows else 0.0
+
+
+def _tracking_error(probe, since=None):
+    ts, z = probe.series(topics.DEPTH, since)
+    tr, zr = probe.series(topics.REF_DEPTH)
+    return ts, z - np.interp(ts, tr, zr)
+
+
+def test_closed_loop_tracks_and_learns_the_disturbance():
+    with graph() as g:
+        probe = g.probe(RECORD_QOS, (topics.DEPTH, topics.REF_DEPTH, topics.DISTURBANCE,
+                                     topics.DISTURBANCE_ESTIMATE))
+        probe.listen_status()
+        plant, ctl, est = _start_loop(g)
+        assert g.spin_until(lambda: _span(probe, topics.DEPTH) >= 3.0, 10.0)  # 3 s of loop
+
+        ts, e = _tracking_error(probe)
+        e0 = params.defaults()['initial_depth']  # z(0) - z_d(0), z_d(0) = 0
+        assert e[0] == pytest.approx(e0, abs=1e-3)
+        last = ts >= ts[-1] - int(0.5e9)
+        # Exponential convergence from 0.5 m: at t = 2.5 s, (1 + lam t) exp(-lam t) e0
+        # is 0.02 m (0.02 m also in core.simulation over the same window); 0.2 e0
+        # leaves room for a CPU-starved executor (0.06 m measured with two busy loops
+        # competing for the two cores).
+        assert np.abs(e[last]).max() < 0.2 * e0
+
+        # d_hat (stamped t_k) against the true d at the same instant.
+        td, d = probe.series(topics.DISTURBANCE)
+        th, d_hat = probe.series(topics.DISTURBANCE_ESTIMATE)
+        half = th >= th[0] + (th[-1] - th[0]) // 2
+        d_at = np.interp(th[half], td, d)
+        rms_err = np.sqrt(np.mean((d_hat[half] - d_at) ** 2))
+        rms_d = np.sqrt(np.mean(d_at ** 2))
+        assert rms_d > 10.0  # the 20 N force dominates d: a real signal to follow
+        # Measured 0.05 rms_d (idle machine) and 0.3 rms_d (two competing busy loops);
+        # conventional FL (d_hat = 0) would give exactly rms_d.
+        assert rms_err < 0.35 * rms_d
+        assert probe.last_status() == 'ok'
+        assert np.isfinite(d_hat).all()
+
+
+def _graph_shape(node):
+    """Nodes, topics with types, and publisher/subscriber counts per topic, seen by ``node``."""
+    names = sorted(node.get_node_names())
+    shape = {}
+    for name, types in node.get_topic_names_and_types():
+        if name.startswith('/rov/'):
+            shape[name] = (tuple(types), node.count_publishers(name),
+                           node.count_subscribers(name))
+    return names, shape
+
+
+def test_swapping_the_estimator_kind_changes_only_d_hat():
+    with graph() as g:
+        probe = g.probe(RECORD_QOS, (topics.DISTURBANCE_ESTIMATE, topics.THRUST))
+        probe.listen_status()
+        plant, ctl, est = _start_loop(g, 'perceptron')
+        assert g.spin_until(lambda: ctl.ticks >= 100 and probe.last_status() == 'ok', 8.0)
+        before = _graph_shape(probe)
+        _, d_before = probe.series(topics.DISTURBANCE_ESTIMATE)
+        assert np.abs(d_before[-20:]).min() > 1.0  # it learnt the 20 N force
+
+        result = est.set_parameters([Parameter('estimator', value='none')])[0]
+        assert result.successful, result.reason
+        swap = time.monotonic()
+        statuses = len(probe.status)
+        n = probe.count(topics.DISTURBANCE_ESTIMATE)
+        assert g.spin_until(lambda: probe.count(topics.DISTURBANCE_ESTIMATE) >= n + 30, 5.0)
+        _, d_after = probe.series(topics.DISTURBANCE_ESTIMATE, swap + 0.05)
+        assert est.est.kind == 'none'
+        assert (d_after == 0.0).all()
+
+        result = est.set_parameters([Parameter('estimator', value='rbf_pinv')])[0]
+        assert result.successful, result.reason
+        swap = time.monotonic()
+        n = probe.count(topics.DISTURBANCE_ESTIMATE)
+        assert g.spin_until(lambda: probe.count(topics.DISTURBANCE_ESTIMATE) >= n + 50, 5.0)
+        _, d_rbf = probe.series(topics.DISTURBANCE_ESTIMATE, swap + 0.05)
+        assert est.est.kind == 'rbf_pinv' and np.abs(d_rbf[-10:]).min() > 1.0
+
+        # Nothing else changed: same nodes, topics, types, endpoints; the controller
+        # never saw a missing or invalid estimate (no status change at all).
+        assert _graph_shape(probe) == before
+        assert len(probe.status) == statuses and probe.last_status() == 'ok'
+        # An unknown kind is refused and leaves the running estimator alone.
+        result = est.set_parameters([Parameter('estimator', value='bogus')])[0]
+        assert not result.successful and 'estimator' in result.reason
+        assert est.est.kind == 'rbf_pinv'
+
+
+@pytest.mark.parametrize('kind', ['none', 'perceptron', 'rbf_gd', 'rbf_pinv'])
+def test_lockstep_equals_the_in_process_simulation(kind):
+    duration = 0.4
+    sc = {'duration': duration, 'external_force': 20.0, 'estimator': kind}
+    expected = simulation.simulate(params.load_scenario(overrides=sc), kind)
+    n_samples, n_ticks = len(expected.plant_t_ns), len(expected.t_ns)
+    with graph() as g:
+        probe = g.probe(LOCKSTEP_LATCHED_QOS, (topics.DEPTH, topics.THRUST,
+                                               topics.DISTURBANCE_ESTIMATE))
+        clock = []
+        probe.create_subscription(Clock, common.CLOCK,
+                                  lambda m: clock.append(common.stamp_to_ns(m.clock)), CLOCK_QOS)
+        # Plant and trajectory first: their first messages precede the controller and
+        # estimator, which must still receive them (startup is loss-free).
+        plant = g.add(PlantNode, lockstep=True, duration=duration, external_force=20.0)
+        g.add(TrajectoryNode, lockstep=True, duration=duration)
+        assert g.spin_until(lambda: probe.count(topics.DEPTH) >= 1, 5.0)
+        g.add(ControllerNode, lockstep=True, duration=duration)
+        g.add(EstimatorNode, lockstep=True, duration=duration, estimator=kind)
+        assert g.spin_until(
+            lambda: (probe.count(topics.DISTURBANCE_ESTIMATE) >= n_ticks
+                     and probe.count(topics.DEPTH) >= n_samples), 30.0)
+        assert plant.done and plant.j == n_samples - 1
+        g.spin_until(lambda: clock and clock[-1] == expected.plant_t_ns[-1], 2.0)
+
+        for topic, stamps, values in (
+                (topics.DEPTH, expected.plant_t_ns, expected.z),
+                (topics.THRUST, expected.t_ns, expected.u),
+                (topics.DISTURBANCE_ESTIMATE, expected.t_ns, expected.d_hat)):
+            t, v = probe.series(topic)
+            order = np.argsort(t, kind='stable')
+            # Stamps are index * period exactly; every step arrives once.
+            np.testing.assert_array_equal(t[order], stamps)
+            np.testing.assert_allclose(v[order], values, rtol=1e-9,
+                                       atol=1e-12 * max(1.0, np.abs(values).max()))
+        assert clock[-1] == (n_samples - 1) * period_ns(params.defaults()['plant_rate'])
