@@ -120,9 +120,12 @@ class Probe(Node):
 
     def listen_rosout(self) -> None:
         from rcl_interfaces.msg import Log
-        from rclpy.qos import qos_profile_rosout_default
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        # rcl's rosout publishers are reliable and transient_local (depth 1000).
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(Log, '/rosout', lambda m: self.logs.append((m.name, m.msg)),
-                                 qos_profile_rosout_default)
+                                 qos)
 
     def publish(self, topic: str, t_ns: int, value: float) -> None:
         pub = self._pubs.get(topic)
@@ -141,8 +144,9 @@ class Probe(Node):
         return (np.array([r[0] for r in rows], dtype=np.int64),
                 np.array([r[1] for r in rows], dtype=float))
 
-    def last(self, topic: str) -> float:
-        return self.data[topic][-1][1]
+    def last(self, topic: str) -> Optional[float]:
+        rows = self.data[topic]
+        return rows[-1][1] if rows else None
 
     def last_status(self) -> Optional[str]:
         return self.status[-1][1] if self.status else None

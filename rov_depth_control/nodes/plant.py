@@ -74,6 +74,7 @@ class PlantNode(Node):
         self._timed_out = False
         self.nonfinite_thrusts = 0  # non-finite commands ignored since start
         self._burst = 0             # ... in the current burst
+        self._burst_logged_ns = 0
         self.late_ticks = 0         # real-time: timer callbacks that had steps to catch up
         self.j = 0                  # index of the latest published sample
 
@@ -118,12 +119,14 @@ class PlantNode(Node):
         if not math.isfinite(u):
             self.nonfinite_thrusts += 1
             self._burst += 1
+            now = self.get_clock().now().nanoseconds
             if self._burst == 1:
                 log.warning(f'non-finite thrust command ({u}) ignored: holding the last '
                             f'valid command {self.u_cmd:.3f} N')
-            else:
-                log.warning(f'non-finite thrust burst continues: {self._burst} ignored',
-                            throttle_duration_sec=1.0)
+                self._burst_logged_ns = now
+            elif now - self._burst_logged_ns >= NS:  # a reminder per second of burst
+                log.warning(f'non-finite thrust burst continues: {self._burst} ignored')
+                self._burst_logged_ns = now
             return False
         if self._burst:
             log.warning(f'non-finite thrust burst over: {self._burst} commands ignored '
