@@ -20,6 +20,7 @@ import re
 import struct
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
@@ -478,11 +479,18 @@ class BagWriter:
                         self._fail(exc)
 
     def _flush_loop(self) -> None:
-        while not self._stop.wait(self.flush_interval):
+        # Deadlines on the monotonic clock: the period stays flush_interval however long
+        # a flush (and its fsync) takes, so no message waits longer than one interval.
+        deadline = time.monotonic() + self.flush_interval
+        while not self._stop.wait(max(0.0, deadline - time.monotonic())):
+            deadline += self.flush_interval
             try:
                 self.flush()
             except BagWriteError:
                 return  # the error is kept; the next write or close raises it
+            now = time.monotonic()
+            if deadline < now:  # fell behind (a stalled process): do not burst
+                deadline = now + self.flush_interval
 
     # -- state --
 

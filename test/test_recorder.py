@@ -1,0 +1,206 @@
+"""The recorder node: in-process on a private graph, and as the `recorder` executable."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import domain_coordinator
+import numpy as np
+import pytest
+import rclpy
+from mcap.records import Message
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.serialization import serialize_message
+
+from node_harness import graph
+from rov_depth_control import topics
+from rov_depth_control.bag import read_info, read_series
+from rov_depth_control.bag.repair import ScanResult, scan_mcap
+from rov_depth_control.nodes import common
+from rov_depth_control.nodes.qos import PUBLISH_QOS
+from rov_depth_control.nodes.recorder import CUSTOM_PREFIX, Recorder
+
+NS = 1_000_000_000
+RECORDER = str(Path(sys.executable).parent / 'recorder')
+
+
+class Talker(Node):
+    """Publishes known values on the graph's topics, as the real nodes would (PUBLISH_QOS)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('talker', **kwargs)
+        self.pubs = {t: self.create_publisher(common.msg_type(t), t, PUBLISH_QOS)
+                     for t in topics.TOPICS}
+
+    def matched(self) -> bool:
+        return all(p.get_subscription_count() >= 1 for p in self.pubs.values())
+
+    def publish_all(self, n: int, t0_ns: int) -> None:
+        for k in range(n):
+            for i, (topic, pub) in enumerate(self.pubs.items()):
+                pub.publish(common.make_msg(topic, stamp(t0_ns, k, i), value(k, i)))
+
+
+def stamp(t0_ns, k, i):
+    return t0_ns + k * 2_000_000 + i
+
+
+def value(k, i):
+    return 0.25 * k - i
+
+
+def check_bag(bag_dir, n, t0_ns):
+    """The bag holds exactly n messages per topic with the published stamps and values."""
+    info = read_info(bag_dir)
+    assert info.counts == {t: n for t in topics.TOPICS}
+    assert info.types == {t: typ for t, (typ, _) in topics.TOPICS.items()}
+    series = read_series(bag_dir)
+    assert list(series) == list(topics.TOPICS)
+    for i, topic in enumerate(topics.TOPICS):
+        np.testing.assert_array_equal(series[topic].stamp_ns,
+                                      [stamp(t0_ns, k, i) for k in range(n)])
+        np.testing.assert_array_equal(series[topic].value, [value(k, i) for k in range(n)])
+    return info, series
+
+
+def test_records_exactly_what_was_published(tmp_path):
+    n, t0 = 60, 42 * NS
+    bag_dir = tmp_path / 'bag'
+    with graph() as g:
+        rec = g.add(Recorder, bag_path=str(bag_dir), flush_interval=0.1)
+        talker = g.add(Talker)
+        assert g.spin_until(talker.matched, timeout=15), 'recorder did not match the publishers'
+        before = time.time_ns()
+        talker.publish_all(n, t0)
+        assert g.spin_until(lambda: rec.bag.counts == {t: n for t in topics.TOPICS}, timeout=15), \
+            rec.bag.counts
+        after = time.time_ns()
+        g.remove(rec)  # destroying the node finalizes the bag
+    info, series = check_bag(bag_dir, n, t0)
+    # log time = receive time on the recorder's clock (system time here)
+    for s in series.values():
+        assert before <= s.recv_ns.min() and s.recv_ns.max() <= after
+    assert info.custom_data[CUSTOM_PREFIX + 'missed_messages'] == '0'
+    assert json.loads(info.custom_data[CUSTOM_PREFIX + 'sequence_gaps']) == \
+        {t: 0 for t in topics.TOPICS}
+
+
+def test_counts_sequence_gaps_and_lost_messages(tmp_path):
+    bag_dir = tmp_path / 'bag'
+    with graph() as g:
+        rec = g.add(Recorder, bag_path=str(bag_dir), topics=[topics.DEPTH])
+        data = serialize_message(common.make_msg(topics.DEPTH, 5 * NS, 1.0))
+
+        def receive(*seqs):
+            for seq in seqs:
+                rec._on_message(topics.DEPTH, data, {'publication_sequence_number': seq})
+
+        rec._on_matched(topics.DEPTH, SimpleNamespace(current_count=1))
+        receive(4, 5, 6, 9, 10, 12)  # 7, 8 and 11 missed; starting at 4 is not a loss
+        assert rec.sequence_gaps[topics.DEPTH] == 3
+        receive(1, 2)                # a restarted publisher numbers from 1 again
+        assert rec.sequence_gaps[topics.DEPTH] == 3
+        rec._on_matched(topics.DEPTH, SimpleNamespace(current_count=2))
+        receive(3, 1, 20)            # two publishers: numbers are not attributable
+        assert rec.sequence_gaps[topics.DEPTH] == 3
+        receive(None)                # an rmw without sequence numbers
+        rec._on_message_lost(topics.DEPTH, SimpleNamespace(total_count_change=2))
+        assert rec.missed == 5
+        g.remove(rec)
+    info = read_info(bag_dir)
+    assert info.counts == {topics.DEPTH: 12}
+    assert info.custom_data[CUSTOM_PREFIX + 'missed_messages'] == '5'
+    assert json.loads(info.custom_data[CUSTOM_PREFIX + 'sequence_gaps']) == {topics.DEPTH: 3}
+    assert json.loads(info.custom_data[CUSTOM_PREFIX + 'message_lost_events']) == \
+        {topics.DEPTH: 2}
+
+
+def _on_disk(mcap_path):
+    """Messages per channel id already flushed to the (still open) file."""
+    counts = {}
+    if mcap_path.exists():
+        for record in scan_mcap(mcap_path, ScanResult()):
+            if isinstance(record, Message):
+                counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+    return counts
+
+
+def _env(domain):
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+
+
+def _default_signals():
+    # The test runner may have been started with SIGINT ignored (a background job).
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
+def test_executable_finalizes_the_bag_on_a_signal(tmp_path, sig):
+    n, t0 = 40, 3 * NS
+    bag_dir = tmp_path / 'bag'
+    with domain_coordinator.domain_id() as domain:
+        proc = subprocess.Popen(
+            [RECORDER, '--ros-args', '-p', f'bag_path:={bag_dir}', '-p', 'flush_interval:=0.1'],
+            env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            preexec_fn=_default_signals)
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        talker = Talker(context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(talker)
+
+        def spin_until(condition, timeout):
+            deadline = time.monotonic() + timeout
+            while not condition() and time.monotonic() < deadline and proc.poll() is None:
+                executor.spin_once(timeout_sec=0.05)
+            return condition()
+
+        try:
+            assert spin_until(talker.matched, 30), 'the recorder did not subscribe'
+            talker.publish_all(n, t0)
+            mcap = bag_dir / f'{bag_dir.name}_0.mcap'
+            # Received and flushed (the file grows every 0.1 s) before the signal.
+            assert spin_until(lambda: sum(_on_disk(mcap).values()) == n * len(topics.TOPICS),
+                              20), _on_disk(mcap)
+            proc.send_signal(sig)
+            out, err = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+            executor.shutdown()
+            talker.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+    assert proc.returncode == 0, err
+    assert f'closed {bag_dir}: {n * len(topics.TOPICS)} messages, 0 missed' in err
+    assert 'Traceback' not in err
+    check_bag(bag_dir, n, t0)
+
+
+@pytest.mark.parametrize('case', ['under_a_file', 'not_empty', 'empty_path', 'no_path'])
+def test_executable_refuses_a_bad_bag_path_in_one_line(tmp_path, case):
+    (tmp_path / 'a_file').write_text('x')
+    (tmp_path / 'used').mkdir()
+    (tmp_path / 'used' / 'other.txt').write_text('keep')
+    bag_path, code, text = {
+        'under_a_file': (tmp_path / 'a_file' / 'bag', 1, 'cannot create bag directory'),
+        'not_empty': (tmp_path / 'used', 1, 'already exists and is not empty'),
+        'empty_path': ("''", 2, "parameter 'bag_path' is required"),
+        'no_path': (None, 2, "parameter 'bag_path' is required"),
+    }[case]
+    args = [] if bag_path is None else ['--ros-args', '-p', f'bag_path:={bag_path}']
+    with domain_coordinator.domain_id() as domain:
+        proc = subprocess.run([RECORDER, *args],
+                              env=_env(domain), capture_output=True, text=True, timeout=60)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == code
+    assert len(lines) == 1 and lines[0].startswith('recorder: error: ') and text in lines[0], \
+        proc.stderr
+    assert (tmp_path / 'used' / 'other.txt').read_text() == 'keep'
