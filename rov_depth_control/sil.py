@@ -140,6 +140,24 @@ def find_executable(name: str) -> Path:
                    f"(looked in: {', '.join(looked) or 'nothing'}); is the package installed?")
 
 
+def find_run_processes(marker: str) -> List[int]:
+    """Live processes (not zombies) whose environment carries ``marker`` (Linux /proc):
+    the children of the run started with that marker, e.g. to prove none is left."""
+    needle = f'{RUN_MARKER_ENV}={marker}'.encode()
+    found = []
+    for p in Path('/proc').iterdir():
+        if not p.name.isdigit() or int(p.name) == os.getpid():
+            continue
+        try:
+            env = (p / 'environ').read_bytes()
+            state = (p / 'stat').read_text().rsplit(')', 1)[1].split()[0]
+        except (OSError, IndexError):
+            continue
+        if needle in env.split(b'\0') and state not in ('Z', 'X'):
+            found.append(int(p.name))
+    return found
+
+
 def child_env(domain_id: int, marker: str, base: Optional[Mapping[str, str]] = None
               ) -> Dict[str, str]:
     """Environment of a case's children: private domain, localhost discovery, plain logs."""
@@ -249,6 +267,14 @@ class Child:
     def last_line(self) -> str:
         return last_line(self.log_path)
 
+    def cpu_seconds(self) -> Optional[float]:
+        """User + system CPU time so far (Linux /proc; None once reaped or elsewhere)."""
+        try:
+            fields = Path(f'/proc/{self.pid}/stat').read_text().rsplit(')', 1)[1].split()
+            return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+        except (OSError, ValueError, IndexError):
+            return None
+
     def failure(self) -> str:
         """One line: which node, how it ended, its last log line."""
         line = self.last_line()
@@ -305,6 +331,9 @@ class Supervisor:
         self.kill_timeout = kill_timeout
         self.children: Dict[str, Child] = {}
         self.retired: List[Child] = []  # replaced by a restart, kept for the record
+        # Called every few tens of ms while waiting for a child (the probe drains its queues).
+        self.idle: Optional[Callable[[], None]] = None
+        self.recorder_drain_s: Optional[float] = None  # how long the recorder needed to catch up
 
     def __enter__(self) -> 'Supervisor':
         return self
@@ -356,9 +385,48 @@ class Supervisor:
         for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, self.kill_timeout),
                           (signal.SIGKILL, self.kill_timeout)):
             child.send(sig)
-            if child.wait(wait) is not None:
+            if self._wait(child, wait) is not None:
                 break
         return child.poll()
+
+    def _wait(self, child: Child, timeout: float) -> Optional[int]:
+        if self.idle is None:
+            return child.wait(timeout)
+        deadline = time.monotonic() + timeout
+        while True:
+            code = child.wait(min(0.05, max(0.0, deadline - time.monotonic())))
+            self.idle()
+            if code is not None or time.monotonic() >= deadline:
+                return code
+
+    def wait_idle(self, name: str, timeout: float, window: float = 0.4, share: float = 0.05
+                  ) -> Optional[float]:
+        """Wait until child ``name`` uses less than ``share`` of a core over ``window`` s.
+
+        Used before stopping the recorder: once its publishers are gone, an idle
+        recorder has taken every message its queues held (on a loaded machine it
+        lags by seconds, and what is still queued at SIGINT would be lost).
+        Returns the seconds waited, or None if it never went idle (or no /proc).
+        """
+        child = self.children.get(name)
+        if child is None or not child.alive() or child.cpu_seconds() is None:
+            return None
+        t0 = time.monotonic()
+        history = [(t0, child.cpu_seconds())]
+        while time.monotonic() - t0 < timeout and child.alive():
+            if self.idle is not None:
+                self.idle()
+            time.sleep(0.05)
+            now, cpu = time.monotonic(), child.cpu_seconds()
+            if cpu is None:
+                return None
+            history.append((now, cpu))
+            while len(history) > 2 and now - history[1][0] >= window:
+                history.pop(0)
+            t_old, c_old = history[0]
+            if now - t_old >= window and cpu - c_old <= share * (now - t_old):
+                return now - t0
+        return None
 
     def kill(self, name: str, sig: int = signal.SIGKILL, timeout: Optional[float] = None
              ) -> Optional[int]:
@@ -366,7 +434,7 @@ class Supervisor:
         child = self.children[name]
         child.expected_exit = True
         child.send(sig)
-        return child.wait(self.kill_timeout if timeout is None else timeout)
+        return self._wait(child, self.kill_timeout if timeout is None else timeout)
 
     def stop_all(self) -> None:
         """Stop every child: nodes in :data:`STOP_ORDER` (others after), the recorder last.
@@ -381,6 +449,8 @@ class Supervisor:
         with _signals_deferred() as pending:
             for name in order:
                 timeout = None if not pending else min(1.0, self.stop_timeout)
+                if name == 'recorder' and not pending:
+                    self.recorder_drain_s = self.wait_idle(name, self.recorder_stop_timeout)
                 self.stop(name, timeout)
         if pending and sys.exc_info()[0] is None:
             raise KeyboardInterrupt
@@ -437,6 +507,8 @@ class TopicWatch:
 
     def __init__(self):
         self.stamps: List[int] = []
+        self.values: List[float] = []
+        self.walls: List[float] = []  # time.monotonic() when taken
         self.seqs: List[Optional[int]] = []
         self.last_value: Optional[float] = None
         self.last_wall: Optional[float] = None
@@ -455,10 +527,12 @@ class TopicWatch:
         return self.stamps[-1] if self.stamps else None
 
     def add(self, stamp_ns: int, value: float, seq: Optional[int] = None) -> None:
+        self.last_wall = time.monotonic()
         self.stamps.append(stamp_ns)
+        self.values.append(value)
+        self.walls.append(self.last_wall)
         self.seqs.append(seq)
         self.last_value = value
-        self.last_wall = time.monotonic()
         if not math.isfinite(value):
             self.nonfinite += 1
 
@@ -817,7 +891,8 @@ class CaseRun:
         self.probe: Optional[GraphProbe] = None
         self.times: Dict[str, float] = {}
         self.t0_ns: Optional[int] = None
-        self.observed: Dict[str, List[int]] = {}  # topic -> stamps the probe received
+        self.observed: Dict[str, TopicWatch] = {}  # what the probe received, per topic
+        self._last_bag_scan, self._bag_has_depth = 0.0, False
 
     # -- pieces
 
@@ -842,6 +917,7 @@ class CaseRun:
 
     def open(self) -> 'CaseRun':
         self.probe = GraphProbe(self.domain_id, latched=self.cfg.lockstep)
+        self.sup.idle = self.probe.poll
         return self
 
     def close(self) -> None:
@@ -849,9 +925,10 @@ class CaseRun:
         try:
             self.sup.stop_all()
         finally:
+            self.sup.idle = None
             if self.probe is not None:
-                self.probe.spin(0.0)
-                self.observed = {t: list(w.stamps) for t, w in self.probe.watches.items()}
+                self.probe.poll()
+                self.observed = dict(self.probe.watches)
                 self.probe.close()
                 self.probe = None
 
@@ -861,27 +938,39 @@ class CaseRun:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    def _recorder_report(self, wanted: Iterable[str]) -> str:
+        _, subs = self.probe.endpoints('recorder')
+        missing = [t for t in wanted if t not in subs]
+        return ('recorder does not subscribe ' + ', '.join(missing)) if missing else ''
+
     def _graph_report(self, names: Iterable[str]) -> str:
-        """What is missing from the graph, one line."""
+        """What is missing from the graph, one line ('' when nothing)."""
+        names = list(names)
         seen = self.probe.node_names()
         missing = [n for n in names if n not in seen]
         if missing:
             return 'not in the graph: ' + ', '.join(missing)
         gaps = []
-        for node, pubs in PUBLISHES.items():
-            if node not in names:
-                continue
+        for node in names:
             have, _ = self.probe.endpoints(node)
-            gaps += [f'{node} -> {t}' for t in pubs if t not in have]
+            gaps += [f'{node} -> {t}' for t in PUBLISHES.get(node, ()) if t not in have]
         if gaps:
             return 'publishers not seen: ' + ', '.join(gaps)
-        _, rec = self.probe.endpoints('recorder') if 'recorder' in names else (set(), set())
-        unrec = [t for n in names for t in PUBLISHES.get(n, ()) if 'recorder' in names
-                 and t not in rec]
-        if unrec:
-            return 'recorder does not subscribe: ' + ', '.join(unrec)
-        if topics.DEPTH in self.probe.watches and not self.probe.watches[topics.DEPTH].count:
+        if 'recorder' in names:
+            rec = self._recorder_report(t for n in names for t in PUBLISHES.get(n, ()))
+            if rec:
+                return rec
+        if 'plant' in names and not self.probe.watches[topics.DEPTH].count:
             return f'no {topics.DEPTH} sample received'
+        if 'recorder' in names and 'plant' in names:
+            # The recorder has matched the plant: its bag holds depth samples (so
+            # everything from t = 0 on is recorded, even when discovery is slow).
+            now = time.monotonic()
+            if now - self._last_bag_scan > 0.2:
+                self._last_bag_scan = now
+                self._bag_has_depth = bool(recorded_topics(self.bag_dir).get(topics.DEPTH))
+            if not self._bag_has_depth:
+                return f'no {topics.DEPTH} sample in the bag yet'
         return ''
 
     def graph_ready(self, names: Sequence[str]) -> bool:
@@ -900,8 +989,11 @@ class CaseRun:
         """Recorder, then plant, estimator, controller; returns the seconds until connected."""
         t0 = time.monotonic()
         self.start_node('recorder')
-        self.probe.wait_for(lambda: 'recorder' in self.probe.node_names(), self.cfg.timeout,
-                            "node 'recorder' in the graph", self.sup)
+        # Its subscriptions exist before any publisher starts: the bag misses nothing.
+        recorded = [t for pubs in PUBLISHES.values() for t in pubs]
+        self.probe.wait_for(lambda: not self._recorder_report(recorded), self.cfg.timeout,
+                            'recorder subscribed', self.sup,
+                            lambda: self._recorder_report(recorded))
         for name in GRAPH_NODES[1:]:
             self.start_node(name)
         self.wait_graph(GRAPH_NODES)
@@ -1010,8 +1102,16 @@ class CaseRun:
             with self:
                 self.start_graph()
                 self.start_trajectory()
+                cpu0 = {n: c.cpu_seconds() for n, c in self.sup.children.items()}
+                wall0, own0 = time.monotonic(), time.process_time()
                 (self.run_lockstep if self.cfg.lockstep else self.run_realtime)()
                 self.times['run_s'] = time.monotonic() - self.times['trajectory_start']
+                # CPU share of each process over the run (1.0 = one core): where time went.
+                span = time.monotonic() - wall0
+                load = {n: (c.cpu_seconds() - cpu0[n]) / span for n, c in self.sup.children.items()
+                        if cpu0.get(n) is not None and c.cpu_seconds() is not None}
+                load['orchestrator'] = (time.process_time() - own0) / span
+                self.record['cpu_share'] = {n: round(v, 3) for n, v in load.items()}
                 self.progress.clear()
             self.record['status'] = 'ok'
         except BaseException as exc:
@@ -1024,6 +1124,8 @@ class CaseRun:
             self.record.update({k: round(v, 3) for k, v in self.times.items()
                                 if k != 'trajectory_start'})
             self.record['exit_codes'] = self.sup.exit_codes()
+            if self.sup.recorder_drain_s is not None:
+                self.record['recorder_drain_s'] = round(self.sup.recorder_drain_s, 3)
             esc = self.sup.escalations()
             if esc:
                 self.record['escalations'] = esc
@@ -1059,6 +1161,38 @@ def grid_check(stamp_ns, period_ns: int) -> Dict[str, int]:
             'off_grid': int((np.abs(d - steps * period_ns) > period_ns // 100).sum())}
 
 
+def stop_warnings(case: str, sup: Supervisor) -> List[str]:
+    """A line per node that needed more than SIGINT, or ended with an error, when stopped."""
+    out = []
+    for name, child in sup.children.items():
+        code, esc = child.poll(), child.escalated()
+        if esc:
+            out.append(f"sil {case}: warning: node '{name}' needed {esc} to stop")
+        elif code not in (0, None):
+            line = child.last_line()
+            out.append(f"sil {case}: warning: node '{name}' {_describe_exit(code)} when "
+                       'stopped' + (f': {line}' if line else ''))
+    return out
+
+
+def realtime_warnings(cfg: SilConfig, run_doc: Mapping[str, Any]) -> List[str]:
+    """One line per case whose loops ran more than 5 % below their rates (CPU-bound)."""
+    out = []
+    for case, rec in run_doc['cases'].items():
+        counts = rec.get('message_counts', {})
+        slow = []
+        for topic, rate in ((topics.DEPTH, cfg.scenario['plant_rate']),
+                            (topics.THRUST, cfg.scenario['control_rate'])):
+            got = counts.get(topic, {}).get('rate_hz')
+            if got is not None and got < 0.95 * rate:
+                slow.append(f'{topic} at {got:g} Hz of {rate:g}')
+        if slow:
+            out.append(f'sil {case}: warning: not real time ({", ".join(slow)}; CPU shares in '
+                       'sil_run.json): Table 1 differs from `rov-depth simulate`; --lockstep '
+                       'is exact')
+    return out
+
+
 def _write_json(path: Path, doc: Mapping[str, Any]) -> None:
     tmp = path.with_suffix('.json.tmp')
     tmp.write_text(json.dumps(doc, indent=2, default=str) + '\n')
@@ -1083,7 +1217,7 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
         'source_params_file': str(cfg.source_params_file) if cfg.source_params_file else None,
         'executables': {n: str(p) for n, p in cfg.executables.items()}, 'cases': {}}
     run_json = cfg.out / 'sil_run.json'
-    observed: Dict[str, Dict[str, List[int]]] = {}
+    observed: Dict[str, Dict[str, TopicWatch]] = {}
     try:
         for case in cfg.cases:
             with domain_id_source() as dom:
@@ -1096,12 +1230,14 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
                     run_doc['cases'][case] = cr.record
                     observed[case] = cr.observed
                     _write_json(run_json, run_doc)
-            esc = rec.get('escalations')
-            if esc:
-                progress.line(f'sil {case}: warning: needed ' + ', '.join(
-                    f'{s} for {n}' for n, s in esc.items()) + ' to stop')
+            for line in stop_warnings(case, cr.sup):
+                progress.line(line)
             progress.line(f"sil {case}: done in {rec['wall_time_s']:.1f} s")
         table = finish(cfg, run_doc, observed)
+        if not cfg.lockstep:
+            run_doc.setdefault('warnings', []).extend(realtime_warnings(cfg, run_doc))
+        for line in run_doc.get('warnings', []):
+            progress.line(line)
         run_doc['status'] = 'ok'
         return table
     except BaseException as exc:
@@ -1132,31 +1268,74 @@ def trim(series: Mapping[str, Any], start_ns: int, end_ns: int) -> Dict[str, Any
     return out
 
 
-def compare_counts(bag_stamps, observed_stamps) -> Dict[str, int]:
-    """Bag vs. the probe (an independent reliable subscriber) over the bag's span.
+def recorded_topics(bag_dir: Path) -> Dict[str, int]:
+    """Messages per topic already on disk in a bag being recorded (its flushed chunks).
 
-    ``missed_by_recorder``: stamps the probe received within the bag's first..last
-    stamp that the bag lacks (0 when the recorder missed nothing).
+    Reads the growing .mcap with the repair module's tolerant scanner: it stops
+    at the first incomplete record, which is where the recorder is writing.
     """
+    from mcap.records import Channel, Message
+
+    from .bag.repair import ScanResult, scan_mcap
+    counts: Dict[str, int] = {}
+    channels: Dict[int, str] = {}
+    for path in sorted(Path(bag_dir).glob('*.mcap')):
+        try:
+            for rec in scan_mcap(path, ScanResult()):
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec.topic
+                elif isinstance(rec, Message) and rec.channel_id in channels:
+                    topic = channels[rec.channel_id]
+                    counts[topic] = counts.get(topic, 0) + 1
+        except Exception:  # not written yet, or half a header: nothing on disk so far
+            continue
+    return counts
+
+
+def bag_sequences(bag_dir: Path) -> Dict[str, List[int]]:
+    """The publishers' sequence numbers the recorder stored with each message, per topic."""
+    from mcap.reader import make_reader
+    out: Dict[str, List[int]] = {}
+    for path in sorted(Path(bag_dir).glob('*.mcap')):
+        with open(path, 'rb') as f:
+            for _schema, channel, message in make_reader(f).iter_messages():
+                out.setdefault(channel.topic, []).append(message.sequence)
+    return out
+
+
+def sequence_check(seqs: Sequence[int]) -> Dict[str, Any]:
+    """First/last sequence number and the numbers missing in between (0 = nothing missed;
+    a number seen twice means two publishers, i.e. cross-talk or a restart)."""
     import numpy as np
-    b = np.asarray(bag_stamps, dtype=np.int64)
-    o = np.asarray(observed_stamps, dtype=np.int64)
-    if b.size:
-        o_in = o[(o >= b[0]) & (o <= b[-1])]
-    else:
-        o_in = o
-    return {'probe': int(o.size), 'probe_in_bag_span': int(o_in.size),
-            'missed_by_recorder': int(np.setdiff1d(o_in, b).size),
-            'missed_by_probe': int(np.setdiff1d(b, o).size)}
+    q = np.asarray(seqs, dtype=np.int64)
+    if q.size == 0:
+        return {'first_seq': None, 'last_seq': None, 'seq_gaps': 0, 'seq_repeats': 0}
+    d = np.diff(q)
+    return {'first_seq': int(q[0]), 'last_seq': int(q[-1]),
+            'seq_gaps': int(np.clip(d - 1, 0, None).sum()), 'seq_repeats': int((d <= 0).sum())}
+
+
+def recorder_report(bag_dir: Path) -> Dict[str, Any]:
+    """What the recorder itself counted as missed (metadata custom_data), if it said:
+    ``{'missed': total, 'sequence_gaps': {topic: n}}``."""
+    meta = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())
+    custom = meta['rosbag2_bagfile_information'].get('custom_data') or {}
+    prefix = 'rov_depth_control.recorder.'
+    missed = custom.get(prefix + 'missed_messages')
+    gaps = custom.get(prefix + 'sequence_gaps')
+    return {'missed': None if missed is None else int(missed),
+            'sequence_gaps': json.loads(gaps) if gaps else {}}
 
 
 def finish(cfg: SilConfig, run_doc: Dict[str, Any],
-           observed: Optional[Mapping[str, Mapping[str, List[int]]]] = None) -> Dict[str, Any]:
+           observed: Optional[Mapping[str, Mapping[str, TopicWatch]]] = None) -> Dict[str, Any]:
     """Read every bag, add the counts to ``run_doc``, write Table 1 and Figure 3.
 
     Table 1 is computed over the experiment's window: ``duration`` seconds from
     the first reference sample of the bag (the real-time trajectory runs on
-    until it is stopped).
+    until it is stopped). Per topic, ``published`` is the publisher's own count
+    (the last ``publication_sequence_number`` the probe received), ``bag`` the
+    bag's, with the sequence numbers the recorder stored.
     """
     from .analysis.report import write_report
     from .bag import BagError, read_series
@@ -1169,25 +1348,35 @@ def finish(cfg: SilConfig, run_doc: Dict[str, Any],
         try:
             full = read_series(bag)
             meta = bag_message_counts(bag)
-        except (BagError, OSError, KeyError, TypeError, yaml.YAMLError) as exc:
+            seqs = bag_sequences(bag)
+            reported = recorder_report(bag)
+        except (BagError, OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as exc:
             raise SilError(f"bag of case '{case}' ({bag}) unreadable: {exc}") from None
         ref = full.get(topics.REF_DEPTH)
         if ref is None or len(ref.stamp_ns) == 0:
             raise SilError(f"bag of case '{case}' ({bag}) holds no {topics.REF_DEPTH} sample")
         start = int(ref.stamp_ns[0])
-        windows[case] = trim(full, start, start + cfg.n_ticks * cfg.t_c)
+        win = windows[case] = trim(full, start, start + cfg.n_ticks * cfg.t_c)
         rec = run_doc['cases'][case]
+        duration = cfg.scenario['duration']
         counts = {}
         for topic, period in periods.items():
-            s = full.get(topic)
-            entry: Dict[str, Any] = {'bag': meta.get(topic, 0),
-                                     'window': int(len(windows[case][topic].stamp_ns))
-                                     if topic in windows[case] else 0}
-            if s is not None and observed and topic in observed.get(case, {}):
-                entry.update(compare_counts(s.stamp_ns, observed[case][topic]))
-            if s is not None and cfg.lockstep:
-                entry['grid'] = grid_check(s.stamp_ns, period)
+            watch = (observed or {}).get(case, {}).get(topic)
+            entry: Dict[str, Any] = {
+                'bag': meta.get(topic, 0),
+                'published': watch.seqs[-1] if watch is not None and watch.seqs else None,
+                **sequence_check(seqs.get(topic, [])),
+                'recorder_reported_gaps': reported['sequence_gaps'].get(topic),
+                'window': int(len(win[topic].stamp_ns)) if topic in win else 0}
+            entry['rate_hz'] = round(entry['window'] / duration, 1)
+            if cfg.lockstep and topic in full:
+                entry['grid'] = grid_check(full[topic].stamp_ns, period)
             counts[topic] = entry
         rec['message_counts'] = counts
+        rec['recorder_missed'] = reported['missed']
+        if reported['missed']:
+            run_doc.setdefault('warnings', []).append(
+                f"sil {case}: warning: the recorder missed {reported['missed']} messages "
+                '(overloaded machine? see its log)')
         rec['window_start_ns'] = start
     return write_report(cfg.out, windows, dict(cfg.scenario, estimator=None), source='sil')

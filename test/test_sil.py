@@ -63,22 +63,6 @@ def pid_gone(pid):
     return stat.rsplit(')', 1)[1].split()[0] in ('Z', 'X')
 
 
-def processes_with_marker(marker):
-    """Pids whose environment carries this run's marker (children of a sil run)."""
-    found = []
-    needle = f'{sil.RUN_MARKER_ENV}={marker}'.encode()
-    for p in Path('/proc').iterdir():
-        if not p.name.isdigit() or int(p.name) == os.getpid():
-            continue
-        try:
-            env = (p / 'environ').read_bytes()
-        except OSError:
-            continue
-        if needle in env.split(b'\0') and not pid_gone(int(p.name)):
-            found.append(int(p.name))
-    return found
-
-
 # ---------------------------------------------------------------- supervisor, dummy children
 
 
@@ -202,3 +186,179 @@ def test_probe_parses_status_strings():
     from std_msgs.msg import String
     for text in ('', 'ok', 'fallback: estimate stale; hold: reference stale'):
         assert sil.parse_string(serialize_message(String(data=text))) == text
+
+
+# ---------------------------------------------------------------- rov-depth sil, real nodes
+
+LOW_RATE = {'plant_rate': 100.0, 'control_rate': 50.0}
+
+
+def write_params(path, values):
+    import yaml
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': values}}))
+    return path
+
+
+def run_cli(*args, timeout=240):
+    return subprocess.run([str(ROV_DEPTH), 'sil', *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def mcap_sequences(bag_dir):
+    """Publisher sequence number of every message, per topic, read with the mcap library."""
+    from mcap.reader import make_reader
+    seqs = {}
+    for path in Path(bag_dir).glob('*.mcap'):
+        with open(path, 'rb') as f:
+            for _s, channel, message in make_reader(f).iter_messages():
+                seqs.setdefault(channel.topic, []).append(message.sequence)
+    return seqs
+
+
+def test_sil_two_cases_real_time(tmp_path):
+    """The whole command: bags, Table 1, Figure 3, and bags that miss nothing."""
+    import numpy as np
+
+    from rov_depth_control.analysis.table1 import align
+    from rov_depth_control.bag import read_series
+
+    out = tmp_path / 'out'
+    proc = run_cli('--out', out, '--estimators', 'none,perceptron', '--duration', 4)
+    assert proc.returncode == 0, proc.stderr
+    assert 'Traceback' not in proc.stderr
+    table = json.loads((out / 'table1.json').read_text())
+    assert {'cases', 'paper', 'scenario'} <= set(table)
+    assert list(table['cases']) == ['none', 'perceptron']
+    for case, cell in table['cases'].items():
+        assert {'u_mse', 'z_err_mse'} <= set(cell)
+        assert 0 < cell['u_mse'] < 1e6 and 0 < cell['z_err_mse'] < 1.0
+        assert set(table['paper'][case]) >= {'u_mse', 'z_err_mse'}
+    assert table['scenario']['duration'] == 4.0
+    assert (out / 'table1.md').read_text().startswith('Table 1')
+    png = (out / 'figure3.png').read_bytes()
+    assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10_000
+
+    run = json.loads((out / 'sil_run.json').read_text())
+    assert run['status'] == 'ok'
+    for case in ('none', 'perceptron'):
+        rec = run['cases'][case]
+        # Every node ended on SIGINT by itself; the recorder finalized its bag.
+        assert 'escalations' not in rec and rec['exit_codes']['recorder'] == 0, rec
+        series = read_series(out / case)
+        seqs = mcap_sequences(out / case)
+        t0 = series[topics.REF_DEPTH].stamp_ns[0]
+        for topic in (topics.DEPTH, topics.THRUST, topics.DISTURBANCE_ESTIMATE):
+            n = len(series[topic].stamp_ns)
+            counts = rec['message_counts'][topic]
+            published = counts['published']  # the publisher's last sequence number
+            q = seqs[topic]
+            assert counts['bag'] == n > 0 and sorted(set(q)) == q
+            # Recorded from the publisher's first message, or from before t = 0 (what
+            # it sent before the recorder had matched it is not part of the
+            # experiment), to its last.
+            assert q[0] == 1 or series[topic].stamp_ns[0] < t0, (case, topic)
+            assert q[-1] == published, (case, topic)
+            # Whatever is missing in between is exactly what the recorder reported
+            # missing (never a silent loss) ...
+            assert n + counts['recorder_reported_gaps'] == published - q[0] + 1, counts
+        # ... and on a machine that keeps up, that is nothing: bag == publishers.
+        assert rec['recorder_missed'] == 0, (
+            f"{case}: recorder missed {rec['recorder_missed']} (machine overloaded?)")
+        # The loop controlled the vehicle: the error of the last second is well below
+        # the initial one (z(0) = 0.5 m, z_d(0) = 0: FL halves it within ~1.7 s).
+        al = align(series)
+        early, late = np.abs(al.z_err[al.t < 0.1]), np.abs(al.z_err[(al.t > 3) & (al.t < 4)])
+        assert np.sqrt(np.mean(late ** 2)) < 0.5 * np.sqrt(np.mean(early ** 2))
+    assert sil.find_run_processes(str(out)) == []
+
+
+@pytest.mark.parametrize('make_args, expect', [
+    (lambda d: ['--estimators', 'none,bogus'], "unknown estimator 'bogus'"),
+    (lambda d: ['--params-file', d / 'missing.yaml'], 'cannot read params file'),
+    (lambda d: ['--params-file', d], 'cannot read params file'),
+    (lambda d: ['--params-file', write_params(d / 'bad.yaml', {'mass': -1.0})],
+     "'mass'"),
+    (lambda d: ['--timeout', '-3'], '--timeout'),
+    (lambda d: ['--duration', '0'], "'duration'"),
+])
+def test_bad_input_one_line_exit_2_nothing_started(tmp_path, make_args, expect):
+    out = tmp_path / 'out'
+    proc = run_cli('--out', out, *make_args(tmp_path), timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('rov-depth sil: error: '), proc.stderr
+    assert expect in lines[0]
+    assert not out.exists()  # validated before anything was created or started
+    assert sil.find_run_processes(str(out)) == []
+
+
+def test_unwritable_out_and_existing_bag(tmp_path):
+    blocker = tmp_path / 'file'
+    blocker.write_text('not a directory')
+    proc = run_cli('--out', blocker / 'out', timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"rov-depth sil: error: cannot write to --out '{blocker / 'out'}': Not a directory"]
+    out = tmp_path / 'out'
+    (out / 'none').mkdir(parents=True)
+    (out / 'none' / 'metadata.yaml').write_text('an earlier recording')
+    proc = run_cli('--out', out, '--estimators', 'none', timeout=60)
+    assert proc.returncode == 2
+    assert 'exists already' in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in out.iterdir()) == ['none']
+
+
+def _wait_for_file(path, proc, timeout):
+    return sil.wait_until(lambda: path.exists() or proc.poll() is not None, timeout)
+
+
+def test_ctrl_c_stops_every_child_and_leaves_readable_bags(tmp_path):
+    from rov_depth_control.bag import read_series
+    out = tmp_path / 'out'
+    params = write_params(tmp_path / 'low.yaml', LOW_RATE)
+    proc = subprocess.Popen([str(ROV_DEPTH), 'sil', '--out', str(out), '--estimators', 'none',
+                             '--duration', '60', '--params-file', str(params)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # The trajectory's log appears when the graph is up and the run has begun.
+        assert _wait_for_file(out / 'logs' / 'none' / 'trajectory.log', proc, 60)
+        assert proc.poll() is None, proc.communicate()
+        children = sil.find_run_processes(str(out))
+        assert len(children) == 5
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    assert err.strip().splitlines()[-1] == 'rov-depth sil: interrupted'
+    assert sil.find_run_processes(str(out)) == []
+    assert all(pid_gone(p) for p in children)
+    series = read_series(out / 'none')  # finalized by the recorder, no repair needed
+    assert len(series[topics.DEPTH].stamp_ns) > 0
+    run = json.loads((out / 'sil_run.json').read_text())
+    assert run['status'] == 'failed' and run['cases']['none']['status'] == 'failed'
+    assert set(run['cases']['none']['exit_codes'].values()) == {0}
+
+
+def test_a_node_dying_is_one_line_naming_it(tmp_path):
+    out = tmp_path / 'out'
+    params = write_params(tmp_path / 'low.yaml', LOW_RATE)
+    proc = subprocess.Popen([str(ROV_DEPTH), 'sil', '--out', str(out), '--estimators', 'none',
+                             '--duration', '60', '--params-file', str(params)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _wait_for_file(out / 'logs' / 'none' / 'trajectory.log', proc, 60)
+        plant = [p for p in sil.find_run_processes(str(out))
+                 if Path(f'/proc/{p}/cmdline').read_bytes().split(b'\0')[1].endswith(b'/plant')]
+        assert len(plant) == 1
+        os.kill(plant[0], signal.SIGKILL)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 1
+    lines = err.strip().splitlines()
+    assert lines[-2].startswith("rov-depth sil: error: node 'plant' was killed by SIGKILL"), err
+    assert lines[-1].startswith('rov-depth sil: logs in ')
+    assert sil.find_run_processes(str(out)) == []
+    run = json.loads((out / 'sil_run.json').read_text())
+    assert "node 'plant' was killed by SIGKILL" in run['error']
