@@ -91,6 +91,13 @@ def test_records_exactly_what_was_published(tmp_path):
         {t: 0 for t in topics.TOPICS}
 
 
+class TwoPublishers(Node):
+    def __init__(self, **kwargs):
+        super().__init__('two_publishers', **kwargs)
+        self.pubs = [self.create_publisher(common.msg_type(topics.DEPTH), topics.DEPTH,
+                                           PUBLISH_QOS) for _ in range(2)]
+
+
 def test_counts_sequence_gaps_and_lost_messages(tmp_path):
     bag_dir = tmp_path / 'bag'
     with graph() as g:
@@ -98,23 +105,26 @@ def test_counts_sequence_gaps_and_lost_messages(tmp_path):
         data = serialize_message(common.make_msg(topics.DEPTH, 5 * NS, 1.0))
 
         def receive(*seqs):
+            # the subscription callback, with the message info rclpy would pass
             for seq in seqs:
                 rec._on_message(topics.DEPTH, data, {'publication_sequence_number': seq})
 
-        rec._on_matched(topics.DEPTH, SimpleNamespace(current_count=1))
         receive(4, 5, 6, 9, 10, 12)  # 7, 8 and 11 missed; starting at 4 is not a loss
         assert rec.sequence_gaps[topics.DEPTH] == 3
         receive(1, 2)                # a restarted publisher numbers from 1 again
         assert rec.sequence_gaps[topics.DEPTH] == 3
-        rec._on_matched(topics.DEPTH, SimpleNamespace(current_count=2))
-        receive(3, 1, 20)            # two publishers: numbers are not attributable
+        receive(None, 7)             # an rmw without sequence numbers, then with again
         assert rec.sequence_gaps[topics.DEPTH] == 3
-        receive(None)                # an rmw without sequence numbers
+        g.add(TwoPublishers)
+        sub = rec._subs[topics.DEPTH]
+        assert g.spin_until(lambda: sub.get_publisher_count() == 2, timeout=15)
+        receive(3, 1, 20)            # two publishers: a jump is not attributable
+        assert rec.sequence_gaps[topics.DEPTH] == 3
         rec._on_message_lost(topics.DEPTH, SimpleNamespace(total_count_change=2))
         assert rec.missed == 5
         g.remove(rec)
     info = read_info(bag_dir)
-    assert info.counts == {topics.DEPTH: 12}
+    assert info.counts == {topics.DEPTH: 13}
     assert info.custom_data[CUSTOM_PREFIX + 'missed_messages'] == '5'
     assert json.loads(info.custom_data[CUSTOM_PREFIX + 'sequence_gaps']) == {topics.DEPTH: 3}
     assert json.loads(info.custom_data[CUSTOM_PREFIX + 'message_lost_events']) == \

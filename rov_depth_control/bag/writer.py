@@ -310,7 +310,7 @@ def _prepare_directory(path: Path) -> None:
         raise BagWriteError(f'cannot create bag directory {path}: {exc.strerror or exc}') from None
 
 
-# --- the writer -----------------------------------------------------------------------------------
+# --- the writer ------------------------------------------------------------------------------
 
 @dataclass
 class _Topic:
@@ -342,13 +342,15 @@ class BagWriter:
         The directory is not empty or cannot be created, or the file cannot be written.
     """
 
-    def __init__(self, bag_dir: PathLike, *, flush_interval: Optional[float] = DEFAULT_FLUSH_INTERVAL,
+    def __init__(self, bag_dir: PathLike, *,
+                 flush_interval: Optional[float] = DEFAULT_FLUSH_INTERVAL,
                  compression: str = 'zstd', fsync: bool = True, chunk_size: int = CHUNK_SIZE,
                  file_name: Optional[str] = None):
         if flush_interval is not None and not flush_interval > 0:
             raise ValueError(f'flush_interval must be > 0 s, got {flush_interval}')
         if compression not in _COMPRESSION:
-            raise ValueError(f'compression must be one of {sorted(_COMPRESSION)}, got {compression!r}')
+            raise ValueError(f'compression must be one of {sorted(_COMPRESSION)}, '
+                             f'got {compression!r}')
         self.path = Path(bag_dir)
         _prepare_directory(self.path)
         self.mcap_path = self.path / (file_name or f'{self.path.resolve().name}_0.mcap')
@@ -412,7 +414,8 @@ class BagWriter:
                 if schema_id is None:
                     schema_id = self._mcap.register_schema(msgtype, encoding, text.encode('utf-8'))
                     self._schemas[msgtype] = schema_id
-                channel_id = self._mcap.register_channel(name, MESSAGE_ENCODING, schema_id, metadata)
+                channel_id = self._mcap.register_channel(name, MESSAGE_ENCODING, schema_id,
+                                                         metadata)
             except OSError as exc:
                 self._fail(exc)
             self._topics[name] = _Topic(
@@ -546,7 +549,9 @@ class BagWriter:
             try:
                 if self._error is None:
                     info = self.metadata()
-                    self._mcap.add_metadata('rosbag2', {'serialized_metadata': _dump(info).strip()})
+                    # rosbag2 keeps a copy of metadata.yaml inside the MCAP file too.
+                    self._mcap.add_metadata('rosbag2',
+                                            {'serialized_metadata': _dump(info).strip()})
                     self._mcap.finish()
                     self._sync()
             except OSError as exc:

@@ -9,12 +9,15 @@ Missed messages are counted two ways and written to metadata.yaml's
 ``custom_data`` (and logged) on close:
 
 * gaps in the publisher's sequence numbers (``publication_sequence_number`` of
-  the message info), counted while a topic has a single matched publisher
-  (sequence numbers are per publisher and the info does not say which one);
+  the message info), counted while a topic has a single publisher (sequence
+  numbers are per publisher and the info does not say which one); messages
+  published before the recorder matched are not counted (volatile durability);
 * the middleware's ``message_lost`` QoS event.
 
 The bag is finalized on SIGINT and SIGTERM (rclpy's handlers end ``spin``,
-``main``'s ``finally`` closes the bag) and on node destruction.
+``main``'s ``finally`` closes the bag) and on node destruction. Exit codes:
+0 recorded and finalized; 1 the bag could not be written or finalized, or it
+holds no message at all; 2 bad parameters.
 """
 
 from __future__ import annotations
@@ -123,13 +126,12 @@ class Recorder(Node):
         self._last_seq: Dict[str, Optional[int]] = {t: None for t in self.types}
         self.sequence_gaps: Dict[str, int] = {t: 0 for t in self.types}
         self.lost_events: Dict[str, int] = {t: 0 for t in self.types}
-        self._matched: Dict[str, int] = {t: 0 for t in self.types}
-        for name in self.types:
-            self.create_subscription(
+        self._subs = {
+            name: self.create_subscription(
                 classes[name], name, partial(self._on_message, name), RECORD_QOS, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(
-                    message_lost=partial(self._on_message_lost, name),
-                    matched=partial(self._on_matched, name)))
+                    message_lost=partial(self._on_message_lost, name)))
+            for name in self.types}
         self.get_logger().info(f'recording {len(self.types)} topics to {bag_path} '
                                f'(flush every {flush_interval:g} s)')
 
@@ -150,24 +152,23 @@ class Recorder(Node):
             raise  # ends spin; main reports it in one line
 
     def _count_gap(self, topic: str, seq: Optional[int]) -> None:
-        if seq is None or self._matched[topic] > 1:
-            self._last_seq[topic] = None  # cannot attribute numbers to one publisher
-            return
         last = self._last_seq[topic]
-        if last is not None and seq > last + 1:
-            self.sequence_gaps[topic] += seq - last - 1
-            self.get_logger().warning(
-                f'{topic}: {seq - last - 1} messages missed (sequence {last} -> {seq})',
-                throttle_duration_sec=1.0)
-        self._last_seq[topic] = seq  # a lower number: a new publisher, start again
+        self._last_seq[topic] = seq
+        if seq is None or last is None or seq <= last + 1:
+            return  # no numbers, the first message, in order, or a new publisher from 1
+        # Numbers are per publisher and the info does not say which one: a jump is a loss
+        # only while the topic has a single publisher (asked only on a jump: it is rare).
+        if self._subs[topic].get_publisher_count() > 1:
+            return
+        self.sequence_gaps[topic] += seq - last - 1
+        self.get_logger().warning(
+            f'{topic}: {seq - last - 1} messages missed (sequence {last} -> {seq})',
+            throttle_duration_sec=1.0)
 
     def _on_message_lost(self, topic: str, info) -> None:
         self.lost_events[topic] += info.total_count_change
         self.get_logger().warning(f'{topic}: middleware lost {info.total_count_change} '
                                   'messages', throttle_duration_sec=1.0)
-
-    def _on_matched(self, topic: str, info) -> None:
-        self._matched[topic] = info.current_count
 
     def _add_topic(self, topic: str) -> None:
         # The first message: its publishers are discovered, so record their offered QoS
