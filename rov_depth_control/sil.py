@@ -558,6 +558,7 @@ class GraphProbe:
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         import rclpy
         from rclpy.context import Context
+        from rclpy.qos import QoSProfile
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import String
 
@@ -576,9 +577,14 @@ class GraphProbe:
         qos = LOCKSTEP_LATCHED_QOS if latched else RECORD_QOS
         for topic in watch:
             self.add_watch(topic, qos)
+        # Latched like the publisher, but a deep queue: no status change is missed
+        # between two polls.
+        status_qos = QoSProfile(history=STATUS_QOS.history, depth=100,
+                                reliability=STATUS_QOS.reliability,
+                                durability=STATUS_QOS.durability)
         for topic in status_topics:
             log = self.statuses[topic] = []
-            sub = self.node.create_subscription(String, topic, _never_called, STATUS_QOS,
+            sub = self.node.create_subscription(String, topic, _never_called, status_qos,
                                                 raw=True)
             self._subs.append((sub, lambda data, _info, log=log:
                                log.append((time.monotonic(), parse_string(data)))))
