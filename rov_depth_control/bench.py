@@ -423,6 +423,7 @@ class BenchConfig:
     estimator: str
     sil: Any  # sil.SilConfig of the graph run (scenario, executables, bag location)
     timeout: float = 30.0
+    fifo: Sequence[str] = ()  # nodes raised to SCHED_FIFO (an experiment; default none)
 
     @property
     def scenario(self) -> Dict[str, Any]:
@@ -442,18 +443,31 @@ class BenchConfig:
 
 
 def prepare(out: Path, duration: float = DEFAULT_DURATION, estimator: str = DEFAULT_ESTIMATOR,
-            params_file: Optional[Path] = None, timeout: float = 30.0) -> BenchConfig:
+            params_file: Optional[Path] = None, timeout: float = 30.0,
+            fifo: Sequence[str] = ()) -> BenchConfig:
     """Validate everything before anything starts; raises ParameterError or
     :class:`~rov_depth_control.sil.SilError` with one line."""
     from . import sil
     from .core import params as core_params
     core_params.validate('estimator', estimator)
+    for name in fifo:
+        if name not in sil.NODES:
+            raise sil.SilError(f"--sched-fifo: unknown node '{name}' (nodes: "
+                               f"{', '.join(sil.NODES)})")
+    if fifo:
+        try:  # refused without root / CAP_SYS_NICE: say so before anything starts
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except (OSError, AttributeError) as exc:
+            raise sil.SilError(f'--sched-fifo needs root or CAP_SYS_NICE: '
+                               f'{getattr(exc, "strerror", None) or exc}') from None
     scfg = sil.prepare(Path(out) / 'graph', [estimator], params_file, {'duration': duration},
                        timeout=timeout)
     for name in ('bench.json', 'bench.md'):
         if (Path(out) / name).exists():
             raise sil.SilError(f"'{Path(out) / name}' exists already: choose a new --out")
-    return BenchConfig(out=Path(out), estimator=estimator, sil=scfg, timeout=timeout)
+    return BenchConfig(out=Path(out), estimator=estimator, sil=scfg, timeout=timeout,
+                       fifo=tuple(fifo))
 
 
 def _baseline_argv(what: str, *args: str) -> List[str]:
@@ -537,6 +551,22 @@ def run_baselines(cfg: BenchConfig, progress) -> Dict[str, Any]:
     return out
 
 
+FIFO_PRIORITY = 10
+
+
+def set_fifo(pid: int, priority: int = FIFO_PRIORITY) -> int:
+    """SCHED_FIFO for every thread of a process (the executor's and the middleware's);
+    returns how many threads. The kernel's RT throttling (95 % of each second) stays."""
+    n = 0
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            os.sched_setscheduler(int(task.name), os.SCHED_FIFO, os.sched_param(priority))
+            n += 1
+        except ProcessLookupError:
+            continue
+    return n
+
+
 def topic_rates(bag_dir: Path, start_ns: int, end_ns: int) -> Dict[str, float]:
     """Messages per second per recorded topic, by header stamp within the window."""
     import numpy as np
@@ -568,6 +598,7 @@ def run_graph(cfg: BenchConfig, progress) -> Dict[str, Any]:
         cr = sil.CaseRun(scfg, case, dom, progress, extra_params=extra)
         with cr:
             cr.start_graph()
+            fifo = {n: set_fifo(cr.sup.children[n].pid) for n in cfg.fifo}
             cr.start_trajectory()
             meter = CpuMeter({n: c.pid for n, c in cr.sup.children.items()})
             meter.start()
@@ -590,6 +621,7 @@ def run_graph(cfg: BenchConfig, progress) -> Dict[str, Any]:
                   'controller': period_stats(c_ticks, scfg.t_c)},
         'window_start_ns': int(start), 'window_s': (end - start) / 1e9,
         'domain_id': dom,
+        'sched_fifo_threads': fifo,
     }
     # The plant integrates every step that fell due: callbacks that had to catch up.
     out['timer']['plant']['catch_up_callbacks'] = int((p_timer[:, 1] > 1).sum())
@@ -640,7 +672,8 @@ def markdown(doc: Mapping[str, Any]) -> str:
     per = ('mean_ms', 'p50_ms', 'p99_ms', 'max_ms')
     lat = ('p50_ms', 'p99_ms', 'max_ms')
     lines = [
-        f"# rov-depth bench: {cfg['estimator']}, {cfg['duration_s']:g} s",
+        f"# rov-depth bench: {cfg['estimator']}, {cfg['duration_s']:g} s"
+        + (f", SCHED_FIFO for {', '.join(cfg['sched_fifo'])}" if cfg.get('sched_fifo') else ''),
         '',
         f"Machine: {m['cpu']}, {m['cores']} cores, {m['os']}; Python {m['python']}, "
         f"rclpy {m.get('rclpy', '?')}, {m.get('rmw', '?')}; load average "
@@ -713,7 +746,7 @@ def run_bench(cfg: BenchConfig, progress=None) -> Dict[str, Any]:
         'machine': machine,
         'config': {'estimator': cfg.estimator, 'duration_s': cfg.duration,
                    'plant_rate_hz': sc['plant_rate'], 'control_rate_hz': sc['control_rate'],
-                   'late_factor': LATE_FACTOR, 'baseline_warmup_s': WARMUP_S,
+                   'late_factor': LATE_FACTOR, 'sched_fifo': list(cfg.fifo), 'baseline_warmup_s': WARMUP_S,
                    'params_file': str(cfg.sil.source_params_file)
                    if cfg.sil.source_params_file else None},
         'graph': graph,

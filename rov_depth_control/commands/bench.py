@@ -30,6 +30,9 @@ def add_arguments(parser) -> None:
                         help='estimator of the graph run (default: %(default)s, the heaviest)')
     parser.add_argument('--params-file', type=Path, metavar='FILE',
                         help='ROS 2 parameters YAML overriding config/default.yaml')
+    parser.add_argument('--sched-fifo', default='', metavar='NODES',
+                        help='experiment: comma-separated nodes whose threads run SCHED_FIFO '
+                             '(e.g. plant,controller; needs root or CAP_SYS_NICE)')
     parser.add_argument('--timeout', type=float, default=30.0, metavar='S',
                         help='seconds allowed for processes to come up, and without progress '
                              '(default: %(default)s)')
@@ -46,7 +49,8 @@ def run(args) -> int:
         raise UsageError(f'--duration must be a positive number of seconds, not {args.duration:g}')
     try:
         cfg = bench.prepare(args.out, args.duration, args.estimator, args.params_file,
-                            timeout=args.timeout)
+                            timeout=args.timeout,
+                            fifo=[n.strip() for n in args.sched_fifo.split(',') if n.strip()])
     except sil.SilError as exc:
         raise UsageError(str(exc)) from None
     writable_dir(args.out)
