@@ -968,9 +968,10 @@ class CaseRun:
                 return rec
         if 'plant' in names and not self.probe.watches[topics.DEPTH].count:
             return f'no {topics.DEPTH} sample received'
-        if 'recorder' in names and 'plant' in names:
+        if 'recorder' in names and 'plant' in names and not self.cfg.lockstep:
             # The recorder has matched the plant: its bag holds depth samples (so
             # everything from t = 0 on is recorded, even when discovery is slow).
+            # Not in lockstep: there the plant publishes sample 0 once and waits.
             now = time.monotonic()
             if now - self._last_bag_scan > 0.2:
                 self._last_bag_scan = now
@@ -1380,6 +1381,14 @@ def finish(cfg: SilConfig, run_doc: Dict[str, Any],
             counts[topic] = entry
         rec['message_counts'] = counts
         rec['recorder_missed'] = reported['missed']
+        late = {t: e['first_seq'] - 1 for t, e in counts.items() if (e['first_seq'] or 1) > 1
+                and (cfg.lockstep or t == topics.REF_DEPTH)}
+        if late:
+            run_doc.setdefault('warnings', []).append(
+                f'sil {case}: warning: the bag lacks the first messages of the experiment ('
+                + ', '.join(f'{n} of {t}' for t, n in late.items())
+                + '): the recorder matched their publisher late; Table 1 starts at its first '
+                'reference')
         if reported['missed']:
             run_doc.setdefault('warnings', []).append(
                 f"sil {case}: warning: the recorder missed {reported['missed']} messages "

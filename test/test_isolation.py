@@ -1,0 +1,81 @@
+"""Two ``rov-depth sil`` runs at once do not hear each other.
+
+Both run in lockstep, where the node graph computes exactly what the in-process
+simulation computes (core/schedule.py): any message of the other graph (a
+thrust, a sample, a reference) would change the numbers. Different seeds and
+estimators make the two graphs' messages different.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rov_depth_control import sil, topics
+from rov_depth_control.analysis.series import from_simulation
+from rov_depth_control.analysis.table1 import table1_cell
+from rov_depth_control.bag import read_series
+from rov_depth_control.core import params, schedule, simulation
+
+ROV_DEPTH = Path(sys.executable).parent / 'rov-depth'
+DURATION = 3.0
+RUNS = {'a': ('none', 1), 'b': ('perceptron', 2)}  # name: (estimator, seed)
+
+
+def test_two_runs_at_once_stay_apart(tmp_path):
+    procs = {}
+    for name, (case, seed) in RUNS.items():
+        procs[name] = subprocess.Popen(
+            [str(ROV_DEPTH), 'sil', '--out', str(tmp_path / name), '--estimators', case,
+             '--seed', str(seed), '--duration', str(DURATION), '--lockstep'],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        results = {name: p.communicate(timeout=240) for name, p in procs.items()}
+    finally:
+        for p in procs.values():
+            p.kill()
+            p.wait()
+    for name, p in procs.items():
+        assert p.returncode == 0, results[name][1]
+
+    domains = set()
+    for name, (case, seed) in RUNS.items():
+        out = tmp_path / name
+        run = json.loads((out / 'sil_run.json').read_text())
+        rec = run['cases'][case]
+        domains.add(rec['domain_id'])
+        scenario = params.load_scenario(None, {'seed': seed, 'duration': DURATION})
+        t_p = schedule.period_ns(scenario['plant_rate'])
+        t_c = schedule.period_ns(scenario['control_rate'])
+        n_ticks = int(round(DURATION * schedule.NS)) // t_c
+        n_samples = schedule.sample_for_tick(n_ticks - 1, t_p, t_c) + 1
+
+        # Counts of one graph: each publisher sent exactly what one lockstep run
+        # sends, the bag holds one publisher's sequence (no repeats, no gaps).
+        c = rec['message_counts']
+        assert c[topics.DEPTH]['published'] == n_samples
+        for topic in (topics.THRUST, topics.DISTURBANCE_ESTIMATE, topics.REF_DEPTH):
+            assert c[topic]['published'] == n_ticks, (name, topic, c[topic])
+        for topic, entry in c.items():
+            assert entry['seq_repeats'] == 0 and entry['seq_gaps'] == 0, (name, topic, entry)
+            assert entry['last_seq'] == entry['published'] and entry['grid']['missing'] == 0
+            # (The recorder may match a latched lockstep publisher after its first
+            # messages: then the bag starts later, and sil says so.)
+            if entry['first_seq'] > 1 and topic == topics.REF_DEPTH:
+                assert 'lacks the first messages' in results[name][1]
+
+        # Table 1 equals the in-process simulation of that scenario, over the
+        # ticks the bag holds.
+        bag = read_series(out / case)
+        start = int(bag[topics.REF_DEPTH].stamp_ns[0])
+        assert start == (c[topics.REF_DEPTH]['first_seq'] - 1) * t_c
+        expected = table1_cell(sil.trim(from_simulation(simulation.simulate(scenario, case)),
+                                        start, start + n_ticks * t_c))
+        table = json.loads((out / 'table1.json').read_text())
+        for key in ('u_mse', 'z_err_mse'):
+            assert table['cases'][case][key] == pytest.approx(expected[key], rel=1e-12), name
+        assert table['scenario']['seed'] == seed
+        assert sil.find_run_processes(str(out)) == []
+    assert len(domains) == 2
