@@ -2,8 +2,9 @@
 
 Subscriptions are raw (serialized CDR, never decoded here) and reliable
 (RECORD_QOS); the bag layer (:mod:`rov_depth_control.bag.writer`) stores each
-message with its receive time as log time and its header stamp as publish
-time, flushing every ``flush_interval`` so a crash loses at most that much.
+message with its receive time as log time (the middleware's reception stamp,
+or ROS time under ``use_sim_time``) and its header stamp as publish time,
+flushing every ``flush_interval`` so a crash loses at most that much.
 
 Missed messages are counted two ways and written to metadata.yaml's
 ``custom_data`` (and logged) on close:
@@ -138,7 +139,12 @@ class Recorder(Node):
     # -- callbacks --
 
     def _on_message(self, topic: str, data: bytes, info: dict) -> None:
-        log_time = self.get_clock().now().nanoseconds
+        clock = self.get_clock()
+        # Log time = receive time: the middleware's (system clock), which a backlog in this
+        # process does not delay; ROS time at the callback when use_sim_time is on.
+        log_time = None if clock.ros_time_is_active else info.get('received_timestamp')
+        if not log_time:
+            log_time = clock.now().nanoseconds
         if not self.bag.has_topic(topic):
             self._add_topic(topic)
         seq = info.get('publication_sequence_number')
