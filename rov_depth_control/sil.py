@@ -720,14 +720,16 @@ def _never_called(_msg) -> None:
 
 
 def stalled_nodes(last: Mapping[str, Optional[int]], t_p: int, t_c: int) -> List[str]:
-    """Nodes that have every input of their next output but did not produce it.
+    """Lockstep: the nodes that have every input of their next output but did not produce it.
 
     ``last`` maps 'plant', 'controller', 'estimator', 'trajectory' to the index
     of their last output seen (plant sample j, control tick k; None: none yet).
-    The inputs are those of :mod:`.core.schedule`: plant step j -> j+1 applies
-    tick ``tick_for_step(j)``; tick k uses sample ``sample_for_tick(k)``, the
-    reference of tick k and (controller) the estimate of tick k - 1; the
-    reference of tick k needs the clock (the plant) at t_k.
+    The inputs are those of the lockstep nodes (:mod:`.core.schedule`): the
+    plant's step j -> j+1 applies the thrust of ``tick_for_step(j)`` (sample 0
+    needs nothing); tick k of the controller uses sample ``sample_for_tick(k)``,
+    ref k and the estimate of tick k - 1; the estimator runs for tick k on the
+    thrust of tick k, that sample and ref k; the trajectory publishes ref 0 at
+    start and ref k + 1 on the thrust of tick k.
     """
     def have(node, idx):
         return idx < 0 or (last.get(node) is not None and last[node] >= idx)
@@ -740,14 +742,14 @@ def stalled_nodes(last: Mapping[str, Optional[int]], t_p: int, t_c: int) -> List
     if j == 0 or have('controller', schedule.tick_for_step(j - 1, t_p, t_c)):
         out.append('plant')
     k = nxt('estimator')
-    if have('plant', schedule.sample_for_tick(k, t_p, t_c)) and have('trajectory', k):
+    if (have('controller', k) and have('plant', schedule.sample_for_tick(k, t_p, t_c))
+            and have('trajectory', k)):
         out.append('estimator')
     k = nxt('controller')
     if (have('plant', schedule.sample_for_tick(k, t_p, t_c)) and have('trajectory', k)
             and have('estimator', k - 1)):
         out.append('controller')
-    k = nxt('trajectory')
-    if have('plant', schedule.sample_for_tick(k, t_p, t_c)):
+    if have('controller', nxt('trajectory') - 1):
         out.append('trajectory')
     return out
 
@@ -1175,7 +1177,7 @@ def stop_warnings(case: str, sup: Supervisor) -> List[str]:
         code, esc = child.poll(), child.escalated()
         if esc:
             out.append(f"sil {case}: warning: node '{name}' needed {esc} to stop")
-        elif code not in (0, None):
+        elif code not in (0, None, -signal.SIGINT):  # -SIGINT: stopped while starting
             line = child.last_line()
             out.append(f"sil {case}: warning: node '{name}' {_describe_exit(code)} when "
                        'stopped' + (f': {line}' if line else ''))

@@ -144,19 +144,22 @@ def test_find_executable_is_this_packages_node():
 
 def test_stalled_node_diagnosis():
     t_p, t_c = sil.schedule.period_ns(500.0), sil.schedule.period_ns(200.0)
-    # Plant published sample 10 (t = 20 ms) and the controller its tick for it: the
-    # plant has its input (tick 4 for step 10 -> 11) and did not step.
-    last = {'plant': 10, 'controller': 4, 'estimator': 4, 'trajectory': 4}
+    # Plant at sample 10 (t = 20 ms); the thrust of tick 4 (its step 10 -> 11) is out,
+    # so are the estimate and ref 5 that follow from it: the plant did not step.
+    last = {'plant': 10, 'controller': 4, 'estimator': 4, 'trajectory': 5}
     assert sil.stalled_nodes(last, t_p, t_c) == ['plant']
-    # Sample 10 (t = 20 ms) for tick 4, reference 4 and estimate 3 are there, the
-    # plant waits at sample 11 for tick 4: the controller.
-    last = {'plant': 11, 'controller': 3, 'estimator': 4, 'trajectory': 4}
+    # Sample 10 for tick 4, ref 4 and estimate 3 are there; the plant waits at
+    # sample 11 for tick 4: the controller.
+    last = {'plant': 11, 'controller': 3, 'estimator': 3, 'trajectory': 4}
     assert sil.stalled_nodes(last, t_p, t_c) == ['controller']
-    # No estimate for tick 0 although sample 0 and reference 0 exist; the others wait.
-    last = {'plant': 5, 'controller': 0, 'estimator': None, 'trajectory': 2}
+    # Thrust 0, sample 0 and ref 0 are there, no estimate for tick 0: the others wait.
+    last = {'plant': 3, 'controller': 0, 'estimator': None, 'trajectory': 1}
     assert sil.stalled_nodes(last, t_p, t_c) == ['estimator']
-    # Nothing at all: the plant (the clock) is first to blame.
-    assert sil.stalled_nodes(dict.fromkeys(last), t_p, t_c)[0] == 'plant'
+    # Ref 2 is due since the thrust of tick 1.
+    last = {'plant': 5, 'controller': 1, 'estimator': 1, 'trajectory': 1}
+    assert sil.stalled_nodes(last, t_p, t_c) == ['trajectory']
+    # Nothing at all: the plant (sample 0) and the trajectory (ref 0) owe the first step.
+    assert sil.stalled_nodes(dict.fromkeys(last), t_p, t_c) == ['plant', 'trajectory']
 
 
 def test_grid_check_finds_gaps_and_duplicates():
@@ -337,7 +340,10 @@ def test_ctrl_c_stops_every_child_and_leaves_readable_bags(tmp_path):
     assert len(series[topics.DEPTH].stamp_ns) > 0
     run = json.loads((out / 'sil_run.json').read_text())
     assert run['status'] == 'failed' and run['cases']['none']['status'] == 'failed'
-    assert set(run['cases']['none']['exit_codes'].values()) == {0}
+    # Each ended on the SIGINT it was sent: by its handler (0), or by Python's default
+    # action if it came before the node had started (-SIGINT); none needed more.
+    assert set(run['cases']['none']['exit_codes'].values()) <= {0, -signal.SIGINT}
+    assert 'escalations' not in run['cases']['none']
 
 
 def test_a_node_dying_is_one_line_naming_it(tmp_path):
@@ -362,3 +368,31 @@ def test_a_node_dying_is_one_line_naming_it(tmp_path):
     assert sil.find_run_processes(str(out)) == []
     run = json.loads((out / 'sil_run.json').read_text())
     assert "node 'plant' was killed by SIGKILL" in run['error']
+
+
+def test_lockstep_stall_is_reported_naming_the_node(tmp_path):
+    """A node that stops (SIGSTOP) in lockstep: no deadlock, one line naming it."""
+    import domain_coordinator
+    out = tmp_path / 'out'
+    out.mkdir()
+    params = write_params(tmp_path / 'low.yaml', LOW_RATE)
+    cfg = sil.prepare(out, ['none'], params, {'duration': 60.0}, lockstep=True, timeout=30.0)
+    sil.write_params_file(cfg.params_file, cfg.scenario)
+    with domain_coordinator.domain_id() as dom:
+        with sil.CaseRun(cfg, 'none', dom) as cr:
+            cr.start_graph()
+            cr.start_trajectory()
+            depth = cr.probe.watches[topics.DEPTH]
+            cr.probe.wait_for(lambda: depth.count > 50, 30, 'lockstep running', cr.sup)
+            controller = cr.sup.children['controller']
+            cr.cfg.timeout = 3.0  # the no-progress timeout
+            os.kill(controller.pid, signal.SIGSTOP)
+            try:
+                with pytest.raises(sil.SilError) as err:
+                    cr.run_lockstep()
+            finally:
+                os.kill(controller.pid, signal.SIGCONT)
+    msg = str(err.value)
+    assert msg.startswith("node 'controller' stopped progressing (no progress for 3 s"), msg
+    assert '\n' not in msg
+    assert sil.find_run_processes(str(out)) == []
