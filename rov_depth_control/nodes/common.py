@@ -9,6 +9,7 @@ from __future__ import annotations
 import bisect
 import importlib
 import math
+import struct
 import sys
 from pathlib import Path
 from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
@@ -16,7 +17,7 @@ from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Seque
 import yaml
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+                                ParameterType, SetParametersResult)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.parameter import Parameter
 
@@ -313,6 +314,44 @@ STALL_WARNING = node_param('stall_warning', 'float',
                            0.0, 3600.0, True)
 
 
+# ------------------------------------------------------------------ timing log
+
+class TimingLog:
+    """Event times for ``rov-depth bench``, appended to a binary file.
+
+    Rows of four little-endian int64 ``(kind, a, b, c)`` (the kinds below; their
+    fields are documented in :mod:`rov_depth_control.bench`, which computes every
+    difference: the nodes only record times). Buffered; complete on close.
+    """
+
+    TIMER, THRUST_IN, TICK, STATE_IN = 1, 2, 3, 4
+
+    def __init__(self, path: str):
+        self._file = open(path, 'wb', buffering=1 << 16)
+        self._pack = struct.Struct('<4q').pack
+
+    def write(self, kind: int, a: int, b: int, c: int = 0) -> None:
+        self._file.write(self._pack(kind, a, b, c))
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.close()
+
+
+def timing_log(node) -> Optional[TimingLog]:
+    """Declare the node's ``timing_log`` parameter; the open log, or None when off ('')."""
+    path = node.declare_parameter('timing_log', '', ParameterDescriptor(
+        type=ParameterType.PARAMETER_STRING, read_only=True,
+        description="rov-depth bench: file to write event times to ('' = off)")).value
+    if not path:
+        return None
+    try:
+        return TimingLog(path)
+    except OSError as exc:
+        raise ParameterError(f"parameter 'timing_log': cannot write '{path}': "
+                             f'{exc.strerror}') from None
+
+
 # ------------------------------------------------------------------------- main
 
 def _params_files(argv: Sequence[str]) -> List[str]:
@@ -386,6 +425,12 @@ def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # rclpy's SIGINT handler shuts the context down at once: a callback that was
+        # publishing, or the executor building its wait set, then fails on the invalid
+        # context. That is the requested shutdown, not an error.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -23,6 +23,7 @@ tick k-1 instead of timing out.
 from __future__ import annotations
 
 import math
+import time
 
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -64,6 +65,8 @@ class ControllerNode(Node):
         self.t_p = schedule.period_ns(v['plant_rate'])
         self.t_c = schedule.period_ns(v['control_rate'])
         self.lockstep = v['lockstep']
+        self._timing = common.timing_log(self)  # rov-depth bench only; None: off
+        self._used = (-1, -1)  # stamps of the state and the d_hat the tick used (-1: none)
 
         self.states = common.StampedRecords(('z', 'z_dot'))
         self.refs = common.StampedRecords(('z', 'z_dot', 'z_ddot'))
@@ -97,6 +100,9 @@ class ControllerNode(Node):
 
     def _on_input(self, topic, records, field, msg) -> None:
         t_ns, value = common.read_msg(topic, msg)
+        if self._timing is not None and records is self.states:
+            self._timing.write(common.TimingLog.STATE_IN, t_ns, time.time_ns(),
+                               0 if field == 'z' else 1)
         if records is self.states and not math.isfinite(value):
             self.nonfinite_states += 1
             self.get_logger().warning(
@@ -111,6 +117,7 @@ class ControllerNode(Node):
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds
         p = self.params
+        self._used = (-1, -1)
         state = self.states.latest()
         if state is None or (now - state[0]) / NS > p['state_timeout']:
             self._command(now, None, None, None, 0.0,
@@ -126,7 +133,7 @@ class ControllerNode(Node):
             reference = Reference(reference.z, 0.0, 0.0)
             notes.append('hold: reference stale')
         est = self.estimates.latest(finite_only=False)
-        d_hat = 0.0
+        d_hat, d_hat_stamp = 0.0, -1
         if est is None:
             notes.append('fallback: no estimate')
         elif (now - est[0]) / NS > p['estimate_timeout']:
@@ -134,7 +141,8 @@ class ControllerNode(Node):
         elif not math.isfinite(est[1][0]):
             notes.append('fallback: estimate non-finite')
         else:
-            d_hat = est[1][0]
+            d_hat, d_hat_stamp = est[1][0], est[0]
+        self._used = (state[0], d_hat_stamp)
         self._command(now, *state[1], reference, d_hat, '; '.join(notes) or OK)
 
     def _lockstep_ticks(self) -> None:
@@ -186,6 +194,8 @@ class ControllerNode(Node):
             if not math.isfinite(u):
                 u, status = 0.0, 'safe: non-finite command'
         self._thrust_pub.publish(common.make_msg(topics.THRUST, t_ns, u))
+        if self._timing is not None:
+            self._timing.write(common.TimingLog.TICK, t_ns, *self._used)
         self.ticks += 1
         if status == self.status and status.startswith('safe'):
             self._remind(status)
@@ -213,6 +223,11 @@ class ControllerNode(Node):
 
     def _on_params(self, changed) -> None:
         self.law = law.LawParams.from_values(self.params.values)
+
+    def destroy_node(self):
+        if self._timing is not None:
+            self._timing.close()
+        super().destroy_node()
 
 
 def main(args=None):

@@ -22,6 +22,7 @@ zero thrust once the command in effect is older than that, by its stamp).
 from __future__ import annotations
 
 import math
+import time
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -63,6 +64,7 @@ class PlantNode(Node):
         self.plant = Plant(PlantParams.from_values(v), v['initial_depth'],
                            v['initial_velocity'], self.t_p / NS, v['seed'])
         self.lockstep = v['lockstep']
+        self._timing = common.timing_log(self)  # rov-depth bench only; None: off
 
         pub_qos = LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS
         self._pubs = {t: self.create_publisher(common.msg_type(t), t, pub_qos)
@@ -101,6 +103,8 @@ class PlantNode(Node):
 
     def _on_thrust(self, msg) -> None:
         t_ns, u = common.read_msg(topics.THRUST, msg)
+        if self._timing is not None:
+            self._timing.write(common.TimingLog.THRUST_IN, t_ns, time.time_ns())
         if self.lockstep:
             k, rem = divmod(t_ns, self.t_c)
             if rem or k in self._thrusts:
@@ -178,6 +182,8 @@ class PlantNode(Node):
         if self._t0_ns is None:
             self._t0_ns = now
             self._publish_sample(now)
+            if self._timing is not None:
+                self._timing.write(common.TimingLog.TIMER, now, 0, 0)
             return
         due = (now - self._t0_ns) // self.t_p  # latest sample index whose time has come
         if due - self.j > self._max_catch_up:
@@ -188,6 +194,8 @@ class PlantNode(Node):
             due = self.j + 1
         if due - self.j > 1:
             self.late_ticks += 1
+        if self._timing is not None:
+            self._timing.write(common.TimingLog.TIMER, now, due - self.j, due)
         while self.j < due:
             t_j = self._t0_ns + self.j * self.t_p
             self._step(t_j, self._command_at(t_j))
@@ -220,6 +228,11 @@ class PlantNode(Node):
 
     def _on_params(self, changed) -> None:
         self.plant.params = PlantParams.from_values(self.params.values)
+
+    def destroy_node(self):
+        if self._timing is not None:
+            self._timing.close()
+        super().destroy_node()
 
 
 def main(args=None):
