@@ -567,16 +567,23 @@ def set_fifo(pid: int, priority: int = FIFO_PRIORITY) -> int:
     return n
 
 
-def topic_rates(bag_dir: Path, start_ns: int, end_ns: int) -> Dict[str, float]:
-    """Messages per second per recorded topic, by header stamp within the window."""
-    import numpy as np
-
-    from .bag import read_series
+def topic_rates(bag_dir: Path, start_ns: int, end_ns: int) -> Dict[str, Dict[str, float]]:
+    """Messages per second per recorded topic over the window (by header stamp):
+    ``published`` from the publisher's sequence numbers the recorder stored (first
+    to last in the window), ``recorded`` what the bag holds."""
+    from mcap.reader import make_reader
     span = (end_ns - start_ns) / 1e9
+    seqs: Dict[str, List[int]] = {}
+    for path in sorted(Path(bag_dir).glob('*.mcap')):
+        with open(path, 'rb') as f:
+            for _schema, channel, message in make_reader(f).iter_messages():
+                if start_ns <= message.publish_time < end_ns:
+                    seqs.setdefault(channel.topic, []).append(message.sequence)
     out = {}
-    for topic, s in sorted(read_series(bag_dir).items()):
-        st = np.asarray(s.stamp_ns)
-        out[topic] = round(int(((st >= start_ns) & (st < end_ns)).sum()) / span, 1)
+    for topic in sorted(seqs):
+        q = seqs[topic]
+        out[topic] = {'published': round((max(q) - min(q) + 1) / span, 1),
+                      'recorded': round(len(q) / span, 1)}
     return out
 
 
@@ -707,9 +714,9 @@ def markdown(doc: Mapping[str, Any]) -> str:
         lines.append(f'| {name} | {val} |')
     for name, val in b['cpu_percent'].items():
         lines.append(f'| baseline {name} | {val} |')
-    lines += ['', '| topic | messages/s |', '| --- | --- |']
+    lines += ['', '| topic | messages/s published | recorded |', '| --- | --- | --- |']
     for topic, rate in g['topic_rates_hz'].items():
-        lines.append(f'| {topic} | {rate:g} |')
+        lines.append(f"| {topic} | {rate['published']:g} | {rate['recorded']:g} |")
     ok = {True: 'holds', False: 'does not hold'}
     lines += ['',
               f"Plant p99 period within 0.5 ms of {g['timer']['plant']['nominal_ms']:g} ms: "
