@@ -417,3 +417,28 @@ def test_flush_thread_puts_chunks_on_disk_while_recording(tmp_path):
         time.sleep(0.01)  # poll period, not a wait for the result
     bag.close()
     assert on_disk == 30
+
+
+def test_direct_cdr_reading_equals_the_rosbags_deserializer(tmp_path, monkeypatch):
+    from rov_depth_control.bag import reader
+    bag_dir = tmp_path / 'bag'
+    rng = np.random.default_rng(7)
+    with BagWriter(bag_dir) as bag:
+        for k, topic in enumerate(topics.TOPICS):
+            bag.add_topic(topic, topics.TOPICS[topic][0])
+            for i in range(30):  # both byte orders, as different rmw/hosts may produce
+                stamp = int(rng.integers(0, 2**31)) * NS + int(rng.integers(0, NS))
+                bag.write(topic, make_cdr(topic, stamp, float(rng.normal()),
+                                          little_endian=bool(i % 2)), 100 * k + i + 1)
+    fast = read_series(bag_dir)
+    # bytes of another layout are refused (then the deserializer decides)
+    wrench = make_cdr(topics.THRUST, 5 * NS, 2.0)
+    assert reader._flat_decode(wrench, 6, 2) == (5 * NS, 2.0)
+    assert reader._flat_decode(wrench, 3, 2) is None
+    assert reader._flat_decode(wrench[:-8], 6, 2) is None
+    monkeypatch.setattr(reader, '_FLAT_LAYOUT', {})
+    slow = read_series(bag_dir)
+    assert list(fast) == list(slow) == list(topics.TOPICS)
+    for topic in topics.TOPICS:
+        for a, b in zip(fast[topic], slow[topic]):
+            np.testing.assert_array_equal(a, b)

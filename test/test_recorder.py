@@ -91,6 +91,30 @@ def test_records_exactly_what_was_published(tmp_path):
         {t: 0 for t in topics.TOPICS}
 
 
+def test_log_time_is_ros_time_under_use_sim_time(tmp_path):
+    from rosgraph_msgs.msg import Clock
+    from rov_depth_control.nodes.qos import CLOCK_QOS
+    n, sim_ns = 5, 1000 * NS + 250
+    bag_dir = tmp_path / 'bag'
+    with graph() as g:
+        rec = g.add(Recorder, bag_path=str(bag_dir), use_sim_time=True)
+        talker = g.add(Talker)
+        clock_pub = talker.create_publisher(Clock, '/clock', CLOCK_QOS)
+        clock_msg = Clock(clock=common.ns_to_stamp(sim_ns))
+
+        def sim_time_reached():
+            clock_pub.publish(clock_msg)
+            return rec.get_clock().now().nanoseconds == sim_ns
+
+        assert g.spin_until(sim_time_reached, timeout=15)
+        assert g.spin_until(talker.matched, timeout=15)
+        talker.publish_all(n, 0)
+        assert g.spin_until(lambda: rec.bag.message_count == n * len(topics.TOPICS), timeout=15)
+        g.remove(rec)
+    for s in read_series(bag_dir).values():
+        np.testing.assert_array_equal(s.recv_ns, sim_ns)  # the frozen simulated time
+
+
 class TwoPublishers(Node):
     def __init__(self, **kwargs):
         super().__init__('two_publishers', **kwargs)

@@ -8,9 +8,11 @@ a one-line message naming the problem.
 
 from __future__ import annotations
 
+import functools
 import os
+import struct
 from pathlib import Path
-from typing import Dict, List, NamedTuple, Optional, Union
+from typing import Dict, List, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 import yaml
@@ -126,6 +128,7 @@ class BagInfo(NamedTuple):
     storage: str                  # 'mcap' or 'sqlite3'
 
 
+@functools.lru_cache(maxsize=None)
 def _typestore():
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
@@ -199,6 +202,39 @@ def _field_getter(path: str):
     return get
 
 
+# Classic-CDR layout of the graph's stamped types after std_msgs/Header: the number of
+# float64 fields and the index of the value field (topics.TOPICS) among them.
+_FLAT_LAYOUT = {
+    ('geometry_msgs/msg/PointStamped', 'point.z'): (3, 2),
+    ('geometry_msgs/msg/TwistStamped', 'twist.linear.z'): (6, 2),
+    ('geometry_msgs/msg/AccelStamped', 'accel.linear.z'): (6, 2),
+    ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z'): (6, 2),
+}
+_HEAD = {0: struct.Struct('>iII'), 1: struct.Struct('<iII')}
+_F64 = {0: struct.Struct('>d'), 1: struct.Struct('<d')}
+
+
+def _flat_decode(raw: bytes, n_doubles: int, index: int) -> Optional[Tuple[int, float]]:
+    """(stamp [ns], value) read straight from classic CDR, None unless the bytes have
+    exactly that layout (then rosbags' deserializer decides).
+
+    Layout: encapsulation (4 bytes, little endian if the 2nd is 1), int32 sec,
+    uint32 nanosec, uint32 length + frame_id + NUL, padding to 8 (counted from
+    the end of the encapsulation), then the float64 fields.
+    """
+    if len(raw) < 16 or raw[0] != 0 or raw[1] > 1:
+        return None
+    kind = raw[1]
+    sec, nanosec, length = _HEAD[kind].unpack_from(raw, 4)
+    end = 16 + length
+    if length == 0 or end > len(raw) or raw[end - 1] != 0:
+        return None
+    start = 4 + ((end - 4 + 7) & ~7)
+    if not 0 <= len(raw) - (start + 8 * n_doubles) < 4:  # rmw may pad the end to 4
+        return None
+    return sec * 1_000_000_000 + nanosec, _F64[kind].unpack_from(raw, start + 8 * index)[0]
+
+
 def read_series(bag_dir: Union[str, os.PathLike]) -> Dict[str, Series]:
     """The value field (``topics.TOPICS``) of every known topic with messages in a bag.
 
@@ -232,12 +268,26 @@ def read_series(bag_dir: Union[str, os.PathLike]) -> Dict[str, Series]:
         stamps: Dict[str, list] = {t: [] for t in getters}
         values: Dict[str, list] = {t: [] for t in getters}
         recv: Dict[str, list] = {t: [] for t in getters}
+        # rosbags' deserializer costs ~100 us a message; the flat layout of the graph's
+        # types is read directly, checked against the deserializer on each connection's
+        # first message, and anything else goes through the deserializer.
+        flat: Dict[int, Optional[Tuple[int, int]]] = {}
+
+        def slow(conn, raw):
+            msg = typestore.deserialize_cdr(raw, normalize_type(conn.msgtype))
+            stamp = msg.header.stamp
+            return stamp.sec * 1_000_000_000 + stamp.nanosec, float(getters[conn.topic](msg))
+
         try:
             for conn, log_time, raw in reader.messages(connections=conns):
-                msg = typestore.deserialize_cdr(raw, normalize_type(conn.msgtype))
-                stamp = msg.header.stamp
-                stamps[conn.topic].append(stamp.sec * 1_000_000_000 + stamp.nanosec)
-                values[conn.topic].append(getters[conn.topic](msg))
+                if conn.id not in flat:
+                    layout = _FLAT_LAYOUT.get(tuple(topics.TOPICS[conn.topic]))
+                    checked = layout and _flat_decode(raw, *layout)
+                    flat[conn.id] = layout if checked and checked == slow(conn, raw) else None
+                layout = flat[conn.id]
+                sample = (_flat_decode(raw, *layout) if layout else None) or slow(conn, raw)
+                stamps[conn.topic].append(sample[0])
+                values[conn.topic].append(sample[1])
                 recv[conn.topic].append(log_time)
         except BagError:
             raise

@@ -15,6 +15,7 @@ loss leaves everything older than one interval on disk, recoverable by
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 import struct
@@ -156,6 +157,7 @@ def _definition_from_share(root: str) -> str:
     return append(root, 50)
 
 
+@functools.lru_cache(maxsize=None)
 def _typestore():
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
