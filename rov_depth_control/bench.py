@@ -264,12 +264,18 @@ class CpuMeter:
 # ------------------------------------------------------------------ baseline processes
 
 
-def _init_node(name: str):
+def _init_node(name: str, executor_kind: str = 'single'):
+    """rclpy, a node and its executor: SingleThreadedExecutor (what ``rclpy.spin``
+    runs, as the nodes do) or, to compare, rclpy's experimental EventsExecutor."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     rclpy.init()
     node = rclpy.create_node(name)
-    executor = SingleThreadedExecutor()
+    if executor_kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+    else:
+        executor = SingleThreadedExecutor()
     executor.add_node(node)
     return rclpy, node, executor
 
@@ -298,7 +304,7 @@ def _spin_until(rclpy, executor, times: List[int], duration: float, window: _Win
     """Spin like ``rclpy.spin`` until ``times`` spans warm-up + ``duration`` seconds."""
     end = None
     while rclpy.ok():
-        executor.spin_once()
+        executor.spin_once(timeout_sec=0.1)
         if times and end is None:
             end = times[0] + int((WARMUP_S + duration) * 1e9)
             window.open()
@@ -307,11 +313,13 @@ def _spin_until(rclpy, executor, times: List[int], duration: float, window: _Win
     window.close()
 
 
-def baseline_timer(rate: float, duration: float, out: Path) -> int:
+def baseline_timer(rate: float, duration: float, out: Path, executor_kind: str = 'single'
+                   ) -> int:
     """A bare rclpy timer at ``rate``: the callback only reads the clock (as the plant's
-    first statement does). Spun like ``rclpy.spin``; writes TIMER and CPU rows to ``out``."""
+    first statement does). Spun like ``rclpy.spin``; writes TIMER and CPU rows to ``out``
+    and prints a one-line summary."""
     from rclpy.executors import ExternalShutdownException
-    rclpy, node, executor = _init_node('bench_timer')
+    rclpy, node, executor = _init_node('bench_timer', executor_kind)
     times: List[int] = []
     clock = node.get_clock()
     node.create_timer(1.0 / rate, lambda: times.append(clock.now().nanoseconds))
@@ -324,6 +332,9 @@ def baseline_timer(rate: float, duration: float, out: Path) -> int:
         _write_rows(out, [(TIMER, t, 1, i) for i, t in enumerate(times)] + window.rows())
         node.destroy_node()
         rclpy.try_shutdown()
+    stats = period_stats(_after_warmup(times), int(round(1e9 / rate)))
+    print(f'timer {rate:g} Hz ({executor_kind} executor): {json.dumps(stats)}, '
+          f'cpu {_cpu_percent(out)} % of one core')
     return 0
 
 
@@ -776,9 +787,11 @@ def _main(argv: Optional[Sequence[str]] = None) -> int:
         p.add_argument('--duration', type=float, required=True)
         p.add_argument('--out', type=Path, required=True)
     sub.add_parser('rt-echo').add_argument('--out', type=Path, required=True)
+    sub.choices['timer'].add_argument('--executor', choices=('single', 'events'),
+                                      default='single')
     args = parser.parse_args(argv)
     if args.what == 'timer':
-        return baseline_timer(args.rate, args.duration, args.out)
+        return baseline_timer(args.rate, args.duration, args.out, args.executor)
     if args.what == 'rt-source':
         return baseline_rt_source(args.rate, args.duration, args.out)
     return baseline_echo(args.out)
