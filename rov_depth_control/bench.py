@@ -57,7 +57,7 @@ DEFAULT_DURATION = 20.0
 DEFAULT_ESTIMATOR = 'rbf_pinv'  # Alg. 3, the heaviest estimator
 
 # Timing log rows: (kind, a, b, c), int64 little-endian. Kinds and fields:
-#   TIMER     plant timer callback      (now_ns, steps integrated, index of last sample)
+#   TIMER     plant timer callback      (now_ns, samples published, stamp of the newest one)
 #   THRUST_IN plant receives a thrust   (thrust stamp, receive time, 0)
 #   TICK      controller timer tick     (tick_ns = thrust stamp, stamp of the state used
 #                                        or -1, stamp of the d_hat used or -1)
@@ -65,7 +65,6 @@ DEFAULT_ESTIMATOR = 'rbf_pinv'  # Alg. 3, the heaviest estimator
 #   ECHO_IN   rt-source receives echo   (stamp of the PointStamped sent, receive time, 0)
 #   CPU       a baseline's own CPU      (CPU time [ns], wall time [ns], 0) over its window
 # Kept equal to nodes/common.py TimingLog (checked in test_bench).
-RECORD_FIELDS = ('kind', 'a', 'b', 'c')
 TIMER, THRUST_IN, TICK, STATE_IN, ECHO_IN, CPU = 1, 2, 3, 4, 5, 6
 RT_OUT_TOPIC = '/bench/round_trip/out'
 RT_BACK_TOPIC = '/bench/round_trip/back'
@@ -130,27 +129,43 @@ def latency_stats(lat_ns) -> Dict[str, Any]:
             'min_ms': round(float(x.min()), 4)}
 
 
-def loop_latency(plant_log, controller_log, start_ns: int, end_ns: int) -> Dict[str, Any]:
+def publication_times(plant_log, t_p: int) -> Dict[int, int]:
+    """Sample stamp -> time of the plant callback that published it (TIMER rows)."""
+    out: Dict[int, int] = {}
+    for now, steps, newest in rows(plant_log, TIMER).tolist():
+        for i in range(steps):
+            out[newest - i * t_p] = now
+    return out
+
+
+def loop_latency(plant_log, controller_log, t_p: int, start_ns: int, end_ns: int
+                 ) -> Dict[str, Any]:
     """Loop latency and its parts for the control ticks in [start, end), from the logs.
 
-    Per tick k with a state (not a safe zero output): the thrust stamped t_k is
-    matched with its receipt at the plant; latency = receipt - stamp of the
-    state used. The state's arrival at the controller is the later receipt of
-    its depth and velocity messages (a record is usable once both are in).
+    Per tick k with a state (not a safe zero output), the thrust stamped t_k is
+    matched with its receipt at the plant: loop latency = receipt - stamp of the
+    state used. Its parts, which add up to it: the plant's callback that
+    published the sample came that long after the sample's stamp
+    (``plant_publish``); the sample reached the controller (the later of its
+    depth and velocity messages: a record is usable once both are in;
+    ``sample_to_controller``); it waited for the control tick
+    (``wait_for_tick``); the thrust reached the plant (``tick_to_plant``).
+    ``transport`` is the two hops, the analogue of the bare round trip.
     """
-    import numpy as np
     ticks = rows(controller_log, TICK)
     ticks = ticks[(ticks[:, 0] >= start_ns) & (ticks[:, 0] < end_ns)]
     with_state = ticks[ticks[:, 1] >= 0]
     thrust_in = rows(plant_log, THRUST_IN)
     recv_of = dict(zip(thrust_in[:, 0].tolist(), thrust_in[:, 1].tolist()))
-    state_in = rows(controller_log, STATE_IN)
-    complete: Dict[int, int] = {}
+    published = publication_times(plant_log, t_p)
+    arrived: Dict[int, int] = {}
     fields_seen: Dict[int, int] = {}
-    for stamp, recv, fld in state_in.tolist():
-        complete[stamp] = max(complete.get(stamp, recv), recv)
+    for stamp, recv, fld in rows(controller_log, STATE_IN).tolist():
+        arrived[stamp] = max(arrived.get(stamp, recv), recv)
         fields_seen[stamp] = fields_seen.get(stamp, 0) | (1 << fld)
-    total, hop_in, wait, hop_out = [], [], [], []
+    parts: Dict[str, List[int]] = {k: [] for k in (
+        'plant_publish', 'sample_to_controller', 'wait_for_tick', 'tick_to_plant', 'transport')}
+    total: List[int] = []
     lost = 0
     for tick, state, _dhat in with_state.tolist():
         recv = recv_of.get(tick)
@@ -158,20 +173,19 @@ def loop_latency(plant_log, controller_log, start_ns: int, end_ns: int) -> Dict[
             lost += 1
             continue
         total.append(recv - state)
-        hop_out.append(recv - tick)
-        arrived = complete.get(state) if fields_seen.get(state) == 3 else None
-        if arrived is not None:
-            hop_in.append(arrived - state)
-            wait.append(tick - arrived)
-    transport = np.asarray(hop_in) + np.asarray(hop_out) if len(hop_in) == len(hop_out) else \
-        np.asarray([])
+        got = arrived.get(state) if fields_seen.get(state) == 3 else None
+        pub = published.get(state)
+        if got is None or pub is None:
+            continue  # (not seen: the logs cover every sample the controller could use)
+        parts['plant_publish'].append(pub - state)
+        parts['tick_to_plant'].append(recv - tick)
+        parts['sample_to_controller'].append(got - pub)
+        parts['wait_for_tick'].append(tick - got)
+        parts['transport'].append(got - pub + recv - tick)
     dhat = ticks[ticks[:, 2] >= 0]
     return {
         'loop': latency_stats(total),
-        'parts': {'state_to_controller': latency_stats(hop_in),
-                  'wait_for_tick': latency_stats(wait),
-                  'tick_to_plant': latency_stats(hop_out),
-                  'transport': latency_stats(transport)},
+        'parts': {k: latency_stats(v) for k, v in parts.items()},
         'd_hat_age': latency_stats(dhat[:, 0] - dhat[:, 2]),
         'ticks': int(ticks.shape[0]), 'ticks_with_state': int(with_state.shape[0]),
         'ticks_with_d_hat': int(dhat.shape[0]), 'thrusts_not_received': lost,
@@ -641,9 +655,10 @@ def run_graph(cfg: BenchConfig, progress) -> Dict[str, Any]:
         'domain_id': dom,
         'sched_fifo_threads': fifo,
     }
-    # The plant integrates every step that fell due: callbacks that had to catch up.
-    out['timer']['plant']['catch_up_callbacks'] = int((p_timer[:, 1] > 1).sum())
-    out.update(loop_latency(plant, controller, start, end))
+    # The plant publishes every sample that fell due: callbacks with none, with several.
+    out['timer']['plant']['callbacks_without_sample'] = int((p_timer[:, 1] == 0).sum())
+    out['timer']['plant']['callbacks_with_several'] = int((p_timer[:, 1] > 1).sum())
+    out.update(loop_latency(plant, controller, scfg.t_p, start, end))
     cpu_pct = dict(cpu['percent_of_one_core'])
     out['cpu_percent'] = cpu_pct
     out['cpu_window_s'] = cpu['window_s']
@@ -706,15 +721,21 @@ def markdown(doc: Mapping[str, Any]) -> str:
                      f"{_fmt(gs, per)} | {_fmt(bs, per)} |")
         lines.append(f"| {role} late ticks (period > {LATE_FACTOR:g} x "
                      f"{gs['nominal_ms']:g} ms) | {_late(gs)} | {_late(bs)} |")
+        if 'callbacks_without_sample' in gs:
+            lines.append(f"| plant callbacks publishing no sample / several | "
+                         f"{gs['callbacks_without_sample']} / {gs['callbacks_with_several']} | |")
     rt = b['round_trip']
     lines += [
         f"| loop latency, sample stamp -> thrust at plant, p50 / p99 / max | "
         f"{_fmt(g['loop'], lat)} | bare round trip: {_fmt(rt, lat)} |",
-        f"| - sample -> controller | {_fmt(g['parts']['state_to_controller'], lat)} | |",
+        f"| - sample stamp -> plant callback publishing it | "
+        f"{_fmt(g['parts']['plant_publish'], lat)} | |",
+        f"| - published -> at the controller | "
+        f"{_fmt(g['parts']['sample_to_controller'], lat)} | |",
         f"| - wait for the control tick | {_fmt(g['parts']['wait_for_tick'], lat)} | |",
-        f"| - tick -> thrust at plant | {_fmt(g['parts']['tick_to_plant'], lat)} | |",
-        f"| - both hops (loop without the wait) | {_fmt(g['parts']['transport'], lat)} | "
-        f"bare round trip: {_fmt(rt, lat)} |",
+        f"| - tick -> thrust at the plant | {_fmt(g['parts']['tick_to_plant'], lat)} | |",
+        f"| - the two hops (published -> controller + tick -> plant) | "
+        f"{_fmt(g['parts']['transport'], lat)} | bare round trip: {_fmt(rt, lat)} |",
         f"| d_hat age at the controller when used, p50 / p99 / max | "
         f"{_fmt(g['d_hat_age'], lat)} | |",
         '',
@@ -764,7 +785,8 @@ def run_bench(cfg: BenchConfig, progress=None) -> Dict[str, Any]:
         'machine': machine,
         'config': {'estimator': cfg.estimator, 'duration_s': cfg.duration,
                    'plant_rate_hz': sc['plant_rate'], 'control_rate_hz': sc['control_rate'],
-                   'late_factor': LATE_FACTOR, 'sched_fifo': list(cfg.fifo), 'baseline_warmup_s': WARMUP_S,
+                   'late_factor': LATE_FACTOR, 'sched_fifo': list(cfg.fifo),
+                   'baseline_warmup_s': WARMUP_S,
                    'params_file': str(cfg.sil.source_params_file)
                    if cfg.sil.source_params_file else None},
         'graph': graph,

@@ -6,13 +6,16 @@ at all: the report's documented keys, rates near nominal (the plant's samples
 stay on their grid even when its callbacks come late), causality of every
 matched pair (a thrust arrives after the sample it was computed from was
 stamped; a tick never uses a state or a d_hat from its future), and that no
-process of the run is left behind.
+process of the run is left behind. Like the real-time sil tests, it presumes a
+machine that keeps the graph near real time (not one loaded several times over).
 """
 
 import json
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from rov_depth_control import bench, sil
 from rov_depth_control.nodes import common
@@ -69,12 +72,18 @@ def test_bench_smoke(tmp_path):
 
     # Nearly every thrust of the window was matched with its receipt at the plant.
     assert g['loop']['count'] >= 0.8 * g['ticks_with_state'] > 0
-    for stats in (g['loop'], g['parts']['state_to_controller'], g['parts']['tick_to_plant'],
-                  g['d_hat_age'], b['round_trip']):
+    parts = g['parts']
+    for stats in (g['loop'], parts['sample_to_controller'], parts['tick_to_plant'],
+                  parts['transport'], g['d_hat_age'], b['round_trip']):
         _ordered(stats)
-        assert stats['min_ms'] > 0, stats  # causality
-    assert g['parts']['wait_for_tick']['min_ms'] >= 0
-    assert g['loop']['p50_ms'] >= g['parts']['tick_to_plant']['p50_ms']
+        assert stats['min_ms'] > 0, stats  # causality: nothing arrives before it is sent
+    # Nothing is published before its stamp, no tick uses a state not yet in.
+    assert parts['plant_publish']['min_ms'] >= 0 and parts['wait_for_tick']['min_ms'] >= 0
+    # The parts are those of every matched tick, and add up to the loop.
+    assert parts['transport']['count'] == g['loop']['count']
+    assert sum(parts[k]['mean_ms'] for k in ('plant_publish', 'sample_to_controller',
+                                             'wait_for_tick', 'tick_to_plant')) == \
+        pytest.approx(g['loop']['mean_ms'], abs=1e-3)
     assert b['round_trip']['count'] >= 0.8 * b['round_trip']['sent']
 
     cpu = g['cpu_percent']

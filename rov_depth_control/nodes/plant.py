@@ -183,7 +183,7 @@ class PlantNode(Node):
             self._t0_ns = now
             self._publish_sample(now)
             if self._timing is not None:
-                self._timing.write(common.TimingLog.TIMER, now, 0, 0)
+                self._timing.write(common.TimingLog.TIMER, now, 1, now)
             return
         due = (now - self._t0_ns) // self.t_p  # latest sample index whose time has come
         if due - self.j > self._max_catch_up:
@@ -194,13 +194,15 @@ class PlantNode(Node):
             due = self.j + 1
         if due - self.j > 1:
             self.late_ticks += 1
-        if self._timing is not None:
-            self._timing.write(common.TimingLog.TIMER, now, due - self.j, due)
+        steps = due - self.j
         while self.j < due:
             t_j = self._t0_ns + self.j * self.t_p
             self._step(t_j, self._command_at(t_j))
             self.j += 1
             self._publish_sample(t_j + self.t_p)
+        if self._timing is not None:  # callback time, samples published, newest stamp
+            self._timing.write(common.TimingLog.TIMER, now, steps,
+                               self._t0_ns + self.j * self.t_p)
 
     def _advance(self) -> None:
         """Lockstep: step j -> j+1 as long as the thrust of tick_for_step(j) is known."""
