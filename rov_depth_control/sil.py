@@ -1389,8 +1389,8 @@ def finish(cfg: SilConfig, run_doc: Dict[str, Any],
             run_doc.setdefault('warnings', []).append(
                 f'sil {case}: warning: the bag lacks the first messages of the experiment ('
                 + ', '.join(f'{n} of {t}' for t, n in late.items())
-                + '): the recorder matched their publisher late; Table 1 starts at its first '
-                'reference')
+                + '): the recorder matched their publisher after it had published them; '
+                'Table 1 uses what the bag holds')
         if reported['missed']:
             run_doc.setdefault('warnings', []).append(
                 f"sil {case}: warning: the recorder missed {reported['missed']} messages "

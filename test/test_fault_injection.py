@@ -237,19 +237,26 @@ def test_estimator_killed_controller_falls_back_to_conventional_fl(tmp_path):
 
         probe.wait_for(lambda: t_ref() >= kill_at and statuses_since(cr, 0)[-1:] == ['ok'],
                        WAIT, f'perceptron in use at t = {kill_at} s', cr.sup)
+        probe.poll()
         n = len(probe.statuses[STATUS])
         t_kill = time.monotonic()
         assert cr.sup.kill('estimator', signal.SIGKILL) == -signal.SIGKILL
-        probe.wait_for(lambda: first_status_after(cr, n, lambda s: s.startswith('fallback')),
-                       WAIT, 'controller fallback', cr.sup)
-        wall, text = first_status_after(cr, n, lambda s: s.startswith('fallback'))
-        assert text == 'fallback: estimate stale'
-        latency = wall - t_kill
+        fallback = 'fallback: estimate stale'
+        log = probe.statuses[STATUS]
+        probe.wait_for(lambda: log[n:] and log[-1][1] == fallback, WAIT, 'controller fallback',
+                       cr.sup)
+        # The last change into fallback (a status published before the kill may
+        # still arrive after it).
+        i = len(log) - 1
+        while i > n and log[i - 1][1] == fallback:
+            i -= 1
+        latency = log[i][0] - t_kill
         # estimate_timeout (0.1 s) plus a control period and the probe's poll.
         assert latency < 1.0
         probe.wait_for(lambda: t_ref() >= window[1] + 0.1, WAIT, 'end of the window', cr.sup)
-        assert all(s.startswith('fallback') for s in statuses_since(cr, n)), \
-            statuses_since(cr, n)
+        # No valid estimate ever again (messages in flight at the kill aside).
+        later = [s for wall, s in log[n:] if wall > t_kill + 0.5]
+        assert 'ok' not in later, later
 
         depth = probe.watches[topics.DEPTH]
         data = {topics.DEPTH: Series(np.array(depth.stamps), np.array(depth.values)),

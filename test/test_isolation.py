@@ -11,10 +11,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
+import numpy as np
 
 from rov_depth_control import sil, topics
-from rov_depth_control.analysis.series import from_simulation
+from rov_depth_control.analysis.series import Series, from_simulation
 from rov_depth_control.analysis.table1 import table1_cell
 from rov_depth_control.bag import read_series
 from rov_depth_control.core import params, schedule, simulation
@@ -66,16 +66,21 @@ def test_two_runs_at_once_stay_apart(tmp_path):
             if entry['first_seq'] > 1 and topic == topics.REF_DEPTH:
                 assert 'lacks the first messages' in results[name][1]
 
-        # Table 1 equals the in-process simulation of that scenario, over the
-        # ticks the bag holds.
+        # Every recorded message equals the in-process simulation's message of the
+        # same stamp, bit for bit, and so does Table 1 over what the bag holds.
         bag = read_series(out / case)
-        start = int(bag[topics.REF_DEPTH].stamp_ns[0])
-        assert start == (c[topics.REF_DEPTH]['first_seq'] - 1) * t_c
-        expected = table1_cell(sil.trim(from_simulation(simulation.simulate(scenario, case)),
-                                        start, start + n_ticks * t_c))
+        sim = from_simulation(simulation.simulate(scenario, case))
+        same = {}
+        for topic, s in bag.items():
+            ref = sim[topic]
+            idx = np.searchsorted(ref.stamp_ns, s.stamp_ns)
+            assert np.array_equal(ref.stamp_ns[idx], s.stamp_ns), (name, topic)
+            assert np.array_equal(ref.value[idx], s.value), (name, topic)
+            same[topic] = Series(ref.stamp_ns[idx], ref.value[idx])
+        expected = table1_cell(same)
         table = json.loads((out / 'table1.json').read_text())
         for key in ('u_mse', 'z_err_mse'):
-            assert table['cases'][case][key] == pytest.approx(expected[key], rel=1e-12), name
+            assert table['cases'][case][key] == expected[key], (name, key)
         assert table['scenario']['seed'] == seed
         assert sil.find_run_processes(str(out)) == []
     assert len(domains) == 2
