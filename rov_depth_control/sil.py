@@ -7,7 +7,8 @@ case, on a private ``ROS_DOMAIN_ID`` held for the whole case:
    separate processes, the same executables ``ros2 run rov_depth_control <name>``
    runs (:func:`find_executable`);
 2. an observer node in this process (:class:`GraphProbe`) waits, with a deadline,
-   until every node's endpoints are in the graph and depth samples flow;
+   until every node's endpoints are in the graph, depth samples flow and (real
+   time) the recorder's bag holds some;
 3. the trajectory node is started: its start is t = 0 of the experiment;
 4. the run lasts ``duration`` seconds of the reference (real time), or, in
    lockstep, until the plant has published its last sample;
@@ -54,8 +55,6 @@ GRAPH_NODES = ('recorder', 'plant', 'estimator', 'controller')
 STOP_ORDER = ('trajectory', 'controller', 'estimator', 'plant')
 STATUS_TOPIC = '/rov/controller/status'
 THRUST_APPLIED_TOPIC = '/rov/thrust_applied'
-# Topics whose counts sil_run.json compares (bag vs publishers).
-COUNTED_TOPICS = (topics.DEPTH, topics.THRUST, topics.DISTURBANCE_ESTIMATE)
 # Who publishes what (the graph is up when these endpoints are visible).
 PUBLISHES = {
     'plant': (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION, topics.DISTURBANCE),
@@ -240,10 +239,6 @@ class Child:
             self.ended = time.monotonic()
         return code
 
-    @property
-    def returncode(self) -> Optional[int]:
-        return self.poll()
-
     def alive(self) -> bool:
         return self.popen is not None and self.poll() is None
 
@@ -351,16 +346,19 @@ class Supervisor:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log_path = self.log_dir / f'{name}.log'
         child = Child(name, list(argv), log_path)
-        with open(log_path, 'ab') as log:
+        # Ctrl-C between fork and bookkeeping would leave a child nobody stops: held.
+        with _signals_deferred() as pending, open(log_path, 'ab') as log:
             if old is not None:
-                log.write(f'--- restarted by the supervisor ---\n'.encode())
+                log.write(b'--- restarted by the supervisor ---\n')
                 log.flush()
             child.popen = subprocess.Popen(
                 [sys.executable, '-S', '-c', _GUARD, str(os.getpid()), *child.argv],
                 stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                 env=self.env, start_new_session=True, close_fds=True)
-        child.started = time.monotonic()
-        self.children[name] = child
+            child.started = time.monotonic()
+            self.children[name] = child
+        if pending:
+            raise KeyboardInterrupt
         return child
 
     def check(self) -> None:
@@ -368,9 +366,6 @@ class Supervisor:
         for child in self.children.values():
             if not child.expected_exit and child.poll() is not None:
                 raise SilError(child.failure())
-
-    def running(self) -> List[str]:
-        return [n for n, c in self.children.items() if c.alive()]
 
     def stop(self, name: str, timeout: Optional[float] = None) -> Optional[int]:
         """SIGINT, wait; then SIGTERM and SIGKILL if needed. Returns the exit code."""
@@ -647,9 +642,6 @@ class GraphProbe:
         except Exception:  # NodeNameNonExistentError until discovered
             return set(), set()
         return {t for t, _ in pubs}, {t for t, _ in subs}
-
-    def publisher_nodes(self, topic: str) -> List[str]:
-        return [i.node_name for i in self.node.get_publishers_info_by_topic(topic)]
 
     def subscriber_nodes(self, topic: str) -> List[str]:
         return [i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)]

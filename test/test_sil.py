@@ -362,9 +362,9 @@ def test_a_node_dying_is_one_line_naming_it(tmp_path):
     finally:
         proc.kill()
     assert proc.returncode == 1
-    lines = err.strip().splitlines()
-    assert lines[-2].startswith("rov-depth sil: error: node 'plant' was killed by SIGKILL"), err
-    assert lines[-1].startswith('rov-depth sil: logs in ')
+    line = err.strip().splitlines()[-1]
+    assert line.startswith("rov-depth sil: error: node 'plant' was killed by SIGKILL"), err
+    assert line.endswith(f"(logs: {out / 'logs'})")
     assert sil.find_run_processes(str(out)) == []
     run = json.loads((out / 'sil_run.json').read_text())
     assert "node 'plant' was killed by SIGKILL" in run['error']

@@ -46,9 +46,7 @@ def run(args) -> int:
         print(f'rov-depth sil: error: {exc}', file=sys.stderr)
         return 2
     except sil.SilError as exc:
-        print(f'rov-depth sil: error: {exc}', file=sys.stderr)
-        print(f'rov-depth sil: logs in {out / "logs"}, record in {out / "sil_run.json"}',
-              file=sys.stderr)
+        print(f'rov-depth sil: error: {exc} (logs: {out / "logs"})', file=sys.stderr)
         return 1
     finally:
         for s, h in old.items():
