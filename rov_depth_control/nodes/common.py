@@ -9,6 +9,7 @@ from __future__ import annotations
 import bisect
 import importlib
 import math
+import signal
 import struct
 import sys
 from pathlib import Path
@@ -397,7 +398,7 @@ def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
     """Entry point of a node executable: the Jazzy life cycle around ``node_factory``.
 
     A refused parameter (or params file) ends the process with one line on
-    stderr and exit code 2, without a traceback; SIGINT ends it with 0.
+    stderr and exit code 2, without a traceback; SIGINT or SIGTERM end it with 0.
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -410,14 +411,24 @@ def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
     except ParameterError as exc:
         print(f'{name}: error: {exc}', file=sys.stderr)
         return 2
-    try:
-        rclpy.init(args=args)
-    except _impl.RCLError as exc:
-        # rcl appends source locations (", at /path/file.c:123"): keep the message only.
-        print(f'{name}: error: {str(exc).split(", at ")[0]}', file=sys.stderr)
-        return 2
+    interrupted = []
+
+    def on_signal(signum, frame):
+        # rclpy's own handlers (installed by init) wake the executor, then chain to this.
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
+    # SIGTERM ends the node as cleanly as SIGINT (node destroyed, context shut down).
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
     node, code = None, 0
     try:
+        try:
+            rclpy.init(args=args)
+        except _impl.RCLError as exc:
+            # rcl appends source locations (", at /path/file.c:123"): keep the message.
+            print(f'{name}: error: {str(exc).split(", at ")[0]}', file=sys.stderr)
+            return 2
         node = node_factory()
         rclpy.spin(node)
     except ParameterError as exc:
@@ -426,10 +437,11 @@ def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
-        # rclpy's SIGINT handler shuts the context down at once: a callback that was
-        # publishing, or the executor building its wait set, then fails on the invalid
-        # context. That is the requested shutdown, not an error.
-        if rclpy.ok():
+        # A signal shuts the context down at once and raises KeyboardInterrupt wherever
+        # Python runs: a callback that was publishing, the executor building its wait
+        # set or converting a message (pybind11 reports a RuntimeError) then fails.
+        # That is the requested shutdown, not an error.
+        if rclpy.ok() and not interrupted:
             raise
     finally:
         if node is not None:
