@@ -1116,7 +1116,8 @@ class CaseRun:
                 self.progress.clear()
             self.record['status'] = 'ok'
         except BaseException as exc:
-            self.record['status'] = 'failed'
+            self.record['status'] = 'interrupted' if isinstance(exc, KeyboardInterrupt) \
+                else 'failed'
             self.record['error'] = str(exc) or type(exc).__name__
             raise
         finally:
@@ -1242,7 +1243,7 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
         run_doc['status'] = 'ok'
         return table
     except BaseException as exc:
-        run_doc['status'] = 'failed'
+        run_doc['status'] = 'interrupted' if isinstance(exc, KeyboardInterrupt) else 'failed'
         run_doc['error'] = str(exc) or type(exc).__name__
         raise
     finally:

@@ -339,7 +339,7 @@ def test_ctrl_c_stops_every_child_and_leaves_readable_bags(tmp_path):
     series = read_series(out / 'none')  # finalized by the recorder, no repair needed
     assert len(series[topics.DEPTH].stamp_ns) > 0
     run = json.loads((out / 'sil_run.json').read_text())
-    assert run['status'] == 'failed' and run['cases']['none']['status'] == 'failed'
+    assert run['status'] == 'interrupted' and run['cases']['none']['status'] == 'interrupted'
     # Each ended on the SIGINT it was sent: by its handler (0), or by Python's default
     # action if it came before the node had started (-SIGINT); none needed more.
     assert set(run['cases']['none']['exit_codes'].values()) <= {0, -signal.SIGINT}
