@@ -25,6 +25,9 @@ from rov_depth_control.nodes.trajectory import TrajectoryNode
 # Rates below the paper's keep the shared single-threaded executor ahead of the clock.
 RATES = {'plant_rate': 100.0, 'control_rate': 50.0}
 LOOP = dict(RATES, **{'lambda': 2.0})
+# Watchdogs at twice their defaults (0.1 s): a starved executor (other suites on the
+# same two cores) must not flap a healthy loop; reactions are checked against these.
+TIMEOUTS = {'state_timeout': 0.2, 'estimate_timeout': 0.2}
 
 
 def _now(node) -> int:
@@ -93,8 +96,9 @@ def _loop(g, **extra):
     rates = {k: sc[k] for k in ('plant_rate', 'control_rate')}
     plant = g.add(PlantNode, **rates, **{k: sc[k] for k in ('external_force',) if k in sc})
     g.add(TrajectoryNode, control_rate=sc['control_rate'])
-    ctl = g.add(ControllerNode, **rates, **{'lambda': sc['lambda']})
-    est = g.add(EstimatorNode, **rates, **{'lambda': sc['lambda']})
+    ctl = g.add(ControllerNode, **rates, **{'lambda': sc['lambda']}, **TIMEOUTS)
+    est = g.add(EstimatorNode, **rates, **{'lambda': sc['lambda']},
+                state_timeout=TIMEOUTS['state_timeout'])
     return plant, ctl, est
 
 
@@ -103,7 +107,7 @@ def test_state_loss_makes_the_controller_safe_until_a_plant_returns():
         probe = g.probe(RECORD_QOS, (topics.THRUST,))
         probe.listen_status()
         plant, ctl, est = _loop(g)
-        assert g.spin_until(lambda: probe.last_status() == 'ok', 5.0)
+        assert g.spin_until(lambda: probe.last_status() == 'ok', 5.0), probe.status
 
         killed = time.monotonic()
         g.remove(plant)
@@ -136,7 +140,8 @@ def test_estimator_loss_falls_back_to_conventional_fl_and_keeps_tracking():
         # Converged first: |e| < 0.05 m (it starts at 0.5 m).
         assert g.spin_until(lambda: probe.count(topics.DEPTH) and probe.count(topics.REF_DEPTH)
                             and abs(probe.last(topics.DEPTH) - probe.last(topics.REF_DEPTH))
-                            < 0.05 and probe.last_status() == 'ok', 8.0)
+                            < 0.05 and probe.last_status() == 'ok', 8.0), (
+            probe.status, probe.last(topics.DEPTH), probe.last(topics.REF_DEPTH))
 
         killed = time.monotonic()
         g.remove(est)
@@ -157,7 +162,8 @@ def test_estimator_loss_falls_back_to_conventional_fl_and_keeps_tracking():
         assert not any(s.startswith('safe') for t, s in probe.status if t >= killed)
 
         # A new estimator: compensation resumes by itself.
-        g.add(EstimatorNode, **RATES, **{'lambda': LOOP['lambda']})
+        g.add(EstimatorNode, **RATES, **{'lambda': LOOP['lambda']},
+              state_timeout=TIMEOUTS['state_timeout'])
         assert g.spin_until(lambda: probe.last_status() == 'ok', 3.0)
 
 

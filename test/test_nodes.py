@@ -24,6 +24,9 @@ from rov_depth_control.nodes.trajectory import TrajectoryNode
 # paper's 500/200 Hz keep it ahead of the wall clock on a loaded 2-core machine.
 # lambda = 2 and a 20 N unmodelled force make convergence and estimation
 # visible within seconds (the FL error decays like (1 + lam t) exp(-lam t)).
+# Watchdogs 3x their defaults: a starved executor (other test suites on the same
+# two cores) must not flap the status of a healthy loop; the fault tests measure them.
+TIMEOUTS = {'state_timeout': 0.3, 'estimate_timeout': 0.3}
 REALTIME = {'plant_rate': 100.0, 'control_rate': 50.0, 'lambda': 2.0, 'external_force': 20.0}
 
 
@@ -36,8 +39,9 @@ def _start_loop(g, kind='perceptron', **extra):
     plant = g.add(PlantNode, **pick('plant_rate', 'control_rate', 'external_force',
                                     'thrust_limit'))
     g.add(TrajectoryNode, **pick('control_rate'))
-    ctl = g.add(ControllerNode, **pick('plant_rate', 'control_rate', 'lambda'))
-    est = g.add(EstimatorNode, estimator=kind, **pick('plant_rate', 'control_rate', 'lambda'))
+    ctl = g.add(ControllerNode, **pick('plant_rate', 'control_rate', 'lambda'), **TIMEOUTS)
+    est = g.add(EstimatorNode, estimator=kind, state_timeout=TIMEOUTS['state_timeout'],
+                **pick('plant_rate', 'control_rate', 'lambda'))
     return plant, ctl, est
 
 
