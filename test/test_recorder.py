@@ -144,7 +144,10 @@ def test_counts_sequence_gaps_and_lost_messages(tmp_path):
         assert g.spin_until(lambda: sub.get_publisher_count() == 2, timeout=15)
         receive(3, 1, 20)            # two publishers: a jump is not attributable
         assert rec.sequence_gaps[topics.DEPTH] == 3
+        # A message the middleware lost is a sequence gap too: the larger count, not the sum.
         rec._on_message_lost(topics.DEPTH, SimpleNamespace(total_count_change=2))
+        assert rec.missed == 3
+        rec._on_message_lost(topics.DEPTH, SimpleNamespace(total_count_change=3))
         assert rec.missed == 5
         g.remove(rec)
     info = read_info(bag_dir)
@@ -152,7 +155,7 @@ def test_counts_sequence_gaps_and_lost_messages(tmp_path):
     assert info.custom_data[CUSTOM_PREFIX + 'missed_messages'] == '5'
     assert json.loads(info.custom_data[CUSTOM_PREFIX + 'sequence_gaps']) == {topics.DEPTH: 3}
     assert json.loads(info.custom_data[CUSTOM_PREFIX + 'message_lost_events']) == \
-        {topics.DEPTH: 2}
+        {topics.DEPTH: 5}
 
 
 def _on_disk(mcap_path):

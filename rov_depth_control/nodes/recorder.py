@@ -6,6 +6,15 @@ message with its receive time as log time (the middleware's reception stamp,
 or ROS time under ``use_sim_time``) and its header stamp as publish time,
 flushing every ``flush_interval`` so a crash loses at most that much.
 
+The executor never waits on the subscriptions (their callback group refuses
+them) nor on their QoS events: a timer takes every queued message, and polls
+the events, every ``drain_period`` instead. rclpy's per-message dispatch (a
+wait set rebuilt for every message) was most of the recorder's CPU at the
+graph's rates; an event in the wait set costs the same, since the middleware
+(Fast DDS) wakes it on every message too. The middleware keeps receiving and
+acknowledging meanwhile, into queues of RECORD_QOS's depth (4 s at 500 Hz).
+The subscriptions stay on this node: the graph shows the recorder subscribing.
+
 Missed messages are counted two ways and written to metadata.yaml's
 ``custom_data`` (and logged) on close:
 
@@ -13,10 +22,14 @@ Missed messages are counted two ways and written to metadata.yaml's
   the message info), counted while a topic has a single publisher (sequence
   numbers are per publisher and the info does not say which one); messages
   published before the recorder matched are not counted (volatile durability);
-* the middleware's ``message_lost`` QoS event.
+* the middleware's ``message_lost`` QoS event (polled).
+
+A message the middleware lost is usually a sequence gap too, so a topic's
+missed count is the larger of the two, not their sum.
 
 The bag is finalized on SIGINT and SIGTERM (rclpy's handlers end ``spin``,
-``main``'s ``finally`` closes the bag) and on node destruction. Exit codes:
+``main``'s ``finally`` closes the bag) and on node destruction, after taking
+what is still queued. Exit codes:
 0 recorded and finalized; 1 the bag could not be written or finalized, or it
 holds no message at all; 2 bad parameters.
 """
@@ -31,10 +44,17 @@ from typing import Dict, List, Optional, Tuple
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
-from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.callback_groups import CallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import (QoSSubscriptionEventType, SubscriptionEventCallbacks,
+                                 UnsupportedEventTypeError)
+from rclpy.exceptions import InvalidHandle, InvalidParameterTypeException, \
+    InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
+# The event handle rclpy's own EventHandler wraps: polled here without a wait set.
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.qos import qos_policy_name_from_kind
 
 from .. import topics
 from ..bag import BagWriteError
@@ -46,6 +66,10 @@ from .qos import RECORD_QOS
 # rmw reports an unsupported sequence number as a huge value (or rclpy as None).
 _SEQUENCE_UNSUPPORTED = 2 ** 63
 CUSTOM_PREFIX = 'rov_depth_control.recorder.'
+DEFAULT_DRAIN_PERIOD = 0.05  # [s]
+# At most this many messages per topic and drain: a flood on one topic cannot starve the
+# others or the executor (a drain leaving a full queue is followed by another one).
+_DRAIN_BATCH = RECORD_QOS.depth
 
 
 def qos_profile_dict(qos) -> dict:
@@ -91,6 +115,54 @@ def _message_class(msgtype: str) -> type:
                              'installed') from None
 
 
+class DrainedGroup(CallbackGroup):
+    """A callback group whose entities an executor never waits on nor runs.
+
+    For the subscriptions whose messages :meth:`Recorder.drain` takes.
+    """
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+class _Events:
+    """The QoS events of one subscription, polled (``take_event`` returns the change)."""
+
+    KINDS = ('message_lost', 'incompatible_qos', 'incompatible_type')
+
+    def __init__(self, sub):
+        types = {'message_lost': QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST,
+                 'incompatible_qos':
+                     QoSSubscriptionEventType.RCL_SUBSCRIPTION_REQUESTED_INCOMPATIBLE_QOS,
+                 'incompatible_type': QoSSubscriptionEventType.RCL_SUBSCRIPTION_INCOMPATIBLE_TYPE}
+        self.handles = {}
+        with sub.handle:
+            for kind in self.KINDS:
+                try:
+                    self.handles[kind] = _rclpy.EventHandle(sub.handle, types[kind])
+                except UnsupportedEventTypeError:  # an rmw without it: nothing to poll
+                    pass
+
+    def take(self):
+        """Yield ``(kind, status)`` of every event whose count changed since the last take."""
+        for kind, handle in self.handles.items():
+            with handle:
+                status = handle.take_event()
+            if status is not None and status.total_count_change:
+                yield kind, status
+
+    def destroy(self) -> None:
+        for handle in self.handles.values():
+            handle.destroy_when_not_in_use()
+        self.handles = {}
+
+
 class Recorder(Node):
     """Records topics of the graph into a rosbag2 bag directory (``bag_path``)."""
 
@@ -109,15 +181,25 @@ class Recorder(Node):
                 additional_constraints='0 < flush_interval <= 60',
                 floating_point_range=[FloatingPointRange(
                     from_value=0.0, to_value=60.0, step=0.0)])).value
+        drain_period = self.declare_parameter(
+            'drain_period', DEFAULT_DRAIN_PERIOD, ParameterDescriptor(
+                type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+                description='[s] period of taking the queued messages (steady clock); '
+                            'the queues hold RECORD_QOS depth messages per topic',
+                additional_constraints='0 < drain_period <= 1',
+                floating_point_range=[FloatingPointRange(
+                    from_value=0.0, to_value=1.0, step=0.0)])).value
         entries = self.declare_parameter(
             'topics', list(topics.TOPICS), ParameterDescriptor(
                 type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
                 description="topics to record: graph topics, or 'name:pkg/msg/Type'")).value
         if not bag_path:
             raise ParameterError("parameter 'bag_path' is required: the output bag directory")
-        if not flush_interval > 0.0:  # the descriptor's range is closed at 0
-            raise ParameterError(
-                f"parameter 'flush_interval' = {flush_interval!r} is out of range (0, 60]")
+        for name, value, top in (('flush_interval', flush_interval, 60),
+                                 ('drain_period', drain_period, 1)):
+            if not value > 0.0:  # the descriptor's range is closed at 0
+                raise ParameterError(
+                    f"parameter '{name}' = {value!r} is out of range (0, {top}]")
         wanted = parse_topics(list(entries))
         classes = {name: _message_class(msgtype) for name, msgtype in wanted}
         self.types: Dict[str, str] = dict(wanted)
@@ -127,24 +209,68 @@ class Recorder(Node):
         self._last_seq: Dict[str, Optional[int]] = {t: None for t in self.types}
         self.sequence_gaps: Dict[str, int] = {t: 0 for t in self.types}
         self.lost_events: Dict[str, int] = {t: 0 for t in self.types}
+        group = DrainedGroup()
+        # The callback would record too, were the subscription dispatched after all.
+        # No event handlers: the executor would wait on them (see the module docstring).
         self._subs = {
             name: self.create_subscription(
                 classes[name], name, partial(self._on_message, name), RECORD_QOS, raw=True,
-                event_callbacks=SubscriptionEventCallbacks(
-                    message_lost=partial(self._on_message_lost, name)))
+                callback_group=group,
+                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
             for name in self.types}
+        self._events = {name: _Events(sub) for name, sub in self._subs.items()}
+        # Steady clock: under use_sim_time a paused simulation must not stop the draining.
+        self._drain_timer = self.create_timer(drain_period, self.drain,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {len(self.types)} topics to {bag_path} '
                                f'(flush every {flush_interval:g} s)')
 
-    # -- callbacks --
+    # -- taking messages --
 
-    def _on_message(self, topic: str, data: bytes, info: dict) -> None:
+    def drain(self) -> int:
+        """Record every message queued on the subscriptions; returns how many."""
+        n = 0
+        sim_now = None
+        if self.get_clock().ros_time_is_active:
+            sim_now = self.get_clock().now().nanoseconds  # one reading per drain
+        for topic, sub in self._subs.items():
+            try:
+                with sub.handle:
+                    for _ in range(_DRAIN_BATCH):
+                        got = sub.handle.take_message(sub.msg_type, True)
+                        if got is None:
+                            break
+                        self._on_message(topic, got[0], got[1], sim_now)
+                        n += 1
+            except InvalidHandle:  # destroyed (node shutting down): nothing more to take
+                continue
+        self.poll_events()
+        return n
+
+    def poll_events(self) -> None:
+        """Count and log the QoS events since the last poll (rclpy's default warnings)."""
+        for topic, events in self._events.items():
+            for kind, status in events.take():
+                if kind == 'message_lost':
+                    self._on_message_lost(topic, status)
+                elif kind == 'incompatible_qos':
+                    self.get_logger().warning(
+                        f'{topic}: a publisher offers incompatible QoS; no messages will '
+                        'be received from it. Last incompatible policy: '
+                        f'{qos_policy_name_from_kind(status.last_policy_kind)}')
+                else:
+                    self.get_logger().warning(f'{topic}: a publisher has an incompatible '
+                                              'type; no messages will be received from it')
+
+    def _on_message(self, topic: str, data: bytes, info: dict,
+                    sim_now: Optional[int] = None) -> None:
         clock = self.get_clock()
-        # Log time = receive time: the middleware's (system clock), which a backlog in this
-        # process does not delay; ROS time at the callback when use_sim_time is on.
-        log_time = None if clock.ros_time_is_active else info.get('received_timestamp')
-        if not log_time:
-            log_time = clock.now().nanoseconds
+        # Log time = receive time: the middleware's (system clock), which the time a message
+        # waits in the queue does not delay; under use_sim_time, ROS time when taken.
+        if clock.ros_time_is_active:
+            log_time = sim_now if sim_now is not None else clock.now().nanoseconds
+        else:
+            log_time = info.get('received_timestamp') or clock.now().nanoseconds
         if not self.bag.has_topic(topic):
             self._add_topic(topic)
         seq = info.get('publication_sequence_number')
@@ -189,10 +315,18 @@ class Recorder(Node):
 
     # -- closing --
 
+    def missed_on(self, topic: str) -> int:
+        """Messages of ``topic`` counted as missed so far.
+
+        A message the middleware reports lost is a sequence gap as well (with a
+        single publisher), so the larger count, not the sum.
+        """
+        return max(self.sequence_gaps[topic], self.lost_events[topic])
+
     @property
     def missed(self) -> int:
-        """Messages counted as missed so far (sequence gaps plus lost events)."""
-        return sum(self.sequence_gaps.values()) + sum(self.lost_events.values())
+        """Messages counted as missed so far, over all topics."""
+        return sum(self.missed_on(t) for t in self.types)
 
     def close_bag(self) -> None:
         """Finalize the bag (footer, metadata.yaml with the missed counts); idempotent."""
@@ -204,6 +338,11 @@ class Recorder(Node):
         """Close the bag; return what to log as (level, text)."""
         if self.bag.closed:
             return []
+        if not self.failed:
+            try:
+                self.drain()  # what arrived since the last drain
+            except BagWriteError:
+                self.failed = True  # close() raises the same error and reports it
         self.bag.set_custom_data(CUSTOM_PREFIX + 'missed_messages', str(self.missed))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'sequence_gaps', json.dumps(self.sequence_gaps))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'message_lost_events',
@@ -218,8 +357,8 @@ class Recorder(Node):
         out = [('info', f'closed {self.bag.path}: {self.bag.message_count} messages, '
                         f'{self.missed} missed')]
         if self.missed:
-            detail = ', '.join(f'{t}: {self.sequence_gaps[t] + self.lost_events[t]}'
-                               for t in self.types if self.sequence_gaps[t] + self.lost_events[t])
+            detail = ', '.join(f'{t}: {self.missed_on(t)}' for t in self.types
+                               if self.missed_on(t))
             out.append(('warning', f'missed messages per topic: {detail}'))
         silent = [t for t in self.types if not counts.get(t)]
         if len(silent) == len(self.types):
@@ -233,6 +372,8 @@ class Recorder(Node):
     def destroy_node(self) -> None:
         report = self._finalize()
         name = self.get_logger().name
+        for events in self._events.values():
+            events.destroy()  # before their subscriptions
         super().destroy_node()
         # Logged once the node is gone: after SIGINT/SIGTERM the context is shut down and
         # the node's logger would fail publishing to /rosout.
