@@ -63,6 +63,8 @@ from ..core.params import ParameterError
 from . import common
 from .qos import RECORD_QOS
 
+# What asking the graph raises once the context is shut down (SIGINT/SIGTERM).
+_GRAPH_ERRORS = (_rclpy.RCLError, InvalidHandle)
 # rmw reports an unsupported sequence number as a huge value (or rclpy as None).
 _SEQUENCE_UNSUPPORTED = 2 ** 63
 CUSTOM_PREFIX = 'rov_depth_control.recorder.'
@@ -254,13 +256,12 @@ class Recorder(Node):
                 if kind == 'message_lost':
                     self._on_message_lost(topic, status)
                 elif kind == 'incompatible_qos':
-                    self.get_logger().warning(
-                        f'{topic}: a publisher offers incompatible QoS; no messages will '
-                        'be received from it. Last incompatible policy: '
-                        f'{qos_policy_name_from_kind(status.last_policy_kind)}')
+                    self._warn(f'{topic}: a publisher offers incompatible QoS; no messages '
+                               'will be received from it. Last incompatible policy: '
+                               f'{qos_policy_name_from_kind(status.last_policy_kind)}')
                 else:
-                    self.get_logger().warning(f'{topic}: a publisher has an incompatible '
-                                              'type; no messages will be received from it')
+                    self._warn(f'{topic}: a publisher has an incompatible type; no messages '
+                               'will be received from it')
 
     def _on_message(self, topic: str, data: bytes, info: dict,
                     sim_now: Optional[int] = None) -> None:
@@ -290,22 +291,36 @@ class Recorder(Node):
             return  # no numbers, the first message, in order, or a new publisher from 1
         # Numbers are per publisher and the info does not say which one: a jump is a loss
         # only while the topic has a single publisher (asked only on a jump: it is rare).
-        if self._subs[topic].get_publisher_count() > 1:
-            return
+        try:
+            if self._subs[topic].get_publisher_count() > 1:
+                return
+        except _GRAPH_ERRORS:  # the final drain after a signal: count it rather than hide it
+            pass
         self.sequence_gaps[topic] += seq - last - 1
-        self.get_logger().warning(
-            f'{topic}: {seq - last - 1} messages missed (sequence {last} -> {seq})',
-            throttle_duration_sec=1.0)
+        self._warn(f'{topic}: {seq - last - 1} messages missed (sequence {last} -> {seq})',
+                   throttle=True)
 
     def _on_message_lost(self, topic: str, info) -> None:
         self.lost_events[topic] += info.total_count_change
-        self.get_logger().warning(f'{topic}: middleware lost {info.total_count_change} '
-                                  'messages', throttle_duration_sec=1.0)
+        self._warn(f'{topic}: middleware lost {info.total_count_change} messages', throttle=True)
+
+    def _warn(self, text: str, throttle: bool = False) -> None:
+        try:
+            if throttle:
+                self.get_logger().warning(text, throttle_duration_sec=1.0)
+            else:
+                self.get_logger().warning(text)
+        except Exception:  # the final drain after a signal: the context is shut down
+            print(f'[WARN] [recorder]: {text}', file=sys.stderr)
 
     def _add_topic(self, topic: str) -> None:
         # The first message: its publishers are discovered, so record their offered QoS
-        # and type hash as rosbag2 does.
-        endpoints = self.get_publishers_info_by_topic(topic)
+        # and type hash as rosbag2 does (unknown in the final drain after a signal: the
+        # graph cannot be asked once the context is shut down; the type's hash is computed).
+        try:
+            endpoints = self.get_publishers_info_by_topic(topic)
+        except _GRAPH_ERRORS:
+            endpoints = []
         type_hash = next((str(e.topic_type_hash) for e in endpoints
                           if str(e.topic_type_hash) != 'INVALID'), None)
         self.bag.add_topic(topic, self.types[topic],
@@ -338,11 +353,15 @@ class Recorder(Node):
         """Close the bag; return what to log as (level, text)."""
         if self.bag.closed:
             return []
+        out: List[Tuple[str, str]] = []
         if not self.failed:
             try:
                 self.drain()  # what arrived since the last drain
             except BagWriteError:
                 self.failed = True  # close() raises the same error and reports it
+            except Exception as exc:  # the bag must be finalized whatever happened here
+                self.failed = True
+                out.append(('error', f'taking the last messages failed: {exc}'))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'missed_messages', str(self.missed))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'sequence_gaps', json.dumps(self.sequence_gaps))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'message_lost_events',
@@ -351,10 +370,10 @@ class Recorder(Node):
             self.bag.close()
         except BagWriteError as exc:
             self.failed = True
-            return [('error', f'{exc}; the bag was not finalized: run '
-                              f'`rov-depth bag-repair {self.bag.path}`')]
+            return out + [('error', f'{exc}; the bag was not finalized: run '
+                                    f'`rov-depth bag-repair {self.bag.path}`')]
         counts = self.bag.counts
-        out = [('info', f'closed {self.bag.path}: {self.bag.message_count} messages, '
+        out += [('info', f'closed {self.bag.path}: {self.bag.message_count} messages, '
                         f'{self.missed} missed')]
         if self.missed:
             detail = ', '.join(f'{t}: {self.missed_on(t)}' for t in self.types
