@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import rclpy
 from mcap.records import Message
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
@@ -22,9 +23,11 @@ from node_harness import graph
 from rov_depth_control import topics
 from rov_depth_control.bag import read_info, read_series
 from rov_depth_control.bag.repair import ScanResult, scan_mcap
+from rov_depth_control.core.params import load_scenario
 from rov_depth_control.nodes import common
 from rov_depth_control.nodes.qos import PUBLISH_QOS
 from rov_depth_control.nodes.recorder import CUSTOM_PREFIX, Recorder
+from rov_depth_control.sil import PUBLISHES, bag_sequences
 
 NS = 1_000_000_000
 RECORDER = str(Path(sys.executable).parent / 'recorder')
@@ -45,6 +48,38 @@ class Talker(Node):
         for k in range(n):
             for i, (topic, pub) in enumerate(self.pubs.items()):
                 pub.publish(common.make_msg(topic, stamp(t0_ns, k, i), value(k, i)))
+
+    def all_acked(self, timeout: float = 10.0) -> bool:
+        """Every message published so far is in the (reliable) subscribers' queues."""
+        return all(p.wait_for_all_acked(Duration(seconds=timeout)) for p in self.pubs.values())
+
+    def publish_at_graph_rates(self, seconds: float) -> dict:
+        """Publish as the running graph does for ``seconds``: the plant's topics at
+        ``plant_rate``, the others at ``control_rate`` (the default scenario's).
+        Returns the stamps published per topic."""
+        values = load_scenario()
+        plant = PUBLISHES['plant']
+        streams = [(1.0 / values['plant_rate'], plant),
+                   (1.0 / values['control_rate'], [t for t in self.pubs if t not in plant])]
+        stamps = {t: [] for t in self.pubs}
+        ticks = [0] * len(streams)
+        start = time.monotonic()
+        while True:
+            due = [start + k * period for k, (period, _) in zip(ticks, streams)]
+            i = min(range(len(streams)), key=due.__getitem__)
+            if due[i] - start >= seconds:
+                return stamps
+            delay = due[i] - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)  # the cadence of a node's timer, not a wait for a condition
+            elif delay < -0.05:  # starved: skip ticks like a timer does rather than burst
+                ticks[i] = int((time.monotonic() - start) / streams[i][0]) + 1
+                continue
+            t_ns = time.time_ns()
+            for topic in streams[i][1]:
+                self.pubs[topic].publish(common.make_msg(topic, t_ns, float(ticks[i])))
+                stamps[topic].append(t_ns)
+            ticks[i] += 1
 
 
 def stamp(t0_ns, k, i):
@@ -158,6 +193,23 @@ def test_counts_sequence_gaps_and_lost_messages(tmp_path):
         {topics.DEPTH: 5}
 
 
+def test_close_takes_what_is_still_queued(tmp_path):
+    # The executor never dispatches the subscriptions: what the middleware queued
+    # since the last drain is taken when the bag is closed.
+    n, t0 = 30, 7 * NS
+    bag_dir = tmp_path / 'bag'
+    with graph() as g:
+        rec = g.add(Recorder, bag_path=str(bag_dir), drain_period=1.0)
+        talker = g.add(Talker)
+        assert g.spin_until(talker.matched, timeout=15), 'recorder did not match the publishers'
+        assert all(not g.executor.can_execute(sub) for sub in rec._subs.values())
+        talker.publish_all(n, t0)
+        assert talker.all_acked(), 'the reliable subscriptions did not acknowledge'
+        assert rec.bag.message_count == 0  # not spun since: nothing taken yet
+        g.remove(rec)
+    check_bag(bag_dir, n, t0)
+
+
 def _on_disk(mcap_path):
     """Messages per channel id already flushed to the (still open) file."""
     counts = {}
@@ -219,6 +271,70 @@ def test_executable_finalizes_the_bag_on_a_signal(tmp_path, sig):
     assert f'closed {bag_dir}: {n * len(topics.TOPICS)} messages, 0 missed' in err
     assert 'Traceback' not in err
     check_bag(bag_dir, n, t0)
+
+
+def _cpu_seconds(pid):
+    """utime + stime of a process (all its threads) [s]."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def test_executable_loses_nothing_at_the_graph_rates(tmp_path):
+    seconds = 3.0
+    bag_dir = tmp_path / 'bag'
+    with domain_coordinator.domain_id() as domain:
+        proc = subprocess.Popen(
+            [RECORDER, '--ros-args', '-p', f'bag_path:={bag_dir}'],
+            env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            preexec_fn=_default_signals)
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        talker = Talker(context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(talker)
+        try:
+            deadline = time.monotonic() + 30
+            while not talker.matched() and time.monotonic() < deadline and proc.poll() is None:
+                executor.spin_once(timeout_sec=0.05)
+            assert talker.matched(), 'the recorder did not subscribe'
+            cpu0 = _cpu_seconds(proc.pid)
+            stamps = talker.publish_at_graph_rates(seconds)
+            assert talker.all_acked(), 'the recorder did not acknowledge everything'
+            cpu = _cpu_seconds(proc.pid) - cpu0
+            proc.send_signal(signal.SIGINT)  # what is still queued is taken on the way out
+            out, err = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+            executor.shutdown()
+            talker.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+    published = sum(len(v) for v in stamps.values())
+    assert proc.returncode == 0, err
+    assert f'closed {bag_dir}: {published} messages, 0 missed' in err, err[-2000:]
+    info = read_info(bag_dir)
+    assert info.counts == {t: len(v) for t, v in stamps.items()}
+    assert info.custom_data[CUSTOM_PREFIX + 'missed_messages'] == '0'
+    for topic, series in read_series(bag_dir).items():
+        np.testing.assert_array_equal(series.stamp_ns, stamps[topic])
+    for topic, seqs in bag_sequences(bag_dir).items():
+        assert np.all(np.diff(seqs) == 1), f'{topic}: publisher sequence numbers not contiguous'
+    # Per-message executor dispatch alone cost ~150-250 us here; draining costs ~60.
+    assert cpu / published < 150e-6, \
+        f'recorder CPU {1e6 * cpu / published:.0f} us per message ({published} messages)'
+
+
+@pytest.mark.parametrize('value', ['0.0', '5.0'])
+def test_executable_refuses_a_bad_drain_period_in_one_line(tmp_path, value):
+    with domain_coordinator.domain_id() as domain:
+        proc = subprocess.run([RECORDER, '--ros-args', '-p', f'bag_path:={tmp_path / "bag"}',
+                               '-p', f'drain_period:={value}'],
+                              env=_env(domain), capture_output=True, text=True, timeout=60)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2
+    assert len(lines) == 1 and lines[0].startswith('recorder: error: ') and \
+        'drain_period' in lines[0], proc.stderr
 
 
 @pytest.mark.parametrize('case', ['under_a_file', 'not_empty', 'empty_path', 'no_path'])
