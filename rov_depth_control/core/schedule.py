@@ -8,8 +8,11 @@ same samples (and the lockstep mode gives the same numbers):
 * control tick k is at t_k = k Tc and uses the latest plant sample at or
   before t_k, the reference at t_k and the d_hat published for tick k-1;
 * the estimator runs for tick k on that same sample and reference; its
-  training target f = u - m z_ddot takes u as the command in effect over the
-  plant step that ended at the sample, i.e. the latest one at or before t_j - Tp.
+  training target f = u - m z_ddot takes u as the thrust the plant applied
+  (after saturation) over the step that ended at the sample, i.e. the step
+  starting at t_j - Tp: the plant reports it on /rov/thrust_applied stamped
+  with that step's start, so the pairing of u with the acceleration it caused
+  is exact even when commands arrive late.
 """
 
 from __future__ import annotations
@@ -35,8 +38,3 @@ def sample_for_tick(k: int, t_p: int, t_c: int) -> int:
 def tick_for_step(j: int, t_p: int, t_c: int) -> int:
     """Control tick whose command the plant applies over step j -> j+1."""
     return (j * t_p) // t_c
-
-
-def tick_for_target(j: int, t_p: int, t_c: int) -> int:
-    """Control tick whose command produced the acceleration measured at sample j >= 1."""
-    return tick_for_step(j - 1, t_p, t_c)

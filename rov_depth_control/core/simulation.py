@@ -86,7 +86,7 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
         tk = k * t_c
         while (j + 1) * t_p <= tk:
             # ZOH: the command of the latest tick at or before t_j.
-            u = saturate(u_k[tick_for_step(j, t_p, t_c)], pp)
+            u = saturate(u_k[tick_for_step(j, t_p, t_c)], pp)  # what the plant applies
             z, v, a = update(j * dt, (z, v), u, pp, dt, next_noise())
             j += 1
             z_s[j], v_s[j], a_s[j] = z, v, a
@@ -96,7 +96,7 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
         e, e_dot = z - ref.z, v - ref.z_dot  # law.tracking_error
         # f of Algs. 1-3: what the model m z_ddot = u missed over the last step.
         if j > 0:  # before the first plant step there is nothing to learn from
-            target = u_k[schedule.tick_for_target(j, t_p, t_c)] - m * a
+            target = u - m * a  # u: applied over the step that produced a
             d_hat = est.step(EstimatorInput(z, v, law.sliding_variable(e, e_dot, lp.lam), target))
             # The law never applies a non-finite estimate (conventional FL instead).
             d_hat = np.nan_to_num(d_hat, nan=0.0) if not single else (
