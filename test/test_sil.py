@@ -250,23 +250,26 @@ def test_sil_two_cases_real_time(tmp_path):
         series = read_series(out / case)
         seqs = mcap_sequences(out / case)
         t0 = series[topics.REF_DEPTH].stamp_ns[0]
+        t_end = t0 + 4 * 10**9 - 5_000_000  # the last control tick of the experiment
         for topic in (topics.DEPTH, topics.THRUST, topics.DISTURBANCE_ESTIMATE):
-            n = len(series[topic].stamp_ns)
+            st = series[topic].stamp_ns
+            n = len(st)
             counts = rec['message_counts'][topic]
             published = counts['published']  # the publisher's last sequence number
             q = seqs[topic]
             assert counts['bag'] == n > 0 and sorted(set(q)) == q
-            # Recorded from the publisher's first message, or from before t = 0 (what
-            # it sent before the recorder had matched it is not part of the
-            # experiment), to its last.
-            assert q[0] == 1 or series[topic].stamp_ns[0] < t0, (case, topic)
-            assert q[-1] == published, (case, topic)
+            # From the publisher's first message, or from before t = 0, to its last,
+            # or past the experiment's end (what it sent before the recorder had
+            # matched it, or while it was being stopped, is not part of the run).
+            assert q[0] == 1 or st[0] < t0, (case, topic, counts)
+            assert q[-1] == published or st[-1] >= t_end, (case, topic, counts)
             # Whatever is missing in between is exactly what the recorder reported
             # missing (never a silent loss) ...
-            assert n + counts['recorder_reported_gaps'] == published - q[0] + 1, counts
+            assert n + counts['recorder_reported_gaps'] == q[-1] - q[0] + 1, counts
         # ... and on a machine that keeps up, that is nothing: bag == publishers.
         assert rec['recorder_missed'] == 0, (
-            f"{case}: recorder missed {rec['recorder_missed']} (machine overloaded?)")
+            f"{case}: recorder missed {rec['recorder_missed']} (machine overloaded? "
+            f"CPU shares {rec['cpu_share']})")
         # The loop controlled the vehicle: the error of the last second is well below
         # the initial one (z(0) = 0.5 m, z_d(0) = 0: FL halves it within ~1.7 s).
         al = align(series)
