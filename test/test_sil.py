@@ -22,7 +22,7 @@ ROV_DEPTH = VENV_BIN / 'rov-depth'
 # A stand-in for a node: says 'ready' once its handlers are in place, then
 # behaves as its mode says when signalled.
 DUMMY = textwrap.dedent('''\
-    import signal, sys, time
+    import signal, sys
     mode = sys.argv[1]
     def bye(signum, frame):
         print('got', signal.Signals(signum).name, flush=True)
@@ -39,7 +39,7 @@ DUMMY = textwrap.dedent('''\
         sys.exit(3)
     print('ready', flush=True)
     while True:
-        time.sleep(1)
+        signal.pause()  # until a signal it does not ignore
 ''')
 
 
@@ -112,13 +112,13 @@ def test_a_killed_orchestrator_leaves_no_orphan(tmp_path, dummy):
     """SIGKILL of the supervising process: the parent-death signal ends the child."""
     script = tmp_path / 'orchestrator.py'
     script.write_text(textwrap.dedent(f'''\
-        import os, sys, time
+        import os, signal
         from rov_depth_control import sil
         sup = sil.Supervisor({str(tmp_path / 'logs')!r}, os.environ)
         child = sup.start('plant', {dummy('stubborn')!r})
         assert sil.wait_until(lambda: 'ready' in child.log_path.read_text(), 10)
         print(child.pid, flush=True)
-        time.sleep(60)
+        signal.pause()  # until the test kills this process
     '''))
     orch = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
     try:
