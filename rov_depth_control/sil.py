@@ -1137,14 +1137,6 @@ class CaseRun:
 # ---------------------------------------------------------------- counts and the whole run
 
 
-def bag_message_counts(bag_dir: Path) -> Dict[str, int]:
-    """Message count per topic from the bag's metadata.yaml (rosbag2 format)."""
-    meta = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())
-    info = meta['rosbag2_bagfile_information']
-    return {t['topic_metadata']['name']: int(t['message_count'])
-            for t in info.get('topics_with_message_count', [])}
-
-
 def grid_check(stamp_ns, period_ns: int) -> Dict[str, int]:
     """Samples on a fixed grid: how many the span holds vs. how many there are.
 
@@ -1317,14 +1309,12 @@ def sequence_check(seqs: Sequence[int]) -> Dict[str, Any]:
             'seq_gaps': int(np.clip(d - 1, 0, None).sum()), 'seq_repeats': int((d <= 0).sum())}
 
 
-def recorder_report(bag_dir: Path) -> Dict[str, Any]:
-    """What the recorder itself counted as missed (metadata custom_data), if it said:
+def recorder_report(custom_data: Mapping[str, str]) -> Dict[str, Any]:
+    """What the recorder itself counted as missed (the bag's custom_data), if it said:
     ``{'missed': total, 'sequence_gaps': {topic: n}}``."""
-    meta = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())
-    custom = meta['rosbag2_bagfile_information'].get('custom_data') or {}
     prefix = 'rov_depth_control.recorder.'
-    missed = custom.get(prefix + 'missed_messages')
-    gaps = custom.get(prefix + 'sequence_gaps')
+    missed = custom_data.get(prefix + 'missed_messages')
+    gaps = custom_data.get(prefix + 'sequence_gaps')
     return {'missed': None if missed is None else int(missed),
             'sequence_gaps': json.loads(gaps) if gaps else {}}
 
@@ -1340,7 +1330,7 @@ def finish(cfg: SilConfig, run_doc: Dict[str, Any],
     bag's, with the sequence numbers the recorder stored.
     """
     from .analysis.report import write_report
-    from .bag import BagError, read_series
+    from .bag import BagError, read_info, read_series
 
     periods = {topics.DEPTH: cfg.t_p, topics.THRUST: cfg.t_c,
                topics.DISTURBANCE_ESTIMATE: cfg.t_c, topics.REF_DEPTH: cfg.t_c}
@@ -1349,10 +1339,10 @@ def finish(cfg: SilConfig, run_doc: Dict[str, Any],
         bag = cfg.out / case
         try:
             full = read_series(bag)
-            meta = bag_message_counts(bag)
+            info = read_info(bag)
             seqs = bag_sequences(bag)
-            reported = recorder_report(bag)
-        except (BagError, OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as exc:
+            reported = recorder_report(info.custom_data)
+        except (BagError, OSError, ValueError) as exc:
             raise SilError(f"bag of case '{case}' ({bag}) unreadable: {exc}") from None
         ref = full.get(topics.REF_DEPTH)
         if ref is None or len(ref.stamp_ns) == 0:
@@ -1365,7 +1355,7 @@ def finish(cfg: SilConfig, run_doc: Dict[str, Any],
         for topic, period in periods.items():
             watch = (observed or {}).get(case, {}).get(topic)
             entry: Dict[str, Any] = {
-                'bag': meta.get(topic, 0),
+                'bag': info.counts.get(topic, 0),
                 'published': watch.seqs[-1] if watch is not None and watch.seqs else None,
                 **sequence_check(seqs.get(topic, [])),
                 'recorder_reported_gaps': reported['sequence_gaps'].get(topic),
