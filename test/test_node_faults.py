@@ -196,8 +196,7 @@ def test_nonfinite_state_samples_are_never_used():
 
 def _feed(g, probe, est, t_ns, state, ref, u):
     """Play one control tick to the estimator: sample and reference at t, then thrust at t."""
-    for (topic, _), value in zip(((topics.DEPTH, 0), (topics.VELOCITY, 0),
-                                  (topics.ACCELERATION, 0)), state):
+    for topic, value in zip((topics.DEPTH, topics.VELOCITY, topics.ACCELERATION), state):
         probe.publish(topic, t_ns, value)
     for topic, value in zip((topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION),
                             ref):

@@ -43,7 +43,7 @@ READ_ONLY = ('noise_std', 'plant_rate', 'initial_depth', 'initial_velocity', 'se
              'control_rate', 'duration', 'lockstep', 'stall_warning')
 THRUST_TIMEOUT = common.node_param(
     'thrust_timeout', 'float',
-    'real-time: with no valid thrust command for this long the plant applies zero thrust [s]',
+    'real-time: zero thrust once the command in effect is older than this (by its stamp) [s]',
     0.0, 3600.0, True)
 SAMPLE_TOPICS = (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION, topics.DISTURBANCE)
 
