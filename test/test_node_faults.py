@@ -262,3 +262,32 @@ def test_rbf_pinv_with_a_rank_deficient_window_stays_finite():
         # The minimum-norm fit still explains the constant target f = u - m z_ddot.
         target = 40.0 - est.params['mass'] * 0.2
         assert d_hats[-1] == pytest.approx(target, rel=1e-6)
+
+
+def test_stale_reference_holds_the_last_desired_depth():
+    with graph() as g:
+        probe = g.probe(RECORD_QOS, (topics.THRUST,))
+        probe.listen_status()
+        # A long state_timeout: the state published below stays usable while checking.
+        ctl = g.add(ControllerNode, reference_timeout=0.2, state_timeout=5.0, **RATES)
+        ref = (0.4, 0.05, 0.01)
+        hold = 'hold: reference stale; fallback: no estimate'
+        deadline = time.monotonic() + 3.0
+        while probe.last_status() != hold and time.monotonic() < deadline:
+            t = _now(probe)
+            probe.publish(topics.DEPTH, t, 0.5)
+            probe.publish(topics.VELOCITY, t, 0.1)
+            if ctl.refs.latest() is None:  # the reference once (until it got through)
+                for topic, value in zip(
+                        (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION), ref):
+                    probe.publish(topic, t, value)
+            # Then fresh state only: after reference_timeout the law tracks (z_d, 0, 0).
+            g.spin_until(lambda: False, 0.02)
+        assert probe.last_status() == hold, probe.status
+        assert g.spin_until(lambda: probe.count(topics.THRUST) >= 3, 1.0)
+        expected = law.control(0.5, 0.1, Reference(ref[0], 0.0, 0.0), 0.0, ctl.law)
+        n = probe.count(topics.THRUST)
+        assert g.spin_until(lambda: probe.count(topics.THRUST) > n, 1.0)
+        assert probe.last(topics.THRUST) == expected
+        # Before the hold, the same state was tracked against the full reference.
+        assert any(s == 'fallback: no estimate' for _, s in probe.status)
