@@ -167,6 +167,11 @@ def test_recorder_sigkill_then_repair_keeps_all_but_the_last_flush(graph):
         old = {st for st, wall in zip(w.stamps, w.walls) if wall < horizon and st >= since}
         assert len(old) > 100, topic
         assert old <= in_bag, (topic, len(old - in_bag), sorted(old - in_bag)[:3])
+    w = probe.watches[topics.DEPTH]
+    last = recorded[topics.DEPTH].stamp_ns[-1]
+    lost = sum(1 for st, wall in zip(w.stamps, w.walls) if wall < t_kill and st > last)
+    print(f'recorder SIGKILL: {report.message_count} messages recovered, {lost} depth '
+          'samples received by the probe before the kill are not in the bag')
 
 
 def test_plant_restart_controller_goes_safe_and_recovers(graph):
