@@ -14,6 +14,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     package_data={package_name: ['data/*.yaml']},
+    scripts=['scripts/rov_depth_sil'],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='rov_depth_control maintainers',

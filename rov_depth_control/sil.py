@@ -53,8 +53,8 @@ NODES = ('recorder', 'plant', 'estimator', 'controller', 'trajectory')
 GRAPH_NODES = ('recorder', 'plant', 'estimator', 'controller')
 # SIGINT order at the end; the recorder comes after all of these.
 STOP_ORDER = ('trajectory', 'controller', 'estimator', 'plant')
-STATUS_TOPIC = '/rov/controller/status'
-THRUST_APPLIED_TOPIC = '/rov/thrust_applied'
+STATUS_TOPIC = topics.CONTROLLER_STATUS
+THRUST_APPLIED_TOPIC = topics.THRUST_APPLIED
 # Who publishes what (the graph is up when these endpoints are visible).
 PUBLISHES = {
     'plant': (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION, topics.DISTURBANCE),

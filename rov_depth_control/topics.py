@@ -35,5 +35,12 @@ REF_ACCELERATION = '/rov/reference/acceleration'
 THRUST = '/rov/thrust'
 DISTURBANCE_ESTIMATE = '/rov/disturbance_estimate'
 
+# Not analysed, but part of the graph's interface:
+# the thrust the plant applied over the step starting at the stamp (after saturation)
+THRUST_APPLIED = '/rov/thrust_applied'
+THRUST_APPLIED_TYPE = ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z')
+# the controller's mode, std_msgs/String, latched, published on change
+CONTROLLER_STATUS = '/rov/controller/status'
+
 # What the analysis needs to compute Table 1 and Figure 3 from a bag.
 REQUIRED_FOR_TABLE1 = (DEPTH, REF_DEPTH, THRUST)
