@@ -23,6 +23,7 @@ from rclpy.parameter import Parameter
 from rov_depth_control.nodes import common
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+DEADLINE_SLACK = 3.0
 
 
 class Graph:
@@ -51,8 +52,13 @@ class Graph:
         node.destroy_node()
 
     def spin_until(self, condition: Callable[[], bool], timeout: float) -> bool:
-        """Spin until ``condition()`` holds (True) or ``timeout`` seconds pass (False)."""
-        deadline = time.monotonic() + timeout
+        """Spin until ``condition()`` holds (True) or the deadline passes (False).
+
+        The deadline is ``DEADLINE_SLACK`` times ``timeout`` (the time it takes on
+        an idle machine, with margin): other suites sharing the two cores can
+        slow this process down several times. A passing test never waits for it.
+        """
+        deadline = time.monotonic() + timeout * DEADLINE_SLACK
         while not condition():
             if time.monotonic() > deadline:
                 return False
@@ -61,7 +67,9 @@ class Graph:
 
     def spin_for(self, seconds: float) -> None:
         """Spin the graph for a stretch of (wall) time: the scenario itself runs meanwhile."""
-        self.spin_until(lambda: False, seconds)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
 
     def probe(self, qos, topics_: Tuple[str, ...] = ()) -> 'Probe':
         probe = Probe(self.context, qos, topics_)

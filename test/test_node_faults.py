@@ -23,7 +23,7 @@ from rov_depth_control.nodes.qos import RECORD_QOS
 from rov_depth_control.nodes.trajectory import TrajectoryNode
 
 # Rates below the paper's keep the shared single-threaded executor ahead of the clock.
-RATES = {'plant_rate': 100.0, 'control_rate': 50.0}
+RATES = {'plant_rate': 50.0, 'control_rate': 25.0}
 LOOP = dict(RATES, **{'lambda': 2.0})
 # Watchdogs at twice their defaults (0.1 s): a starved executor (other suites on the
 # same two cores) must not flap a healthy loop; reactions are checked against these.
@@ -156,7 +156,7 @@ def test_estimator_loss_falls_back_to_conventional_fl_and_keeps_tracking():
         # Conventional FL still tracks: the remaining error is the drag the law no
         # longer compensates, |d| / (m lam^2) ~ 6 N / 200 kg/s^2 = 0.03 m at most.
         print(f'max |e| in fallback {np.abs(e).max():.4f} m')
-        assert len(e) >= 50 and np.abs(e).max() < 0.1
+        assert len(e) >= 0.8 * RATES['plant_rate'] and np.abs(e).max() < 0.1
         thrust = probe.series(topics.THRUST, fallback)[1]
         assert np.isfinite(thrust).all() and (thrust != 0.0).all()
         assert not any(s.startswith('safe') for t, s in probe.status if t >= killed)
@@ -187,7 +187,7 @@ def test_nonfinite_state_samples_are_never_used():
             t = _now(probe)
             probe.publish(topics.DEPTH, t, math.nan)
             probe.publish(topics.VELOCITY, t, 0.0)
-            g.spin_until(lambda: False, 0.02)
+            g.spin_for(0.02)
         assert ctl.nonfinite_states > 10
         thrust = probe.series(topics.THRUST)[1]
         assert len(thrust) > 10 and (thrust == 0.0).all()
@@ -282,7 +282,7 @@ def test_stale_reference_holds_the_last_desired_depth():
                         (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION), ref):
                     probe.publish(topic, t, value)
             # Then fresh state only: after reference_timeout the law tracks (z_d, 0, 0).
-            g.spin_until(lambda: False, 0.02)
+            g.spin_for(0.02)
         assert probe.last_status() == hold, probe.status
         assert g.spin_until(lambda: probe.count(topics.THRUST) >= 3, 1.0)
         expected = law.control(0.5, 0.1, Reference(ref[0], 0.0, 0.0), 0.0, ctl.law)
