@@ -27,12 +27,12 @@ from ..core import params as core_params
 from ..core.params import ParameterError, ParamSpec
 from ..core.schedule import NS
 
-# Topics of the node graph not (yet) in :mod:`rov_depth_control.topics`.
-THRUST_APPLIED = '/rov/thrust_applied'
-CONTROLLER_STATUS = '/rov/controller/status'
+# Topics of the graph beyond the analysed ones (names from topics.py); /clock in lockstep.
+THRUST_APPLIED = topics.THRUST_APPLIED
+CONTROLLER_STATUS = topics.CONTROLLER_STATUS
 CLOCK = '/clock'
 TOPICS = dict(topics.TOPICS)
-TOPICS[THRUST_APPLIED] = ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z')
+TOPICS[THRUST_APPLIED] = topics.THRUST_APPLIED_TYPE
 
 # Positions and the whole reference are in the world frame (topics.py); velocities,
 # accelerations and forces of the vehicle in its body frame.
