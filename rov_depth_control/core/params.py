@@ -136,11 +136,10 @@ def default_params_path() -> Path:
                          '(is the package installed?)')
 
 
-def read_params_file(path: Path | str) -> Dict[str, Any]:
-    """Read a ROS 2 parameters YAML into a flat ``{name: value}`` dict, validated.
+def read_params_document(path: Path | str) -> Dict[str, Dict[str, Any]]:
+    """The node sections ``{node: {name: value}}`` of a ROS 2 parameters YAML.
 
-    All node sections (``/**``, ``plant``, ``/rov/controller`` ...) are merged,
-    later ones winning, as every node of the graph reads the same names.
+    Only the structure is checked (readable, YAML, ``<node>: {ros__parameters: {...}}``).
     """
     path = Path(path)
     try:
@@ -156,12 +155,24 @@ def read_params_file(path: Path | str) -> Dict[str, Any]:
     if not isinstance(doc, dict) or not doc:
         raise ParameterError(f"params file '{path}' is not a ROS 2 parameters file "
                              "(expected '<node>: {ros__parameters: {...}}')")
-    out: Dict[str, Any] = {}
+    sections = {}
     for node, section in doc.items():
         if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
             raise ParameterError(f"params file '{path}': section '{node}' has no "
                                  "'ros__parameters' mapping")
-        for name, value in section['ros__parameters'].items():
+        sections[node] = section['ros__parameters']
+    return sections
+
+
+def read_params_file(path: Path | str) -> Dict[str, Any]:
+    """Read a ROS 2 parameters YAML into a flat ``{name: value}`` dict, validated.
+
+    All node sections (``/**``, ``plant``, ``/rov/controller`` ...) are merged,
+    later ones winning, as every node of the graph reads the same names.
+    """
+    out: Dict[str, Any] = {}
+    for section in read_params_document(path).values():
+        for name, value in section.items():
             out[name] = validate(name, value)
     return out
 

@@ -373,24 +373,7 @@ def check_params_file(path: str) -> None:
 
     Only the structure is checked here; the values are checked when declared.
     """
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ParameterError(f"cannot read params file '{path}': {exc.strerror}") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' at line {mark.line + 1}' if mark is not None else ''
-        raise ParameterError(f"params file '{path}' is not valid YAML{where}") from None
-    if not isinstance(doc, dict) or not doc:
-        raise ParameterError(f"params file '{path}' is not a ROS 2 parameters file "
-                             "(expected '<node>: {ros__parameters: {...}}')")
-    for node, section in doc.items():
-        if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'),
-                                                           dict):
-            raise ParameterError(f"params file '{path}': section '{node}' has no "
-                                 "'ros__parameters' mapping")
+    core_params.read_params_document(path)
 
 
 def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
