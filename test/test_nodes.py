@@ -139,11 +139,19 @@ def test_swapping_the_estimator_kind_changes_only_d_hat():
         assert est.est.kind == 'rbf_pinv'
 
 
-@pytest.mark.parametrize('kind', ['none', 'perceptron', 'rbf_gd', 'rbf_pinv'])
-def test_lockstep_equals_the_in_process_simulation(kind):
+@pytest.mark.parametrize('kind,limit', [('none', None), ('perceptron', None),
+                                         ('rbf_gd', None), ('rbf_pinv', None),
+                                         ('perceptron', 30.0)])
+def test_lockstep_equals_the_in_process_simulation(kind, limit):
     duration = 0.4
     sc = {'duration': duration, 'external_force': 20.0, 'estimator': kind}
+    plant_extra = {}
+    if limit is not None:
+        # Saturating: the estimator must learn from the applied thrust, not the command.
+        sc['thrust_limit'] = plant_extra['thrust_limit'] = limit
     expected = simulation.simulate(params.load_scenario(overrides=sc), kind)
+    if limit is not None:
+        assert np.abs(expected.u).max() > limit  # the scenario does saturate
     n_samples, n_ticks = len(expected.plant_t_ns), len(expected.t_ns)
     with graph() as g:
         probe = g.probe(LOCKSTEP_LATCHED_QOS, (topics.DEPTH, topics.THRUST,
@@ -153,7 +161,8 @@ def test_lockstep_equals_the_in_process_simulation(kind):
                                   lambda m: clock.append(common.stamp_to_ns(m.clock)), CLOCK_QOS)
         # Plant and trajectory first: their first messages precede the controller and
         # estimator, which must still receive them (startup is loss-free).
-        plant = g.add(PlantNode, lockstep=True, duration=duration, external_force=20.0)
+        plant = g.add(PlantNode, lockstep=True, duration=duration, external_force=20.0,
+                      **plant_extra)
         g.add(TrajectoryNode, lockstep=True, duration=duration)
         assert g.spin_until(lambda: probe.count(topics.DEPTH) >= 1, 5.0)
         g.add(ControllerNode, lockstep=True, duration=duration)

@@ -3,9 +3,11 @@
 Runs once per control tick, triggered by the thrust u_k (stamp t_k), on the
 samples core/schedule.py prescribes: the latest plant sample j with t_j <= t_k,
 the reference at or before t_k, sigma = e_dot + lam e, and the training target
-f = u - m z_ddot_j with u the latest thrust at or before t_j - Tp (the command
-that produced the acceleration measured at sample j). It trains, then
-publishes d_hat on /rov/disturbance_estimate stamped t_k, for tick k+1.
+f = u - m z_ddot_j with u the thrust the plant applied (after saturation) over
+the step that produced sample j: /rov/thrust_applied stamped exactly t_j - Tp.
+Without that message the sample is not learned from (no guess at u); lockstep
+waits for it. It trains, then publishes d_hat on /rov/disturbance_estimate
+stamped t_k, for tick k+1.
 
 The kind (``estimator`` = none | perceptron | rbf_gd | rbf_pinv) comes from
 core.estimators.make_estimator; changing it (or any hyperparameter) at run
@@ -70,9 +72,11 @@ class EstimatorNode(Node):
 
         self.samples = common.StampedRecords([f for _, f in SAMPLE_FIELDS])
         self.refs = common.StampedRecords([f for _, f in REF_FIELDS])
-        self.thrusts = common.StampedRecords(('u',))
+        self.applied = common.StampedRecords(('u',))  # /rov/thrust_applied by step start
+        self.unpaired = 0            # samples not learned from: their applied thrust unknown
         sub_qos = LOCKSTEP_LATCHED_QOS if self.lockstep else CONTROL_QOS
-        for records, fields in ((self.samples, SAMPLE_FIELDS), (self.refs, REF_FIELDS)):
+        for records, fields in ((self.samples, SAMPLE_FIELDS), (self.refs, REF_FIELDS),
+                                (self.applied, ((common.THRUST_APPLIED, 'u'),))):
             for topic, field in fields:
                 self.create_subscription(
                     common.msg_type(topic), topic,
@@ -106,7 +110,6 @@ class EstimatorNode(Node):
             self.get_logger().warning(f'non-finite thrust ignored ({self.nonfinite_thrusts} '
                                       'since start)', throttle_duration_sec=1.0)
             return
-        self.thrusts.put(t_k, 'u', u_k)
         if self.lockstep:
             self._pending.append(t_k)
             self._lockstep_process()
@@ -131,13 +134,14 @@ class EstimatorNode(Node):
             k = t_k // self.t_c
             t_j = schedule.sample_for_tick(k, self.t_p, self.t_c) * self.t_p
             sample, ref = self.samples.get(t_j), self.refs.get(t_k)
-            if sample is None or ref is None:
+            if sample is None or ref is None or (
+                    t_j > 0 and self.applied.get(t_j - self.t_p) is None):
                 return
             self._pending.popleft()
             self._publish(t_k, self._estimate(t_j, sample, ref))
             self.samples.prune(t_j)
             self.refs.prune(t_k)
-            self.thrusts.prune(t_j - self.t_p - self.t_c)
+            self.applied.prune(t_j - self.t_p)
 
     def _waiting_for(self):
         if not self._pending:
@@ -145,20 +149,28 @@ class EstimatorNode(Node):
         t_k = self._pending[0]
         k = t_k // self.t_c
         j = schedule.sample_for_tick(k, self.t_p, self.t_c)
-        return f'sample {j} and ref(t_{k}) for the thrust of tick {k}'
+        return (f'sample {j}, ref(t_{k}) and the thrust applied before sample {j} '
+                f'for the thrust of tick {k}')
 
     # ----------------------------------------------------------- estimation
 
     def _estimate(self, t_j: int, sample, ref) -> float:
         """Train on plant sample ``t_j`` (Algs. 1-3), return d_hat (NaN if rejected)."""
         z, z_dot, z_ddot = sample
-        prev = self.thrusts.latest(at_or_before=t_j - self.t_p)
-        if prev is None:
-            return self.d_hat  # the command behind this sample is unknown: nothing to learn
+        if t_j - self.t_p < 0:
+            return self.d_hat  # sample 0: no step behind it, nothing to learn
+        applied = self.applied.get(t_j - self.t_p)
+        if applied is None:
+            # The thrust that produced this acceleration is unknown (lost or late).
+            self.unpaired += 1
+            self.get_logger().warning(
+                f'no /rov/thrust_applied for the step before sample {t_j} ns: not learned '
+                f'from ({self.unpaired} so far)', throttle_duration_sec=1.0)
+            return self.d_hat
         p = self.params
         e, e_dot = law.tracking_error(z, z_dot, Reference(*ref))
         sigma = law.sliding_variable(e, e_dot, p['lambda'])
-        target = prev[1][0] - p['mass'] * z_ddot
+        target = applied[0] - p['mass'] * z_ddot  # f of Algs. 1-3
         if math.isfinite(target) and abs(target) > p['target_limit']:
             self.rejected_targets += 1
             self.get_logger().warning(
