@@ -194,15 +194,22 @@ def test_nonfinite_state_samples_are_never_used():
         assert probe.last_status() == 'safe: no state'
 
 
-def _feed(g, probe, est, t_ns, state, ref, u):
-    """Play one control tick to the estimator: sample and reference at t, then thrust at t."""
+def _feed(g, probe, est, t_ns, state, ref, u, applied=True):
+    """Play one control tick to the estimator: sample and reference at t, then thrust at t.
+
+    With ``applied`` the plant's report that ``u`` was applied over the step before
+    the sample comes first (/rov/thrust_applied stamped t - Tp).
+    """
     for topic, value in zip((topics.DEPTH, topics.VELOCITY, topics.ACCELERATION), state):
         probe.publish(topic, t_ns, value)
     for topic, value in zip((topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION),
                             ref):
         probe.publish(topic, t_ns, value)
+    if applied:
+        probe.publish(common.THRUST_APPLIED, t_ns - est.t_p, u)
     assert g.spin_until(lambda: est.samples.get(t_ns) is not None
-                        and est.refs.get(t_ns) is not None, 2.0)
+                        and est.refs.get(t_ns) is not None
+                        and (not applied or est.applied.get(t_ns - est.t_p) is not None), 2.0)
     n = probe.count(topics.DISTURBANCE_ESTIMATE)
     probe.publish(topics.THRUST, t_ns, u)
     assert g.spin_until(lambda: probe.count(topics.DISTURBANCE_ESTIMATE) > n, 2.0)
@@ -247,6 +254,20 @@ def test_estimator_reset_restores_the_initial_weights():
         assert est.est.kind == 'rbf_gd'
         np.testing.assert_array_equal(
             est.est.weights, make_estimator('rbf_gd', est.params.values).weights)
+
+
+def test_estimator_does_not_learn_without_the_applied_thrust():
+    with graph() as g:
+        probe = g.probe(RECORD_QOS, (topics.DISTURBANCE_ESTIMATE,))
+        est = g.add(EstimatorNode, estimator='perceptron', **RATES)
+        d_hat = _feed(g, probe, est, T0, (0.5, 0.1, 0.2), (0.4, 0.05, 0.0), 30.0)
+        weights = np.array(est.est.weights)
+        # A thrust applied at another step (the commanded one is no substitute): no guess.
+        probe.publish(common.THRUST_APPLIED, T0, 30.0)
+        again = _feed(g, probe, est, T0 + 2 * TC, (0.6, 0.1, 0.3), (0.4, 0.05, 0.0), 30.0,
+                      applied=False)
+        assert est.unpaired == 1 and again == d_hat
+        np.testing.assert_array_equal(est.est.weights, weights)
 
 
 def test_rbf_pinv_with_a_rank_deficient_window_stays_finite():
