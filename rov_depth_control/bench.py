@@ -271,6 +271,9 @@ class CpuMeter:
             # All cores together, % of one core: what everything on the machine used.
             out['machine_total'] = round(100.0 * (os.cpu_count() or 1) * (m1[0] - self.m0[0])
                                          / (m1[1] - self.m0[1]), 1)
+            # What the rest of the machine took meanwhile (other work competing for the cores).
+            out['other_processes'] = round(max(0.0, out['machine_total'] - sum(
+                v for k, v in out.items() if k != 'machine_total')), 1)
         self.result = {'percent_of_one_core': out, 'window_s': round(span, 3)}
         return self.result
 
