@@ -207,7 +207,8 @@ def _feed(g, probe, est, t_ns, state, ref, u, applied=True):
         probe.publish(topic, t_ns, value)
     if applied:
         probe.publish(common.THRUST_APPLIED, t_ns - est.t_p, u)
-    assert g.spin_until(lambda: est.samples.get(t_ns) is not None
+    # Real time, the node takes its inputs when the thrust comes: take them here to check.
+    assert g.spin_until(lambda: est.drain_inputs() >= 0 and est.samples.get(t_ns) is not None
                         and est.refs.get(t_ns) is not None
                         and (not applied or est.applied.get(t_ns - est.t_p) is not None), 2.0)
     n = probe.count(topics.DISTURBANCE_ESTIMATE)

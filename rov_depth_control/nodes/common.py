@@ -18,7 +18,10 @@ from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tupl
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.callback_groups import CallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import (InvalidHandle, InvalidParameterTypeException,
+                              InvalidParameterValueException)
 from rclpy.parameter import Parameter
 
 from .. import topics
@@ -151,6 +154,62 @@ class StampedRecords:
 
     def __len__(self) -> int:
         return len(self._stamps)
+
+
+# ------------------------------------------------------------- drained inputs
+
+class DrainedGroup(CallbackGroup):
+    """A callback group whose entities an executor never waits on nor runs."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+class DrainedInputs:
+    """Subscriptions the executor never dispatches: their queues are taken on demand.
+
+    rclpy dispatches a message for ~0.5 ms of CPU (a wait set rebuilt each time);
+    a control loop that only needs the newest samples at its own tick takes what
+    queued since the last one instead (one take per message, no wait set).
+    ``handler(msg, received_ns)`` gets each message in arrival order per topic;
+    ``received_ns`` is the middleware's reception time (system clock).
+    """
+
+    def __init__(self, node, qos):
+        self._node = node
+        self._qos = qos
+        self._group = DrainedGroup()
+        self._subs: List[Tuple[Any, Callable[[Any, int], None]]] = []
+
+    def add(self, topic: str, handler: Callable[[Any, int], None]) -> None:
+        # No QoS event handlers: in this group they would never run anyway.
+        sub = self._node.create_subscription(
+            msg_type(topic), topic, lambda msg: handler(msg, 0), self._qos,
+            callback_group=self._group,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        self._subs.append((sub, handler))
+
+    def drain(self) -> int:
+        """Hand every queued message to its handler; returns how many."""
+        n = 0
+        for sub, handler in self._subs:
+            try:
+                with sub.handle:
+                    while True:
+                        got = sub.handle.take_message(sub.msg_type, False)
+                        if got is None:
+                            break
+                        handler(got[0], got[1].get('received_timestamp', 0))
+                        n += 1
+            except InvalidHandle:  # destroyed while shutting down: nothing more to take
+                continue
+        return n
 
 
 # --------------------------------------------------------------------- parameters

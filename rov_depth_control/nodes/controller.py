@@ -72,15 +72,21 @@ class ControllerNode(Node):
         self.refs = common.StampedRecords(('z', 'z_dot', 'z_ddot'))
         self.estimates = common.StampedRecords(('d_hat',))
         self.nonfinite_states = 0
-        sub_qos = LOCKSTEP_LATCHED_QOS if self.lockstep else CONTROL_QOS
-        for topic, records, field in (
-                (topics.DEPTH, self.states, 'z'), (topics.VELOCITY, self.states, 'z_dot'),
-                (topics.REF_DEPTH, self.refs, 'z'), (topics.REF_VELOCITY, self.refs, 'z_dot'),
-                (topics.REF_ACCELERATION, self.refs, 'z_ddot'),
-                (topics.DISTURBANCE_ESTIMATE, self.estimates, 'd_hat')):
-            self.create_subscription(
-                common.msg_type(topic), topic,
-                lambda msg, t=topic, r=records, f=field: self._on_input(t, r, f, msg), sub_qos)
+        inputs = ((topics.DEPTH, self.states, 'z'), (topics.VELOCITY, self.states, 'z_dot'),
+                  (topics.REF_DEPTH, self.refs, 'z'), (topics.REF_VELOCITY, self.refs, 'z_dot'),
+                  (topics.REF_ACCELERATION, self.refs, 'z_ddot'),
+                  (topics.DISTURBANCE_ESTIMATE, self.estimates, 'd_hat'))
+        if self.lockstep:  # every message may complete a tick: dispatched
+            for topic, records, field in inputs:
+                self.create_subscription(
+                    common.msg_type(topic), topic,
+                    lambda msg, t=topic, r=records, f=field: self._on_input(t, r, f, msg),
+                    LOCKSTEP_LATCHED_QOS)
+        else:  # only the tick reads them: taken at the tick, never dispatched
+            self._inputs = common.DrainedInputs(self, CONTROL_QOS)
+            for topic, records, field in inputs:
+                self._inputs.add(topic, lambda msg, rx, t=topic, r=records, f=field:
+                                 self._on_input(t, r, f, msg, rx))
         self._thrust_pub = self.create_publisher(
             common.msg_type(topics.THRUST), topics.THRUST,
             LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS)
@@ -98,10 +104,10 @@ class ControllerNode(Node):
 
     # --------------------------------------------------------------- inputs
 
-    def _on_input(self, topic, records, field, msg) -> None:
+    def _on_input(self, topic, records, field, msg, received_ns: int = 0) -> None:
         t_ns, value = common.read_msg(topic, msg)
         if self._timing is not None and records is self.states:
-            self._timing.write(common.TimingLog.STATE_IN, t_ns, time.time_ns(),
+            self._timing.write(common.TimingLog.STATE_IN, t_ns, received_ns or time.time_ns(),
                                0 if field == 'z' else 1)
         if records is self.states and not math.isfinite(value):
             self.nonfinite_states += 1
@@ -116,6 +122,7 @@ class ControllerNode(Node):
 
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds
+        self._inputs.drain()
         p = self.params
         self._used = (-1, -1)
         state = self.states.latest()

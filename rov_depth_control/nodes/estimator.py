@@ -75,13 +75,19 @@ class EstimatorNode(Node):
         self.applied = common.StampedRecords(('u',))  # /rov/thrust_applied by step start
         self.unpaired = 0            # samples not learned from: their applied thrust unknown
         sub_qos = LOCKSTEP_LATCHED_QOS if self.lockstep else CONTROL_QOS
+        # Real-time: only the thrust callback reads the inputs: taken there, never dispatched.
+        self._inputs = None if self.lockstep else common.DrainedInputs(self, sub_qos)
         for records, fields in ((self.samples, SAMPLE_FIELDS), (self.refs, REF_FIELDS),
                                 (self.applied, ((common.THRUST_APPLIED, 'u'),))):
             for topic, field in fields:
-                self.create_subscription(
-                    common.msg_type(topic), topic,
-                    lambda msg, t=topic, r=records, f=field: self._on_input(t, r, f, msg),
-                    sub_qos)
+                if self._inputs is not None:
+                    self._inputs.add(topic, lambda msg, _rx, t=topic, r=records, f=field:
+                                     self._on_input(t, r, f, msg))
+                else:
+                    self.create_subscription(
+                        common.msg_type(topic), topic,
+                        lambda msg, t=topic, r=records, f=field: self._on_input(t, r, f, msg),
+                        sub_qos)
         self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
                                  self._on_thrust, sub_qos)
         self._pub = self.create_publisher(
@@ -114,6 +120,7 @@ class EstimatorNode(Node):
             self._pending.append(t_k)
             self._lockstep_process()
             return
+        self.drain_inputs()
         sample = self.samples.latest(at_or_before=t_k)
         ref = self.refs.latest(at_or_before=t_k)
         if sample is None or ref is None or (t_k - sample[0]) / NS > self.params['state_timeout']:
@@ -127,6 +134,10 @@ class EstimatorNode(Node):
         else:
             d_hat = self._estimate(*sample, ref[1])
         self._publish(t_k, d_hat)
+
+    def drain_inputs(self) -> int:
+        """Real-time: take the inputs queued since the last tick (samples, refs, applied)."""
+        return 0 if self._inputs is None else self._inputs.drain()
 
     def _lockstep_process(self) -> None:
         while self._pending:
