@@ -1,6 +1,9 @@
 """Trajectory node: the desired depth z_d = A (1 - cos(2 pi t / T)) and its derivatives.
 
-Real-time: published at ``control_rate`` with t = 0 at the first publication.
+Real-time: published at ``control_rate`` with t = 0 at the first publication,
+which waits until every reference publisher has ``wait_for_subscribers``
+matched subscriptions (volatile durability: a sample published before a
+subscriber matched is lost to it).
 Lockstep: ref(t_0) at start, then ref(t_{k+1}) on receiving the thrust of tick k,
 with t_k = k Tc exactly (core/schedule.py).
 """
@@ -17,7 +20,11 @@ from . import common
 from .qos import LOCKSTEP_LATCHED_QOS, PUBLISH_QOS
 
 SCENARIO = ('trajectory_amplitude', 'trajectory_period', 'control_rate', 'duration')
-READ_ONLY = ('control_rate', 'duration', 'lockstep', 'stall_warning')
+READ_ONLY = ('control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers')
+WAIT_FOR_SUBSCRIBERS = common.node_param(
+    'wait_for_subscribers', 'int',
+    'real-time: start t = 0 only once each reference topic has this many matched '
+    'subscriptions (0: start at once)', 0, 1000)
 REF_TOPICS = (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
 
 
@@ -27,7 +34,8 @@ class TrajectoryNode(Node):
     def __init__(self, **kwargs):
         super().__init__('trajectory', **kwargs)
         self.params = common.NodeParameters(
-            self, SCENARIO, [(common.LOCKSTEP, False), (common.STALL_WARNING, 2.0)],
+            self, SCENARIO, [(common.LOCKSTEP, False), (common.STALL_WARNING, 2.0),
+                             (WAIT_FOR_SUBSCRIBERS, 0)],
             READ_ONLY, self._on_params)
         v = self.params.values
         self.traj = TrajectoryParams.from_values(v)
@@ -36,6 +44,7 @@ class TrajectoryNode(Node):
         qos = LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS
         self._pubs = {t: self.create_publisher(common.msg_type(t), t, qos) for t in REF_TOPICS}
         self._t0_ns = None
+        self._waiting_logged = False
         if self.lockstep:
             self.n_ticks = int(round(v['duration'] * NS)) // self.t_c
             self.next_k = 0
@@ -50,10 +59,23 @@ class TrajectoryNode(Node):
         for topic, value in zip(REF_TOPICS, reference(t_s, self.traj)):
             self._pubs[topic].publish(common.make_msg(topic, stamp_ns, value))
 
+    def _subscribers_missing(self) -> bool:
+        wanted = self.params['wait_for_subscribers']
+        missing = [t for t, pub in self._pubs.items() if pub.get_subscription_count() < wanted]
+        if missing and not self._waiting_logged:
+            self._waiting_logged = True
+            self.get_logger().info(f'waiting for {wanted} subscriber(s) on '
+                                   f'{", ".join(missing)} before t = 0')
+        return bool(missing)
+
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds
         if self._t0_ns is None:
+            if self._subscribers_missing():
+                return
             self._t0_ns = now
+            if self._waiting_logged:
+                self.get_logger().info('subscribers matched: t = 0')
         self._publish(now, (now - self._t0_ns) / NS)
 
     def _publish_up_to(self, k: int) -> None:
