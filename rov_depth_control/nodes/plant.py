@@ -10,7 +10,9 @@ step j -> j+1 applies the command of the latest control tick stamped at or
 before t_j. Real-time: a wall timer; a late callback integrates the steps that
 fell due (stamps stay on the t_0 + j Tp grid, so simulated time keeps up with
 the clock) and applies, for each, the latest command received with a stamp at
-or before t_j. Lockstep: the step waits for exactly that command.
+or before t_j (the commands are taken from the subscription's queue at each
+timer callback, not dispatched one by one). Lockstep: the step waits for
+exactly that command.
 
 Non-finite thrust (NaN/inf) is never integrated: the last valid command stays
 in effect, as if the bad message had been lost (zero-order hold). Holding,
@@ -69,8 +71,12 @@ class PlantNode(Node):
         pub_qos = LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS
         self._pubs = {t: self.create_publisher(common.msg_type(t), t, pub_qos)
                       for t in SAMPLE_TOPICS + (common.THRUST_APPLIED,)}
-        self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST, self._on_thrust,
-                                 LOCKSTEP_LATCHED_QOS if self.lockstep else CONTROL_QOS)
+        if self.lockstep:  # each command is a step: dispatched
+            self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
+                                     self._on_thrust, LOCKSTEP_LATCHED_QOS)
+        else:  # only the timer reads the commands: taken there, never dispatched
+            self._inputs = common.DrainedInputs(self, CONTROL_QOS)
+            self._inputs.add(topics.THRUST, self._on_thrust)
 
         self.u_cmd = 0.0            # command in effect (the last valid one)
         self._timed_out = False
@@ -101,10 +107,10 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------- commands
 
-    def _on_thrust(self, msg) -> None:
+    def _on_thrust(self, msg, received_ns: int = 0) -> None:
         t_ns, u = common.read_msg(topics.THRUST, msg)
         if self._timing is not None:
-            self._timing.write(common.TimingLog.THRUST_IN, t_ns, time.time_ns())
+            self._timing.write(common.TimingLog.THRUST_IN, t_ns, received_ns or time.time_ns())
         if self.lockstep:
             k, rem = divmod(t_ns, self.t_c)
             if rem or k in self._thrusts:
@@ -179,6 +185,7 @@ class PlantNode(Node):
 
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds
+        self._inputs.drain()  # the commands received since the last step
         if self._t0_ns is None:
             self._t0_ns = now
             self._publish_sample(now)
