@@ -61,7 +61,8 @@ DEFAULT_ESTIMATOR = 'rbf_pinv'  # Alg. 3, the heaviest estimator
 #   THRUST_IN plant receives a thrust   (thrust stamp, receive time, 0)
 #   TICK      controller timer tick     (tick_ns = thrust stamp, stamp of the state used
 #                                        or -1, stamp of the d_hat used or -1)
-#   STATE_IN  controller receives state (sample stamp, receive time, 0 depth / 1 velocity)
+#   STATE_IN  controller gets a state   (sample stamp, middleware reception time (or the
+#                                        callback's time if none), 0 depth / 1 velocity)
 #   ECHO_IN   rt-source receives echo   (stamp of the PointStamped sent, receive time, 0)
 #   CPU       a baseline's own CPU      (CPU time [ns], wall time [ns], 0) over its window
 # Kept equal to nodes/common.py TimingLog (checked in test_bench).
@@ -146,11 +147,13 @@ def loop_latency(plant_log, controller_log, t_p: int, start_ns: int, end_ns: int
     matched with its receipt at the plant: loop latency = receipt - stamp of the
     state used. Its parts, which add up to it: the plant's callback that
     published the sample came that long after the sample's stamp
-    (``plant_publish``); the sample reached the controller (the later of its
-    depth and velocity messages: a record is usable once both are in;
-    ``sample_to_controller``); it waited for the control tick
-    (``wait_for_tick``); the thrust reached the plant (``tick_to_plant``).
-    ``transport`` is the two hops, the analogue of the bare round trip.
+    (``plant_publish``); the sample reached the controller's middleware (the
+    later of its depth and velocity messages: a record is usable once both are
+    in; ``sample_to_controller``); it waited for the control tick
+    (``wait_for_tick``: negative when it arrived between the tick's clock
+    reading and the tick's take of the queued inputs); the thrust reached the
+    plant (``tick_to_plant``). ``transport`` is the two hops, the analogue of
+    the bare round trip.
     """
     ticks = rows(controller_log, TICK)
     ticks = ticks[(ticks[:, 0] >= start_ns) & (ticks[:, 0] < end_ns)]
@@ -733,11 +736,11 @@ def markdown(doc: Mapping[str, Any]) -> str:
         f"{_fmt(g['loop'], lat)} | bare round trip: {_fmt(rt, lat)} |",
         f"| - sample stamp -> plant callback publishing it | "
         f"{_fmt(g['parts']['plant_publish'], lat)} | |",
-        f"| - published -> at the controller | "
+        f"| - published -> received at the controller | "
         f"{_fmt(g['parts']['sample_to_controller'], lat)} | |",
         f"| - wait for the control tick | {_fmt(g['parts']['wait_for_tick'], lat)} | |",
         f"| - tick -> thrust at the plant | {_fmt(g['parts']['tick_to_plant'], lat)} | |",
-        f"| - the two hops (published -> controller + tick -> plant) | "
+        f"| - the two hops (published -> received + tick -> plant) | "
         f"{_fmt(g['parts']['transport'], lat)} | bare round trip: {_fmt(rt, lat)} |",
         f"| d_hat age at the controller when used, p50 / p99 / max | "
         f"{_fmt(g['d_hat_age'], lat)} | |",

@@ -5,7 +5,7 @@ latency or a jitter. What is checked holds on any machine that runs the graph
 at all: the report's documented keys, rates near nominal (the plant's samples
 stay on their grid even when its callbacks come late), causality of every
 matched pair (a thrust arrives after the sample it was computed from was
-stamped; a tick never uses a state or a d_hat from its future), and that no
+stamped, a d_hat is older than the tick using it), and that no
 process of the run is left behind. Like the real-time sil tests, it presumes a
 machine that keeps the graph near real time (not one loaded several times over).
 """
@@ -77,8 +77,9 @@ def test_bench_smoke(tmp_path):
                   parts['transport'], g['d_hat_age'], b['round_trip']):
         _ordered(stats)
         assert stats['min_ms'] > 0, stats  # causality: nothing arrives before it is sent
-    # Nothing is published before its stamp, no tick uses a state not yet in.
-    assert parts['plant_publish']['min_ms'] >= 0 and parts['wait_for_tick']['min_ms'] >= 0
+    # Nothing is published before its stamp. (A tick may use a state that came in
+    # after its clock reading, before it took its inputs: wait_for_tick can be < 0.)
+    assert parts['plant_publish']['min_ms'] >= 0
     # The parts are those of every matched tick, and add up to the loop.
     assert parts['transport']['count'] == g['loop']['count']
     assert sum(parts[k]['mean_ms'] for k in ('plant_publish', 'sample_to_controller',
