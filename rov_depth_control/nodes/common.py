@@ -171,27 +171,56 @@ class DrainedGroup(CallbackGroup):
         pass
 
 
+class GatedGroup(DrainedGroup):
+    """A callback group the executor waits on and runs only while ``open``."""
+
+    open = False
+
+    def can_execute(self, entity) -> bool:
+        return self.open
+
+    def beginning_execution(self, entity) -> bool:
+        return self.open
+
+
 class DrainedInputs:
-    """Subscriptions the executor never dispatches: their queues are taken on demand.
+    """Subscriptions the executor does not dispatch: their queues are taken on demand.
 
     rclpy dispatches a message for ~0.5 ms of CPU (a wait set rebuilt each time);
     a control loop that only needs the newest samples at its own tick takes what
     queued since the last one instead (one take per message, no wait set).
     ``handler(msg, received_ns)`` gets each message in arrival order per topic;
     ``received_ns`` is the middleware's reception time (system clock).
+
+    With ``on_dispatch`` (lockstep) the subscriptions are dispatched while
+    :attr:`open` is set (the node waits for one of them): each dispatched
+    message goes to its handler, then ``on_dispatch()`` runs (it drains the rest).
     """
 
-    def __init__(self, node, qos):
+    def __init__(self, node, qos, on_dispatch: Optional[Callable[[], None]] = None):
         self._node = node
         self._qos = qos
-        self._group = DrainedGroup()
+        self._group = GatedGroup() if on_dispatch is not None else DrainedGroup()
+        self._on_dispatch = on_dispatch
         self._subs: List[Tuple[Any, Callable[[Any, int], None]]] = []
 
+    @property
+    def open(self) -> bool:
+        return getattr(self._group, 'open', False)
+
+    @open.setter
+    def open(self, value: bool) -> None:
+        if self._on_dispatch is not None:
+            self._group.open = bool(value)
+
     def add(self, topic: str, handler: Callable[[Any, int], None]) -> None:
-        # No QoS event handlers: in this group they would never run anyway.
+        def dispatched(msg):
+            handler(msg, 0)
+            if self._on_dispatch is not None:
+                self._on_dispatch()
+        # No QoS event handlers: in this group they would (mostly) never run.
         sub = self._node.create_subscription(
-            msg_type(topic), topic, lambda msg: handler(msg, 0), self._qos,
-            callback_group=self._group,
+            msg_type(topic), topic, dispatched, self._qos, callback_group=self._group,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self._subs.append((sub, handler))
 

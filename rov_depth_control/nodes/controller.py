@@ -76,17 +76,23 @@ class ControllerNode(Node):
                   (topics.REF_DEPTH, self.refs, 'z'), (topics.REF_VELOCITY, self.refs, 'z_dot'),
                   (topics.REF_ACCELERATION, self.refs, 'z_ddot'),
                   (topics.DISTURBANCE_ESTIMATE, self.estimates, 'd_hat'))
-        if self.lockstep:  # every message may complete a tick: dispatched
-            for topic, records, field in inputs:
-                self.create_subscription(
-                    common.msg_type(topic), topic,
-                    lambda msg, t=topic, r=records, f=field: self._on_input(t, r, f, msg),
-                    LOCKSTEP_LATCHED_QOS)
+        if self.lockstep:
+            # The d_hat of tick k-1 normally completes tick k: it alone is dispatched;
+            # the state and reference are taken then, dispatched only while tick k
+            # still waits for them after it (they race with d_hat).
+            *drained, (topic, records, field) = inputs
+            self.create_subscription(
+                common.msg_type(topic), topic,
+                lambda msg, t=topic, r=records, f=field: self._on_input(t, r, f, msg),
+                LOCKSTEP_LATCHED_QOS)
+            self._inputs = common.DrainedInputs(self, LOCKSTEP_LATCHED_QOS,
+                                                on_dispatch=self._lockstep_ticks)
         else:  # only the tick reads them: taken at the tick, never dispatched
+            drained = inputs
             self._inputs = common.DrainedInputs(self, CONTROL_QOS)
-            for topic, records, field in inputs:
-                self._inputs.add(topic, lambda msg, rx, t=topic, r=records, f=field:
-                                 self._on_input(t, r, f, msg, rx))
+        for topic, records, field in drained:
+            self._inputs.add(topic, lambda msg, rx, t=topic, r=records, f=field:
+                             self._on_input(t, r, f, msg, rx))
         self._thrust_pub = self.create_publisher(
             common.msg_type(topics.THRUST), topics.THRUST,
             LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS)
@@ -98,6 +104,7 @@ class ControllerNode(Node):
         if self.lockstep:
             self.n_ticks = int(round(v['duration'] * NS)) // self.t_c
             self.k = 0
+            self._inputs.open = True  # tick 0 waits for no d_hat
             common.StallMonitor(self, v['stall_warning'], self._waiting_for)
         else:
             self.create_timer(self.t_c / NS, self._on_timer)
@@ -115,7 +122,7 @@ class ControllerNode(Node):
                 f'non-finite {field} sample ignored ({self.nonfinite_states} since start)',
                 throttle_duration_sec=1.0)
         records.put(t_ns, field, value)  # non-finite records are skipped when read
-        if self.lockstep:
+        if self.lockstep and records is self.estimates:
             self._lockstep_ticks()
 
     # ---------------------------------------------------------------- ticks
@@ -153,6 +160,7 @@ class ControllerNode(Node):
         self._command(now, *state[1], reference, d_hat, '; '.join(notes) or OK)
 
     def _lockstep_ticks(self) -> None:
+        self._inputs.drain()
         while self.k < self.n_ticks:
             k = self.k
             t_k = k * self.t_c
@@ -160,6 +168,8 @@ class ControllerNode(Node):
             t_j = schedule.sample_for_tick(k, self.t_p, self.t_c) * self.t_p
             state = self.states.get(t_j)
             est = (0.0,) if k == 0 else self.estimates.get(t_k - self.t_c)
+            # Wake on the state and reference only once d_hat is in and they are not.
+            self._inputs.open = est is not None
             if ref is None or state is None or est is None:
                 return
             status, d_hat = OK, est[0]
@@ -173,6 +183,7 @@ class ControllerNode(Node):
             self.states.prune(t_j)
             self.refs.prune(t_k)
             self.estimates.prune(t_k - self.t_c)
+        self._inputs.open = False
         if self.k == self.n_ticks:
             self.k += 1
             self.get_logger().info(f'lockstep: done after {self.n_ticks} ticks')

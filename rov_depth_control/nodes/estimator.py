@@ -75,19 +75,15 @@ class EstimatorNode(Node):
         self.applied = common.StampedRecords(('u',))  # /rov/thrust_applied by step start
         self.unpaired = 0            # samples not learned from: their applied thrust unknown
         sub_qos = LOCKSTEP_LATCHED_QOS if self.lockstep else CONTROL_QOS
-        # Real-time: only the thrust callback reads the inputs: taken there, never dispatched.
-        self._inputs = None if self.lockstep else common.DrainedInputs(self, sub_qos)
+        # Only the thrust callback reads the other inputs: taken there, not dispatched
+        # (lockstep: dispatched while the thrust of a tick waits for one of them).
+        self._inputs = common.DrainedInputs(
+            self, sub_qos, on_dispatch=self._lockstep_process if self.lockstep else None)
         for records, fields in ((self.samples, SAMPLE_FIELDS), (self.refs, REF_FIELDS),
                                 (self.applied, ((common.THRUST_APPLIED, 'u'),))):
             for topic, field in fields:
-                if self._inputs is not None:
-                    self._inputs.add(topic, lambda msg, _rx, t=topic, r=records, f=field:
-                                     self._on_input(t, r, f, msg))
-                else:
-                    self.create_subscription(
-                        common.msg_type(topic), topic,
-                        lambda msg, t=topic, r=records, f=field: self._on_input(t, r, f, msg),
-                        sub_qos)
+                self._inputs.add(topic, lambda msg, _rx, t=topic, r=records, f=field:
+                                 self._on_input(t, r, f, msg))
         self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
                                  self._on_thrust, sub_qos)
         self._pub = self.create_publisher(
@@ -105,8 +101,6 @@ class EstimatorNode(Node):
     def _on_input(self, topic, records, field, msg) -> None:
         t_ns, value = common.read_msg(topic, msg)
         records.put(t_ns, field, value)
-        if self.lockstep:
-            self._lockstep_process()
 
     def _on_thrust(self, msg) -> None:
         t_k, u_k = common.read_msg(topics.THRUST, msg)
@@ -136,10 +130,13 @@ class EstimatorNode(Node):
         self._publish(t_k, d_hat)
 
     def drain_inputs(self) -> int:
-        """Real-time: take the inputs queued since the last tick (samples, refs, applied)."""
-        return 0 if self._inputs is None else self._inputs.drain()
+        """Take the inputs queued since the last tick (samples, refs, applied thrusts)."""
+        return self._inputs.drain()
 
     def _lockstep_process(self) -> None:
+        self.drain_inputs()
+        # Wake on the other inputs only while a thrust waits for them.
+        self._inputs.open = bool(self._pending)
         while self._pending:
             t_k = self._pending[0]
             k = t_k // self.t_c
@@ -149,6 +146,7 @@ class EstimatorNode(Node):
                     t_j > 0 and self.applied.get(t_j - self.t_p) is None):
                 return
             self._pending.popleft()
+            self._inputs.open = bool(self._pending)
             self._publish(t_k, self._estimate(t_j, sample, ref))
             self.samples.prune(t_j)
             self.refs.prune(t_k)
