@@ -31,6 +31,10 @@ estimator, controller, then the trajectory; a private ``ROS_DOMAIN_ID``,
 localhost-only discovery), and the window measured is the experiment's:
 ``duration`` seconds from the first reference sample.
 
+``--sched-fifo plant,controller`` (an experiment, root or CAP_SYS_NICE) puts
+every thread of those nodes on SCHED_FIFO once the graph is up: what the
+figures become when CPU contention is taken out of their way.
+
 The baseline processes are entry points of this module::
 
     python -m rov_depth_control.bench timer --rate HZ --duration S --out FILE
