@@ -199,3 +199,48 @@ def test_trajectory_waits_for_its_subscribers_and_loses_no_sample():
             # t = 0 came after every topic matched: its first sample reached the probe.
             assert stamps[0] == traj._t0_ns
         assert probe.series(topics.REF_DEPTH)[1][0] == 0.0  # z_d(0) = A (1 - cos 0)
+
+
+def test_lockstep_controller_ticks_whichever_input_comes_last():
+    # d_hat is the controller's one dispatched input in lockstep; state and reference
+    # are drained. Both orders must complete a tick: d_hat last (the usual case) and
+    # d_hat first (it raced ahead of the plant sample).
+    t_p, t_c = period_ns(500.0), period_ns(200.0)
+    with graph() as g:
+        probe = g.probe(LOCKSTEP_LATCHED_QOS, (topics.THRUST,))
+        pubs = {t: probe.create_publisher(common.msg_type(t), t, LOCKSTEP_LATCHED_QOS)
+                for t in (topics.DEPTH, topics.VELOCITY, topics.REF_DEPTH,
+                          topics.REF_VELOCITY, topics.REF_ACCELERATION,
+                          topics.DISTURBANCE_ESTIMATE)}
+        ctl = g.add(ControllerNode, lockstep=True, duration=0.1, plant_rate=500.0,
+                    control_rate=200.0)
+
+        def inputs(k):
+            t_k, t_j = k * t_c, (k * t_c // t_p) * t_p
+            for topic, value in ((topics.DEPTH, 0.5), (topics.VELOCITY, 0.1)):
+                pubs[topic].publish(common.make_msg(topic, t_j, value))
+            for topic, value in ((topics.REF_DEPTH, 0.4), (topics.REF_VELOCITY, 0.0),
+                                 (topics.REF_ACCELERATION, 0.0)):
+                pubs[topic].publish(common.make_msg(topic, t_k, value))
+
+        def d_hat(k):
+            pubs[topics.DISTURBANCE_ESTIMATE].publish(
+                common.make_msg(topics.DISTURBANCE_ESTIMATE, (k - 1) * t_c, 1.0))
+
+        inputs(0)  # tick 0 needs no d_hat
+        assert g.spin_until(lambda: probe.count(topics.THRUST) == 1, 2.0)
+        inputs(1)
+        g.spin_for(0.1)
+        assert probe.count(topics.THRUST) == 1  # waits for d_hat of tick 0
+        d_hat(1)
+        assert g.spin_until(lambda: probe.count(topics.THRUST) == 2, 2.0)
+        d_hat(2)
+        g.spin_for(0.1)
+        assert probe.count(topics.THRUST) == 2  # waits for the sample and reference
+        inputs(2)
+        assert g.spin_until(lambda: probe.count(topics.THRUST) == 3, 2.0)
+        stamps, u = probe.series(topics.THRUST)
+        assert list(stamps) == [0, t_c, 2 * t_c]
+        # d_hat enters Eq. 4 additively: ticks 1 and 2 differ from tick 0 by exactly it.
+        assert u[1] == pytest.approx(u[0] + 1.0) and u[2] == pytest.approx(u[0] + 1.0)
+        assert ctl.k == 3
