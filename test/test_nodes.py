@@ -186,18 +186,22 @@ def test_lockstep_equals_the_in_process_simulation(kind, limit):
         assert clock[-1] == (n_samples - 1) * period_ns(params.defaults()['plant_rate'])
 
 
-def test_trajectory_waits_for_its_subscribers_and_loses_no_sample():
+@pytest.mark.parametrize('lockstep', [False, True])
+def test_trajectory_waits_for_its_subscribers_and_loses_no_sample(lockstep):
     ref_topics = (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
     with graph() as g:
-        traj = g.add(TrajectoryNode, control_rate=25.0, wait_for_subscribers=1)
+        traj = g.add(TrajectoryNode, control_rate=25.0, wait_for_subscribers=1,
+                     lockstep=lockstep, duration=1.0)
         g.spin_for(0.3)  # 7 timer periods with nobody listening
-        assert traj._t0_ns is None
+        assert traj.next_k == 0 if lockstep else traj._t0_ns is None
+        # Volatile like the recorder: only what is published after matching arrives.
         probe = g.probe(RECORD_QOS, ref_topics)
-        assert g.spin_until(lambda: all(probe.count(t) >= 3 for t in ref_topics), 2.0)
+        want = 1 if lockstep else 3  # lockstep: ref(t_0), then it waits for thrust
+        assert g.spin_until(lambda: all(probe.count(t) >= want for t in ref_topics), 2.0)
         for topic in ref_topics:
             stamps, _ = probe.series(topic)
             # t = 0 came after every topic matched: its first sample reached the probe.
-            assert stamps[0] == traj._t0_ns
+            assert stamps[0] == (0 if lockstep else traj._t0_ns)
         assert probe.series(topics.REF_DEPTH)[1][0] == 0.0  # z_d(0) = A (1 - cos 0)
 
 

@@ -4,12 +4,15 @@ Real-time: published at ``control_rate`` with t = 0 at the first publication,
 which waits until every reference publisher has ``wait_for_subscribers``
 matched subscriptions (volatile durability: a sample published before a
 subscriber matched is lost to it).
-Lockstep: ref(t_0) at start, then ref(t_{k+1}) on receiving the thrust of tick k,
-with t_k = k Tc exactly (core/schedule.py).
+Lockstep: ref(t_0) at start (once the same subscriber count is reached: the
+loop cannot start without it, so a volatile subscriber such as the recorder
+misses no step), then ref(t_{k+1}) on receiving the thrust of tick k, with
+t_k = k Tc exactly (core/schedule.py).
 """
 
 from __future__ import annotations
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from .. import topics
@@ -23,8 +26,8 @@ SCENARIO = ('trajectory_amplitude', 'trajectory_period', 'control_rate', 'durati
 READ_ONLY = ('control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers')
 WAIT_FOR_SUBSCRIBERS = common.node_param(
     'wait_for_subscribers', 'int',
-    'real-time: start t = 0 only once each reference topic has this many matched '
-    'subscriptions (0: start at once)', 0, 1000)
+    'start t = 0 (lockstep: publish ref(t_0)) only once each reference topic has this '
+    'many matched subscriptions (0: start at once)', 0, 1000)
 REF_TOPICS = (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
 
 
@@ -50,7 +53,12 @@ class TrajectoryNode(Node):
             self.next_k = 0
             self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
                                      self._on_thrust, LOCKSTEP_LATCHED_QOS)
-            self._publish_up_to(0)
+            self._start_timer = None
+            if self._subscribers_missing():  # poll the matching (steady: no /clock yet)
+                self._start_timer = self.create_timer(
+                    0.01, self._on_start_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            else:
+                self._publish_up_to(0)
             common.StallMonitor(self, v['stall_warning'], self._waiting_for)
         else:
             self.create_timer(self.t_c / NS, self._on_timer)
@@ -67,6 +75,15 @@ class TrajectoryNode(Node):
             self.get_logger().info(f'waiting for {wanted} subscriber(s) on '
                                    f'{", ".join(missing)} before t = 0')
         return bool(missing)
+
+    def _on_start_timer(self) -> None:
+        """Lockstep: ref(t_0) once every reference topic has its subscribers."""
+        if self._subscribers_missing():
+            return
+        self.destroy_timer(self._start_timer)
+        self._start_timer = None
+        self.get_logger().info('subscribers matched: publishing ref(t_0)')
+        self._publish_up_to(0)
 
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds
@@ -96,6 +113,8 @@ class TrajectoryNode(Node):
     def _waiting_for(self):
         if self.next_k >= self.n_ticks:
             return None
+        if self._start_timer is not None:
+            return 'the subscribers of the reference topics (wait_for_subscribers)'
         return f'the thrust of tick {self.next_k - 1}'
 
     def _on_params(self, changed) -> None:
