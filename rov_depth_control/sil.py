@@ -905,9 +905,11 @@ class CaseRun:
         if self.cfg.lockstep:
             over['lockstep'] = True
             over['use_sim_time'] = True
-        elif name == 'trajectory':
+            if name == 'recorder':  # lockstep publishers are transient local
+                over['latched'] = True
+        if name == 'trajectory':
             # t = 0 only once controller, estimator and recorder hear every reference
-            # topic (volatile: a sample sent before they match is lost to them).
+            # topic (a sample sent before they match would be lost to them).
             over['wait_for_subscribers'] = 3
         over.update(self.extra_params.get(name, {}))
         return over

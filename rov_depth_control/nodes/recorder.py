@@ -61,7 +61,7 @@ from ..bag import BagWriteError
 from ..bag.writer import DEFAULT_FLUSH_INTERVAL, BagWriter, qos_dict
 from ..core.params import ParameterError
 from . import common
-from .qos import RECORD_QOS
+from .qos import LOCKSTEP_LATCHED_QOS, RECORD_QOS
 
 # What asking the graph raises once the context is shut down (SIGINT/SIGTERM).
 _GRAPH_ERRORS = (_rclpy.RCLError, InvalidHandle)
@@ -191,6 +191,13 @@ class Recorder(Node):
                 additional_constraints='0 < drain_period <= 1',
                 floating_point_range=[FloatingPointRange(
                     from_value=0.0, to_value=1.0, step=0.0)])).value
+        latched = self.declare_parameter(
+            'latched', False, ParameterDescriptor(
+                type=ParameterType.PARAMETER_BOOL, read_only=True,
+                description='subscribe transient local, so that what transient-local '
+                            'publishers sent before the recorder matched is recorded too '
+                            '(lockstep; such a subscription does not match volatile '
+                            'publishers)')).value
         entries = self.declare_parameter(
             'topics', list(topics.TOPICS), ParameterDescriptor(
                 type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
@@ -216,7 +223,8 @@ class Recorder(Node):
         # No event handlers: the executor would wait on them (see the module docstring).
         self._subs = {
             name: self.create_subscription(
-                classes[name], name, partial(self._on_message, name), RECORD_QOS, raw=True,
+                classes[name], name, partial(self._on_message, name),
+                LOCKSTEP_LATCHED_QOS if latched else RECORD_QOS, raw=True,
                 callback_group=group,
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
             for name in self.types}
