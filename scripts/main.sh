@@ -1,9 +1,16 @@
 #!/usr/bin/env bash
-# The main job: reproduce Table 1 and Figure 3 into results/ (sets up .venv first if needed).
-# Extra args go to `rov-depth`'s verb, e.g. `bash scripts/main.sh --estimators none,perceptron`.
+# The main job: Table 1 and Figure 3, in-process (seconds) and on the ROS 2 node
+# graph in real time (about 4 minutes), into results/. Sets up .venv first if needed.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 bash "$root/scripts/bootstrap.sh"
 cd "$root"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-exec "$root/.venv/bin/rov-depth" simulate --out "$root/results/simulate" "$@"
+rov_depth="$root/.venv/bin/rov-depth"
+if [ -e "$root/results/sil" ]; then  # the recorder refuses to overwrite a bag
+  mv "$root/results/sil" "$root/results/sil.previous-$(date +%Y%m%d-%H%M%S)"
+fi
+echo "== rov-depth simulate (in-process core) -> results/simulate" >&2
+"$rov_depth" simulate --out "$root/results/simulate" "$@"
+echo "== rov-depth sil (node graph, separate processes, real time) -> results/sil" >&2
+"$rov_depth" sil --out "$root/results/sil" "$@"
