@@ -907,6 +907,9 @@ class CaseRun:
             over['use_sim_time'] = True
             if name == 'recorder':  # lockstep publishers are transient local
                 over['latched'] = True
+        if name == 'plant' and not self.cfg.lockstep:
+            # The recorder (started first) hears the very first sample.
+            over['wait_for_subscribers'] = 1
         if name == 'trajectory':
             # t = 0 only once controller, estimator and recorder hear every reference
             # topic (a sample sent before they match would be lost to them).

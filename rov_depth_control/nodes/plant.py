@@ -42,11 +42,15 @@ SCENARIO = ('mass', 'drag_coefficient', 'external_force', 'noise_std', 'plant_ra
 # Physical constants may change while running (e.g. a step in external_force);
 # rates, initial state, seed and noise fix the schedule and the noise sequence.
 READ_ONLY = ('noise_std', 'plant_rate', 'initial_depth', 'initial_velocity', 'seed',
-             'control_rate', 'duration', 'lockstep', 'stall_warning')
+             'control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers')
 THRUST_TIMEOUT = common.node_param(
     'thrust_timeout', 'float',
     'real-time: zero thrust once the command in effect is older than this (by its stamp) [s]',
     0.0, 3600.0, True)
+WAIT_FOR_SUBSCRIBERS = common.node_param(
+    'wait_for_subscribers', 'int',
+    'real-time: publish the first sample only once every sample topic has this many '
+    'matched subscriptions, e.g. 1 for a recorder started first (0: at once)', 0, 1000)
 SAMPLE_TOPICS = (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION, topics.DISTURBANCE)
 
 
@@ -57,7 +61,8 @@ class PlantNode(Node):
         super().__init__('plant', **kwargs)
         self.params = common.NodeParameters(
             self, SCENARIO,
-            [(common.LOCKSTEP, False), (THRUST_TIMEOUT, 0.5), (common.STALL_WARNING, 2.0)],
+            [(common.LOCKSTEP, False), (THRUST_TIMEOUT, 0.5), (common.STALL_WARNING, 2.0),
+             (WAIT_FOR_SUBSCRIBERS, 0)],
             READ_ONLY, self._on_params)
         v = self.params.values
         self.t_p = schedule.period_ns(v['plant_rate'])
@@ -187,6 +192,9 @@ class PlantNode(Node):
         now = self.get_clock().now().nanoseconds
         self._inputs.drain()  # the commands received since the last step
         if self._t0_ns is None:
+            wanted = self.params['wait_for_subscribers']
+            if any(self._pubs[t].get_subscription_count() < wanted for t in SAMPLE_TOPICS):
+                return  # a sample sent before its recorder matched would be lost to it
             self._t0_ns = now
             self._publish_sample(now)
             if self._timing is not None:
