@@ -44,7 +44,6 @@ from typing import Dict, List, Optional, Tuple
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import (QoSSubscriptionEventType, SubscriptionEventCallbacks,
                                  UnsupportedEventTypeError)
@@ -115,22 +114,6 @@ def _message_class(msgtype: str) -> type:
     except (ImportError, AttributeError):
         raise ParameterError(f"parameter 'topics': message type {msgtype} is not "
                              'installed') from None
-
-
-class DrainedGroup(CallbackGroup):
-    """A callback group whose entities an executor never waits on nor runs.
-
-    For the subscriptions whose messages :meth:`Recorder.drain` takes.
-    """
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
 
 
 class _Events:
@@ -218,7 +201,7 @@ class Recorder(Node):
         self._last_seq: Dict[str, Optional[int]] = {t: None for t in self.types}
         self.sequence_gaps: Dict[str, int] = {t: 0 for t in self.types}
         self.lost_events: Dict[str, int] = {t: 0 for t in self.types}
-        group = DrainedGroup()
+        group = common.DrainedGroup()
         # The callback would record too, were the subscription dispatched after all.
         # No event handlers: the executor would wait on them (see the module docstring).
         self._subs = {
