@@ -397,6 +397,27 @@ def _type_text(spec: ParamSpec) -> str:
 LOCKSTEP = node_param('lockstep', 'bool',
                       'lockstep mode: step on messages (deterministic, equals the in-process '
                       'simulation) instead of wall-clock timers')
+SUBSCRIBER_WAIT_TIMEOUT = node_param(
+    'subscriber_wait_timeout', 'float',
+    'real-time: the longest wait_for_subscribers may hold back the first output; then '
+    'start anyway, with a warning (a missing recorder must not keep a vehicle idle) [s]',
+    0.0, 3600.0, True)
+
+
+def waiting_for_subscribers(node, publishers, wanted: int, timeout_s: float,
+                            started_ns: int, now_ns: int) -> bool:
+    """True while some publisher has fewer than ``wanted`` matched subscriptions,
+    for at most ``timeout_s`` after ``started_ns``; warns once when giving up."""
+    missing = [p.topic_name for p in publishers if p.get_subscription_count() < wanted]
+    if not missing:
+        return False
+    if (now_ns - started_ns) / NS <= timeout_s:
+        return True
+    node.get_logger().warning(f'starting without {wanted} subscriber(s) on '
+                              f'{", ".join(missing)} after {timeout_s:g} s')
+    return False
+
+
 STALL_WARNING = node_param('stall_warning', 'float',
                            'lockstep: warn when no step was possible for this long (wall) [s]',
                            0.0, 3600.0, True)

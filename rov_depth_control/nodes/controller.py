@@ -36,7 +36,8 @@ from . import common
 from .qos import CONTROL_QOS, LOCKSTEP_LATCHED_QOS, PUBLISH_QOS, STATUS_QOS
 
 SCENARIO = ('mass', 'lambda', 'control_rate', 'plant_rate', 'duration')
-READ_ONLY = ('control_rate', 'plant_rate', 'duration', 'lockstep', 'stall_warning')
+READ_ONLY = ('control_rate', 'plant_rate', 'duration', 'lockstep', 'stall_warning',
+             'wait_for_subscribers', 'subscriber_wait_timeout')
 STATE_TIMEOUT = common.node_param(
     'state_timeout', 'float',
     'watchdog: with no finite state sample newer than this, command zero thrust [s]',
@@ -48,8 +49,13 @@ ESTIMATE_TIMEOUT = common.node_param(
 REFERENCE_TIMEOUT = common.node_param(
     'reference_timeout', 'float',
     'with a reference older than this, hold the last desired depth [s]', 0.0, 3600.0, True)
+WAIT_FOR_SUBSCRIBERS = common.node_param(
+    'wait_for_subscribers', 'int',
+    'real-time: send the first command only once /rov/thrust has this many matched '
+    'subscriptions (0: at once); the plant applies zero thrust meanwhile', 0, 1000)
 EXTRA = [(common.LOCKSTEP, False), (STATE_TIMEOUT, 0.1), (ESTIMATE_TIMEOUT, 0.1),
-         (REFERENCE_TIMEOUT, 0.5), (common.STALL_WARNING, 2.0)]
+         (REFERENCE_TIMEOUT, 0.5), (common.STALL_WARNING, 2.0), (WAIT_FOR_SUBSCRIBERS, 0),
+         (common.SUBSCRIBER_WAIT_TIMEOUT, 5.0)]
 
 OK = 'ok'
 
@@ -107,6 +113,8 @@ class ControllerNode(Node):
             self._inputs.open = True  # tick 0 waits for no d_hat
             common.StallMonitor(self, v['stall_warning'], self._waiting_for)
         else:
+            self._waiting_for_subscribers = True
+            self._created_ns = self.get_clock().now().nanoseconds
             self.create_timer(self.t_c / NS, self._on_timer)
 
     # --------------------------------------------------------------- inputs
@@ -131,6 +139,14 @@ class ControllerNode(Node):
         now = self.get_clock().now().nanoseconds
         self._inputs.drain()
         p = self.params
+        if self._waiting_for_subscribers:
+            # A command sent before the recorder matched would be missing from its bag.
+            if common.waiting_for_subscribers(self, [self._thrust_pub],
+                                              p['wait_for_subscribers'],
+                                              p['subscriber_wait_timeout'],
+                                              self._created_ns, now):
+                return
+            self._waiting_for_subscribers = False
         self._used = (-1, -1)
         state = self.states.latest()
         if state is None or (now - state[0]) / NS > p['state_timeout']:

@@ -42,7 +42,8 @@ SCENARIO = ('mass', 'drag_coefficient', 'external_force', 'noise_std', 'plant_ra
 # Physical constants may change while running (e.g. a step in external_force);
 # rates, initial state, seed and noise fix the schedule and the noise sequence.
 READ_ONLY = ('noise_std', 'plant_rate', 'initial_depth', 'initial_velocity', 'seed',
-             'control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers')
+             'control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
+             'subscriber_wait_timeout')
 THRUST_TIMEOUT = common.node_param(
     'thrust_timeout', 'float',
     'real-time: zero thrust once the command in effect is older than this (by its stamp) [s]',
@@ -62,7 +63,7 @@ class PlantNode(Node):
         self.params = common.NodeParameters(
             self, SCENARIO,
             [(common.LOCKSTEP, False), (THRUST_TIMEOUT, 0.5), (common.STALL_WARNING, 2.0),
-             (WAIT_FOR_SUBSCRIBERS, 0)],
+             (WAIT_FOR_SUBSCRIBERS, 0), (common.SUBSCRIBER_WAIT_TIMEOUT, 5.0)],
             READ_ONLY, self._on_params)
         v = self.params.values
         self.t_p = schedule.period_ns(v['plant_rate'])
@@ -105,6 +106,7 @@ class PlantNode(Node):
         else:
             self._commands = common.StampedRecords(('u',))  # valid commands by stamp
             self._t0_ns = None
+            self._created_ns = self.get_clock().now().nanoseconds
             # More than this behind (a suspended process): skip the lost time, do not
             # integrate a burst of steps with stale commands.
             self._max_catch_up = max(1, int(0.1 * NS) // self.t_p)
@@ -192,9 +194,12 @@ class PlantNode(Node):
         now = self.get_clock().now().nanoseconds
         self._inputs.drain()  # the commands received since the last step
         if self._t0_ns is None:
-            wanted = self.params['wait_for_subscribers']
-            if any(self._pubs[t].get_subscription_count() < wanted for t in SAMPLE_TOPICS):
-                return  # a sample sent before its recorder matched would be lost to it
+            # A sample sent before its recorder matched would be lost to it.
+            if common.waiting_for_subscribers(
+                    self, [self._pubs[t] for t in SAMPLE_TOPICS],
+                    self.params['wait_for_subscribers'],
+                    self.params['subscriber_wait_timeout'], self._created_ns, now):
+                return
             self._t0_ns = now
             self._publish_sample(now)
             if self._timing is not None:

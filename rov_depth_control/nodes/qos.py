@@ -2,10 +2,11 @@
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-# Publishers offer reliable delivery with room for a burst, so that a reliable
-# subscriber (the recorder) can miss nothing while control subscribers choose
-# best effort (compatible with a reliable publisher).
-PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# Publishers offer reliable delivery with 2 s of the 500 Hz stream in their history,
+# so that a reliable subscriber (the recorder) misses nothing even when it is held up
+# by a process start-up, while control subscribers choose best effort (compatible
+# with a reliable publisher).
+PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 # Control loops want the newest sample, never a backlog: sensor-data style.
