@@ -322,9 +322,12 @@ def test_ctrl_c_stops_every_child_and_leaves_readable_bags(tmp_path):
     from rov_depth_control.bag import read_series
     out = tmp_path / 'out'
     params = write_params(tmp_path / 'low.yaml', LOW_RATE)
+    # SIGINT at its default in the child: a test run started as a background job
+    # inherits SIGINT ignored, and a user's Ctrl-C is what this test is about.
     proc = subprocess.Popen([str(ROV_DEPTH), 'sil', '--out', str(out), '--estimators', 'none',
                              '--duration', '60', '--params-file', str(params)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         # The trajectory's log appears when the graph is up and the run has begun.
         assert _wait_for_file(out / 'logs' / 'none' / 'trajectory.log', proc, 60)
@@ -352,9 +355,12 @@ def test_ctrl_c_stops_every_child_and_leaves_readable_bags(tmp_path):
 def test_a_node_dying_is_one_line_naming_it(tmp_path):
     out = tmp_path / 'out'
     params = write_params(tmp_path / 'low.yaml', LOW_RATE)
+    # SIGINT at its default in the child: a test run started as a background job
+    # inherits SIGINT ignored, and a user's Ctrl-C is what this test is about.
     proc = subprocess.Popen([str(ROV_DEPTH), 'sil', '--out', str(out), '--estimators', 'none',
                              '--duration', '60', '--params-file', str(params)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         assert _wait_for_file(out / 'logs' / 'none' / 'trajectory.log', proc, 60)
         plant = [p for p in sil.find_run_processes(str(out))
