@@ -5,6 +5,7 @@ ROS); then the real command runs two short cases on the node graph.
 """
 
 import json
+import re
 import os
 import signal
 import subprocess
@@ -402,6 +403,17 @@ def test_lockstep_stall_is_reported_naming_the_node(tmp_path):
             finally:
                 os.kill(controller.pid, signal.SIGCONT)
     msg = str(err.value)
-    assert msg.startswith("node 'controller' stopped progressing (no progress for 3 s"), msg
+    # The controller is named; or, when it was stopped right after publishing a thrust
+    # that reached the probe but not yet a consumer (a stopped reliable writer cannot
+    # resend), the consumer that the probe believes has its input: trajectory or
+    # estimator, whose output count then equals the controller's.
+    named = re.match(r"node '(\w+)' stopped progressing \(no progress for 3 s; last outputs: "
+                     r"plant (\d+), controller (\d+), estimator (\d+), trajectory (\d+)\)", msg)
+    assert named, msg
+    node, plant, ctl, est, traj = named.groups()
+    counts = {'plant': int(plant), 'controller': int(ctl), 'estimator': int(est),
+              'trajectory': int(traj)}
+    assert node == 'controller' or (node in ('trajectory', 'estimator')
+                                    and counts[node] == counts['controller']), msg
     assert '\n' not in msg
     assert sil.find_run_processes(str(out)) == []
