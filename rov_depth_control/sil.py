@@ -911,8 +911,9 @@ class CaseRun:
             # The recorder (started first) hears the very first sample.
             over['wait_for_subscribers'] = 1
         if name == 'controller' and not self.cfg.lockstep:
-            # ... and the first command: plant, estimator and recorder exist already.
-            over['wait_for_subscribers'] = 3
+            # ... and the first command: plant, estimator, recorder and this probe
+            # subscribe to /rov/thrust before the controller starts.
+            over['wait_for_subscribers'] = 4
         if name == 'trajectory':
             # t = 0 only once controller, estimator and recorder hear every reference
             # topic (a sample sent before they match would be lost to them).

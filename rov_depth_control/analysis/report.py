@@ -14,8 +14,9 @@ from .table1 import CASE_TITLES, PAPER_TABLE1, relative_difference, table1_cell
 ROWS = (('u_mse', 'Control signal (u)'), ('z_err_mse', 'Position error (z~)'))
 
 
-def table1(cases: Mapping[str, Mapping[str, Series]]) -> Dict[str, Dict[str, float]]:
-    return {case: table1_cell(data) for case, data in cases.items()}
+def table1(cases: Mapping[str, Mapping[str, Series]], duration_s=None
+           ) -> Dict[str, Dict[str, float]]:
+    return {case: table1_cell(data, duration_s) for case, data in cases.items()}
 
 
 def markdown(result: Mapping[str, Any]) -> str:
@@ -54,7 +55,7 @@ def write_report(out_dir: Path | str, cases: Mapping[str, Mapping[str, Series]],
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     result: Dict[str, Any] = {
-        'cases': table1(cases),
+        'cases': table1(cases, scenario.get('duration')),
         'paper': {c: PAPER_TABLE1[c] for c in cases if c in PAPER_TABLE1},
         'scenario': {k: _jsonable(v) for k, v in scenario.items()},
         'source': source,

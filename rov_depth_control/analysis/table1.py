@@ -8,7 +8,7 @@ measured the same way.
 
 from __future__ import annotations
 
-from typing import Dict, Mapping, NamedTuple
+from typing import Dict, Mapping, NamedTuple, Optional
 
 import numpy as np
 
@@ -54,6 +54,23 @@ def _require(data: Mapping[str, Series], names) -> None:
         raise MissingData('missing or empty topic(s): ' + ', '.join(missing))
 
 
+def window(data: Mapping[str, Series], duration_s: Optional[float]) -> Dict[str, Series]:
+    """Every series ordered by stamp and cut to [t0, t0 + duration), t0 = the first
+    reference stamp (None: no cut). A real-time run's reference goes on until the
+    nodes are stopped; Table 1 is over the scenario's duration."""
+    data = {k: by_stamp(v) for k, v in data.items()}
+    if duration_s is None or topics.REF_DEPTH not in data or not len(
+            data[topics.REF_DEPTH].stamp_ns):
+        return data
+    end = data[topics.REF_DEPTH].stamp_ns[0] + int(round(duration_s * 1e9))
+    out = {}
+    for k, v in data.items():
+        keep = v.stamp_ns < end
+        out[k] = Series(v.stamp_ns[keep], v.value[keep],
+                        None if v.recv_ns is None else v.recv_ns[keep])
+    return out
+
+
 def align(data: Mapping[str, Series]) -> Aligned:
     """Depth and velocity errors on the reference grid."""
     _require(data, (topics.DEPTH, topics.REF_DEPTH))
@@ -73,11 +90,14 @@ def align(data: Mapping[str, Series]) -> Aligned:
     return Aligned(t, z, ref.value, z_err, z_err_dot)
 
 
-def table1_cell(data: Mapping[str, Series]) -> Dict[str, float]:
-    """{'u_mse', 'z_err_mse', 'samples'} of one run (one column of Table 1).
+def table1_cell(data: Mapping[str, Series], duration_s: Optional[float] = None
+                ) -> Dict[str, float]:
+    """{'u_mse', 'z_err_mse', 'samples'} of one run (one column of Table 1), over
+    ``duration_s`` from the first reference sample (None: all of it).
 
     Values of shape (n, B) (a batch of runs on one time grid) give arrays of B cells.
     """
+    data = window(data, duration_s)
     _require(data, topics.REQUIRED_FOR_TABLE1)
     al = align(data)
     ok = np.isfinite(al.z_err)
