@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from ..cli import UsageError
-from .common import writable_dir
+from .common import terminate_like_ctrl_c as _terminate, writable_dir
 
 
 def add_arguments(parser) -> None:
@@ -36,10 +36,6 @@ def add_arguments(parser) -> None:
     parser.add_argument('--timeout', type=float, default=30.0, metavar='S',
                         help='seconds allowed for processes to come up, and without progress '
                              '(default: %(default)s)')
-
-
-def _terminate(signum, _frame):
-    raise KeyboardInterrupt  # SIGTERM/SIGHUP: children stopped as on Ctrl-C
 
 
 def run(args) -> int:

@@ -56,3 +56,8 @@ def scenario_overrides(args) -> dict:
     if getattr(args, 'duration', None) is not None:
         over['duration'] = args.duration
     return over
+
+
+def terminate_like_ctrl_c(signum, _frame):
+    """Signal handler: SIGTERM/SIGHUP end a run like Ctrl-C (children stopped in order)."""
+    raise KeyboardInterrupt

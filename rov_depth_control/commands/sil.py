@@ -11,7 +11,8 @@ import signal
 import sys
 
 from ..cli import UsageError
-from .common import add_scenario_arguments, estimator_list, scenario_overrides, writable_dir
+from .common import (add_scenario_arguments, estimator_list, scenario_overrides,
+                     terminate_like_ctrl_c as _terminate, writable_dir)
 
 
 def add_arguments(parser) -> None:
@@ -22,11 +23,6 @@ def add_arguments(parser) -> None:
     parser.add_argument('--timeout', type=float, default=30.0, metavar='S',
                         help='seconds allowed for the graph to come up, and without progress '
                              '(default: %(default)s)')
-
-
-def _terminate(signum, _frame):
-    # SIGTERM/SIGHUP end the run like Ctrl-C: children are stopped in order.
-    raise KeyboardInterrupt
 
 
 def run(args) -> int:
