@@ -517,6 +517,7 @@ def _run_baseline(cfg: BenchConfig, name: str, procs: Mapping[str, List[str]], m
 
     from . import sil
     with domain_coordinator.domain_id() as dom:
+        sil.use_fastdds_profile(cfg.out / 'logs')
         env = sil.child_env(dom, str(cfg.out.absolute()) + ':bench')
         progress.line(f'bench: baseline {name} ({cfg.duration:g} s) on ROS_DOMAIN_ID {dom}')
         with sil.Supervisor(cfg.out / 'logs' / 'baseline', env) as sup:

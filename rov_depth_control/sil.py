@@ -157,6 +157,45 @@ def find_run_processes(marker: str) -> List[int]:
     return found
 
 
+# Fast DDS resends a reliable message that a subscriber's transport dropped (a
+# busy process's shared-memory queue overruns under load) only when the
+# writer's next heartbeat reveals the gap: by default every 3 s. Until then the
+# reliable stream of that topic is held back: a lockstep loop stalls that
+# long, and a bag closed meanwhile lacks the rest of the topic. A 20 ms
+# heartbeat repairs at once (measured: acknowledgement 25 ms instead of up to
+# 2.6 s). Fast DDS reads this file before any of its own defaults; the ROS QoS
+# the nodes set still apply on top (reliability, durability, history, depth).
+FASTDDS_PROFILE = '''<?xml version="1.0" encoding="UTF-8" ?>
+<!-- written by rov_depth_control.sil: Fast DDS defaults for the run's processes -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="rov_depth_control_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
+'''
+PROFILE_ENV = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def use_fastdds_profile(log_dir: Path) -> str:
+    """Make :data:`FASTDDS_PROFILE` the Fast DDS profile of this process and its children.
+
+    Unless the user's environment names a profiles file already (then that one
+    is used, unchanged). Returns the path in effect. Must run before this
+    process creates its first DDS participant (Fast DDS reads the file once).
+    """
+    for name in PROFILE_ENV:
+        if os.environ.get(name):
+            return os.environ[name]
+    path = Path(log_dir) / 'fastdds_profiles.xml'
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.exists():
+        path.write_text(FASTDDS_PROFILE)
+    os.environ[PROFILE_ENV[0]] = str(path.absolute())
+    return os.environ[PROFILE_ENV[0]]
+
+
 def child_env(domain_id: int, marker: str, base: Optional[Mapping[str, str]] = None
               ) -> Dict[str, str]:
     """Environment of a case's children: private domain, localhost discovery, plain logs."""
@@ -719,9 +758,10 @@ def stalled_nodes(last: Mapping[str, Optional[int]], t_p: int, t_c: int) -> List
     The inputs are those of the lockstep nodes (:mod:`.core.schedule`): the
     plant's step j -> j+1 applies the thrust of ``tick_for_step(j)`` (sample 0
     needs nothing); tick k of the controller uses sample ``sample_for_tick(k)``,
-    ref k and the estimate of tick k - 1; the estimator runs for tick k on the
-    thrust of tick k, that sample and ref k; the trajectory publishes ref 0 at
-    start and ref k + 1 on the thrust of tick k.
+    ref k and the estimate of tick k - 1; the estimator runs for tick k on that
+    sample and ref k; the trajectory publishes refs up to
+    ``LOCKSTEP_REFERENCE_AHEAD`` at start and up to k + 1 + that on the thrust
+    of tick k.
     """
     def have(node, idx):
         return idx < 0 or (last.get(node) is not None and last[node] >= idx)
@@ -734,14 +774,13 @@ def stalled_nodes(last: Mapping[str, Optional[int]], t_p: int, t_c: int) -> List
     if j == 0 or have('controller', schedule.tick_for_step(j - 1, t_p, t_c)):
         out.append('plant')
     k = nxt('estimator')
-    if (have('controller', k) and have('plant', schedule.sample_for_tick(k, t_p, t_c))
-            and have('trajectory', k)):
+    if have('plant', schedule.sample_for_tick(k, t_p, t_c)) and have('trajectory', k):
         out.append('estimator')
     k = nxt('controller')
     if (have('plant', schedule.sample_for_tick(k, t_p, t_c)) and have('trajectory', k)
             and have('estimator', k - 1)):
         out.append('controller')
-    if have('controller', nxt('trajectory') - 1):
+    if have('controller', nxt('trajectory') - 1 - schedule.LOCKSTEP_REFERENCE_AHEAD):
         out.append('trajectory')
     return out
 
@@ -885,6 +924,7 @@ class CaseRun:
         self.bag_dir = cfg.out / case
         self.log_dir = cfg.out / 'logs' / case
         self.progress = progress or Progress(open(os.devnull, 'w'))
+        self.fastdds_profile = use_fastdds_profile(cfg.out / 'logs')
         self.env = child_env(domain_id, marker or str(cfg.out.absolute()))
         self.extra_params = extra_params or {}
         self.sup = Supervisor(self.log_dir, self.env)
@@ -1222,7 +1262,8 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
         'status': 'running', 'lockstep': cfg.lockstep, 'duration': cfg.scenario['duration'],
         'estimators': cfg.cases, 'params_file': str(cfg.params_file),
         'source_params_file': str(cfg.source_params_file) if cfg.source_params_file else None,
-        'executables': {n: str(p) for n, p in cfg.executables.items()}, 'cases': {}}
+        'executables': {n: str(p) for n, p in cfg.executables.items()},
+        'fastdds_profile': use_fastdds_profile(cfg.out / 'logs'), 'cases': {}}
     run_json = cfg.out / 'sil_run.json'
     observed: Dict[str, Dict[str, TopicWatch]] = {}
     try:
@@ -1332,6 +1373,18 @@ def recorder_report(custom_data: Mapping[str, str]) -> Dict[str, Any]:
             'sequence_gaps': json.loads(gaps) if gaps else {}}
 
 
+def lockstep_shortfall(cfg: SilConfig, counts: Mapping[str, int]) -> List[str]:
+    """'topic: n of N messages' for each analysed topic a lockstep bag lacks messages of.
+
+    A lockstep run publishes exactly one message per plant sample on the plant's
+    topics and one per control tick on the others.
+    """
+    want = {t: cfg.n_ticks for t in topics.TOPICS}
+    want.update({t: cfg.n_samples for t in PUBLISHES['plant']})
+    return [f'{t} {counts.get(t, 0)} of {n} messages' for t, n in want.items()
+            if counts.get(t, 0) != n]
+
+
 def finish(cfg: SilConfig, run_doc: Dict[str, Any],
            observed: Optional[Mapping[str, Mapping[str, TopicWatch]]] = None) -> Dict[str, Any]:
     """Read every bag, add the counts to ``run_doc``, write Table 1 and Figure 3.
@@ -1379,6 +1432,13 @@ def finish(cfg: SilConfig, run_doc: Dict[str, Any],
             counts[topic] = entry
         rec['message_counts'] = counts
         rec['recorder_missed'] = reported['missed']
+        if cfg.lockstep:
+            short = lockstep_shortfall(cfg, info.counts)
+            if short:
+                raise SilError(f"lockstep bag of case '{case}' ({bag}) is incomplete: "
+                               + ', '.join(short) + ': its Table 1 would not be the '
+                               'in-process one (recorder log: '
+                               f"{cfg.out / 'logs' / case / 'recorder.log'})")
         late = {t: e['first_seq'] - 1 for t, e in counts.items() if (e['first_seq'] or 1) > 1
                 and (cfg.lockstep or t == topics.REF_DEPTH)}
         if late:

@@ -12,7 +12,7 @@ from rosgraph_msgs.msg import Clock
 
 from rov_depth_control import topics
 from rov_depth_control.core import params, simulation
-from rov_depth_control.core.schedule import period_ns
+from rov_depth_control.core.schedule import NS, period_ns
 from rov_depth_control.nodes import common
 from rov_depth_control.nodes.controller import ControllerNode
 from rov_depth_control.nodes.estimator import EstimatorNode
@@ -183,7 +183,13 @@ def test_lockstep_equals_the_in_process_simulation(kind, limit):
             np.testing.assert_array_equal(t[order], stamps)
             np.testing.assert_allclose(v[order], values, rtol=1e-9,
                                        atol=1e-12 * max(1.0, np.abs(values).max()))
-        assert clock[-1] == (n_samples - 1) * period_ns(params.defaults()['plant_rate'])
+        # /clock: every clock_period (0.02 s, a multiple of Tp) of simulated time, and the
+        # last sample. CLOCK_QOS is reliable with depth 10: the probe may miss none.
+        clock_period = int(0.02 * NS)
+        want = [t for t in expected.plant_t_ns if t % clock_period == 0]
+        if want[-1] != expected.plant_t_ns[-1]:
+            want.append(expected.plant_t_ns[-1])
+        assert clock == want
 
 
 @pytest.mark.parametrize('lockstep', [False, True])

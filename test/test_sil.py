@@ -147,16 +147,21 @@ def test_stalled_node_diagnosis():
     t_p, t_c = sil.schedule.period_ns(500.0), sil.schedule.period_ns(200.0)
     # Plant at sample 10 (t = 20 ms); the thrust of tick 4 (its step 10 -> 11) is out,
     # so are the estimate and ref 5 that follow from it: the plant did not step.
-    last = {'plant': 10, 'controller': 4, 'estimator': 4, 'trajectory': 5}
+    # (The trajectory runs LOCKSTEP_REFERENCE_AHEAD = 10 ticks ahead of the thrusts.)
+    assert sil.schedule.LOCKSTEP_REFERENCE_AHEAD == 10
+    last = {'plant': 10, 'controller': 4, 'estimator': 4, 'trajectory': 15}
     assert sil.stalled_nodes(last, t_p, t_c) == ['plant']
     # Sample 10 for tick 4, ref 4 and estimate 3 are there; the plant waits at
     # sample 11 for tick 4: the controller.
-    last = {'plant': 11, 'controller': 3, 'estimator': 3, 'trajectory': 4}
+    last = {'plant': 11, 'controller': 3, 'estimator': 4, 'trajectory': 14}
     assert sil.stalled_nodes(last, t_p, t_c) == ['controller']
-    # Thrust 0, sample 0 and ref 0 are there, no estimate for tick 0: the others wait.
-    last = {'plant': 3, 'controller': 0, 'estimator': None, 'trajectory': 1}
+    # Sample 0 and ref 0 are there, no estimate for tick 0: the others wait for it.
+    last = {'plant': 3, 'controller': 0, 'estimator': None, 'trajectory': 11}
     assert sil.stalled_nodes(last, t_p, t_c) == ['estimator']
-    # Ref 2 is due since the thrust of tick 1.
+    # The estimator needs no thrust: sample 5 and ref 2 make its tick 2.
+    last = {'plant': 5, 'controller': 1, 'estimator': 1, 'trajectory': 12}
+    assert sil.stalled_nodes(last, t_p, t_c) == ['estimator', 'controller']
+    # Ref 2 is due (since the start: refs 0 .. 10 need no thrust).
     last = {'plant': 5, 'controller': 1, 'estimator': 1, 'trajectory': 1}
     assert sil.stalled_nodes(last, t_p, t_c) == ['trajectory']
     # Nothing at all: the plant (sample 0) and the trajectory (ref 0) owe the first step.
@@ -405,15 +410,48 @@ def test_lockstep_stall_is_reported_naming_the_node(tmp_path):
     msg = str(err.value)
     # The controller is named; or, when it was stopped right after publishing a thrust
     # that reached the probe but not yet a consumer (a stopped reliable writer cannot
-    # resend), the consumer that the probe believes has its input: trajectory or
-    # estimator, whose output count then equals the controller's.
+    # resend), a consumer of /rov/thrust that the probe believes has its input: the
+    # plant (stepping on it) or the trajectory (publishing ahead of it).
     named = re.match(r"node '(\w+)' stopped progressing \(no progress for 3 s; last outputs: "
                      r"plant (\d+), controller (\d+), estimator (\d+), trajectory (\d+)\)", msg)
     assert named, msg
     node, plant, ctl, est, traj = named.groups()
     counts = {'plant': int(plant), 'controller': int(ctl), 'estimator': int(est),
               'trajectory': int(traj)}
-    assert node == 'controller' or (node in ('trajectory', 'estimator')
-                                    and counts[node] == counts['controller']), msg
+    t_p, t_c = sil.schedule.period_ns(LOW_RATE['plant_rate']), \
+        sil.schedule.period_ns(LOW_RATE['control_rate'])
+    waits_for = {'plant': sil.schedule.tick_for_step(counts['plant'], t_p, t_c),
+                 'trajectory': counts['trajectory'] - sil.schedule.LOCKSTEP_REFERENCE_AHEAD}
+    assert node == 'controller' or (node in waits_for
+                                    and waits_for[node] == counts['controller']), msg
     assert '\n' not in msg
     assert sil.find_run_processes(str(out)) == []
+
+
+def test_lockstep_shortfall_names_each_incomplete_topic(tmp_path):
+    cfg = sil.prepare(tmp_path, ['none'], None, {'duration': 0.1}, lockstep=True)
+    # 0.1 s: 20 control ticks; the last tick (95 ms) uses plant sample 47.
+    assert (cfg.n_ticks, cfg.n_samples) == (20, 48)
+    complete = {t: 20 for t in topics.TOPICS}
+    complete.update({t: 48 for t in sil.PUBLISHES['plant']})
+    assert sil.lockstep_shortfall(cfg, complete) == []
+    short = dict(complete, **{topics.REF_DEPTH: 7})
+    del short[topics.DISTURBANCE]
+    assert sil.lockstep_shortfall(cfg, short) == [
+        f'{topics.DISTURBANCE} 0 of 48 messages', f'{topics.REF_DEPTH} 7 of 20 messages']
+
+
+def test_fastdds_profile_is_written_unless_the_user_has_one(tmp_path, monkeypatch):
+    # A private copy of the environment: nothing set here outlives the test.
+    monkeypatch.setattr(os, 'environ', {k: v for k, v in os.environ.items()
+                                        if k not in sil.PROFILE_ENV})
+    path = sil.use_fastdds_profile(tmp_path / 'logs')
+    assert path == str((tmp_path / 'logs' / 'fastdds_profiles.xml').absolute())
+    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == path
+    assert '<heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec>' in Path(path).read_text()
+    assert sil.child_env(7, 'm')['FASTRTPS_DEFAULT_PROFILES_FILE'] == path
+    # The user's own file wins, unchanged, under either variable name.
+    del os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']
+    os.environ['FASTDDS_DEFAULT_PROFILES_FILE'] = '/their/own.xml'
+    assert sil.use_fastdds_profile(tmp_path / 'other') == '/their/own.xml'
+    assert not (tmp_path / 'other').exists()

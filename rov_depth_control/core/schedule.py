@@ -7,7 +7,10 @@ same samples (and the lockstep mode gives the same numbers):
   the latest control tick at or before t_j (zero-order hold);
 * control tick k is at t_k = k Tc and uses the latest plant sample at or
   before t_k, the reference at t_k and the d_hat published for tick k-1;
-* the estimator runs for tick k on that same sample and reference; its
+* the reference is known ahead: lockstep publishes ref(t_k) up to tick
+  k' + 1 + LOCKSTEP_REFERENCE_AHEAD once the thrust of tick k' is out;
+* the estimator runs for tick k on that same sample and reference (in
+  lockstep as soon as they and the applied thrust below are in); its
   training target f = u - m z_ddot takes u as the thrust the plant applied
   (after saturation) over the step that ended at the sample, i.e. the step
   starting at t_j - Tp: the plant reports it on /rov/thrust_applied stamped
@@ -18,6 +21,10 @@ same samples (and the lockstep mode gives the same numbers):
 from __future__ import annotations
 
 NS = 1_000_000_000
+# Lockstep: control ticks of reference published ahead of the newest thrust. It
+# keeps the trajectory off the loop's critical path; small, because a burst of
+# hundreds of messages can overrun a busy subscriber's transport queue.
+LOCKSTEP_REFERENCE_AHEAD = 10
 
 
 def period_ns(rate_hz: float) -> int:

@@ -7,11 +7,13 @@ core's types (:mod:`rov_depth_control.core`) and handles the ROS life cycle.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import importlib
 import math
 import signal
 import struct
 import sys
+import time
 from pathlib import Path
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
@@ -95,6 +97,75 @@ def read_msg(topic: str, msg) -> Tuple[int, float]:
     return stamp_to_ns(msg.header.stamp), float(obj)
 
 
+_CDR_LE = b'\x00\x01\x00\x00'  # encapsulation header: little-endian CDR, no options
+
+
+class StampedCodec:
+    """Serialized (CDR) form of a topic's message: a header and a few doubles.
+
+    Every stamped topic of the graph is ``std_msgs/Header`` followed by 3
+    (PointStamped) or 6 (Twist/Accel/WrenchStamped) float64, the value being the
+    third (``.z`` of the first vector). Building or reading those bytes with
+    ``struct`` takes ~1.3 us here; building a message object and serializing
+    it ~40 us, which at 500 Hz on five topics is most of a lockstep step. The
+    bytes are what rclpy would publish (tested), padding zeroed; :meth:`decode`
+    reads any frame_id and either byte order.
+    """
+
+    _ENCAPSULATION = {0: '>', 1: '<'}  # CDR_BE, CDR_LE (second byte of the header)
+
+    def __init__(self, topic: str):
+        self.topic = topic
+        self.n_doubles = 3 if TOPICS[topic][0].endswith('/PointStamped') else 6
+        frame = frame_id(topic).encode() + b'\0'
+        # CDR aligns relative to the payload, after the 4-byte encapsulation header.
+        payload = 12 + len(frame)
+        pad = -payload % 8
+        self._pack = struct.Struct(f'<iII{len(frame)}s{pad}x{self.n_doubles}d').pack
+        self._frame = frame
+        self._zeros = (0.0,) * (self.n_doubles - 3)
+
+    def encode(self, t_ns: int, value: float) -> bytes:
+        sec, nanosec = divmod(t_ns, NS)
+        return _CDR_LE + self._pack(sec, nanosec, len(self._frame), self._frame,
+                                    0.0, 0.0, value, *self._zeros)
+
+    @classmethod
+    def decode(cls, data: bytes) -> Tuple[int, float]:
+        """(stamp [ns], value) of serialized bytes of any of the graph's stamped types."""
+        order = cls._ENCAPSULATION.get(data[1]) if len(data) >= 16 else None
+        if order is None:
+            raise ValueError('not a CDR-encoded message')
+        try:
+            sec, nanosec, n = struct.unpack_from(order + 'iII', data, 4)
+            offset = 4 + 12 + n
+            offset += -(offset - 4) % 8
+            (value,) = struct.unpack_from(order + 'd', data, offset + 16)
+        except struct.error:
+            raise ValueError('not a CDR-encoded message (truncated)') from None
+        return sec * NS + nanosec, value
+
+
+_CODECS: Dict[str, StampedCodec] = {}
+
+
+def encode(topic: str, t_ns: int, value: float) -> bytes:
+    """Serialized ``make_msg(topic, t_ns, value)``: publish it as it is (raw)."""
+    codec = _CODECS.get(topic)
+    if codec is None:
+        codec = _CODECS[topic] = StampedCodec(topic)
+    return codec.encode(t_ns, value)
+
+
+decode = StampedCodec.decode
+
+
+def encode_clock(t_ns: int) -> bytes:
+    """Serialized rosgraph_msgs/Clock of ``t_ns``."""
+    sec, nanosec = divmod(t_ns, NS)
+    return _CDR_LE + struct.pack('<iI', sec, nanosec)
+
+
 def finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
@@ -131,6 +202,11 @@ class StampedRecords:
         if rec is None or len(rec) < len(self.fields):
             return None
         return tuple(rec[f] for f in self.fields)
+
+    def missing(self, t_ns: int) -> List[str]:
+        """The fields of the record stamped ``t_ns`` not received yet."""
+        rec = self._records.get(t_ns, {})
+        return [f for f in self.fields if f not in rec]
 
     def latest(self, at_or_before: Optional[int] = None, finite_only: bool = True
                ) -> Optional[Tuple[int, Tuple[float, ...]]]:
@@ -174,7 +250,7 @@ class DrainedGroup(CallbackGroup):
 class GatedGroup(DrainedGroup):
     """A callback group the executor waits on and runs only while ``open``."""
 
-    open = False
+    open = True
 
     def can_execute(self, entity) -> bool:
         return self.open
@@ -186,42 +262,24 @@ class GatedGroup(DrainedGroup):
 class DrainedInputs:
     """Subscriptions the executor does not dispatch: their queues are taken on demand.
 
-    rclpy dispatches a message for ~0.5 ms of CPU (a wait set rebuilt each time);
+    rclpy dispatches a message for ~0.6 ms of CPU (a wait set rebuilt each time);
     a control loop that only needs the newest samples at its own tick takes what
-    queued since the last one instead (one take per message, no wait set).
-    ``handler(msg, received_ns)`` gets each message in arrival order per topic;
-    ``received_ns`` is the middleware's reception time (system clock).
-
-    With ``on_dispatch`` (lockstep) the subscriptions are dispatched while
-    :attr:`open` is set (the node waits for one of them): each dispatched
-    message goes to its handler, then ``on_dispatch()`` runs (it drains the rest).
+    queued since the last one instead (one raw take per message, no wait set).
+    ``handler(t_ns, value, received_ns)`` gets each message in arrival order per
+    topic; ``received_ns`` is the middleware's reception time (system clock).
     """
 
-    def __init__(self, node, qos, on_dispatch: Optional[Callable[[], None]] = None):
+    def __init__(self, node, qos):
         self._node = node
         self._qos = qos
-        self._group = GatedGroup() if on_dispatch is not None else DrainedGroup()
-        self._on_dispatch = on_dispatch
-        self._subs: List[Tuple[Any, Callable[[Any, int], None]]] = []
+        self._group = DrainedGroup()
+        self._subs: List[Tuple[Any, Callable[[int, float, int], None]]] = []
 
-    @property
-    def open(self) -> bool:
-        return getattr(self._group, 'open', False)
-
-    @open.setter
-    def open(self, value: bool) -> None:
-        if self._on_dispatch is not None:
-            self._group.open = bool(value)
-
-    def add(self, topic: str, handler: Callable[[Any, int], None]) -> None:
-        def dispatched(msg):
-            handler(msg, 0)
-            if self._on_dispatch is not None:
-                self._on_dispatch()
-        # No QoS event handlers: in this group they would (mostly) never run.
+    def add(self, topic: str, handler: Callable[[int, float, int], None]) -> None:
+        # No QoS event handlers: in this group they would never run.
         sub = self._node.create_subscription(
-            msg_type(topic), topic, dispatched, self._qos, callback_group=self._group,
-            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+            msg_type(topic), topic, _never_dispatched, self._qos, callback_group=self._group,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False), raw=True)
         self._subs.append((sub, handler))
 
     def drain(self) -> int:
@@ -231,14 +289,102 @@ class DrainedInputs:
             try:
                 with sub.handle:
                     while True:
-                        got = sub.handle.take_message(sub.msg_type, False)
+                        got = sub.handle.take_message(sub.msg_type, True)
                         if got is None:
                             break
-                        handler(got[0], got[1].get('received_timestamp', 0))
+                        handler(*decode(got[0]), got[1].get('received_timestamp', 0))
                         n += 1
             except InvalidHandle:  # destroyed while shutting down: nothing more to take
                 continue
         return n
+
+
+def _never_dispatched(msg) -> None:
+    raise AssertionError('a drained subscription was dispatched')
+
+
+class LockstepInputs:
+    """A lockstep node's inputs and its own wait loop, bypassing the executor.
+
+    Every lockstep step is a message, and rclpy's executor costs ~0.6 ms of CPU
+    per dispatched message here: :func:`run` spins a lockstep node with
+    :meth:`spin` instead, one wait set over these subscriptions, every queue
+    taken raw at each wake-up and ``on_ready()`` called once after; the
+    executor only serves the node's timers, services and /clock in between
+    (every ``HOUSEKEEPING_PERIOD`` of wall time). Under a plain executor
+    (in-process tests) the same subscriptions are dispatched one message at a
+    time to the same handlers, so both give the same steps.
+
+    ``handler(t_ns, value)`` gets each message in arrival order per topic.
+    ``on_ready()`` returns the topics the node's next step still lacks: the loop
+    wakes only for those (the others are taken along), so an input that is
+    normally early, such as a reference published ahead, costs no wake-up.
+    None or empty: wake for any input.
+    """
+
+    HOUSEKEEPING_PERIOD = 0.02  # [s] wall
+    WAIT_PERIOD = 0.05          # [s] longest wait: how soon a signal ends the loop
+
+    def __init__(self, node, qos, on_ready: Callable[[], Optional[Iterable[str]]]):
+        self._node = node
+        self._qos = qos
+        self._on_ready = on_ready
+        self._group = GatedGroup()
+        self._subs: List[Tuple[Any, Callable[[int, float], None]]] = []
+        self._by_topic: Dict[str, Any] = {}
+
+    def add(self, topic: str, handler: Callable[[int, float], None]) -> None:
+        def dispatched(data: bytes) -> None:
+            handler(*decode(data))
+            self._on_ready()
+        sub = self._node.create_subscription(
+            msg_type(topic), topic, dispatched, self._qos, callback_group=self._group,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False), raw=True)
+        self._subs.append((sub, handler))
+        self._by_topic[topic] = sub
+
+    def drain(self) -> int:
+        """Hand every queued message to its handler; returns how many."""
+        n = 0
+        for sub, handler in self._subs:
+            take = sub.handle.take_message
+            cls = sub.msg_type
+            while True:
+                got = take(cls, True)
+                if got is None:
+                    break
+                handler(*decode(got[0]))
+                n += 1
+        return n
+
+    def spin(self, executor) -> None:
+        """Run the node until its context shuts down."""
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
+        context = self._node.context
+        every = [sub.handle for sub, _ in self._subs]
+        with contextlib.ExitStack() as held:  # keep the handles alive while waited on
+            for handle in every:
+                held.enter_context(handle)
+            wait_set = _impl.WaitSet(len(every), 0, 0, 0, 0, 0, context.handle)
+            waited = every
+            housekeeping_ns = 0
+            timeout_ns = int(min(self.WAIT_PERIOD, self.HOUSEKEEPING_PERIOD) * NS)
+            while context.ok():
+                if self.drain():
+                    lacking = self._on_ready()
+                    waited = [self._by_topic[t].handle for t in lacking] if lacking else every
+                now = time.monotonic_ns()
+                if now >= housekeeping_ns:
+                    self._group.open = False  # the executor must not take our inputs
+                    try:
+                        executor.spin_once(timeout_sec=0)
+                    finally:
+                        self._group.open = True
+                    housekeeping_ns = now + int(self.HOUSEKEEPING_PERIOD * NS)
+                wait_set.clear_entities()
+                for handle in waited:
+                    wait_set.add_subscription(handle)
+                wait_set.wait(timeout_ns)
 
 
 # --------------------------------------------------------------------- parameters
@@ -521,7 +667,13 @@ def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
             print(f'{name}: error: {str(exc).split(", at ")[0]}', file=sys.stderr)
             return 2
         node = node_factory()
-        rclpy.spin(node)
+        lockstep = getattr(node, 'lockstep_inputs', None)
+        if lockstep is None:
+            rclpy.spin(node)
+        else:  # the node's own wait loop; the executor only for housekeeping
+            executor = rclpy.get_global_executor()
+            executor.add_node(node)
+            lockstep.spin(executor)
     except ParameterError as exc:
         print(f'{name}: error: {exc}', file=sys.stderr)
         code = 2

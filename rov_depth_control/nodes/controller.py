@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import List, Optional
 
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -82,23 +83,15 @@ class ControllerNode(Node):
                   (topics.REF_DEPTH, self.refs, 'z'), (topics.REF_VELOCITY, self.refs, 'z_dot'),
                   (topics.REF_ACCELERATION, self.refs, 'z_ddot'),
                   (topics.DISTURBANCE_ESTIMATE, self.estimates, 'd_hat'))
-        if self.lockstep:
-            # The d_hat of tick k-1 normally completes tick k: it alone is dispatched;
-            # the state and reference are taken then, dispatched only while tick k
-            # still waits for them after it (they race with d_hat).
-            *drained, (topic, records, field) = inputs
-            self.create_subscription(
-                common.msg_type(topic), topic,
-                lambda msg, t=topic, r=records, f=field: self._on_input(t, r, f, msg),
-                LOCKSTEP_LATCHED_QOS)
-            self._inputs = common.DrainedInputs(self, LOCKSTEP_LATCHED_QOS,
-                                                on_dispatch=self._lockstep_ticks)
+        if self.lockstep:  # a tick once all its inputs are in: the node's own wait loop
+            self._inputs = self.lockstep_inputs = common.LockstepInputs(
+                self, LOCKSTEP_LATCHED_QOS, self._lockstep_ticks)
         else:  # only the tick reads them: taken at the tick, never dispatched
-            drained = inputs
             self._inputs = common.DrainedInputs(self, CONTROL_QOS)
-        for topic, records, field in drained:
-            self._inputs.add(topic, lambda msg, rx, t=topic, r=records, f=field:
-                             self._on_input(t, r, f, msg, rx))
+        self._topic_of = {(id(r), f): t for t, r, f in inputs}
+        for topic, records, field in inputs:
+            self._inputs.add(topic, lambda t_ns, value, rx=0, t=topic, r=records, f=field:
+                             self._on_input(t, r, f, t_ns, value, rx))
         self._thrust_pub = self.create_publisher(
             common.msg_type(topics.THRUST), topics.THRUST,
             LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS)
@@ -110,7 +103,6 @@ class ControllerNode(Node):
         if self.lockstep:
             self.n_ticks = int(round(v['duration'] * NS)) // self.t_c
             self.k = 0
-            self._inputs.open = True  # tick 0 waits for no d_hat
             common.StallMonitor(self, v['stall_warning'], self._waiting_for)
         else:
             self._waiting_for_subscribers = True
@@ -119,8 +111,7 @@ class ControllerNode(Node):
 
     # --------------------------------------------------------------- inputs
 
-    def _on_input(self, topic, records, field, msg, received_ns: int = 0) -> None:
-        t_ns, value = common.read_msg(topic, msg)
+    def _on_input(self, topic, records, field, t_ns, value, received_ns: int = 0) -> None:
         if self._timing is not None and records is self.states:
             self._timing.write(common.TimingLog.STATE_IN, t_ns, received_ns or time.time_ns(),
                                0 if field == 'z' else 1)
@@ -130,8 +121,6 @@ class ControllerNode(Node):
                 f'non-finite {field} sample ignored ({self.nonfinite_states} since start)',
                 throttle_duration_sec=1.0)
         records.put(t_ns, field, value)  # non-finite records are skipped when read
-        if self.lockstep and records is self.estimates:
-            self._lockstep_ticks()
 
     # ---------------------------------------------------------------- ticks
 
@@ -175,8 +164,11 @@ class ControllerNode(Node):
         self._used = (state[0], d_hat_stamp)
         self._command(now, *state[1], reference, d_hat, '; '.join(notes) or OK)
 
-    def _lockstep_ticks(self) -> None:
-        self._inputs.drain()
+    def _lacking(self, records, t_ns: int) -> List[str]:
+        return [self._topic_of[id(records), f] for f in records.missing(t_ns)]
+
+    def _lockstep_ticks(self) -> Optional[List[str]]:
+        """Every tick whose inputs are in; returns the topics the next one lacks."""
         while self.k < self.n_ticks:
             k = self.k
             t_k = k * self.t_c
@@ -184,10 +176,9 @@ class ControllerNode(Node):
             t_j = schedule.sample_for_tick(k, self.t_p, self.t_c) * self.t_p
             state = self.states.get(t_j)
             est = (0.0,) if k == 0 else self.estimates.get(t_k - self.t_c)
-            # Wake on the state and reference only once d_hat is in and they are not.
-            self._inputs.open = est is not None
             if ref is None or state is None or est is None:
-                return
+                return (self._lacking(self.refs, t_k) + self._lacking(self.states, t_j)
+                        + (self._lacking(self.estimates, t_k - self.t_c) if k else []))
             status, d_hat = OK, est[0]
             if not math.isfinite(d_hat):
                 status, d_hat = 'fallback: estimate non-finite', 0.0
@@ -199,10 +190,10 @@ class ControllerNode(Node):
             self.states.prune(t_j)
             self.refs.prune(t_k)
             self.estimates.prune(t_k - self.t_c)
-        self._inputs.open = False
         if self.k == self.n_ticks:
             self.k += 1
             self.get_logger().info(f'lockstep: done after {self.n_ticks} ticks')
+        return None
 
     def _waiting_for(self):
         if self.k >= self.n_ticks:
@@ -227,7 +218,7 @@ class ControllerNode(Node):
             u = law.control(z, z_dot, reference, d_hat, self.law)
             if not math.isfinite(u):
                 u, status = 0.0, 'safe: non-finite command'
-        self._thrust_pub.publish(common.make_msg(topics.THRUST, t_ns, u))
+        self._thrust_pub.publish(common.encode(topics.THRUST, t_ns, u))
         if self._timing is not None:
             self._timing.write(common.TimingLog.TICK, t_ns, *self._used)
         self.ticks += 1

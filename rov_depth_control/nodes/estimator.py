@@ -1,7 +1,8 @@
 """Estimator node: the online disturbance estimate d_hat of Algs. 1-3 on topics.
 
-Runs once per control tick, triggered by the thrust u_k (stamp t_k), on the
-samples core/schedule.py prescribes: the latest plant sample j with t_j <= t_k,
+Runs once per control tick k (real-time: triggered by the thrust u_k, stamp
+t_k; lockstep: as soon as the tick's inputs are in), on the samples
+core/schedule.py prescribes: the latest plant sample j with t_j <= t_k,
 the reference at or before t_k, sigma = e_dot + lam e, and the training target
 f = u - m z_ddot_j with u the thrust the plant applied (after saturation) over
 the step that produced sample j: /rov/thrust_applied stamped exactly t_j - Tp.
@@ -17,8 +18,8 @@ weights. No other node depends on the kind.
 
 from __future__ import annotations
 
-import collections
 import math
+from typing import List, Optional
 
 from rclpy.node import Node
 from std_srvs.srv import Trigger
@@ -74,45 +75,42 @@ class EstimatorNode(Node):
         self.refs = common.StampedRecords([f for _, f in REF_FIELDS])
         self.applied = common.StampedRecords(('u',))  # /rov/thrust_applied by step start
         self.unpaired = 0            # samples not learned from: their applied thrust unknown
-        sub_qos = LOCKSTEP_LATCHED_QOS if self.lockstep else CONTROL_QOS
-        # Only the thrust callback reads the other inputs: taken there, not dispatched
-        # (lockstep: dispatched while the thrust of a tick waits for one of them).
-        self._inputs = common.DrainedInputs(
-            self, sub_qos, on_dispatch=self._lockstep_process if self.lockstep else None)
+        if self.lockstep:
+            # Tick k needs no thrust: its sample, reference and applied thrust are
+            # all out before u_k, so d_hat_k is computed while the controller works.
+            self._inputs = self.lockstep_inputs = common.LockstepInputs(
+                self, LOCKSTEP_LATCHED_QOS, self._lockstep_process)
+        else:  # only the thrust callback reads them: taken there, not dispatched
+            self._inputs = common.DrainedInputs(self, CONTROL_QOS)
+        self._topic_of = {}
         for records, fields in ((self.samples, SAMPLE_FIELDS), (self.refs, REF_FIELDS),
                                 (self.applied, ((common.THRUST_APPLIED, 'u'),))):
             for topic, field in fields:
-                self._inputs.add(topic, lambda msg, _rx, t=topic, r=records, f=field:
-                                 self._on_input(t, r, f, msg))
-        self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
-                                 self._on_thrust, sub_qos)
+                self._topic_of[id(records), field] = topic
+                self._inputs.add(topic, lambda t_ns, value, _rx=0, r=records, f=field:
+                                 r.put(t_ns, f, value))
+        if not self.lockstep:  # the thrust is the tick
+            self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
+                                     lambda data: self._on_thrust(*common.decode(data)),
+                                     CONTROL_QOS, raw=True)
         self._pub = self.create_publisher(
             common.msg_type(topics.DISTURBANCE_ESTIMATE), topics.DISTURBANCE_ESTIMATE,
             LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self._pending = collections.deque()  # lockstep: thrust stamps still to process
         if self.lockstep:
+            self.k = 0  # the next tick to estimate for
             self.n_ticks = int(round(v['duration'] * NS)) // self.t_c
             common.StallMonitor(self, v['stall_warning'], self._waiting_for)
         self.get_logger().info(f'estimator: {self.est.kind}')
 
     # --------------------------------------------------------------- inputs
 
-    def _on_input(self, topic, records, field, msg) -> None:
-        t_ns, value = common.read_msg(topic, msg)
-        records.put(t_ns, field, value)
-
-    def _on_thrust(self, msg) -> None:
-        t_k, u_k = common.read_msg(topics.THRUST, msg)
+    def _on_thrust(self, t_k: int, u_k: float) -> None:
         if not math.isfinite(u_k):
             # The plant holds its last valid command, so the thrust history skips it too.
             self.nonfinite_thrusts += 1
             self.get_logger().warning(f'non-finite thrust ignored ({self.nonfinite_thrusts} '
                                       'since start)', throttle_duration_sec=1.0)
-            return
-        if self.lockstep:
-            self._pending.append(t_k)
-            self._lockstep_process()
             return
         self.drain_inputs()
         sample = self.samples.latest(at_or_before=t_k)
@@ -133,33 +131,31 @@ class EstimatorNode(Node):
         """Take the inputs queued since the last tick (samples, refs, applied thrusts)."""
         return self._inputs.drain()
 
-    def _lockstep_process(self) -> None:
-        self.drain_inputs()
-        # Wake on the other inputs only while a thrust waits for them.
-        self._inputs.open = bool(self._pending)
-        while self._pending:
-            t_k = self._pending[0]
-            k = t_k // self.t_c
-            t_j = schedule.sample_for_tick(k, self.t_p, self.t_c) * self.t_p
+    def _lacking(self, records, t_ns: int) -> List[str]:
+        return [self._topic_of[id(records), f] for f in records.missing(t_ns)]
+
+    def _lockstep_process(self) -> Optional[List[str]]:
+        """d_hat of every tick whose inputs are in; returns the topics the next one lacks."""
+        while self.k < self.n_ticks:
+            t_k = self.k * self.t_c
+            t_j = schedule.sample_for_tick(self.k, self.t_p, self.t_c) * self.t_p
             sample, ref = self.samples.get(t_j), self.refs.get(t_k)
             if sample is None or ref is None or (
                     t_j > 0 and self.applied.get(t_j - self.t_p) is None):
-                return
-            self._pending.popleft()
-            self._inputs.open = bool(self._pending)
+                return (self._lacking(self.samples, t_j) + self._lacking(self.refs, t_k)
+                        + (self._lacking(self.applied, t_j - self.t_p) if t_j > 0 else []))
+            self.k += 1
             self._publish(t_k, self._estimate(t_j, sample, ref))
             self.samples.prune(t_j)
             self.refs.prune(t_k)
             self.applied.prune(t_j - self.t_p)
 
     def _waiting_for(self):
-        if not self._pending:
+        if self.k >= self.n_ticks:
             return None
-        t_k = self._pending[0]
-        k = t_k // self.t_c
+        k = self.k
         j = schedule.sample_for_tick(k, self.t_p, self.t_c)
-        return (f'sample {j}, ref(t_{k}) and the thrust applied before sample {j} '
-                f'for the thrust of tick {k}')
+        return f'sample {j}, ref(t_{k}) and the thrust applied before sample {j} (tick {k})'
 
     # ----------------------------------------------------------- estimation
 
@@ -194,7 +190,7 @@ class EstimatorNode(Node):
         return d_hat
 
     def _publish(self, t_k: int, d_hat: float) -> None:
-        self._pub.publish(common.make_msg(topics.DISTURBANCE_ESTIMATE, t_k, d_hat))
+        self._pub.publish(common.encode(topics.DISTURBANCE_ESTIMATE, t_k, d_hat))
 
     # ---------------------------------------------------------------- reset
 

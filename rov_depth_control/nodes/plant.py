@@ -43,7 +43,7 @@ SCENARIO = ('mass', 'drag_coefficient', 'external_force', 'noise_std', 'plant_ra
 # rates, initial state, seed and noise fix the schedule and the noise sequence.
 READ_ONLY = ('noise_std', 'plant_rate', 'initial_depth', 'initial_velocity', 'seed',
              'control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
-             'subscriber_wait_timeout')
+             'subscriber_wait_timeout', 'clock_period')
 THRUST_TIMEOUT = common.node_param(
     'thrust_timeout', 'float',
     'real-time: zero thrust once the command in effect is older than this (by its stamp) [s]',
@@ -52,6 +52,11 @@ WAIT_FOR_SUBSCRIBERS = common.node_param(
     'wait_for_subscribers', 'int',
     'real-time: publish the first sample only once every sample topic has this many '
     'matched subscriptions, e.g. 1 for a recorder started first (0: at once)', 0, 1000)
+CLOCK_PERIOD = common.node_param(
+    'clock_period', 'float',
+    'lockstep: publish /clock every this much simulated time, and at the last sample '
+    '(every subscriber of /clock - each node under use_sim_time - takes each one) [s]',
+    0.0, 3600.0, True)
 SAMPLE_TOPICS = (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION, topics.DISTURBANCE)
 
 
@@ -63,7 +68,8 @@ class PlantNode(Node):
         self.params = common.NodeParameters(
             self, SCENARIO,
             [(common.LOCKSTEP, False), (THRUST_TIMEOUT, 0.5), (common.STALL_WARNING, 2.0),
-             (WAIT_FOR_SUBSCRIBERS, 0), (common.SUBSCRIBER_WAIT_TIMEOUT, 5.0)],
+             (WAIT_FOR_SUBSCRIBERS, 0), (common.SUBSCRIBER_WAIT_TIMEOUT, 5.0),
+             (CLOCK_PERIOD, 0.02)],
             READ_ONLY, self._on_params)
         v = self.params.values
         self.t_p = schedule.period_ns(v['plant_rate'])
@@ -77,9 +83,10 @@ class PlantNode(Node):
         pub_qos = LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS
         self._pubs = {t: self.create_publisher(common.msg_type(t), t, pub_qos)
                       for t in SAMPLE_TOPICS + (common.THRUST_APPLIED,)}
-        if self.lockstep:  # each command is a step: dispatched
-            self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
-                                     self._on_thrust, LOCKSTEP_LATCHED_QOS)
+        if self.lockstep:  # each command is a step: the node's own wait loop
+            self.lockstep_inputs = common.LockstepInputs(self, LOCKSTEP_LATCHED_QOS,
+                                                         self._advance)
+            self.lockstep_inputs.add(topics.THRUST, self._on_thrust)
         else:  # only the timer reads the commands: taken there, never dispatched
             self._inputs = common.DrainedInputs(self, CONTROL_QOS)
             self._inputs.add(topics.THRUST, self._on_thrust)
@@ -94,6 +101,8 @@ class PlantNode(Node):
 
         if self.lockstep:
             self._clock_pub = self.create_publisher(Clock, common.CLOCK, CLOCK_QOS)
+            self._clock_period_ns = int(round(v['clock_period'] * NS))
+            self._clock_due_ns = 0
             n_ticks = int(round(v['duration'] * NS)) // self.t_c
             self.n_samples = schedule.sample_for_tick(n_ticks - 1, self.t_p, self.t_c) + 1
             self._thrusts = {}  # tick index -> commanded thrust
@@ -114,8 +123,7 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------- commands
 
-    def _on_thrust(self, msg, received_ns: int = 0) -> None:
-        t_ns, u = common.read_msg(topics.THRUST, msg)
+    def _on_thrust(self, t_ns: int, u: float, received_ns: int = 0) -> None:
         if self._timing is not None:
             self._timing.write(common.TimingLog.THRUST_IN, t_ns, received_ns or time.time_ns())
         if self.lockstep:
@@ -125,8 +133,7 @@ class PlantNode(Node):
                     f'lockstep: ignored thrust stamped {t_ns} ns (not a new control tick)',
                     throttle_duration_sec=1.0)
                 return
-            self._thrusts[k] = u
-            self._advance()
+            self._thrusts[k] = u  # stepped by _advance, once the queue is taken
         elif self._accept(u):
             self._commands.put(t_ns, 'u', u)
 
@@ -181,14 +188,15 @@ class PlantNode(Node):
                 f'saturated ({self.plant.saturated_steps} steps so far)',
                 throttle_duration_sec=1.0)
         self._pubs[common.THRUST_APPLIED].publish(
-            common.make_msg(common.THRUST_APPLIED, t_ns, applied))
+            common.encode(common.THRUST_APPLIED, t_ns, applied))
 
     def _publish_sample(self, t_ns: int) -> None:
         p = self.plant
         for topic, value in zip(SAMPLE_TOPICS, (p.z, p.z_dot, p.z_ddot, p.disturbance)):
-            self._pubs[topic].publish(common.make_msg(topic, t_ns, value))
-        if self.lockstep:
-            self._clock_pub.publish(Clock(clock=common.ns_to_stamp(t_ns)))
+            self._pubs[topic].publish(common.encode(topic, t_ns, value))
+        if self.lockstep and (t_ns >= self._clock_due_ns or self.j + 1 == self.n_samples):
+            self._clock_pub.publish(common.encode_clock(t_ns))
+            self._clock_due_ns = t_ns + self._clock_period_ns
 
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds

@@ -4,10 +4,13 @@ Real-time: published at ``control_rate`` with t = 0 at the first publication,
 which waits until every reference publisher has ``wait_for_subscribers``
 matched subscriptions (volatile durability: a sample published before a
 subscriber matched is lost to it).
-Lockstep: ref(t_0) at start (once the same subscriber count is reached: the
-loop cannot start without it, so a volatile subscriber such as the recorder
-misses no step), then ref(t_{k+1}) on receiving the thrust of tick k, with
-t_k = k Tc exactly (core/schedule.py).
+Lockstep: ref(t_0) .. ref(t_W) at start (once the same subscriber count is
+reached: the loop cannot start without it, so a volatile subscriber such as
+the recorder misses no step), then up to ref(t_{k+W}) once the thrust of tick
+k is in, with t_k = k Tc exactly (core/schedule.py). The reference depends on
+nothing but t, so running W = ``LOCKSTEP_AHEAD`` ticks ahead keeps this node
+off the loop's critical path (W is far inside the subscribers' history,
+qos.LOCKSTEP_LATCHED_QOS).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ WAIT_FOR_SUBSCRIBERS = common.node_param(
     'start t = 0 (lockstep: publish ref(t_0)) only once each reference topic has this '
     'many matched subscriptions (0: start at once)', 0, 1000)
 REF_TOPICS = (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
+LOCKSTEP_AHEAD = schedule.LOCKSTEP_REFERENCE_AHEAD
 
 
 class TrajectoryNode(Node):
@@ -51,21 +55,23 @@ class TrajectoryNode(Node):
         if self.lockstep:
             self.n_ticks = int(round(v['duration'] * NS)) // self.t_c
             self.next_k = 0
-            self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
-                                     self._on_thrust, LOCKSTEP_LATCHED_QOS)
+            self._thrust_k = -1  # the newest tick whose thrust is in
+            self.lockstep_inputs = common.LockstepInputs(self, LOCKSTEP_LATCHED_QOS,
+                                                         self._publish_ahead)
+            self.lockstep_inputs.add(topics.THRUST, self._on_thrust)
             self._start_timer = None
             if self._subscribers_missing():  # poll the matching (steady: no /clock yet)
                 self._start_timer = self.create_timer(
                     0.01, self._on_start_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
             else:
-                self._publish_up_to(0)
+                self._publish_ahead()
             common.StallMonitor(self, v['stall_warning'], self._waiting_for)
         else:
             self.create_timer(self.t_c / NS, self._on_timer)
 
     def _publish(self, stamp_ns: int, t_s: float) -> None:
         for topic, value in zip(REF_TOPICS, reference(t_s, self.traj)):
-            self._pubs[topic].publish(common.make_msg(topic, stamp_ns, value))
+            self._pubs[topic].publish(common.encode(topic, stamp_ns, value))
 
     def _subscribers_missing(self) -> bool:
         wanted = self.params['wait_for_subscribers']
@@ -83,7 +89,7 @@ class TrajectoryNode(Node):
         self.destroy_timer(self._start_timer)
         self._start_timer = None
         self.get_logger().info('subscribers matched: publishing ref(t_0)')
-        self._publish_up_to(0)
+        self._publish_ahead()
 
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds
@@ -95,27 +101,29 @@ class TrajectoryNode(Node):
                 self.get_logger().info('subscribers matched: t = 0')
         self._publish(now, (now - self._t0_ns) / NS)
 
-    def _publish_up_to(self, k: int) -> None:
-        while self.next_k <= min(k, self.n_ticks - 1):
+    def _publish_ahead(self) -> None:
+        if self._start_timer is not None:
+            return  # not started: the subscribers are not all there yet
+        last = min(self._thrust_k + 1 + LOCKSTEP_AHEAD, self.n_ticks - 1)
+        while self.next_k <= last:
             t_k = self.next_k * self.t_c
             self._publish(t_k, t_k / NS)  # the same float t as core.simulation
             self.next_k += 1
 
-    def _on_thrust(self, msg) -> None:
-        t_ns, _ = common.read_msg(topics.THRUST, msg)
+    def _on_thrust(self, t_ns: int, _u: float) -> None:
         k, rem = divmod(t_ns, self.t_c)
         if rem:
             self.get_logger().warning(f'lockstep: ignored thrust stamped {t_ns} ns '
                                       '(not a control tick)', throttle_duration_sec=1.0)
             return
-        self._publish_up_to(k + 1)
+        self._thrust_k = max(self._thrust_k, k)
 
     def _waiting_for(self):
         if self.next_k >= self.n_ticks:
             return None
         if self._start_timer is not None:
             return 'the subscribers of the reference topics (wait_for_subscribers)'
-        return f'the thrust of tick {self.next_k - 1}'
+        return f'the thrust of tick {self.next_k - 1 - LOCKSTEP_AHEAD}'
 
     def _on_params(self, changed) -> None:
         self.traj = TrajectoryParams.from_values(self.params.values)
