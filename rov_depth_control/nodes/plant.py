@@ -119,7 +119,7 @@ class PlantNode(Node):
             # More than this behind (a suspended process): skip the lost time, do not
             # integrate a burst of steps with stale commands.
             self._max_catch_up = max(1, int(0.1 * NS) // self.t_p)
-            self.create_timer(self.t_p / NS, self._on_timer)
+            self._timer = self.create_timer(self.t_p / NS, self._on_timer)
 
     # ------------------------------------------------------------- commands
 
@@ -208,10 +208,16 @@ class PlantNode(Node):
                     self.params['wait_for_subscribers'],
                     self.params['subscriber_wait_timeout'], self._created_ns, now):
                 return
+            # Sample 0 at this callback's scheduled time, not its actual (late) one:
+            # the grid t_0 + j Tp is then the timer's, and each sample is published
+            # by the callback scheduled at its stamp, not one period after it.
+            until_next = self._timer.time_until_next_call()
             self._t0_ns = now
-            self._publish_sample(now)
+            if until_next is not None and 0 <= until_next <= self.t_p:
+                self._t0_ns = now + until_next - self.t_p
+            self._publish_sample(self._t0_ns)
             if self._timing is not None:
-                self._timing.write(common.TimingLog.TIMER, now, 1, now)
+                self._timing.write(common.TimingLog.TIMER, now, 1, self._t0_ns)
             return
         due = (now - self._t0_ns) // self.t_p  # latest sample index whose time has come
         if due - self.j > self._max_catch_up:
