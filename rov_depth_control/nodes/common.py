@@ -10,6 +10,7 @@ import bisect
 import contextlib
 import importlib
 import math
+import os
 import signal
 import struct
 import sys
@@ -303,7 +304,7 @@ def _never_dispatched(msg) -> None:
     raise AssertionError('a drained subscription was dispatched')
 
 
-class LockstepInputs:
+class InputLoop:
     """A lockstep node's inputs and its own wait loop, bypassing the executor.
 
     Every lockstep step is a message, and rclpy's executor costs ~0.6 ms of CPU
@@ -385,6 +386,96 @@ class LockstepInputs:
                 for handle in waited:
                     wait_set.add_subscription(handle)
                 wait_set.wait(timeout_ns)
+
+
+def request_cpu_slice(slice_s: float) -> bool:
+    """Ask Linux for ``slice_s`` scheduler slices for this thread (SCHED_OTHER kept).
+
+    ``sched_setattr(2)`` with ``sched_runtime`` as the requested slice; False
+    where it is refused or not Linux/x86-64/aarch64.
+    """
+    import ctypes
+    import platform
+    number = {'x86_64': 314, 'aarch64': 274}.get(platform.machine())
+    if number is None or not sys.platform.startswith('linux'):
+        return False
+    # struct sched_attr: size, policy, flags, nice, priority, runtime, deadline, period,
+    # util_min, util_max
+    attr = struct.pack('=IIQiIQQQII', 56, 0, 0, os.nice(0), 0, int(slice_s * NS), 0, 0, 0, 0)
+    libc = ctypes.CDLL(None, use_errno=True)
+    return libc.syscall(number, 0, ctypes.create_string_buffer(attr, len(attr)), 0) == 0
+
+
+class PeriodicLoop:
+    """A node's fixed-rate loop on the wall clock, bypassing the executor.
+
+    rclpy dispatches a timer callback for ~0.5 ms of CPU here (a bare 500 Hz
+    timer alone takes ~20 % of a core): :func:`run` spins a real-time node
+    with :meth:`spin` instead, which sleeps to each deadline of the grid
+    ``t_0 + n period`` (system clock, as the node's ROS clock) and calls
+    ``on_tick(scheduled_ns)``; the executor serves timers, services and
+    parameters in the slack after a tick. Under a plain executor (in-process
+    tests) an ordinary timer in the same role calls ``on_tick`` with its own
+    scheduled time.
+
+    A tick later than a whole period is not repeated: ``on_tick`` gets the
+    latest scheduled time and catches up itself (the plant integrates the
+    steps that fell due).
+    """
+
+    HOUSEKEEPING_PERIOD = 0.1   # [s] wall
+    HOUSEKEEPING_SLACK = 0.001  # [s] least time to the next tick for housekeeping
+
+    def __init__(self, node, period_ns: int, on_tick: Callable[[int], None],
+                 cpu_slice_s: float = 0.0):
+        self._node = node
+        self._cpu_slice_s = cpu_slice_s
+        self.period_ns = int(period_ns)
+        self._on_tick = on_tick
+        self._group = GatedGroup()
+        self._timer = node.create_timer(self.period_ns / NS, self._on_timer,
+                                        callback_group=self._group)
+
+    def _on_timer(self) -> None:
+        now = time.time_ns()
+        until_next = self._timer.time_until_next_call()
+        scheduled = now
+        if until_next is not None and 0 <= until_next <= self.period_ns:
+            scheduled = now + until_next - self.period_ns
+        self._on_tick(scheduled)
+
+    def spin(self, executor) -> None:
+        """Run the node until its context shuts down."""
+        context = self._node.context
+        self._timer.cancel()  # this loop keeps the time now
+        if self._cpu_slice_s > 0:
+            log = self._node.get_logger()
+            if request_cpu_slice(self._cpu_slice_s):
+                log.info(f'cpu_slice: requested {self._cpu_slice_s * 1e3:g} ms slices of the '
+                         'Linux scheduler for this loop')
+            else:
+                log.warning('cpu_slice: the scheduler refused a custom slice: default one')
+        period = self.period_ns
+        due = time.time_ns()
+        housekeeping_ns = 0
+        while context.ok():
+            now = time.time_ns()
+            if now >= due:
+                late = (now - due) // period  # whole periods missed: not repeated
+                due += late * period
+                self._on_tick(due)
+                due += period
+                now = time.time_ns()
+            if now >= housekeeping_ns and due - now > self.HOUSEKEEPING_SLACK * NS:
+                self._group.open = False  # the executor must not run the tick
+                try:
+                    executor.spin_once(timeout_sec=0)
+                finally:
+                    self._group.open = True
+                housekeeping_ns = now + int(self.HOUSEKEEPING_PERIOD * NS)
+                now = time.time_ns()
+            if due > now:
+                time.sleep((due - now) / NS)
 
 
 # --------------------------------------------------------------------- parameters
@@ -564,6 +655,14 @@ def waiting_for_subscribers(node, publishers, wanted: int, timeout_s: float,
     return False
 
 
+CPU_SLICE = node_param(
+    'cpu_slice', 'float',
+    "real-time: CPU time slice the node's loop asks of Linux's fair scheduler "
+    '(sched_setattr, no privilege needed; EEVDF, kernel >= 6.12, clamps it to '
+    '0.1-100 ms; older kernels ignore it): a short slice lets the loop preempt a busy '
+    'core sooner when its tick is due. 0: the default slice [s]', 0.0, 0.1)
+
+
 STALL_WARNING = node_param('stall_warning', 'float',
                            'lockstep: warn when no step was possible for this long (wall) [s]',
                            0.0, 3600.0, True)
@@ -667,13 +766,13 @@ def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
             print(f'{name}: error: {str(exc).split(", at ")[0]}', file=sys.stderr)
             return 2
         node = node_factory()
-        lockstep = getattr(node, 'lockstep_inputs', None)
-        if lockstep is None:
+        loop = getattr(node, 'loop', None)  # InputLoop or PeriodicLoop
+        if loop is None:
             rclpy.spin(node)
-        else:  # the node's own wait loop; the executor only for housekeeping
+        else:  # the node's own loop; the executor only for housekeeping
             executor = rclpy.get_global_executor()
             executor.add_node(node)
-            lockstep.spin(executor)
+            loop.spin(executor)
     except ParameterError as exc:
         print(f'{name}: error: {exc}', file=sys.stderr)
         code = 2

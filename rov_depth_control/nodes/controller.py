@@ -38,7 +38,7 @@ from .qos import CONTROL_QOS, LOCKSTEP_LATCHED_QOS, PUBLISH_QOS, STATUS_QOS
 
 SCENARIO = ('mass', 'lambda', 'control_rate', 'plant_rate', 'duration')
 READ_ONLY = ('control_rate', 'plant_rate', 'duration', 'lockstep', 'stall_warning',
-             'wait_for_subscribers', 'subscriber_wait_timeout')
+             'wait_for_subscribers', 'subscriber_wait_timeout', 'cpu_slice')
 STATE_TIMEOUT = common.node_param(
     'state_timeout', 'float',
     'watchdog: with no finite state sample newer than this, command zero thrust [s]',
@@ -55,7 +55,8 @@ WAIT_FOR_SUBSCRIBERS = common.node_param(
     'real-time: send the first command only once /rov/thrust has this many matched '
     'subscriptions (0: at once); the plant applies zero thrust meanwhile', 0, 1000)
 EXTRA = [(common.LOCKSTEP, False), (STATE_TIMEOUT, 0.1), (ESTIMATE_TIMEOUT, 0.1),
-         (REFERENCE_TIMEOUT, 0.5), (common.STALL_WARNING, 2.0), (WAIT_FOR_SUBSCRIBERS, 0),
+         (REFERENCE_TIMEOUT, 0.5), (common.STALL_WARNING, 2.0), (common.CPU_SLICE, 1e-4),
+         (WAIT_FOR_SUBSCRIBERS, 0),
          (common.SUBSCRIBER_WAIT_TIMEOUT, 5.0)]
 
 OK = 'ok'
@@ -84,7 +85,7 @@ class ControllerNode(Node):
                   (topics.REF_ACCELERATION, self.refs, 'z_ddot'),
                   (topics.DISTURBANCE_ESTIMATE, self.estimates, 'd_hat'))
         if self.lockstep:  # a tick once all its inputs are in: the node's own wait loop
-            self._inputs = self.lockstep_inputs = common.LockstepInputs(
+            self._inputs = self.loop = common.InputLoop(
                 self, LOCKSTEP_LATCHED_QOS, self._lockstep_ticks)
         else:  # only the tick reads them: taken at the tick, never dispatched
             self._inputs = common.DrainedInputs(self, CONTROL_QOS)
@@ -107,7 +108,8 @@ class ControllerNode(Node):
         else:
             self._waiting_for_subscribers = True
             self._created_ns = self.get_clock().now().nanoseconds
-            self.create_timer(self.t_c / NS, self._on_timer)
+            self.loop = common.PeriodicLoop(self, self.t_c, self._on_timer,
+                                            v['cpu_slice'])
 
     # --------------------------------------------------------------- inputs
 
@@ -124,8 +126,8 @@ class ControllerNode(Node):
 
     # ---------------------------------------------------------------- ticks
 
-    def _on_timer(self) -> None:
-        now = self.get_clock().now().nanoseconds
+    def _on_timer(self, _scheduled_ns: int = 0) -> None:
+        now = self.get_clock().now().nanoseconds  # the tick's stamp: when it ran
         self._inputs.drain()
         p = self.params
         if self._waiting_for_subscribers:

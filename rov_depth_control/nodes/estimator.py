@@ -78,7 +78,7 @@ class EstimatorNode(Node):
         if self.lockstep:
             # Tick k needs no thrust: its sample, reference and applied thrust are
             # all out before u_k, so d_hat_k is computed while the controller works.
-            self._inputs = self.lockstep_inputs = common.LockstepInputs(
+            self._inputs = self.loop = common.InputLoop(
                 self, LOCKSTEP_LATCHED_QOS, self._lockstep_process)
         else:  # only the thrust callback reads them: taken there, not dispatched
             self._inputs = common.DrainedInputs(self, CONTROL_QOS)
@@ -89,10 +89,9 @@ class EstimatorNode(Node):
                 self._topic_of[id(records), field] = topic
                 self._inputs.add(topic, lambda t_ns, value, _rx=0, r=records, f=field:
                                  r.put(t_ns, f, value))
-        if not self.lockstep:  # the thrust is the tick
-            self.create_subscription(common.msg_type(topics.THRUST), topics.THRUST,
-                                     lambda data: self._on_thrust(*common.decode(data)),
-                                     CONTROL_QOS, raw=True)
+        if not self.lockstep:  # the thrust is the tick: the node's own wait loop
+            self.loop = common.InputLoop(self, CONTROL_QOS, lambda: None)
+            self.loop.add(topics.THRUST, self._on_thrust)
         self._pub = self.create_publisher(
             common.msg_type(topics.DISTURBANCE_ESTIMATE), topics.DISTURBANCE_ESTIMATE,
             LOCKSTEP_LATCHED_QOS if self.lockstep else PUBLISH_QOS)

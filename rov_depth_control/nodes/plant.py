@@ -43,7 +43,7 @@ SCENARIO = ('mass', 'drag_coefficient', 'external_force', 'noise_std', 'plant_ra
 # rates, initial state, seed and noise fix the schedule and the noise sequence.
 READ_ONLY = ('noise_std', 'plant_rate', 'initial_depth', 'initial_velocity', 'seed',
              'control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
-             'subscriber_wait_timeout', 'clock_period')
+             'subscriber_wait_timeout', 'clock_period', 'cpu_slice')
 THRUST_TIMEOUT = common.node_param(
     'thrust_timeout', 'float',
     'real-time: zero thrust once the command in effect is older than this (by its stamp) [s]',
@@ -68,6 +68,7 @@ class PlantNode(Node):
         self.params = common.NodeParameters(
             self, SCENARIO,
             [(common.LOCKSTEP, False), (THRUST_TIMEOUT, 0.5), (common.STALL_WARNING, 2.0),
+             (common.CPU_SLICE, 1e-4),
              (WAIT_FOR_SUBSCRIBERS, 0), (common.SUBSCRIBER_WAIT_TIMEOUT, 5.0),
              (CLOCK_PERIOD, 0.02)],
             READ_ONLY, self._on_params)
@@ -84,9 +85,9 @@ class PlantNode(Node):
         self._pubs = {t: self.create_publisher(common.msg_type(t), t, pub_qos)
                       for t in SAMPLE_TOPICS + (common.THRUST_APPLIED,)}
         if self.lockstep:  # each command is a step: the node's own wait loop
-            self.lockstep_inputs = common.LockstepInputs(self, LOCKSTEP_LATCHED_QOS,
+            self.loop = common.InputLoop(self, LOCKSTEP_LATCHED_QOS,
                                                          self._advance)
-            self.lockstep_inputs.add(topics.THRUST, self._on_thrust)
+            self.loop.add(topics.THRUST, self._on_thrust)
         else:  # only the timer reads the commands: taken there, never dispatched
             self._inputs = common.DrainedInputs(self, CONTROL_QOS)
             self._inputs.add(topics.THRUST, self._on_thrust)
@@ -119,7 +120,8 @@ class PlantNode(Node):
             # More than this behind (a suspended process): skip the lost time, do not
             # integrate a burst of steps with stale commands.
             self._max_catch_up = max(1, int(0.1 * NS) // self.t_p)
-            self._timer = self.create_timer(self.t_p / NS, self._on_timer)
+            self.loop = common.PeriodicLoop(self, self.t_p, self._on_timer,
+                                            v['cpu_slice'])
 
     # ------------------------------------------------------------- commands
 
@@ -198,7 +200,7 @@ class PlantNode(Node):
             self._clock_pub.publish(common.encode_clock(t_ns))
             self._clock_due_ns = t_ns + self._clock_period_ns
 
-    def _on_timer(self) -> None:
+    def _on_timer(self, scheduled_ns: int) -> None:
         now = self.get_clock().now().nanoseconds
         self._inputs.drain()  # the commands received since the last step
         if self._t0_ns is None:
@@ -208,18 +210,15 @@ class PlantNode(Node):
                     self.params['wait_for_subscribers'],
                     self.params['subscriber_wait_timeout'], self._created_ns, now):
                 return
-            # Sample 0 at this callback's scheduled time, not its actual (late) one:
-            # the grid t_0 + j Tp is then the timer's, and each sample is published
-            # by the callback scheduled at its stamp, not one period after it.
-            until_next = self._timer.time_until_next_call()
-            self._t0_ns = now
-            if until_next is not None and 0 <= until_next <= self.t_p:
-                self._t0_ns = now + until_next - self.t_p
+            # Sample 0 at this tick's scheduled time, not its actual (late) one: the
+            # grid t_0 + j Tp is then the loop's, and each sample is published by the
+            # tick scheduled at its stamp, not one period after it.
+            self._t0_ns = scheduled_ns
             self._publish_sample(self._t0_ns)
             if self._timing is not None:
                 self._timing.write(common.TimingLog.TIMER, now, 1, self._t0_ns)
             return
-        due = (now - self._t0_ns) // self.t_p  # latest sample index whose time has come
+        due = (scheduled_ns - self._t0_ns) // self.t_p  # latest sample whose time has come
         if due - self.j > self._max_catch_up:
             self.get_logger().warning(
                 f'plant {(due - self.j) * self.t_p / NS:.3f} s behind the clock: '

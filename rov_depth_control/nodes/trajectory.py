@@ -26,7 +26,8 @@ from . import common
 from .qos import LOCKSTEP_LATCHED_QOS, PUBLISH_QOS
 
 SCENARIO = ('trajectory_amplitude', 'trajectory_period', 'control_rate', 'duration')
-READ_ONLY = ('control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers')
+READ_ONLY = ('control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
+             'cpu_slice')
 WAIT_FOR_SUBSCRIBERS = common.node_param(
     'wait_for_subscribers', 'int',
     'start t = 0 (lockstep: publish ref(t_0)) only once each reference topic has this '
@@ -42,6 +43,7 @@ class TrajectoryNode(Node):
         super().__init__('trajectory', **kwargs)
         self.params = common.NodeParameters(
             self, SCENARIO, [(common.LOCKSTEP, False), (common.STALL_WARNING, 2.0),
+                             (common.CPU_SLICE, 1e-4),
                              (WAIT_FOR_SUBSCRIBERS, 0)],
             READ_ONLY, self._on_params)
         v = self.params.values
@@ -56,9 +58,9 @@ class TrajectoryNode(Node):
             self.n_ticks = int(round(v['duration'] * NS)) // self.t_c
             self.next_k = 0
             self._thrust_k = -1  # the newest tick whose thrust is in
-            self.lockstep_inputs = common.LockstepInputs(self, LOCKSTEP_LATCHED_QOS,
+            self.loop = common.InputLoop(self, LOCKSTEP_LATCHED_QOS,
                                                          self._publish_ahead)
-            self.lockstep_inputs.add(topics.THRUST, self._on_thrust)
+            self.loop.add(topics.THRUST, self._on_thrust)
             self._start_timer = None
             if self._subscribers_missing():  # poll the matching (steady: no /clock yet)
                 self._start_timer = self.create_timer(
@@ -67,7 +69,8 @@ class TrajectoryNode(Node):
                 self._publish_ahead()
             common.StallMonitor(self, v['stall_warning'], self._waiting_for)
         else:
-            self.create_timer(self.t_c / NS, self._on_timer)
+            self.loop = common.PeriodicLoop(self, self.t_c, self._on_timer,
+                                            v['cpu_slice'])
 
     def _publish(self, stamp_ns: int, t_s: float) -> None:
         for topic, value in zip(REF_TOPICS, reference(t_s, self.traj)):
@@ -91,8 +94,8 @@ class TrajectoryNode(Node):
         self.get_logger().info('subscribers matched: publishing ref(t_0)')
         self._publish_ahead()
 
-    def _on_timer(self) -> None:
-        now = self.get_clock().now().nanoseconds
+    def _on_timer(self, _scheduled_ns: int = 0) -> None:
+        now = self.get_clock().now().nanoseconds  # the sample's stamp: when it ran
         if self._t0_ns is None:
             if self._subscribers_missing():
                 return
