@@ -98,3 +98,18 @@ def test_bench_smoke(tmp_path):
     # Nothing of the run is left: the graph's children, the baselines'.
     for marker in (str((out / 'graph').absolute()), str(out.absolute()) + ':bench'):
         assert sil.find_run_processes(marker) == []
+
+
+def test_bench_dds_smoke():
+    """scripts/bench_dds.py (the README's per-message middleware costs) runs and reports
+    every subscriber receiving every message (it exits non-zero otherwise)."""
+    script = Path(__file__).resolve().parents[1] / 'scripts' / 'bench_dds.py'
+    done = subprocess.run([sys.executable, str(script), '--messages', '300', '--readers', '1,2'],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    rows = [line.split('|')[1:-1] for line in done.stdout.splitlines()
+            if line.startswith('| 1 ') or line.startswith('| 2 ')]
+    assert [int(r[0]) for r in rows] == [1, 2]
+    for r in rows:
+        publish, receive, wakes = (float(x) for x in r[1:])
+        assert publish > 0 and receive > 0 and 0 < wakes <= 1.0
