@@ -1166,6 +1166,13 @@ class CaseRun:
                         if cpu0.get(n) is not None and c.cpu_seconds() is not None}
                 load['orchestrator'] = (time.process_time() - own0) / span
                 self.record['cpu_share'] = {n: round(v, 3) for n, v in load.items()}
+                if self.cfg.lockstep:
+                    # Every publisher is done but still there: a message the recorder's
+                    # transport dropped is resent now (next heartbeat), not lost with
+                    # its writer when the nodes stop. Idle = it has taken everything.
+                    settle = self.sup.wait_idle('recorder', RECORDER_STOP_TIMEOUT)
+                    if settle is not None:
+                        self.record['recorder_settle_s'] = round(settle, 3)
                 self.progress.clear()
             self.record['status'] = 'ok'
         except BaseException as exc:

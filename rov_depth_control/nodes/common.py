@@ -305,11 +305,12 @@ def _never_dispatched(msg) -> None:
 
 
 class InputLoop:
-    """A lockstep node's inputs and its own wait loop, bypassing the executor.
+    """A node's message-driven inputs and its own wait loop, bypassing the executor.
 
-    Every lockstep step is a message, and rclpy's executor costs ~0.6 ms of CPU
-    per dispatched message here: :func:`run` spins a lockstep node with
-    :meth:`spin` instead, one wait set over these subscriptions, every queue
+    Every lockstep step is a message (and the real-time estimator's tick is
+    one), and rclpy's executor costs ~0.6 ms of CPU per dispatched message
+    here: :func:`run` spins such a node with :meth:`spin` instead, one wait
+    set over these subscriptions, every queue
     taken raw at each wake-up and ``on_ready()`` called once after; the
     executor only serves the node's timers, services and /clock in between
     (every ``HOUSEKEEPING_PERIOD`` of wall time). Under a plain executor
