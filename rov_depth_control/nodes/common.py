@@ -304,6 +304,16 @@ def _never_dispatched(msg) -> None:
     raise AssertionError('a drained subscription was dispatched')
 
 
+def housekeep(executor, own: GatedGroup) -> None:
+    """One ``spin_once`` of the executor for the rest of the node (timers, services,
+    parameters, /clock), with the loop's ``own`` callbacks held back meanwhile."""
+    own.open = False
+    try:
+        executor.spin_once(timeout_sec=0)
+    finally:
+        own.open = True
+
+
 class InputLoop:
     """A node's message-driven inputs and its own wait loop, bypassing the executor.
 
@@ -377,11 +387,7 @@ class InputLoop:
                     waited = [self._by_topic[t].handle for t in lacking] if lacking else every
                 now = time.monotonic_ns()
                 if now >= housekeeping_ns:
-                    self._group.open = False  # the executor must not take our inputs
-                    try:
-                        executor.spin_once(timeout_sec=0)
-                    finally:
-                        self._group.open = True
+                    housekeep(executor, self._group)
                     housekeeping_ns = now + int(self.HOUSEKEEPING_PERIOD * NS)
                 wait_set.clear_entities()
                 for handle in waited:
@@ -468,11 +474,7 @@ class PeriodicLoop:
                 due += period
                 now = time.time_ns()
             if now >= housekeeping_ns and due - now > self.HOUSEKEEPING_SLACK * NS:
-                self._group.open = False  # the executor must not run the tick
-                try:
-                    executor.spin_once(timeout_sec=0)
-                finally:
-                    self._group.open = True
+                housekeep(executor, self._group)
                 housekeeping_ns = now + int(self.HOUSEKEEPING_PERIOD * NS)
                 now = time.time_ns()
             if due > now:
