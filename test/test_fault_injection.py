@@ -281,3 +281,15 @@ def test_estimator_killed_controller_falls_back_to_conventional_fl(tmp_path):
           f'FL {rms_fl:.5f} m ({100 * (rms_sil / rms_fl - 1):+.1f} %)')
     assert in_window.sum() > 0.8 * (window[1] - window[0]) * cr.cfg.scenario['control_rate']
     assert rms_sil == pytest.approx(rms_fl, rel=0.10)
+
+
+def test_parameter_services_answer_while_the_loops_run(graph):
+    """The nodes tick in their own loops (PeriodicLoop / InputLoop), not in rclpy's
+    executor, which only gets the slack: their parameter services still answer."""
+    cr = graph
+    for node, name, want in (('plant', 'plant_rate', SCENARIO['plant_rate']),
+                             ('controller', 'lambda', SCENARIO['lambda']),
+                             ('trajectory', 'control_rate', SCENARIO['control_rate']),
+                             ('estimator', 'estimator', 'perceptron'),
+                             ('plant', 'cpu_slice', 1e-4)):
+        assert cr.probe.get_parameter(node, name, timeout=WAIT) == want, (node, name)
