@@ -79,8 +79,11 @@ def test_two_runs_at_once_stay_apart(tmp_path):
             same[topic] = Series(ref.stamp_ns[idx], ref.value[idx])
         expected = table1_cell(same)
         table = json.loads((out / 'table1.json').read_text())
+        # The bag is complete (sil refuses one that is not), so this is also the
+        # Table 1 of the whole in-process run, `rov-depth simulate`'s: bit for bit.
+        whole = table1_cell(sim, DURATION)
         for key in ('u_mse', 'z_err_mse'):
-            assert table['cases'][case][key] == expected[key], (name, key)
+            assert table['cases'][case][key] == expected[key] == whole[key], (name, key)
         assert table['scenario']['seed'] == seed
         assert sil.find_run_processes(str(out)) == []
     assert len(domains) == 2
