@@ -7,12 +7,13 @@ node makes it visible (/rov/thrust_applied, a counter, a throttled warning).
 
 Both modes follow core/schedule.py: sample j is at t_j = t_0 + j Tp and the
 step j -> j+1 applies the command of the latest control tick stamped at or
-before t_j. Real-time: a wall timer; a late callback integrates the steps that
+before t_j. Real-time: a fixed-rate loop on the wall clock (common.PeriodicLoop,
+t_0 its first tick's scheduled time); a late tick integrates the steps that
 fell due (stamps stay on the t_0 + j Tp grid, so simulated time keeps up with
 the clock) and applies, for each, the latest command received with a stamp at
 or before t_j (the commands are taken from the subscription's queue at each
-timer callback, not dispatched one by one). Lockstep: the step waits for
-exactly that command.
+tick, not dispatched one by one). Lockstep: the step waits for exactly that
+command (common.InputLoop).
 
 Non-finite thrust (NaN/inf) is never integrated: the last valid command stays
 in effect, as if the bad message had been lost (zero-order hold). Holding,
@@ -61,7 +62,7 @@ SAMPLE_TOPICS = (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION, topics.DIST
 
 
 class PlantNode(Node):
-    """Eq. 2 integrated at ``plant_rate`` (real-time timer) or one step per command (lockstep)."""
+    """Eq. 2 integrated at ``plant_rate`` (real-time loop) or one step per command (lockstep)."""
 
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
@@ -88,7 +89,7 @@ class PlantNode(Node):
             self.loop = common.InputLoop(self, LOCKSTEP_LATCHED_QOS,
                                                          self._advance)
             self.loop.add(topics.THRUST, self._on_thrust)
-        else:  # only the timer reads the commands: taken there, never dispatched
+        else:  # only the tick reads the commands: taken there, never dispatched
             self._inputs = common.DrainedInputs(self, CONTROL_QOS)
             self._inputs.add(topics.THRUST, self._on_thrust)
 
@@ -97,7 +98,7 @@ class PlantNode(Node):
         self.nonfinite_thrusts = 0  # non-finite commands ignored since start
         self._burst = 0             # ... in the current burst
         self._burst_logged_ns = 0
-        self.late_ticks = 0         # real-time: timer callbacks that had steps to catch up
+        self.late_ticks = 0         # real-time: ticks that had steps to catch up
         self.j = 0                  # index of the latest published sample
 
         if self.lockstep:
