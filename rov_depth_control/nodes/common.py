@@ -328,10 +328,13 @@ class InputLoop:
     time to the same handlers, so both give the same steps.
 
     ``handler(t_ns, value)`` gets each message in arrival order per topic.
-    ``on_ready()`` returns the topics the node's next step still lacks: the loop
-    wakes only for those (the others are taken along), so an input that is
-    normally early, such as a reference published ahead, costs no wake-up.
-    None or empty: wake for any input.
+    ``on_ready()`` returns the topics the node's next step still lacks, the one
+    expected last at the end: the loop wakes only for that one and takes the
+    others along (an input that is normally early, such as a reference
+    published ahead, costs no wake-up; a plant sample's topics cost one, not
+    three). Waiting for any one lacking input cannot deadlock: it is needed,
+    so it comes, and the rest is re-evaluated then. None or empty: wake for
+    any input.
     """
 
     HOUSEKEEPING_PERIOD = 0.02  # [s] wall
@@ -384,7 +387,7 @@ class InputLoop:
             while context.ok():
                 if self.drain():
                     lacking = self._on_ready()
-                    waited = [self._by_topic[t].handle for t in lacking] if lacking else every
+                    waited = [self._by_topic[lacking[-1]].handle] if lacking else every
                 now = time.monotonic_ns()
                 if now >= housekeeping_ns:
                     housekeep(executor, self._group)

@@ -179,8 +179,10 @@ class ControllerNode(Node):
             state = self.states.get(t_j)
             est = (0.0,) if k == 0 else self.estimates.get(t_k - self.t_c)
             if ref is None or state is None or est is None:
-                return (self._lacking(self.refs, t_k) + self._lacking(self.states, t_j)
-                        + (self._lacking(self.estimates, t_k - self.t_c) if k else []))
+                # In the order they usually come: refs (ahead), d_hat, then the sample.
+                return (self._lacking(self.refs, t_k)
+                        + (self._lacking(self.estimates, t_k - self.t_c) if k else [])
+                        + self._lacking(self.states, t_j))
             status, d_hat = OK, est[0]
             if not math.isfinite(d_hat):
                 status, d_hat = 'fallback: estimate non-finite', 0.0

@@ -141,8 +141,11 @@ class EstimatorNode(Node):
             sample, ref = self.samples.get(t_j), self.refs.get(t_k)
             if sample is None or ref is None or (
                     t_j > 0 and self.applied.get(t_j - self.t_p) is None):
-                return (self._lacking(self.samples, t_j) + self._lacking(self.refs, t_k)
-                        + (self._lacking(self.applied, t_j - self.t_p) if t_j > 0 else []))
+                # In the order they usually come: refs (ahead), the applied thrust
+                # (published with the step), then the sample's depth, velocity, accel.
+                return (self._lacking(self.refs, t_k)
+                        + (self._lacking(self.applied, t_j - self.t_p) if t_j > 0 else [])
+                        + self._lacking(self.samples, t_j))
             self.k += 1
             self._publish(t_k, self._estimate(t_j, sample, ref))
             self.samples.prune(t_j)
