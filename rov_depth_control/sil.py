@@ -43,7 +43,7 @@ from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Seque
 
 import yaml
 
-from . import topics
+from . import cdr, topics
 from .core import params as core_params
 from .core import schedule
 
@@ -510,23 +510,6 @@ def _message_class(type_name: str):
     return getattr(importlib.import_module(f'{pkg}.{kind}'), cls)
 
 
-def parse_stamped(data: bytes) -> tuple:
-    """(header stamp [ns], value) of a serialized message of the graph's topics.
-
-    CDR (little or big endian): 4-byte encapsulation, header (stamp sec int32,
-    nanosec uint32, frame_id string), then the topic's vector; every value
-    field of :data:`topics.TOPICS` is the third float64 after the header
-    (``point.z``, ``wrench.force.z``, ``twist.linear.z``, ``accel.linear.z``).
-    Parsing only this is ~10x cheaper than deserializing.
-    """
-    e = '<' if data[1] == 1 else '>'
-    sec, nanosec = struct.unpack_from(e + 'iI', data, 4)
-    n = struct.unpack_from(e + 'I', data, 12)[0]
-    pos = 16 + n
-    pos = 4 + -(-(pos - 4) // 8) * 8  # float64 alignment, relative to the payload
-    return sec * schedule.NS + nanosec, struct.unpack_from(e + 'd', data, pos + 16)[0]
-
-
 def parse_string(data: bytes) -> str:
     """The text of a serialized std_msgs/String."""
     e = '<' if data[1] == 1 else '>'
@@ -632,7 +615,7 @@ class GraphProbe:
                                             qos or RECORD_QOS, raw=True)
 
         def handle(data, info, w=w):
-            stamp, value = parse_stamped(data)
+            stamp, value = cdr.decode(data)
             w.add(stamp, value, info.get('publication_sequence_number'))
         self._subs.append((sub, handle))
         return w

@@ -44,3 +44,15 @@ CONTROLLER_STATUS = '/rov/controller/status'
 
 # What the analysis needs to compute Table 1 and Figure 3 from a bag.
 REQUIRED_FOR_TABLE1 = (DEPTH, REF_DEPTH, THRUST)
+
+# Every stamped topic of the graph: the analysed ones and /rov/thrust_applied.
+GRAPH_TOPICS = dict(TOPICS, **{THRUST_APPLIED: THRUST_APPLIED_TYPE})
+
+# Positions and the whole reference are in the world frame; velocities,
+# accelerations and forces of the vehicle in its body frame.
+_WORLD_TOPICS = (DEPTH, REF_DEPTH, REF_VELOCITY, REF_ACCELERATION)
+
+
+def frame_id(topic: str) -> str:
+    """The ``header.frame_id`` of a topic of the graph."""
+    return WORLD_FRAME if topic in _WORLD_TOPICS else BODY_FRAME

@@ -187,7 +187,7 @@ def test_probe_parses_what_rclpy_serializes(topic, frame):
     from rov_depth_control.nodes import common
     msg = common.make_msg(topic, 12 * 10**9 + 345, -0.125)
     msg.header.frame_id = frame
-    assert sil.parse_stamped(serialize_message(msg)) == (12 * 10**9 + 345, -0.125)
+    assert sil.cdr.decode(serialize_message(msg)) == (12 * 10**9 + 345, -0.125)
 
 
 def test_probe_parses_status_strings():
