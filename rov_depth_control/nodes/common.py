@@ -243,13 +243,14 @@ class InputLoop:
 
     Every lockstep step is a message (and the real-time estimator's tick is
     one), and rclpy's executor costs ~0.6 ms of CPU per dispatched message
-    here: :func:`run` spins such a node with :meth:`spin` instead, one wait
-    set over these subscriptions, every queue
-    taken raw at each wake-up and ``on_ready()`` called once after; the
-    executor only serves the node's timers, services and /clock in between
-    (every ``HOUSEKEEPING_PERIOD`` of wall time). Under a plain executor
-    (in-process tests) the same subscriptions are dispatched one message at a
-    time to the same handlers, so both give the same steps.
+    here: :func:`run` spins such a node with :meth:`spin` instead: one wait
+    set over these subscriptions, every queue taken raw at each wake-up and
+    ``on_ready()`` called once after; the executor only serves the node's
+    timers, services and /clock in between (every ``HOUSEKEEPING_PERIOD`` of
+    wall time). Under a plain executor (in-process tests) the same
+    subscriptions are dispatched one message at a time to the same handlers,
+    so both give the same steps. No QoS event handlers: the loop would not
+    run them.
 
     ``handler(t_ns, value)`` gets each message in arrival order per topic.
     ``on_ready()`` returns the topics the node's next step still lacks, the one
