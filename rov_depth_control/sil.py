@@ -1150,6 +1150,15 @@ class CaseRun:
                 load['orchestrator'] = (time.process_time() - own0) / span
                 self.record['cpu_share'] = {n: round(v, 3) for n, v in load.items()}
                 if self.cfg.lockstep:
+                    # The loop alone (without process start-up): first to last thrust,
+                    # as the probe took them (to within its 50 ms poll).
+                    thrust = self.probe.watches[topics.THRUST]
+                    if thrust.count > 1:
+                        loop_s = thrust.walls[-1] - thrust.walls[0]
+                        span_s = (thrust.stamps[-1] - thrust.stamps[0]) / schedule.NS
+                        self.record['loop_s'] = round(loop_s, 3)
+                        if loop_s > 0:
+                            self.record['loop_speed_vs_real_time'] = round(span_s / loop_s, 2)
                     # Every publisher is done but still there: a message the recorder's
                     # transport dropped is resent now (next heartbeat), not lost with
                     # its writer when the nodes stop. Idle = it has taken everything.
@@ -1270,7 +1279,9 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
                     _write_json(run_json, run_doc)
             for line in stop_warnings(case, cr.sup):
                 progress.line(line)
-            progress.line(f"sil {case}: done in {rec['wall_time_s']:.1f} s")
+            speed = rec.get('loop_speed_vs_real_time')
+            progress.line(f"sil {case}: done in {rec['wall_time_s']:.1f} s"
+                          + (f' (loop {speed:g}x real time)' if speed else ''))
         table = finish(cfg, run_doc, observed)
         if not cfg.lockstep:
             run_doc.setdefault('warnings', []).extend(realtime_warnings(cfg, run_doc))

@@ -21,8 +21,11 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
 LOCKSTEP_QOS = RECORD_QOS
 # Lockstep publishers and subscriptions: reliable and transient_local with a deep
 # history, so a node that joins late (or matches after the first publication)
-# still receives every step from the start: the loop never loses sample 0.
-LOCKSTEP_LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+# still receives every step from the start: the loop never loses sample 0. Deep
+# also because nothing in the loop waits for the recorder: a message its busy
+# transport dropped can be resent only while the writer still holds it (10 s of
+# the 500 Hz stream; 2000 = 4 s lost a resend in 1 of 16 full cases).
+LOCKSTEP_LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                                   reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # A status is a state, not an event: latched so a late subscriber sees the current one.
