@@ -28,7 +28,7 @@ from rclpy.exceptions import (InvalidHandle, InvalidParameterTypeException,
 from rclpy.parameter import Parameter
 
 from .. import topics
-from ..cdr import StampedCodec, decode, encode, encode_clock  # noqa: F401 (the nodes' codec)
+from ..cdr import decode, encode, encode_clock  # noqa: F401 (the nodes' codec)
 from ..core import params as core_params
 from ..core.params import ParameterError, ParamSpec
 from ..core.schedule import NS
