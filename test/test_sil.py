@@ -320,8 +320,10 @@ def test_unwritable_out_and_existing_bag(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ['none']
 
 
-def _wait_for_file(path, proc, timeout):
-    return sil.wait_until(lambda: path.exists() or proc.poll() is not None, timeout)
+def _wait_for_file(path, proc, timeout, containing=''):
+    def there():
+        return path.exists() and containing in path.read_text(errors='replace')
+    return sil.wait_until(lambda: there() or proc.poll() is not None, timeout)
 
 
 def test_ctrl_c_stops_every_child_and_leaves_readable_bags(tmp_path):
@@ -335,8 +337,11 @@ def test_ctrl_c_stops_every_child_and_leaves_readable_bags(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
-        # The trajectory's log appears when the graph is up and the run has begun.
-        assert _wait_for_file(out / 'logs' / 'none' / 'trajectory.log', proc, 60)
+        # The trajectory's log appears when the graph is up and the run has begun; its
+        # first line (the loop's cpu_slice request) once the node runs: a SIGINT while
+        # its interpreter still starts would end it with Python's own error (exit 1).
+        assert _wait_for_file(out / 'logs' / 'none' / 'trajectory.log', proc, 60,
+                              containing='[trajectory]:')
         assert proc.poll() is None, proc.communicate()
         children = sil.find_run_processes(str(out))
         assert len(children) == 5
