@@ -228,8 +228,14 @@ def test_estimator_killed_controller_falls_back_to_conventional_fl(tmp_path):
     same disturbance d(z_dot): the difference from the in-process FL run is the
     response to the state at the kill, decaying as (1 + lambda t) e^{-lambda t}
     (0.3 % after 4 s at lambda = 2), plus the plant noise (another realization:
-    the window's RMS error varies by ~1.5 % between seeds) and real-time jitter.
-    10 % of the RMS error leaves room for these.
+    the window's RMS error varies by ~1.5 % between seeds) and the real-time
+    sampling: the controller's and the plant's timers have their own phases, so the
+    state a tick uses is up to one plant period older than the schedule's and its
+    command starts up to one plant period later - at these rates 10-20 ms more loop
+    delay than the in-process run, which alone moved the RMS error by -1.2 ... +10.3 %
+    over 12 runs (session 2; the nodes' timing is punctual since, the phase is
+    random). 15 % bounds these together; the in-process run cannot reproduce the
+    phase (a real-time FL reference would).
     """
     with running_graph(tmp_path / 'out', 'perceptron') as cr:
         probe = cr.probe
@@ -280,7 +286,7 @@ def test_estimator_killed_controller_falls_back_to_conventional_fl(tmp_path):
     print(f'kill -> fallback {latency:.3f} s; RMS error after: sil {rms_sil:.5f} m, '
           f'FL {rms_fl:.5f} m ({100 * (rms_sil / rms_fl - 1):+.1f} %)')
     assert in_window.sum() > 0.8 * (window[1] - window[0]) * cr.cfg.scenario['control_rate']
-    assert rms_sil == pytest.approx(rms_fl, rel=0.10)
+    assert rms_sil == pytest.approx(rms_fl, rel=0.15)
 
 
 def test_parameter_services_answer_while_the_loops_run(graph):
