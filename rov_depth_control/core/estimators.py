@@ -11,15 +11,20 @@ One implementation serves one run and a batch of runs: inputs are floats
 Carlo seeds). Weights are kept as a list of n columns, each a float or an
 array of shape (B,), so the per-sample algebra is the same code in both
 cases, and a single run does not pay numpy's per-call cost on 1-element arrays.
+Both use only correctly rounded operations (``exp`` from :mod:`.fpmath`, no
+``log`` or ``pow``), so a batch equals its single runs bit for bit on any CPU.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import operator
 from typing import Any, Callable, Dict, List, Mapping, NamedTuple
 
 import numpy as np
+
+from . import fpmath
 
 # Smallest diagonal added to the normal equations of Alg. 3 (see RbfPseudoinverse).
 _RIDGE = 1e-9
@@ -41,9 +46,7 @@ class EstimatorInput(NamedTuple):
 class _ScalarOps:
     """Element-wise functions on floats (one vehicle)."""
 
-    exp = staticmethod(math.exp)
-    log = staticmethod(math.log)
-    ceil = staticmethod(math.ceil)
+    exp = staticmethod(fpmath.exp)
 
     @staticmethod
     def isfinite(x):
@@ -72,6 +75,15 @@ class _ScalarOps:
         return int(bool(mask))
 
     @staticmethod
+    def count_below(table, a):
+        """How many entries of the ascending ``table`` are < a."""
+        return bisect.bisect_left(table, a)
+
+    @staticmethod
+    def lookup(table, i):
+        return table[int(i)]
+
+    @staticmethod
     def zeros(batch):
         return 0.0
 
@@ -83,9 +95,7 @@ class _ScalarOps:
 class _ArrayOps:
     """The same functions on arrays of shape (B,) (a batch of vehicles)."""
 
-    exp = staticmethod(np.exp)
-    log = staticmethod(np.log)
-    ceil = staticmethod(np.ceil)
+    exp = staticmethod(fpmath.exp_array)
     isfinite = staticmethod(np.isfinite)
     where = staticmethod(np.where)
     maximum = staticmethod(np.maximum)
@@ -98,6 +108,14 @@ class _ArrayOps:
     @staticmethod
     def count(mask):
         return int(np.count_nonzero(mask))
+
+    @staticmethod
+    def count_below(table, a):
+        return np.searchsorted(table, a, side='left')
+
+    @staticmethod
+    def lookup(table, i):
+        return np.asarray(table)[i.astype(np.intp)]
 
     @staticmethod
     def zeros(batch):
@@ -183,10 +201,12 @@ class _NormalizedInnerLoop(Estimator):
 
     Each inner iteration is w <- w + eta r x / |x|^2 (Eq. 7 with the learning
     rate normalized by |x|^2, i.e. NLMS), which multiplies the residual
-    r = f - w.x by exactly (1 - eta): for 0 < eta < 2 it can never diverge,
+    r = f - w.x by exactly q = 1 - eta: for 0 < eta < 2 it can never diverge,
     whatever the size of x. After n iterations w has moved by
-    (1 - (1 - eta)^n) r0 x / |x|^2, so the loop is evaluated without looping:
-    n is the first count with r_n^2 / 2 <= threshold, capped at max_iterations.
+    (1 - q^n) r0 x / |x|^2, so the loop is evaluated without looping: n is the
+    first count with (q^n r0)^2 / 2 <= threshold, capped at max_iterations.
+    q^n comes from a table (n is a whole number), and n from comparing |r0|
+    with the table's thresholds, so no ``log`` or ``pow`` is involved.
     """
 
     def __init__(self, values, batch=None):
@@ -195,7 +215,10 @@ class _NormalizedInnerLoop(Estimator):
         self.max_iterations = int(values['train_max_iterations'])
         self._r_stop = math.sqrt(2.0 * self.threshold)
         self._q = 1.0 - self.eta  # residual factor per inner iteration
-        self._inv_log_q = 1.0 / math.log(abs(self._q)) if self._q != 0.0 else 0.0
+        q_abs = [abs(self._q) ** n for n in range(self.max_iterations + 1)]
+        self._q_pow = [self._q ** n for n in range(self.max_iterations + 1)]
+        # |q^n r0| <= r_stop  <=>  |r0| <= r_stop / |q|^n: ascending in n.
+        self._r_limits = [self._r_stop / p if p > 0.0 else math.inf for p in q_abs[:-1]]
         super().__init__(values, batch)
         self.last_iterations = self.ops.zeros(batch)
 
@@ -203,12 +226,8 @@ class _NormalizedInnerLoop(Estimator):
         """Smallest n >= 0 with ((1-eta)^n r0)^2 / 2 <= threshold, at most the cap."""
         ops = self.ops
         a = abs(r0)
-        need = a > self._r_stop
-        if self._q == 0.0:  # eta = 1: one iteration fits the sample exactly
-            return ops.where(need, 1.0, 0.0)
-        ratio = self._r_stop / ops.maximum(a, self._r_stop)  # in (0, 1]: its log is <= 0
-        n = ops.minimum(ops.ceil(ops.log(ratio) * self._inv_log_q), self.max_iterations)
-        return ops.where(need, n, 0.0) * 1.0
+        n = ops.count_below(self._r_limits, a)  # the first n whose limit is >= |r0|
+        return ops.where(a > self._r_stop, n, 0) * 1.0
 
     def train(self, phi, target, ok):
         ops = self.ops
@@ -218,7 +237,7 @@ class _NormalizedInnerLoop(Estimator):
         active = ok & (norm2 > _MIN_FEATURE_NORM2)
         n = ops.where(active, n, 0.0)
         self.last_iterations = n
-        gain = (1.0 - self._q ** n) * r0 / ops.maximum(norm2, _MIN_FEATURE_NORM2)
+        gain = (1.0 - ops.lookup(self._q_pow, n)) * r0 / ops.maximum(norm2, _MIN_FEATURE_NORM2)
         self.weights = [w + gain * p for w, p in zip(self.weights, phi)]
 
 
@@ -271,7 +290,7 @@ class RbfPseudoinverse(_Rbf, Estimator):
         self.regularization = float(values['pinv_regularization'])
         self.window = int(values['pinv_window'])
         c = np.asarray(self.centers)
-        self.g_c = np.exp(self._k * (c[:, None] - c[None, :]) ** 2)
+        self.g_c = fpmath.exp_array(self._k * (c[:, None] - c[None, :]) ** 2)
         # phi G_c of Eq. 9, plus a ridge far below any data term (features are <= 1):
         # with phi = 0 or a numerically singular G_c, a rank-deficient G (e.g. a
         # constant sigma) still gives a unique, minimum-norm-like solution.

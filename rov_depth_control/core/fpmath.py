@@ -1,0 +1,58 @@
+"""exp written with IEEE-754 basic operations only, for floats and arrays alike.
+
+Why: numpy's vectorized ``np.exp`` is CPU-specific (on AVX-512 machines it
+rounds differently from the C library's ``exp`` in about 5 % of arguments),
+so a batch of runs on arrays and a single run on floats would drift apart by
+an ulp on some CPUs and not on others. Multiplication, addition, ``floor`` and
+``ldexp`` are correctly rounded everywhere, and Python and numpy never fuse
+them, so the two functions below give the same bits on every IEEE-754 machine.
+
+Accuracy: Cody-Waite reduction x = n ln2 + r, |r| <= ln2 / 2, then the Taylor
+polynomial of degree 13 (truncation < 6e-18 relative); about 1 ulp overall.
+Results below exp(-708) (subnormal) are flushed to 0: nothing in the estimators
+is that small and meaningful, and subnormal scaling is where libraries differ.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_INV_LN2 = 1.4426950408889634
+# ln 2 split so that n * _LN2_HI is exact for |n| < 2^11 (fdlibm's constants).
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_LOW, _HIGH = -708.0, 709.0
+# 1/k! for k = 13 ... 0, the Horner order.
+_COEFFS = tuple(1.0 / math.factorial(k) for k in range(13, -1, -1))
+
+
+def exp(x: float) -> float:
+    """e**x for a float, bit-identical to :func:`exp_array` element by element."""
+    if not _LOW <= x <= _HIGH:
+        if x != x:
+            return x
+        return 0.0 if x < 0.0 else math.inf
+    n = math.floor(x * _INV_LN2 + 0.5)
+    r = (x - n * _LN2_HI) - n * _LN2_LO
+    p = 0.0
+    for c in _COEFFS:
+        p = p * r + c
+    return math.ldexp(p, n)
+
+
+def exp_array(x) -> np.ndarray:
+    """e**x element-wise for an array, bit-identical to :func:`exp` on each element."""
+    x = np.asarray(x, dtype=float)
+    inside = (x >= _LOW) & (x <= _HIGH)
+    xc = np.where(inside, x, 0.0)
+    n = np.floor(xc * _INV_LN2 + 0.5)
+    r = (xc - n * _LN2_HI) - n * _LN2_LO
+    p = np.zeros_like(r)
+    for c in _COEFFS:
+        p = p * r + c
+    out = np.ldexp(p, n.astype(np.int32))
+    if not inside.all():
+        out = np.where(inside, out, np.where(x < 0.0, 0.0, np.where(x > 0.0, math.inf, x)))
+    return out
