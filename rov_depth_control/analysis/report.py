@@ -25,18 +25,25 @@ def markdown(result: Mapping[str, Any]) -> str:
     head = '| Variable | ' + ' | '.join(CASE_TITLES.get(c, c) for c in cases) + ' |'
     lines = [f"Table 1 (mean squares), source: {result.get('source', '?')}", '', head,
              '|---|' + '---|' * len(cases)]
+    # A case that is not "ok" (e.g. degraded: a loop missed its deadlines) has every
+    # cell marked, and the reason below the table.
+    status = {c: s for c, s in result.get('case_status', {}).items() if s != 'ok'}
     for key, title in ROWS:
         cells = []
         for case, cell in cases.items():
             paper = result['paper'].get(case)
+            mark = ' †' if case in status else ''
             if paper:
                 rel = relative_difference(cell[key], paper[key])
-                cells.append(f'{cell[key]:.7g} (paper {paper[key]:.7g}, {100 * rel:+.1f}%)')
+                cells.append(f'{cell[key]:.7g}{mark} (paper {paper[key]:.7g}, '
+                             f'{100 * rel:+.1f}%)')
             else:
-                cells.append(f'{cell[key]:.7g}')
+                cells.append(f'{cell[key]:.7g}{mark}')
         lines.append(f'| {title} | ' + ' | '.join(cells) + ' |')
     lines += ['', 'Mean squares over the reference (control-tick) grid; z~ = z - z_d with z '
               'the latest depth sample at or before each tick.']
+    for case, text in status.items():
+        lines.append(f'† {CASE_TITLES.get(case, case)}: {text}')
     if result.get('notes'):
         lines += [''] + [f'- {n}' for n in result['notes']]
     return '\n'.join(lines) + '\n'

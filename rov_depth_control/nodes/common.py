@@ -27,7 +27,7 @@ from rclpy.exceptions import (InvalidHandle, InvalidParameterTypeException,
                               InvalidParameterValueException)
 from rclpy.parameter import Parameter
 
-from .. import topics
+from .. import deadlines, topics
 from ..cdr import decode, encode, encode_clock  # noqa: F401 (the nodes' codec)
 from ..core import params as core_params
 from ..core.params import ParameterError, ParamSpec
@@ -367,6 +367,11 @@ class PeriodicLoop:
         self._cpu_slice_s = cpu_slice_s
         self.period_ns = int(period_ns)
         self._on_tick = on_tick
+        self.record = deadlines.LoopRecord(self.period_ns)
+        self._report = node.declare_parameter('loop_report', '', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="file to write the loop's deadline record to at exit, as JSON "
+                        "('' = only the summary line in the log)")).value
         self._group = GatedGroup()
         self._timer = node.create_timer(self.period_ns / NS, self._on_timer,
                                         callback_group=self._group)
@@ -377,7 +382,23 @@ class PeriodicLoop:
         scheduled = now
         if until_next is not None and 0 <= until_next <= self.period_ns:
             scheduled = now + until_next - self.period_ns
+        self.record.tick(scheduled, now)
         self._on_tick(scheduled)
+
+    def finish(self) -> None:
+        """Report the loop's deadline record: a log line, and the JSON file if asked."""
+        rec = self.record
+        if rec.ticks == 0:
+            return
+        over = max(rec.largest_late_ns, max((n for _, n in rec.skips), default=0))
+        log = self._node.get_logger()
+        (log.warning if over > deadlines.BUDGET_S * NS else log.info)(
+            f'deadlines: {rec.summary()}')
+        if self._report:
+            try:
+                rec.write(Path(self._report), self._node.get_name())
+            except OSError as exc:
+                log.error(f"loop_report: cannot write '{self._report}': {exc.strerror}")
 
     def spin(self, executor) -> None:
         """Run the node until its context shuts down."""
@@ -396,6 +417,7 @@ class PeriodicLoop:
         while context.ok():
             now = time.time_ns()
             if now >= due:
+                self.record.tick(due, now)
                 late = (now - due) // period  # whole periods missed: not repeated
                 due += late * period
                 self._on_tick(due)
@@ -718,6 +740,9 @@ def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
             raise
     finally:
         if node is not None:
+            finish = getattr(getattr(node, 'loop', None), 'finish', None)
+            if finish is not None:
+                finish()
             node.destroy_node()
         rclpy.try_shutdown()
     return code

@@ -1,0 +1,139 @@
+"""Deadline accounting of the real-time graph (ROS-free).
+
+Two kinds of evidence say whether a real-time case kept its deadlines:
+
+- each real-time loop's own record (:class:`LoopRecord`): how late its ticks
+  ran and what time it skipped; the nodes write it at exit (``loop_report``);
+- the bag: the largest gap between consecutive header stamps of each analysed
+  stream inside the Table 1 window (:func:`stream_gaps`). Stamps lie on each
+  publisher's grid, so a gap is time in which that loop published nothing:
+  the plant skipped time, or the controller or trajectory missed ticks.
+
+A case whose loops or streams exceed :data:`BUDGET_S` is *degraded*
+(:func:`verdict`), never "ok". The budget is half the controller's 0.1 s
+state timeout, so a gap within it never changes the controller's mode; and
+holding one command for g seconds instead of updating it moves the depth by
+at most |u̇| g³ / (6 m) ≈ 60 N/s · (0.05 s)³ / 300 kg ≈ 2.5e-5 m (|u̇| ≈ 60 N/s:
+the fastest change of the default scenario's thrust, noise aside), far below
+its RMS tracking error (0.088 m). It is 10 control periods (25 plant
+periods); a quiet run's largest gaps are 2-3 control periods.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Tuple
+
+import numpy as np
+
+NS = 1_000_000_000
+BUDGET_S = 0.05
+
+
+@dataclass
+class LoopRecord:
+    """Lateness of one fixed-rate loop: every tick's delay after its scheduled time.
+
+    Times are on the loop's clock (the system clock in real time) in ns.
+    """
+
+    period_ns: int
+    ticks: int = 0
+    late_ticks: int = 0          # ticks that ran more than one period late
+    missed_periods: int = 0      # whole periods not run (a tick that late is not repeated)
+    largest_late_ns: int = 0
+    largest_late_at_ns: int = 0  # scheduled time of that tick
+    skipped_ns: int = 0          # time the node gave up on (the plant's lost time)
+    skips: List[Tuple[int, int]] = field(default_factory=list)  # (at, length) [ns]
+
+    def tick(self, scheduled_ns: int, now_ns: int) -> None:
+        """A tick scheduled at ``scheduled_ns`` runs at ``now_ns``."""
+        late = now_ns - scheduled_ns
+        self.ticks += 1
+        if late > self.period_ns:
+            self.late_ticks += 1
+            self.missed_periods += late // self.period_ns
+        if late > self.largest_late_ns:
+            self.largest_late_ns, self.largest_late_at_ns = late, scheduled_ns
+
+    def skip(self, at_ns: int, length_ns: int) -> None:
+        """The node skipped ``length_ns`` of its schedule at ``at_ns``."""
+        self.skipped_ns += length_ns
+        if len(self.skips) < 100:
+            self.skips.append((int(at_ns), int(length_ns)))
+
+    def summary(self) -> str:
+        return (f'{self.ticks} ticks of {self.period_ns / 1e6:g} ms: {self.late_ticks} later '
+                f'than one period, largest lateness {self.largest_late_ns / 1e6:.2f} ms, '
+                f'{self.skipped_ns / NS:.3f} s skipped')
+
+    def write(self, path: Path, node: str) -> None:
+        """JSON next to the node's log; written whole, then renamed (never half a file)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + '.tmp')
+        tmp.write_text(json.dumps(dict(asdict(self), node=node)) + '\n')
+        tmp.replace(path)
+
+
+def read_loop_report(path: Path) -> Optional[Dict[str, Any]]:
+    """A node's :class:`LoopRecord` as written, or None if it wrote none."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def largest_gap(stamp_ns: np.ndarray) -> Tuple[int, int]:
+    """(length, start) [ns] of the largest gap between consecutive sorted stamps."""
+    s = np.sort(np.asarray(stamp_ns, dtype=np.int64))
+    if s.size < 2:
+        return 0, int(s[0]) if s.size else 0
+    d = np.diff(s)
+    i = int(np.argmax(d))
+    return int(d[i]), int(s[i])
+
+
+def stream_gaps(series: Mapping[str, Any], periods_ns: Mapping[str, int], start_ns: int,
+                end_ns: int) -> Dict[str, Dict[str, float]]:
+    """Largest stamp gap of each stream inside [start, end), edges included.
+
+    A stream that stops early or starts late has a gap at that edge: the
+    window's start and end count as stamps. Returns, per topic,
+    ``{'gap_s', 'at_s' (from start), 'periods', 'count'}``.
+    """
+    out = {}
+    for topic, period in periods_ns.items():
+        s = series.get(topic)
+        st = np.asarray(s.stamp_ns if s is not None else [], dtype=np.int64)
+        st = st[(st >= start_ns) & (st < end_ns)]
+        # The last sample of a grid is one period before the window's end.
+        edges = np.concatenate([[start_ns], st, [end_ns - period]])
+        gap, at = largest_gap(edges)
+        out[topic] = {'gap_s': gap / NS, 'at_s': (at - start_ns) / NS,
+                      'periods': gap / period, 'count': int(st.size)}
+    return out
+
+
+def verdict(gaps: Mapping[str, Mapping[str, float]],
+            loops: Mapping[str, Optional[Mapping[str, Any]]], start_ns: int,
+            budget_s: float = BUDGET_S) -> List[str]:
+    """What was late beyond the budget, one phrase each; empty: within budget.
+
+    e.g. "/rov/depth lost 0.336 s at t = 0.00 s", "plant loop 0.120 s late at t = 3.10 s".
+    """
+    out = []
+    for topic, g in gaps.items():
+        if g['gap_s'] > budget_s:
+            out.append(f"{topic} lost {g['gap_s']:.3f} s at t = {g['at_s']:.2f} s")
+    for node, rec in loops.items():
+        if rec is None:
+            continue
+        late = rec['largest_late_ns'] / NS
+        if late > budget_s:
+            out.append(f'{node} loop {late:.3f} s late at t = '
+                       f"{(rec['largest_late_at_ns'] - start_ns) / NS:.2f} s")
+        for at, length in rec.get('skips', []):
+            out.append(f'{node} skipped {length / NS:.3f} s at t = {(at - start_ns) / NS:.2f} s')
+    return out

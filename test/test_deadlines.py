@@ -1,0 +1,70 @@
+"""Deadline accounting: loop records, stream gaps, the degraded verdict (ROS-free)."""
+
+import numpy as np
+import pytest
+
+from rov_depth_control import deadlines
+from rov_depth_control.analysis.report import markdown
+from rov_depth_control.analysis.series import Series
+
+MS = 1_000_000
+
+
+def test_loop_record_counts_lateness_and_skips(tmp_path):
+    rec = deadlines.LoopRecord(2 * MS)
+    for k, late in enumerate([0, 1 * MS, 5 * MS, 0, int(2.5 * MS)]):
+        rec.tick(k * 2 * MS, k * 2 * MS + late)
+    assert rec.ticks == 5
+    assert rec.late_ticks == 2                 # 5 ms and 2.5 ms exceed one 2 ms period
+    assert rec.missed_periods == 2 + 1
+    assert (rec.largest_late_ns, rec.largest_late_at_ns) == (5 * MS, 4 * MS)
+    rec.skip(100 * MS, 336 * MS)
+    assert rec.skipped_ns == 336 * MS and rec.skips == [(100 * MS, 336 * MS)]
+    rec.write(tmp_path / 'plant.loop.json', 'plant')
+    back = deadlines.read_loop_report(tmp_path / 'plant.loop.json')
+    assert back['node'] == 'plant' and back['largest_late_ns'] == 5 * MS
+    assert deadlines.read_loop_report(tmp_path / 'missing.json') is None
+
+
+def test_stream_gaps_include_the_window_edges():
+    period = 5 * MS
+    start, end = 1000 * MS, 1000 * MS + 200 * period
+    grid = start + np.arange(200, dtype=np.int64) * period
+    lost = (grid < start + 50 * period) | (grid >= start + 60 * period)  # 10 periods lost
+    late_start = grid[grid >= start + 20 * period]                      # first 20 missing
+    early_end = grid[grid < start + 190 * period]                       # last 10 missing
+    series = {'/a': Series(grid, np.zeros(200)), '/b': Series(grid[lost], np.zeros(190)),
+              '/c': Series(late_start, np.zeros(180)), '/d': Series(early_end, np.zeros(190))}
+    gaps = deadlines.stream_gaps(series, {t: period for t in series} | {'/none': period},
+                                 start, end)
+    assert gaps['/a']['periods'] == 1.0
+    assert gaps['/b']['periods'] == 11.0 and gaps['/b']['at_s'] == pytest.approx(0.245)
+    assert gaps['/c']['periods'] == 20.0 and gaps['/c']['at_s'] == 0.0
+    assert gaps['/d']['periods'] == 10.0
+    assert gaps['/none']['count'] == 0 and gaps['/none']['periods'] == 199.0
+
+
+def test_verdict_names_what_was_late():
+    start = 10 * 1_000_000_000
+    gaps = {'/rov/depth': {'gap_s': 0.336, 'at_s': 0.0, 'periods': 168, 'count': 1},
+            '/rov/thrust': {'gap_s': 0.02, 'at_s': 3.0, 'periods': 4, 'count': 1}}
+    loops = {'plant': {'largest_late_ns': 120 * MS, 'largest_late_at_ns': start + 3_100 * MS,
+                       'skips': [(start, 336 * MS)]},
+             'controller': {'largest_late_ns': 12 * MS, 'largest_late_at_ns': start, 'skips': []},
+             'trajectory': None}
+    assert deadlines.verdict(gaps, loops, start) == [
+        '/rov/depth lost 0.336 s at t = 0.00 s', 'plant loop 0.120 s late at t = 3.10 s',
+        'plant skipped 0.336 s at t = 0.00 s']
+    assert deadlines.verdict({'/rov/thrust': gaps['/rov/thrust']}, {}, start) == []
+
+
+def test_table_marks_every_cell_of_a_degraded_case():
+    result = {'cases': {'none': {'u_mse': 13.4, 'z_err_mse': 0.0109},
+                        'perceptron': {'u_mse': 20.6, 'z_err_mse': 0.0078}},
+              'paper': {}, 'source': 'sil',
+              'case_status': {'none': 'ok', 'perceptron': 'degraded: /rov/depth lost 0.336 s'}}
+    md = markdown(result)
+    rows = [line for line in md.splitlines() if line.startswith('| Control') or
+            line.startswith('| Position')]
+    assert all(r.count('†') == 1 and '20.6 †' in r or '0.0078 †' in r for r in rows)
+    assert "† Rosenblatt's perceptron: degraded: /rov/depth lost 0.336 s" in md
