@@ -13,7 +13,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
-    package_data={package_name: ['data/*.yaml']},
+    package_data={package_name: ['data/*.yaml', 'data/*.xml']},
     scripts=['scripts/rov_depth_sil'],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -451,12 +451,20 @@ def test_fastdds_profile_is_written_unless_the_user_has_one(tmp_path, monkeypatc
     monkeypatch.setattr(os, 'environ', {k: v for k, v in os.environ.items()
                                         if k not in sil.PROFILE_ENV})
     path = sil.use_fastdds_profile(tmp_path / 'logs')
-    assert path == str((tmp_path / 'logs' / 'fastdds_profiles.xml').absolute())
+    assert path == str((tmp_path / 'logs' / sil.OWN_PROFILE_NAME).absolute())
     assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == path
-    assert '<heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec>' in Path(path).read_text()
-    assert sil.child_env(7, 'm')['FASTRTPS_DEFAULT_PROFILES_FILE'] == path
-    # The user's own file wins, unchanged, under either variable name.
+    text = Path(path).read_text()
+    assert '<heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec>' in text
+    # Loopback UDP only: no builtin (shared-memory) transport, every locator on 127.0.0.1.
+    assert '<useBuiltinTransports>false</useBuiltinTransports>' in text
+    assert '<type>UDPv4</type>' in text and 'SHM' not in text.split('-->')[-1]
+    env = sil.child_env(7, 'm')
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == path
+    # LOCALHOST would make rmw_fastrtps add shared memory; the profile keeps discovery local.
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
+    # The user's own file wins, unchanged, under either variable name, with LOCALHOST.
     del os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']
     os.environ['FASTDDS_DEFAULT_PROFILES_FILE'] = '/their/own.xml'
     assert sil.use_fastdds_profile(tmp_path / 'other') == '/their/own.xml'
     assert not (tmp_path / 'other').exists()
+    assert sil.child_env(7, 'm')['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
