@@ -43,7 +43,7 @@ from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Seque
 
 import yaml
 
-from . import cdr, topics
+from . import cdr, deadlines, topics
 from .core import params as core_params
 from .core import schedule
 
@@ -64,6 +64,8 @@ PUBLISHES = {
 }
 # Environment marker on every child: tells a run's processes apart (tests look for orphans).
 RUN_MARKER_ENV = 'ROV_DEPTH_SIL_RUN'
+# Real-time nodes with a fixed-rate loop, each writing its deadline record.
+LOOP_NODES = ('plant', 'controller', 'trajectory')
 
 DEFAULT_TIMEOUT = 30.0
 STOP_TIMEOUT = 5.0          # per node, after SIGINT, before SIGTERM
@@ -157,24 +159,10 @@ def find_run_processes(marker: str) -> List[int]:
     return found
 
 
-# Fast DDS resends a reliable message that a subscriber's transport dropped (a
-# busy process's shared-memory queue overruns under load) only when the
-# writer's next heartbeat reveals the gap: by default every 3 s. Until then the
-# reliable stream of that topic is held back: a lockstep loop stalls that
-# long, and a bag closed meanwhile lacks the rest of the topic. A 20 ms
-# heartbeat repairs at once (measured: acknowledgement 25 ms instead of up to
-# 2.6 s). Fast DDS reads this file before any of its own defaults; the ROS QoS
-# the nodes set still apply on top (reliability, durability, history, depth).
-FASTDDS_PROFILE = '''<?xml version="1.0" encoding="UTF-8" ?>
-<!-- written by rov_depth_control.sil: Fast DDS defaults for the run's processes -->
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <data_writer profile_name="rov_depth_control_writer" is_default_profile="true">
-    <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod>
-    </times>
-  </data_writer>
-</profiles>
-'''
+# The Fast DDS profile of the run's processes (loopback UDP, no shared memory, a
+# 20 ms heartbeat); the file says why. One copy is written into the run's logs.
+FASTDDS_PROFILE = (Path(__file__).parent / 'data' / 'fastdds_loopback_udp.xml').read_text()
+OWN_PROFILE_NAME = 'rov_depth_control_fastdds.xml'
 PROFILE_ENV = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 
@@ -188,7 +176,7 @@ def use_fastdds_profile(log_dir: Path) -> str:
     for name in PROFILE_ENV:
         if os.environ.get(name):
             return os.environ[name]
-    path = Path(log_dir) / 'fastdds_profiles.xml'
+    path = Path(log_dir) / OWN_PROFILE_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
     if not path.exists():
         path.write_text(FASTDDS_PROFILE)
@@ -196,13 +184,25 @@ def use_fastdds_profile(log_dir: Path) -> str:
     return os.environ[PROFILE_ENV[0]]
 
 
+def discovery_range(environ: Optional[Mapping[str, str]] = None) -> str:
+    """ROS_AUTOMATIC_DISCOVERY_RANGE for the run's processes.
+
+    Under our own profile SUBNET: the profile's locators already keep discovery
+    and data on 127.0.0.1, and LOCALHOST would make rmw_fastrtps add the shared
+    memory transport the profile leaves out. Under a user's profile, LOCALHOST.
+    """
+    environ = os.environ if environ is None else environ
+    ours = [environ.get(name, '').endswith(OWN_PROFILE_NAME) for name in PROFILE_ENV]
+    return 'SUBNET' if any(ours) else 'LOCALHOST'
+
+
 def child_env(domain_id: int, marker: str, base: Optional[Mapping[str, str]] = None
               ) -> Dict[str, str]:
-    """Environment of a case's children: private domain, localhost discovery, plain logs."""
+    """Environment of a case's children: private domain, loopback discovery, plain logs."""
     env = dict(os.environ if base is None else base)
     env.update({
         'ROS_DOMAIN_ID': str(domain_id),
-        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': discovery_range(env),
         'PYTHONUNBUFFERED': '1',
         'RCUTILS_COLORIZED_OUTPUT': '0',
         'RCUTILS_LOGGING_BUFFERED_STREAM': '0',
@@ -572,7 +572,7 @@ class GraphProbe:
                                                                   topics.DISTURBANCE_ESTIMATE),
                  status_topics: Iterable[str] = (STATUS_TOPIC,), name: str = 'sil_probe',
                  latched: bool = False):
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range()
         import rclpy
         from rclpy.context import Context
         from rclpy.qos import QoSProfile
@@ -930,6 +930,8 @@ class CaseRun:
             over['use_sim_time'] = True
             if name == 'recorder':  # lockstep publishers are transient local
                 over['latched'] = True
+        if name in LOOP_NODES and not self.cfg.lockstep:
+            over['loop_report'] = str(self.log_dir / f'{name}.loop.json')
         if name == 'plant' and not self.cfg.lockstep:
             # The recorder (started first) hears the very first sample.
             over['wait_for_subscribers'] = 1
@@ -1027,7 +1029,7 @@ class CaseRun:
         t0 = time.monotonic()
         self.start_node('recorder')
         # Its subscriptions exist before any publisher starts: the bag misses nothing.
-        recorded = [t for pubs in PUBLISHES.values() for t in pubs]
+        recorded = list(topics.RECORDED_TOPICS)
         self.probe.wait_for(lambda: not self._recorder_report(recorded), self.cfg.timeout,
                             'recorder subscribed', self.sup,
                             lambda: self._recorder_report(recorded))
@@ -1285,9 +1287,13 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
         table = finish(cfg, run_doc, observed)
         if not cfg.lockstep:
             run_doc.setdefault('warnings', []).extend(realtime_warnings(cfg, run_doc))
+        degraded = {c: r['status'] for c, r in run_doc['cases'].items()
+                    if r.get('status', 'ok') != 'ok'}
+        for case, text in degraded.items():
+            run_doc.setdefault('warnings', []).append(f'sil {case}: {text}')
         for line in run_doc.get('warnings', []):
             progress.line(line)
-        run_doc['status'] = 'ok'
+        run_doc['status'] = 'degraded' if degraded else 'ok'
         return table
     except BaseException as exc:
         run_doc['status'] = 'interrupted' if isinstance(exc, KeyboardInterrupt) else 'failed'
@@ -1378,10 +1384,11 @@ def lockstep_shortfall(cfg: SilConfig, counts: Mapping[str, int]) -> List[str]:
     """'topic: n of N messages' for each analysed topic a lockstep bag lacks messages of.
 
     A lockstep run publishes exactly one message per plant sample on the plant's
-    topics and one per control tick on the others.
+    topics and one per control tick on the others. The other recorded topics
+    have no fixed count (the status: one per change of mode) and are not checked.
     """
     want = {t: cfg.n_ticks for t in topics.TOPICS}
-    want.update({t: cfg.n_samples for t in PUBLISHES['plant']})
+    want.update({t: cfg.n_samples for t in PUBLISHES['plant'] if t in topics.TOPICS})
     return [f'{t} {counts.get(t, 0)} of {n} messages' for t, n in want.items()
             if counts.get(t, 0) != n]
 
@@ -1453,4 +1460,24 @@ def finish(cfg: SilConfig, run_doc: Dict[str, Any],
                 f"sil {case}: warning: the recorder missed {reported['missed']} messages "
                 '(overloaded machine? see its log)')
         rec['window_start_ns'] = start
-    return write_report(cfg.out, windows, dict(cfg.scenario, estimator=None), source='sil')
+        if not cfg.lockstep:
+            rec['deadlines'] = deadline_check(cfg, case, full, start)
+            late = rec['deadlines']['late']
+            rec['status'] = 'degraded: ' + '; '.join(late) if late else 'ok'
+    status = {c: run_doc['cases'][c].get('status', 'ok') for c in cfg.cases}
+    return write_report(cfg.out, windows, dict(cfg.scenario, estimator=None), source='sil',
+                        extra={'case_status': status} if not cfg.lockstep else None)
+
+
+def deadline_check(cfg: SilConfig, case: str, series: Mapping[str, Any], start_ns: int
+                   ) -> Dict[str, Any]:
+    """The case's deadline evidence: the loops' own records and each analysed stream's
+    largest stamp gap in the Table 1 window; ``late`` lists what exceeded the budget."""
+    periods = {t: (cfg.t_p if t in PUBLISHES['plant'] else cfg.t_c) for t in topics.TOPICS}
+    gaps = deadlines.stream_gaps(series, periods, start_ns, start_ns + cfg.n_ticks * cfg.t_c)
+    log_dir = cfg.out / 'logs' / case
+    loops = {n: deadlines.read_loop_report(log_dir / f'{n}.loop.json') for n in LOOP_NODES}
+    late = deadlines.verdict(gaps, loops, start_ns)
+    # No record means no evidence that the loop kept its deadlines.
+    late += [f'{n} wrote no deadline record' for n, r in loops.items() if r is None]
+    return {'budget_s': deadlines.BUDGET_S, 'streams': gaps, 'loops': loops, 'late': late}

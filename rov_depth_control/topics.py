@@ -41,12 +41,22 @@ THRUST_APPLIED = '/rov/thrust_applied'
 THRUST_APPLIED_TYPE = ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z')
 # the controller's mode, std_msgs/String, latched, published on change
 CONTROLLER_STATUS = '/rov/controller/status'
+CONTROLLER_STATUS_TYPE = 'std_msgs/msg/String'
+# The mode of a controller with nothing to report (any other text is an episode worth naming).
+STATUS_OK = 'ok'
 
 # What the analysis needs to compute Table 1 and Figure 3 from a bag.
 REQUIRED_FOR_TABLE1 = (DEPTH, REF_DEPTH, THRUST)
 
 # Every stamped topic of the graph: the analysed ones and /rov/thrust_applied.
 GRAPH_TOPICS = dict(TOPICS, **{THRUST_APPLIED: THRUST_APPLIED_TYPE})
+
+# Every topic of the graph -> ROS type: what the recorder records by default, as
+# `ros2 bag record --all` of the running graph would.
+RECORDED_TOPICS = dict({t: typ for t, (typ, _) in GRAPH_TOPICS.items()},
+                       **{CONTROLLER_STATUS: CONTROLLER_STATUS_TYPE})
+# Published transient local: a subscription must be too, to get the state already latched.
+LATCHED_TOPICS = (CONTROLLER_STATUS,)
 
 # Positions and the whole reference are in the world frame; velocities,
 # accelerations and forces of the vehicle in its body frame.

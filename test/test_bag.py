@@ -20,7 +20,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from rov_depth_control import cli, topics
 from rov_depth_control.bag import BagError, BagWriteError, BagWriter, read_info, read_series
-from rov_depth_control.bag.reader import mcap_is_complete
+from rov_depth_control.bag.reader import mcap_is_complete, read_statuses
 from rov_depth_control.bag.repair import repair_bag
 from rov_depth_control.bag.writer import header_stamp_ns, message_definition, qos_dict
 
@@ -30,7 +30,7 @@ NS = 1_000_000_000
 
 def make_cdr(topic, stamp_ns, value, little_endian=True, msgtype=None):
     """A serialized message of ``topic`` with ``value`` in its value field."""
-    msgtype = msgtype or topics.TOPICS[topic][0]
+    msgtype = msgtype or topics.GRAPH_TOPICS[topic][0]
     t = TS.types
     header = t['std_msgs/msg/Header'](
         t['builtin_interfaces/msg/Time'](stamp_ns // NS, stamp_ns % NS), 'world_ned')
@@ -57,7 +57,7 @@ def write_bag(path, n, topic_names=tuple(topics.TOPICS), t0_ns=5 * NS, **kwargs)
     written = {}
     with BagWriter(path, **kwargs) as bag:
         for k, topic in enumerate(topic_names):
-            bag.add_topic(topic, topics.TOPICS[topic][0], offered_qos_profiles=[
+            bag.add_topic(topic, topics.GRAPH_TOPICS[topic][0], offered_qos_profiles=[
                 qos_dict(reliability='reliable', durability='volatile')])
             stamps = t0_ns + np.arange(n, dtype=np.int64) * 2_000_000 + k
             values = rng.normal(size=n)
@@ -343,6 +343,78 @@ def test_repair_refuses_what_is_not_a_bag(tmp_path, capsys):
         assert cli.main(['bag-repair', str(path)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith('rov-depth bag-repair: error: ')
+
+
+@pytest.mark.parametrize('with_metadata', [False, True], ids=['bare', 'listed'])
+def test_random_bytes_are_not_mcap_to_reader_and_repair(tmp_path, capsys, with_metadata):
+    bag_dir = tmp_path / 'bag'
+    write_bag(bag_dir, 5, topic_names=(topics.DEPTH,))
+    mcap = bag_dir / 'bag_0.mcap'
+    junk = np.random.default_rng(3).integers(0, 256, 2048, dtype=np.uint8).tobytes()
+    mcap.write_bytes(junk)
+    if not with_metadata:
+        (bag_dir / 'metadata.yaml').unlink()
+    want = f'{mcap} is not an MCAP file (bad magic)'
+    with pytest.raises(BagError) as err:
+        read_series(bag_dir)
+    assert str(err.value) == want
+    with pytest.raises(BagError) as err:
+        repair_bag(bag_dir)
+    assert str(err.value) == want
+    # The two verbs give the same one line; nothing suggests a repair.
+    for verb in (['analyze', str(bag_dir), '--out', str(tmp_path / 'o')],
+                 ['bag-repair', str(bag_dir)]):
+        assert cli.main(verb) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert lines == [f'rov-depth {verb[0]}: error: {want}']
+    assert mcap.read_bytes() == junk
+
+
+def test_only_a_valid_start_magic_without_end_is_truncated(tmp_path):
+    bag_dir = tmp_path / 'bag'
+    write_bag(bag_dir, 50, topic_names=(topics.DEPTH,))
+    mcap = bag_dir / 'bag_0.mcap'
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[:len(data) - 40])  # the footer and end magic gone
+    with pytest.raises(BagError, match=r'bag_0.mcap is truncated \(recorder crashed\?\): '
+                                       r'run `rov-depth bag-repair'):
+        read_series(bag_dir)
+    mcap.write_bytes(b'\x89MCAX0\r\n' + data[8:])  # intact but for one byte of the magic
+    with pytest.raises(BagError, match='not an MCAP file'):
+        read_series(bag_dir)
+
+
+def test_stamped_graph_topics_and_the_status_are_read(tmp_path):
+    bag_dir = tmp_path / 'bag'
+    status = [(7 * NS, 'safe: no reference'), (8 * NS, 'ok'), (9 * NS, 'fallback: no estimate')]
+    with BagWriter(bag_dir) as bag:
+        for k, topic in enumerate(topics.GRAPH_TOPICS):
+            bag.add_topic(topic, topics.GRAPH_TOPICS[topic][0])
+            for i in range(3):
+                bag.write(topic, make_cdr(topic, (5 + i) * NS, float(k + i)), (5 + i) * NS)
+        bag.add_topic(topics.CONTROLLER_STATUS, topics.CONTROLLER_STATUS_TYPE)
+        for t, text in reversed(status):  # in the file out of order: returned by time
+            bag.write(topics.CONTROLLER_STATUS,
+                      make_cdr(None, 0, text, msgtype='std_msgs/msg/String'), t)
+    # The analysed topics by default; every stamped one when asked; the String alone.
+    assert list(read_series(bag_dir)) == list(topics.TOPICS)
+    every = read_series(bag_dir, topics.GRAPH_TOPICS)
+    assert list(every) == list(topics.GRAPH_TOPICS)
+    np.testing.assert_array_equal(every[topics.THRUST_APPLIED].value,
+                                  [len(topics.TOPICS) + i for i in range(3)])
+    assert read_statuses(bag_dir) == status
+    assert read_info(bag_dir).counts[topics.CONTROLLER_STATUS] == 3
+
+    without = tmp_path / 'without'
+    write_bag(without, 3, topic_names=(topics.DEPTH,))
+    assert read_statuses(without) == []
+    wrong = tmp_path / 'wrong'
+    with BagWriter(wrong) as bag:
+        bag.add_topic(topics.CONTROLLER_STATUS, topics.TOPICS[topics.THRUST][0])
+        bag.write(topics.CONTROLLER_STATUS, make_cdr(topics.THRUST, NS, 1.0), NS)
+    with pytest.raises(BagError, match='has type geometry_msgs/msg/WrenchStamped, expected '
+                                       'std_msgs/msg/String'):
+        read_statuses(wrong)
 
 
 def test_reader_errors_name_the_problem(tmp_path):

@@ -62,13 +62,19 @@ def test_nonfinite_thrust_is_never_integrated():
 
         probe.publish(topics.THRUST, _now(probe), 50.0)
         assert g.spin_until(lambda: probe.last(common.THRUST_APPLIED) == 50.0, 2.0)
+        # The burst is over once valid commands alone have come for a second.
+        assert not _logged(probe, 'plant', 'burst over')
+        end = time.monotonic() + 1.2
+        while time.monotonic() < end:
+            probe.publish(topics.THRUST, _now(probe), 50.0)
+            g.spin_for(0.05)
+        last_valid = time.monotonic()
         assert g.spin_until(lambda: _logged(probe, 'plant', 'burst over: 5 commands ignored'),
                             2.0)
         # One warning at the start of the burst, one summary at its end.
         assert sum(name == 'plant' and 'non-finite' in msg for name, msg in probe.logs) == 2
 
         # A command that is not renewed expires: zero thrust after thrust_timeout.
-        last_valid = time.monotonic()
         assert g.spin_until(lambda: probe.last(common.THRUST_APPLIED) == 0.0, 3.0)
         assert time.monotonic() - last_valid >= 1.0 - 2 / RATES['plant_rate']
         assert g.spin_until(lambda: _logged(probe, 'plant', 'applying zero thrust'), 2.0)
@@ -76,6 +82,39 @@ def test_nonfinite_thrust_is_never_integrated():
         for topic in (topics.DEPTH, topics.VELOCITY, common.THRUST_APPLIED):
             assert np.isfinite(probe.series(topic)[1]).all()
         assert math.isfinite(plant.plant.z) and math.isfinite(plant.plant.z_dot)
+
+
+def test_nonfinite_thrust_interleaved_with_valid_commands_is_one_episode():
+    with graph() as g:
+        probe = g.probe(RECORD_QOS, (common.THRUST_APPLIED,))
+        probe.listen_rosout()
+        plant = g.add(PlantNode, **RATES)
+        probe.publish(topics.THRUST, _now(probe), 10.0)
+        assert g.spin_until(lambda: probe.last(common.THRUST_APPLIED) == 10.0, 5.0)
+        # A foreign publisher sends NaN at 50 Hz for 2 s while valid commands go on.
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            probe.publish(topics.THRUST, _now(probe), 10.0)
+            probe.publish(topics.THRUST, _now(probe), math.nan)
+            g.spin_for(0.02)
+        during = [msg for name, msg in probe.logs if name == 'plant' and 'non-finite' in msg]
+        assert 1 <= len(during) <= 2  # the episode's start (a reminder at most)
+        assert 'ignored: holding the last valid command 10.000 N' in during[0]
+        assert not any('burst over' in msg for msg in during)  # valid ones do not end it
+        n = plant.nonfinite_thrusts
+        assert n >= 50  # ~100 sent; the best-effort queue may drop a few under load
+
+        # 1 s of valid commands only: the summary, with the episode's count.
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            probe.publish(topics.THRUST, _now(probe), 20.0)
+            g.spin_for(0.02)
+        assert g.spin_until(lambda: _logged(probe, 'plant', 'burst over'), 2.0)
+        lines = [msg for name, msg in probe.logs if name == 'plant' and 'non-finite' in msg]
+        assert len(lines) <= 3
+        assert f'burst over: {n} commands ignored ({n} since start)' in lines[-1]
+        assert plant.nonfinite_thrusts == n
+        assert np.isfinite(probe.series(common.THRUST_APPLIED)[1]).all()
 
 
 def test_thrust_beyond_the_limit_is_saturated_and_visible():

@@ -9,10 +9,11 @@ a one-line message naming the problem.
 from __future__ import annotations
 
 import functools
+import json
 import os
 import struct
 from pathlib import Path
-from typing import Dict, List, NamedTuple, Optional, Tuple, Union
+from typing import Dict, List, Mapping, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 import yaml
@@ -26,6 +27,8 @@ MCAP_MAGIC = b'\x89MCAP0\r\n'
 # Footer record: opcode 0x02, length 20, then summary_start, summary_offset_start, crc.
 _FOOTER_PREFIX = b'\x02\x14\x00\x00\x00\x00\x00\x00\x00'
 _FOOTER_AND_MAGIC = len(_FOOTER_PREFIX) + 20 + len(MCAP_MAGIC)
+# custom_data key of metadata.yaml: the scenario parameters the run was given, as JSON.
+SCENARIO_KEY = 'rov_depth_control.scenario'
 
 
 def repair_hint(bag_dir: Union[str, os.PathLike]) -> str:
@@ -56,7 +59,20 @@ def mcap_is_complete(path: Union[str, os.PathLike]) -> bool:
             and tail.startswith(_FOOTER_PREFIX))
 
 
-def _truncated(file: Path, bag_dir: Path) -> BagError:
+def mcap_has_magic(path: Union[str, os.PathLike]) -> bool:
+    """Whether a file starts with the MCAP magic (it is an MCAP file, complete or not)."""
+    try:
+        with open(path, 'rb') as f:
+            return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+    except OSError:
+        return False
+
+
+def _incomplete(file: Path, bag_dir: Path) -> BagError:
+    # The same words as bag-repair's scanner for a file that is not MCAP at all:
+    # repairing cannot help there.
+    if not mcap_has_magic(file):
+        return BagError(f'{file} is not an MCAP file (bad magic)')
     return BagError(f'{file} is truncated (recorder crashed?): {repair_hint(bag_dir)}')
 
 
@@ -87,7 +103,8 @@ def check_bag_dir(bag_dir: Union[str, os.PathLike]) -> Path:
     ------
     BagError
         Missing path, not a directory, no metadata.yaml, a listed file missing,
-        or an .mcap file without footer (a crashed recorder).
+        an .mcap file without the MCAP start magic (not MCAP at all), or one
+        with it but without footer (a crashed recorder: repairable).
     """
     path = Path(bag_dir)
     if not path.exists():
@@ -99,7 +116,7 @@ def check_bag_dir(bag_dir: Union[str, os.PathLike]) -> Path:
         files = storage_files(path)
         for file in files:
             if file.suffix == '.mcap' and not mcap_is_complete(file):
-                raise _truncated(file, path)
+                raise _incomplete(file, path)
         if files:
             raise BagError(f'{path} has no {METADATA_FILE} (recorder stopped before closing the '
                            f'bag?): {repair_hint(path)}')
@@ -110,7 +127,7 @@ def check_bag_dir(bag_dir: Union[str, os.PathLike]) -> Path:
         if not file.is_file():
             raise BagError(f'{file} listed in {METADATA_FILE} is missing')
         if file.suffix == '.mcap' and not mcap_is_complete(file):
-            raise _truncated(file, path)
+            raise _incomplete(file, path)
     return path
 
 
@@ -235,14 +252,27 @@ def _flat_decode(raw: bytes, n_doubles: int, index: int) -> Optional[Tuple[int, 
     return sec * 1_000_000_000 + nanosec, _F64[kind].unpack_from(raw, start + 8 * index)[0]
 
 
-def read_series(bag_dir: Union[str, os.PathLike]) -> Dict[str, Series]:
-    """The value field (``topics.TOPICS``) of every known topic with messages in a bag.
+def read_series(bag_dir: Union[str, os.PathLike],
+                known: Mapping[str, Tuple[str, str]] = topics.TOPICS) -> Dict[str, Series]:
+    """The value field of every known stamped topic with messages in a bag.
+
+    Other topics (the controller's String status, anyone's) are left alone:
+    see :func:`read_statuses` for the status.
+
+    Parameters
+    ----------
+    bag_dir : path
+        The bag directory.
+    known : mapping
+        topic -> (ROS type, value field) to read: the analysed topics by
+        default, ``topics.GRAPH_TOPICS`` for /rov/thrust_applied as well.
 
     Returns
     -------
     dict
         topic -> :class:`~rov_depth_control.analysis.series.Series` with header
-        stamps [ns] (int64), values (float64) and log (receive) times [ns] (int64).
+        stamps [ns] (int64), values (float64) and log (receive) times [ns] (int64),
+        in the order of ``known``.
 
     Raises
     ------
@@ -253,18 +283,18 @@ def read_series(bag_dir: Union[str, os.PathLike]) -> Dict[str, Series]:
     bag = _OpenBag(bag_dir)
     with bag as reader:
         present = sorted({c.topic for c in reader.connections})
-        conns = [c for c in reader.connections if c.topic in topics.TOPICS]
+        conns = [c for c in reader.connections if c.topic in known]
         if not conns:
             found = ', '.join(present[:5]) + (', ...' if len(present) > 5 else '') or 'no topic'
             raise BagError(f'{bag.path} holds none of this project\'s topics (such as '
                            f'{topics.DEPTH}); it has: {found}')
         for conn in conns:
-            expected = topics.TOPICS[conn.topic][0]
+            expected = known[conn.topic][0]
             if normalize_type(conn.msgtype) != expected:
                 raise BagError(f'topic {conn.topic} in {bag.path} has type {conn.msgtype}, '
                                f'expected {expected}')
         typestore = _typestore()
-        getters = {t: _field_getter(topics.TOPICS[t][1]) for t in {c.topic for c in conns}}
+        getters = {t: _field_getter(known[t][1]) for t in {c.topic for c in conns}}
         stamps: Dict[str, list] = {t: [] for t in getters}
         values: Dict[str, list] = {t: [] for t in getters}
         recv: Dict[str, list] = {t: [] for t in getters}
@@ -281,7 +311,7 @@ def read_series(bag_dir: Union[str, os.PathLike]) -> Dict[str, Series]:
         try:
             for conn, log_time, raw in reader.messages(connections=conns):
                 if conn.id not in flat:
-                    layout = _FLAT_LAYOUT.get(tuple(topics.TOPICS[conn.topic]))
+                    layout = _FLAT_LAYOUT.get(tuple(known[conn.topic]))
                     checked = layout and _flat_decode(raw, *layout)
                     flat[conn.id] = layout if checked and checked == slow(conn, raw) else None
                 layout = flat[conn.id]
@@ -296,8 +326,77 @@ def read_series(bag_dir: Union[str, os.PathLike]) -> Dict[str, Series]:
     series = {t: Series(np.asarray(stamps[t], dtype=np.int64),
                         np.asarray(values[t], dtype=np.float64),
                         np.asarray(recv[t], dtype=np.int64))
-              for t in sorted(getters, key=list(topics.TOPICS).index) if stamps[t]}
+              for t in sorted(getters, key=list(known).index) if stamps[t]}
     if not series:
         raise BagError(f'{bag.path} holds no messages on its topics '
                        f'({", ".join(sorted(getters))})')
     return series
+
+
+def read_statuses(bag_dir: Union[str, os.PathLike], topic: str = topics.CONTROLLER_STATUS
+                  ) -> List[Tuple[int, str]]:
+    """The std_msgs/String messages of a status topic: one per change of mode.
+
+    Parameters
+    ----------
+    bag_dir : path
+        The bag directory.
+    topic : str
+        The status topic (the controller's by default).
+
+    Returns
+    -------
+    list of (int, str)
+        (receive (log) time [ns], text) of each message, in receive order; each
+        starts an episode lasting until the next one. Empty when the bag does
+        not have the topic (a bag recorded without it).
+
+    Raises
+    ------
+    BagError
+        Unreadable or crashed bag, or the topic with a type other than String.
+    """
+    bag = _OpenBag(bag_dir)
+    with bag as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        for conn in conns:
+            if normalize_type(conn.msgtype) != topics.CONTROLLER_STATUS_TYPE:
+                raise BagError(f'topic {topic} in {bag.path} has type {conn.msgtype}, '
+                               f'expected {topics.CONTROLLER_STATUS_TYPE}')
+        if not conns:
+            return []
+        typestore = _typestore()
+        out = []
+        try:
+            for conn, log_time, raw in reader.messages(connections=conns):
+                msg = typestore.deserialize_cdr(raw, topics.CONTROLLER_STATUS_TYPE)
+                out.append((int(log_time), str(msg.data)))
+        except Exception as exc:  # rosbags raises various types on corrupt data
+            raise BagError(f'cannot read messages of {bag.path}: {_one_line(exc)}') from None
+    out.sort(key=lambda m: m[0])  # stable: equal times keep the bag's order
+    return out
+
+
+def read_scenario(info: BagInfo) -> Dict[str, object]:
+    """The scenario parameters a bag's recorder was given (``SCENARIO_KEY``), or {}.
+
+    Parameters
+    ----------
+    info : BagInfo
+        From :func:`read_info`.
+
+    Returns
+    -------
+    dict
+        name -> value as given (not validated); {} when the bag does not say
+        (another recorder, or a crashed one: metadata.yaml rebuilt by bag-repair
+        has no custom data of the run).
+    """
+    text = info.custom_data.get(SCENARIO_KEY)
+    if not text:
+        return {}
+    try:
+        doc = json.loads(text)
+    except ValueError:
+        return {}
+    return doc if isinstance(doc, dict) else {}

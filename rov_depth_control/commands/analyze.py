@@ -1,15 +1,23 @@
-"""``rov-depth analyze``: Table 1 and Figure 3 from rosbag2 bags (ours or anyone's)."""
+"""``rov-depth analyze``: Table 1 and Figure 3 from rosbag2 bags (ours or anyone's).
+
+Table 1 is over the scenario's window (``--duration``, or the duration the bag
+says it was recorded with; see :mod:`.analyze_bags`); for each bag the output
+also says how much of that window it covers (a shorter one is marked partial)
+and the controller's modes other than ``ok``.
+"""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from ..analysis.report import write_report
-from ..analysis.table1 import MissingData
+from .. import topics
+from ..analysis.report import markdown, write_report
+from ..analysis.table1 import MissingData, window
 from ..bag import BagError
-from ..bag.reader import read_series
+from ..bag.reader import read_info, read_series, read_statuses
 from ..cli import UsageError
+from . import analyze_bags
 from .common import writable_dir
 
 
@@ -22,6 +30,10 @@ def add_arguments(parser) -> None:
                         help='where table1.json, table1.md and figure3.png go')
     parser.add_argument('--labels', metavar='LIST',
                         help='comma-separated case names, one per bag (default: bag directory names)')
+    parser.add_argument('--duration', type=float, metavar='S',
+                        help="Table 1 window [s] from the first reference sample (default: the "
+                             "scenario's, from the bag's metadata or its rov-depth sil run's "
+                             'logs/scenario.yaml; unknown: all of the bag)')
 
 
 def run(args) -> int:
@@ -31,17 +43,46 @@ def run(args) -> int:
         raise UsageError(f'--labels names {len(labels)} cases for {len(args.bags)} bags')
     if len(set(labels)) != len(labels):
         raise UsageError('two bags have the same case name; give --labels')
-    cases = {}
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f'--duration {args.duration:g} is not a positive number of seconds')
+    cases, bags, durations = {}, {}, set()
     for label, bag in zip(labels, args.bags):
         try:
-            cases[label] = read_series(bag)
+            series = read_series(bag)
+            info = read_info(bag)
+            statuses = read_statuses(bag) if topics.CONTROLLER_STATUS in info.counts else None
         except BagError as exc:
             raise UsageError(str(exc)) from None
+        duration, source = analyze_bags.scenario_duration(bag, info, args.duration)
+        durations.add(duration)
+        cases[label] = window(series, duration)
+        cov = analyze_bags.coverage(series, duration)
+        modes = None
+        if statuses is not None and cov['start_ns'] is not None:
+            # Episodes up to the end of the window, or of what a partial bag covers.
+            span = cov['covered_s'] if duration is None or cov['partial'] else duration
+            modes = analyze_bags.mode_episodes(statuses, cov['start_ns'],
+                                               cov['start_ns'] + int(round(span * 1e9)))
+        bags[label] = {'bag': str(bag), 'duration_from': source, 'coverage': cov,
+                       'controller_modes': modes}
     out = writable_dir(args.out)
+    # Partial cases are marked in the table itself, not only in their section.
+    status = {c: analyze_bags.partial_text(b['coverage']) if b['coverage']['partial'] else 'ok'
+              for c, b in bags.items()}
+    # Each case is already cut to its own window; one scenario duration only if they agree.
+    scenario = {'bags': [str(b) for b in args.bags],
+                'duration': durations.pop() if len(durations) == 1 else None}
     try:
-        write_report(out, cases, {'bags': [str(b) for b in args.bags]}, source='analyze')
+        result = write_report(out, cases, scenario, source='analyze',
+                              extra={'case_status': status, 'bags': bags})
     except MissingData as exc:
         raise UsageError(f'cannot compute Table 1: {exc}') from None
-    print((out / 'table1.md').read_text(), end='')
+    text = markdown(result) + analyze_bags.markdown_sections(result)
+    (out / 'table1.md').write_text(text)
+    print(text, end='')
+    for case, doc in bags.items():
+        if doc['coverage']['partial']:
+            print(f"rov-depth analyze: warning: {case} ({doc['bag']}) is "
+                  f"{status[case]}: its Table 1 is over what the bag holds", file=sys.stderr)
     print(f'wrote {out}/table1.json, table1.md, figure3.png', file=sys.stderr)
     return 0

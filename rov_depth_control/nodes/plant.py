@@ -96,8 +96,9 @@ class PlantNode(Node):
         self.u_cmd = 0.0            # command in effect (the last valid one)
         self._timed_out = False
         self.nonfinite_thrusts = 0  # non-finite commands ignored since start
-        self._burst = 0             # ... in the current burst
-        self._burst_logged_ns = 0
+        self._burst = 0             # ... in the current episode
+        self._burst_logged_ns = 0   # node clock of its last warning
+        self._burst_last_ns = 0     # ... and of its last non-finite command
         self.late_ticks = 0         # real-time: ticks that had steps to catch up
         self.j = 0                  # index of the latest published sample
 
@@ -140,24 +141,49 @@ class PlantNode(Node):
         elif self._accept(u):
             self._commands.put(t_ns, 'u', u)
 
+    # An episode of non-finite commands ends after this long without one (node clock):
+    # a faulty publisher interleaved with the controller is one episode, not one per
+    # message. While it lasts, a reminder at most this often.
+    BURST_DEBOUNCE_NS = NS
+    BURST_REMINDER_S = 10.0
+
     def _accept(self, u: float) -> bool:
-        """Make ``u`` the command in effect if finite; otherwise count it and hold."""
+        """Make ``u`` the command in effect if finite; otherwise count it and hold.
+
+        Logs one warning when an episode of non-finite commands starts, a
+        throttled reminder while it lasts, and one summary with its count at
+        the first valid command ``BURST_DEBOUNCE_NS`` after its last one.
+
+        Parameters
+        ----------
+        u : float
+            The commanded thrust [N].
+
+        Returns
+        -------
+        bool
+            Whether ``u`` is now the command in effect.
+        """
         log = self.get_logger()
+        now = self.get_clock().now().nanoseconds
         if not math.isfinite(u):
             self.nonfinite_thrusts += 1
             self._burst += 1
-            now = self.get_clock().now().nanoseconds
+            self._burst_last_ns = now
             if self._burst == 1:
                 log.warning(f'non-finite thrust command ({u}) ignored: holding the last '
                             f'valid command {self.u_cmd:.3f} N')
                 self._burst_logged_ns = now
-            elif now - self._burst_logged_ns >= NS:  # a reminder per second of burst
-                log.warning(f'non-finite thrust burst continues: {self._burst} ignored')
+            elif now - self._burst_logged_ns >= self.BURST_REMINDER_S * NS:
+                # Throttled as well: the node clock may run ahead of the wall (lockstep).
+                log.warning(f'non-finite thrust commands continue: {self._burst} ignored '
+                            'in this episode', throttle_duration_sec=self.BURST_REMINDER_S)
                 self._burst_logged_ns = now
             return False
-        if self._burst:
+        if self._burst and now - self._burst_last_ns >= self.BURST_DEBOUNCE_NS:
             log.warning(f'non-finite thrust burst over: {self._burst} commands ignored '
-                        f'({self.nonfinite_thrusts} since start); resuming at {u:.3f} N')
+                        f'({self.nonfinite_thrusts} since start), none for '
+                        f'{self.BURST_DEBOUNCE_NS / NS:g} s; command now {u:.3f} N')
             self._burst = 0
         self.u_cmd = u
         return True
@@ -224,6 +250,7 @@ class PlantNode(Node):
             self.get_logger().warning(
                 f'plant {(due - self.j) * self.t_p / NS:.3f} s behind the clock: '
                 'skipping the lost time', throttle_duration_sec=1.0)
+            self.loop.record.skip(self._t0_ns + self.j * self.t_p, (due - self.j - 1) * self.t_p)
             self._t0_ns += (due - self.j - 1) * self.t_p
             due = self.j + 1
         if due - self.j > 1:

@@ -1,10 +1,18 @@
 """Recorder node: writes the graph's topics into a rosbag2 (MCAP) bag, as received.
 
-Subscriptions are raw (serialized CDR, never decoded here) and reliable
-(RECORD_QOS); the bag layer (:mod:`rov_depth_control.bag.writer`) stores each
+By default it records every topic of the graph (``topics.RECORDED_TOPICS``: the
+analysed ones, /rov/thrust_applied and /rov/controller/status), as
+``ros2 bag record`` of the whole graph would. Subscriptions are raw (serialized
+CDR, never decoded here) and reliable (RECORD_QOS); the latched status is
+subscribed transient local like its publisher, so the mode already in effect
+when the recorder starts is recorded too. The bag layer
+(:mod:`rov_depth_control.bag.writer`) stores each
 message with its receive time as log time (the middleware's reception stamp,
 or ROS time under ``use_sim_time``) and its header stamp as publish time,
-flushing every ``flush_interval`` so a crash loses at most that much.
+flushing every ``flush_interval`` so a crash loses at most that much. The
+scenario parameters given to the node (the params file every node of the graph
+gets) go to metadata.yaml's ``custom_data`` as JSON: ``rov-depth analyze``
+takes the Table 1 window from it.
 
 The executor never waits on the subscriptions (their callback group refuses
 them) nor on their QoS events: a timer takes every queued message, and polls
@@ -53,14 +61,16 @@ from rclpy.executors import ExternalShutdownException
 # The event handle rclpy's own EventHandler wraps: polled here without a wait set.
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.qos import qos_policy_name_from_kind
+from rclpy.qos import QoSProfile, qos_policy_name_from_kind
 
 from .. import topics
 from ..bag import BagWriteError
+from ..bag.reader import SCENARIO_KEY
 from ..bag.writer import DEFAULT_FLUSH_INTERVAL, BagWriter, qos_dict
+from ..core import params as core_params
 from ..core.params import ParameterError
 from . import common
-from .qos import LOCKSTEP_LATCHED_QOS, RECORD_QOS
+from .qos import LOCKSTEP_LATCHED_QOS, RECORD_QOS, STATUS_QOS
 
 # What asking the graph raises once the context is shut down (SIGINT/SIGTERM).
 _GRAPH_ERRORS = (_rclpy.RCLError, InvalidHandle)
@@ -71,6 +81,39 @@ DEFAULT_DRAIN_PERIOD = 0.05  # [s]
 # At most this many messages per topic and drain: a flood on one topic cannot starve the
 # others or the executor (a drain leaving a full queue is followed by another one).
 _DRAIN_BATCH = RECORD_QOS.depth
+# Latched topics: transient local like their publishers (a volatile subscription would
+# miss the state latched before it matched), with room for every change between drains.
+LATCHED_RECORD_QOS = QoSProfile(history=STATUS_QOS.history, depth=100,
+                                reliability=STATUS_QOS.reliability,
+                                durability=STATUS_QOS.durability)
+
+
+def subscription_qos(topic: str, latched: bool) -> QoSProfile:
+    """The QoS the recorder subscribes ``topic`` with.
+
+    Parameters
+    ----------
+    topic : str
+        The topic name.
+    latched : bool
+        Whether the stamped streams' publishers are transient local (lockstep).
+
+    Returns
+    -------
+    QoSProfile
+        Reliable always; transient local for the graph's latched topics, and for
+        every topic when ``latched``.
+    """
+    if topic in topics.LATCHED_TOPICS:
+        return LATCHED_RECORD_QOS
+    return LOCKSTEP_LATCHED_QOS if latched else RECORD_QOS
+
+
+def _plain(value):
+    # rclpy gives arrays as array.array / tuples: JSON wants lists.
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    return list(value) if isinstance(value, tuple) else value
 
 
 def qos_profile_dict(qos) -> dict:
@@ -85,8 +128,7 @@ def qos_profile_dict(qos) -> dict:
 
 def parse_topics(entries: List[str]) -> List[Tuple[str, str]]:
     """``topics`` parameter -> [(topic, type)]: a graph topic, or ``name:pkg/msg/Type``."""
-    known = dict(topics.TOPICS)
-    known.update({k: v for k, v in common.TOPICS.items() if k not in known})
+    known = topics.RECORDED_TOPICS
     out: List[Tuple[str, str]] = []
     for entry in entries:
         name, sep, msgtype = entry.partition(':')
@@ -95,7 +137,7 @@ def parse_topics(entries: List[str]) -> List[Tuple[str, str]]:
                 raise ParameterError(
                     f"parameter 'topics': unknown topic {name!r}; give its type as "
                     f"'{name}:pkg/msg/Type' or use one of {', '.join(known)}")
-            msgtype = known[name][0]
+            msgtype = known[name]
         if len(msgtype.split('/')) != 3:
             raise ParameterError(f"parameter 'topics': type {msgtype!r} of {name} is not "
                                  'pkg/msg/Type')
@@ -180,9 +222,9 @@ class Recorder(Node):
                 description='subscribe transient local, so that what transient-local '
                             'publishers sent before the recorder matched is recorded too '
                             '(lockstep; such a subscription does not match volatile '
-                            'publishers)')).value
+                            'publishers; the latched status is always subscribed so)')).value
         entries = self.declare_parameter(
-            'topics', list(topics.TOPICS), ParameterDescriptor(
+            'topics', list(topics.RECORDED_TOPICS), ParameterDescriptor(
                 type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
                 description="topics to record: graph topics, or 'name:pkg/msg/Type'")).value
         if not bag_path:
@@ -197,6 +239,13 @@ class Recorder(Node):
         self.types: Dict[str, str] = dict(wanted)
 
         self.bag = BagWriter(bag_path, flush_interval=flush_interval)
+        # The scenario as given to this node (not its defaults: a recorder on another
+        # system must not claim one), for the analysis' Table 1 window.
+        given = {name: _plain(p.value)
+                 for name, p in getattr(self, '_parameter_overrides', {}).items()
+                 if name in core_params.SPECS}
+        if given:
+            self.bag.set_custom_data(SCENARIO_KEY, json.dumps(given, sort_keys=True))
         self.failed = False
         self._last_seq: Dict[str, Optional[int]] = {t: None for t in self.types}
         self.sequence_gaps: Dict[str, int] = {t: 0 for t in self.types}
@@ -207,7 +256,7 @@ class Recorder(Node):
         self._subs = {
             name: self.create_subscription(
                 classes[name], name, partial(self._on_message, name),
-                LOCKSTEP_LATCHED_QOS if latched else RECORD_QOS, raw=True,
+                subscription_qos(name, latched), raw=True,
                 callback_group=group,
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
             for name in self.types}

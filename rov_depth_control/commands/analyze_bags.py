@@ -1,0 +1,210 @@
+"""What ``rov-depth analyze`` says about each bag besides Table 1.
+
+* The Table 1 window: ``duration`` seconds from the first reference sample,
+  the duration taken from ``--duration``, else from the scenario the bag's
+  recorder was given (metadata.yaml), else from the params file of the
+  ``rov-depth sil`` run the bag belongs to (``<bag>/../logs/scenario.yaml``:
+  a crashed recorder leaves no metadata, and bag-repair cannot restore it).
+* How much of that window the bag covers: a bag that ends early (a crash, a
+  stopped node) is *partial*, never a silent Table 1.
+* The controller's modes from /rov/controller/status: every episode that is
+  not ``ok``, relative to the scenario start.
+
+Everything here is computed from the ``{topic: Series}`` contract and the
+status messages; :func:`markdown_sections` renders it for table1.md.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .. import topics
+from ..analysis.series import Series, by_stamp
+from ..analysis.table1 import CASE_TITLES
+from ..bag.reader import BagInfo, read_scenario
+from ..core.params import ParameterError, read_params_file
+
+NS = 1_000_000_000
+# The params file `rov-depth sil` gives every node, relative to a case's bag.
+SIL_PARAMS = Path('..') / 'logs' / 'scenario.yaml'
+
+
+def scenario_duration(bag_dir: Path, info: BagInfo, given: Optional[float] = None
+                      ) -> Tuple[Optional[float], Optional[str]]:
+    """The scenario's duration for a bag and where it comes from.
+
+    Parameters
+    ----------
+    bag_dir : Path
+        The bag directory.
+    info : BagInfo
+        Its metadata (:func:`~rov_depth_control.bag.reader.read_info`).
+    given : float, optional
+        ``--duration``: wins over what the bag says.
+
+    Returns
+    -------
+    (float or None, str or None)
+        Duration [s] and its source; (None, None) when nothing says.
+    """
+    if given is not None:
+        return float(given), '--duration'
+    value = read_scenario(info).get('duration')
+    if _positive(value):
+        return float(value), "the bag's metadata"
+    params = bag_dir / SIL_PARAMS
+    if params.is_file():
+        try:
+            value = read_params_file(params).get('duration')
+        except ParameterError:
+            value = None
+        if _positive(value):
+            return float(value), str(params.resolve())
+    return None, None
+
+
+def _positive(value: Any) -> bool:
+    return (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value) and value > 0)
+
+
+def _period_ns(stamps: np.ndarray) -> int:
+    """The stream's sampling period: the median step between distinct stamps (0 if unknown)."""
+    steps = np.diff(np.unique(stamps))
+    return int(np.median(steps)) if steps.size else 0
+
+
+def coverage(series: Mapping[str, Series], duration_s: Optional[float]) -> Dict[str, Any]:
+    """How much of the Table 1 window the bag's reference, state and thrust cover.
+
+    The window starts at the first reference sample and lasts ``duration_s``
+    (None: unknown, then the bag's own span is reported). It is covered where
+    every stream Table 1 needs (``topics.REQUIRED_FOR_TABLE1``) has samples: from
+    the latest of their first samples (not before the window) to the earliest of
+    their last samples plus one period of that stream. Short of the window by
+    more than two sampling periods (a grid's phase, not a loss) is partial.
+
+    Parameters
+    ----------
+    series : mapping
+        topic -> Series of one bag (not yet cut to the window).
+    duration_s : float or None
+        The scenario's duration [s].
+
+    Returns
+    -------
+    dict
+        ``start_ns`` (the first reference stamp, None without reference),
+        ``duration_s``, ``covered_s`` and ``partial`` (None when the duration
+        is unknown).
+    """
+    ref = series.get(topics.REF_DEPTH)
+    out: Dict[str, Any] = {'start_ns': None, 'duration_s': duration_s, 'covered_s': 0.0,
+                           'partial': None if duration_s is None else True}
+    if ref is None or not len(ref.stamp_ns):
+        return out
+    t0 = int(by_stamp(ref).stamp_ns[0])
+    end = None if duration_s is None else t0 + int(round(duration_s * NS))
+    begin, finish, slack = t0, None, 0
+    for topic in topics.REQUIRED_FOR_TABLE1:
+        s = series.get(topic)
+        stamps = np.sort(np.asarray(s.stamp_ns)) if s is not None else np.zeros(0, np.int64)
+        if end is not None:
+            stamps = stamps[stamps < end]
+        if not stamps.size:
+            finish = t0
+            continue
+        period = _period_ns(stamps)
+        slack = max(slack, 2 * period)
+        begin = max(begin, int(stamps[0]))
+        last = int(stamps[-1]) + period
+        finish = last if finish is None else min(finish, last)
+    covered = max(0, (finish if finish is not None else t0) - begin)
+    if end is not None:
+        covered = min(covered, end - t0)
+    out.update(start_ns=t0, covered_s=covered / NS)
+    if duration_s is not None:
+        out['partial'] = covered < end - t0 - slack
+    return out
+
+
+def partial_text(cov: Mapping[str, Any]) -> str:
+    """'partial: covers 18.6 of 40 s' of a partial case's coverage."""
+    return f"partial: covers {cov['covered_s']:.1f} of {cov['duration_s']:g} s"
+
+
+def mode_episodes(statuses: Sequence[Tuple[int, str]], start_ns: int, end_ns: int
+                  ) -> List[Dict[str, Any]]:
+    """The controller's episodes that are not ``ok`` and overlap [start, end).
+
+    Parameters
+    ----------
+    statuses : sequence of (int, str)
+        (receive time [ns], text) of each status message, in order
+        (:func:`~rov_depth_control.bag.reader.read_statuses`); each starts an
+        episode lasting until the next message with another text.
+    start_ns, end_ns : int
+        The window: the scenario start (first reference sample) and the end of
+        what the bag covers.
+
+    Returns
+    -------
+    list of dict
+        ``status`` (its text), ``start_s`` (relative to ``start_ns``, negative
+        when it began before), ``duration_s`` and ``until_end`` (still in effect
+        at ``end_ns``: its duration is up to there).
+    """
+    changes: List[Tuple[int, str]] = []
+    for t, text in statuses:
+        if not changes or text != changes[-1][1]:  # a repeated text is the same episode
+            changes.append((int(t), text))
+    out = []
+    for i, (t, text) in enumerate(changes):
+        following = changes[i + 1][0] if i + 1 < len(changes) else None
+        stop = end_ns if following is None else following
+        if text == topics.STATUS_OK or t >= end_ns or stop <= start_ns:
+            continue
+        out.append({'status': text, 'start_s': (t - start_ns) / NS,
+                    'duration_s': max(0, stop - t) / NS, 'until_end': following is None})
+    return out
+
+
+def markdown_sections(result: Mapping[str, Any]) -> str:
+    """One short section per case: its bag, the window it covers and the controller's modes."""
+    bags = result.get('bags') or {}
+    if not bags:
+        return ''
+    lines = ['', '## Bags']
+    for case, doc in bags.items():
+        title = CASE_TITLES.get(case, case)
+        lines += ['', f'### {title}' + (f' ({case})' if title != case else ''), '',
+                  f"- bag: {doc['bag']}"]
+        cov = doc['coverage']
+        if cov['duration_s'] is None:
+            lines.append(f"- window: all of the bag, {cov['covered_s']:.1f} s (no scenario "
+                         'duration known: give --duration)')
+        elif cov['partial']:
+            lines.append(f"- **{partial_text(cov)}** (window: {cov['duration_s']:g} s from "
+                         f"the first reference sample, duration from {doc['duration_from']}); "
+                         'Table 1 is over what the bag holds')
+        else:
+            lines.append(f"- window: {cov['duration_s']:g} s from the first reference sample "
+                         f"(duration from {doc['duration_from']}), covered")
+        modes = doc['controller_modes']
+        if modes is None:
+            lines.append(f'- controller modes: not recorded ({topics.CONTROLLER_STATUS} '
+                         'is not in the bag)')
+        elif not modes:
+            lines.append('- controller modes: ok throughout the window')
+        else:
+            lines += ['- controller modes other than ok (start from the first reference '
+                      'sample):', '', '  | mode | start [s] | duration [s] |',
+                      '  |---|---|---|']
+            for ep in modes:
+                dur = f"{ep['duration_s']:.3f}" + (' (to the end)' if ep['until_end'] else '')
+                lines.append(f"  | {ep['status']} | {ep['start_s']:.3f} | {dur} |")
+    return '\n'.join(lines) + '\n'
