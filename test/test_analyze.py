@@ -261,3 +261,24 @@ def test_status_reader_and_episodes(tmp_path, sim3):
     assert mode_episodes([(T0 - 50, 'safe: no state'), (T0 - 40, 'safe: no state'),
                           (T0 - 10, 'ok'), (T0 + 200, 'hold: reference stale')],
                          T0, T0 + 100) == []
+
+
+def test_a_stream_gap_beyond_the_budget_marks_the_case_degraded(tmp_path, sim3):
+    # The thrust stream loses 0.3 s at t = 1 s (a stalled controller); the rest is whole.
+    from rov_depth_control.bag.reader import SCENARIO_KEY
+    lost = _shifted(sim3)
+    th = lost[topics.THRUST]
+    keep = (th.stamp_ns < T0 + 1_000_000_000) | (th.stamp_ns >= T0 + 1_300_000_000)
+    lost[topics.THRUST] = Series(th.stamp_ns[keep], th.value[keep])
+    for name, series in (('whole', _shifted(sim3)), ('lost', lost)):
+        _write_bag(tmp_path / name, series, custom={SCENARIO_KEY: json.dumps({'duration': 3.0})})
+    r = rov_depth('analyze', tmp_path / 'whole', tmp_path / 'lost', '--out', tmp_path / 'o')
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / 'o' / 'table1.json').read_text())
+    assert doc['case_status']['whole'] == 'ok'
+    assert doc['bags']['whole']['stream_gaps'][topics.THRUST]['periods'] == 1.0
+    gap = doc['bags']['lost']['stream_gaps'][topics.THRUST]
+    assert gap['gap_s'] == pytest.approx(0.305) and gap['at_s'] == pytest.approx(0.995)
+    assert doc['case_status']['lost'] == 'degraded: /rov/thrust lost 0.305 s at t = 0.99 s'
+    assert 'lost: degraded: /rov/thrust lost 0.305 s' in r.stdout
+    assert 'degraded' in r.stderr

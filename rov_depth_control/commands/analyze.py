@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .. import topics
+from .. import deadlines, topics
 from ..analysis.report import markdown, write_report
 from ..analysis.table1 import MissingData, window
 from ..bag import BagError
@@ -63,12 +63,19 @@ def run(args) -> int:
             span = cov['covered_s'] if duration is None or cov['partial'] else duration
             modes = analyze_bags.mode_episodes(statuses, cov['start_ns'],
                                                cov['start_ns'] + int(round(span * 1e9)))
+        gaps = analyze_bags.stream_gaps(series, cov, duration)
         bags[label] = {'bag': str(bag), 'duration_from': source, 'coverage': cov,
-                       'controller_modes': modes}
+                       'controller_modes': modes, 'stream_gaps': gaps,
+                       'late': deadlines.verdict(gaps, {}, cov['start_ns'] or 0)}
     out = writable_dir(args.out)
     # Partial cases are marked in the table itself, not only in their section.
-    status = {c: analyze_bags.partial_text(b['coverage']) if b['coverage']['partial'] else 'ok'
-              for c, b in bags.items()}
+    # ... and so are cases with a stream gap beyond the deadline budget.
+    status = {}
+    for c, b in bags.items():
+        notes = [analyze_bags.partial_text(b['coverage'])] if b['coverage']['partial'] else []
+        if b['late']:
+            notes.append('degraded: ' + '; '.join(b['late']))
+        status[c] = '; '.join(notes) or 'ok'
     # Each case is already cut to its own window; one scenario duration only if they agree.
     scenario = {'bags': [str(b) for b in args.bags],
                 'duration': durations.pop() if len(durations) == 1 else None}
@@ -84,5 +91,8 @@ def run(args) -> int:
         if doc['coverage']['partial']:
             print(f"rov-depth analyze: warning: {case} ({doc['bag']}) is "
                   f"{status[case]}: its Table 1 is over what the bag holds", file=sys.stderr)
+        elif doc['late']:
+            print(f"rov-depth analyze: warning: {case} ({doc['bag']}) is {status[case]}",
+                  file=sys.stderr)
     print(f'wrote {out}/table1.json, table1.md, figure3.png', file=sys.stderr)
     return 0

@@ -22,7 +22,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .. import topics
+from .. import deadlines, topics
 from ..analysis.series import Series, by_stamp
 from ..analysis.table1 import CASE_TITLES
 from ..bag.reader import BagInfo, read_scenario
@@ -132,6 +132,20 @@ def coverage(series: Mapping[str, Series], duration_s: Optional[float]) -> Dict[
     return out
 
 
+def stream_gaps(series: Mapping[str, Series], cov: Mapping[str, Any],
+                duration_s: Optional[float]) -> Dict[str, Dict[str, float]]:
+    """Largest stamp gap of each analysed stream in the Table 1 window (:mod:`deadlines`),
+    each stream's period taken from its own stamps (any bag, any rates)."""
+    if cov['start_ns'] is None:
+        return {}
+    start = cov['start_ns']
+    span = cov['covered_s'] if duration_s is None or cov['partial'] else duration_s
+    periods = {t: _period_ns(np.asarray(s.stamp_ns)) for t, s in series.items()
+               if t in topics.TOPICS and len(s.stamp_ns) > 1}
+    return deadlines.stream_gaps(series, {t: p for t, p in periods.items() if p > 0}, start,
+                                 start + int(round(span * NS)))
+
+
 def partial_text(cov: Mapping[str, Any]) -> str:
     """'partial: covers 18.6 of 40 s' of a partial case's coverage."""
     return f"partial: covers {cov['covered_s']:.1f} of {cov['duration_s']:g} s"
@@ -194,6 +208,14 @@ def markdown_sections(result: Mapping[str, Any]) -> str:
         else:
             lines.append(f"- window: {cov['duration_s']:g} s from the first reference sample "
                          f"(duration from {doc['duration_from']}), covered")
+        gaps = doc.get('stream_gaps') or {}
+        if gaps:
+            worst = max(gaps.items(), key=lambda kv: kv[1]['periods'])
+            lines.append(f"- largest stamp gap: {worst[0]} {worst[1]['gap_s'] * 1e3:.1f} ms "
+                         f"({worst[1]['periods']:.1f} periods) at t = {worst[1]['at_s']:.2f} s; "
+                         f'budget {deadlines.BUDGET_S * 1e3:g} ms'
+                         + ('' if not doc.get('late') else ': **' + '; '.join(doc['late'])
+                            + '**'))
         modes = doc['controller_modes']
         if modes is None:
             lines.append(f'- controller modes: not recorded ({topics.CONTROLLER_STATUS} '
