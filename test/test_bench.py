@@ -1,13 +1,14 @@
 """``rov-depth bench``: one short smoke run (a benchmark, not a timed test).
 
 Timings on a shared 2-core machine are noisy, so nothing here bounds a
-latency or a jitter. What is checked holds on any machine that runs the graph
-at all: the report's documented keys, rates near nominal (the plant's samples
-stay on their grid even when its callbacks come late), causality of every
-matched pair (a thrust arrives after the sample it was computed from was
-stamped, a d_hat is older than the tick using it), and that no
-process of the run is left behind. Like the real-time sil tests, it presumes a
-machine that keeps the graph near real time (not one loaded several times over).
+latency, a jitter or how many ticks ran in a wall-clock window. What is checked
+holds on any machine that runs the graph at all: the report's documented keys,
+counts against the nodes' own logs (every sample on the plant's grid, published
+once and counted by the bag's sequence numbers, even when its callbacks come
+late; one thrust per controller tick; the plant receives only thrusts the
+controller sent), causality of every matched pair (a thrust arrives after the
+sample it was computed from was stamped, a d_hat is older than the tick using
+it), and that no process of the run is left behind.
 """
 
 import json
@@ -15,6 +16,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rov_depth_control import bench, sil
@@ -53,25 +55,58 @@ def test_bench_smoke(tmp_path):
     assert doc['config']['estimator'] == 'rbf_pinv'
     g, b = doc['graph'], doc['baseline']
 
+    # Counts and rates below are of what the nodes did, never of what a wall-clock
+    # window should have held: how many ticks a loaded machine lets run is its own.
+    rounding = 0.5e-4  # [ms] of a rounded mean, times the count: the sums' slack
     for role, nominal in (('plant', 2.0), ('controller', 5.0)):
         gs, bs = g['timer'][role], b['timer'][role]
         for s in (gs, bs):
             assert s['nominal_ms'] == nominal
             assert s['min_ms'] <= s['p50_ms'] <= s['p99_ms'] <= s['max_ms']
             assert 0 <= s['late'] <= s['count']
-        # The callbacks cover the window: periods sum to it (less one period at each end).
-        for s, window_s in ((gs, g['window_s']), (bs, duration)):
-            assert abs(s['mean_ms'] * s['count'] - 1000 * window_s) < 2 * nominal + s['max_ms']
-            # A timer can come late, not early on average (the rate is the configured one).
+            # A grid timer (PeriodicLoop, rcl's) runs each tick at or after its grid time
+            # and at most once per grid time, so its mean period is at least nominal less
+            # the first tick's lateness over the count: 5 % of 3 s would take a 150 ms stall.
             assert s['mean_ms'] > 0.95 * nominal, s
+        # The baseline's periods start after its warm-up and end at the first callback
+        # past its duration.
+        assert bs['mean_ms'] * bs['count'] < 1000 * duration + bs['max_ms'] + \
+            rounding * bs['count']
     rates = g['topic_rates_hz']
-    assert abs(rates['/rov/depth']['published'] - 500) < 0.2 * 500, rates
-    assert abs(rates['/rov/thrust']['published'] - 200) < 0.2 * 200, rates
     for r in rates.values():
         assert r['recorded'] <= r['published']
+    # Rates are rounded to 0.1 Hz: times the window (3 s), within 0.15 of a message.
+    start = g['window_start_ns']
+    end = start + int(round(g['window_s'] * 1e9))
+    timing = out / 'timing'
+    plant_log = bench.read_log(timing / 'plant.bin')
+    # Each sample is stamped with its time on the plant's grid and published once,
+    # however late the callbacks (one publishes every sample that fell due): the
+    # stamps its log says it published are distinct points of one grid, and the bag's
+    # sequence numbers of the window count exactly those.
+    t_p = 2_000_000
+    stamps = np.sort(np.concatenate([newest - t_p * np.arange(steps) for _, steps, newest
+                                     in bench.rows(plant_log, bench.TIMER).tolist()]))
+    assert np.all(np.diff(stamps) > 0) and np.all((stamps - stamps[0]) % t_p == 0)
+    in_window = int(((stamps >= start) & (stamps < end)).sum())
+    assert round(rates['/rov/depth']['published'] * g['window_s']) == in_window, rates
+    # That is every grid point of the window unless the plant fell more than 0.1 s
+    # behind and skipped the lost time (which it logs).
+    plant_text = (out / 'graph' / 'logs' / doc['config']['estimator'] / 'plant.log').read_text()
+    if 'behind the clock' not in plant_text:
+        assert in_window == round(1000 * g['window_s'] / 2.0)
+    # One thrust per controller tick that ran (a tick later than a period is skipped, not
+    # sent twice): the thrusts of the window, by sequence number, are its ticks.
+    assert round(rates['/rov/thrust']['published'] * g['window_s']) == \
+        g['timer']['controller']['count'] + 1, rates
 
-    # Nearly every thrust of the window was matched with its receipt at the plant.
-    assert g['loop']['count'] >= 0.8 * g['ticks_with_state'] > 0
+    # What the plant received is what the controller sent, each once (best effort may
+    # drop some: how many is the machine's, reported as thrusts_not_received).
+    thrust_in = bench.rows(plant_log, bench.THRUST_IN)[:, 0]
+    sent = bench.rows(bench.read_log(timing / 'controller.bin'), bench.TICK)[:, 0]
+    assert thrust_in.size == np.unique(thrust_in).size > 0
+    assert np.isin(thrust_in, sent).all()
+    assert g['loop']['count'] > 0
     parts = g['parts']
     for stats in (g['loop'], parts['sample_to_controller'], parts['tick_to_plant'],
                   parts['transport'], g['d_hat_age'], b['round_trip']):
@@ -85,7 +120,7 @@ def test_bench_smoke(tmp_path):
     assert sum(parts[k]['mean_ms'] for k in ('plant_publish', 'sample_to_controller',
                                              'wait_for_tick', 'tick_to_plant')) == \
         pytest.approx(g['loop']['mean_ms'], abs=1e-3)
-    assert b['round_trip']['count'] >= 0.8 * b['round_trip']['sent']
+    assert 0 < b['round_trip']['count'] <= b['round_trip']['sent']  # one echo per message at most
 
     cpu = g['cpu_percent']
     for name in sil.NODES:

@@ -18,10 +18,11 @@ import pytest
 import yaml
 
 from rov_depth_control import sil, topics
-from rov_depth_control.analysis.series import Series
+from rov_depth_control.analysis.series import Series, by_stamp
 from rov_depth_control.analysis.table1 import align
-from rov_depth_control.core import simulation
-from rov_depth_control.core.trajectory import TrajectoryParams
+from rov_depth_control.bag import read_series
+from rov_depth_control.core import law, simulation
+from rov_depth_control.core.trajectory import Reference, TrajectoryParams
 
 # Low rates keep the five nodes well inside 2 cores; lambda = 2 makes the error
 # dynamics (double pole at -lambda) settle in a few seconds.
@@ -94,6 +95,8 @@ def test_nonfinite_thrust_leaves_the_plant_finite(graph):
                                           sil.THRUST_APPLIED_TOPIC)]
     thrust = probe.watches[topics.THRUST]
     bad = [math.nan] * 10 + [math.inf] * 10 + [-math.inf] * 10
+    plant_log = cr.sup.children['plant'].log_path
+    log_before = len(plant_log.read_text().splitlines())
     with foreign_node(cr.domain_id) as node:
         pub = node.create_publisher(WrenchStamped, topics.THRUST, PUBLISH_QOS)
         # Every subscription of /rov/thrust (the plant's among them) has matched it.
@@ -112,9 +115,16 @@ def test_nonfinite_thrust_leaves_the_plant_finite(graph):
         probe.wait_for(lambda: thrust.nonfinite - bad_before == len(bad), WAIT,
                        'non-finite thrusts seen by the probe', cr.sup)
     # ... the plant said it ignored them, and kept stepping for another second.
-    plant_log = cr.sup.children['plant'].log_path
     probe.wait_for(lambda: 'non-finite thrust command' in plant_log.read_text(), WAIT,
                    'plant warning', cr.sup)
+    # One episode (the controller's valid commands in between do not end it): one
+    # warning at its start, one summary with its count after 1 s of valid commands.
+    probe.wait_for(lambda: 'burst over' in plant_log.read_text(), WAIT, 'plant summary', cr.sup)
+    lines = [line for line in plant_log.read_text().splitlines()[log_before:]
+             if 'non-finite' in line]
+    assert len(lines) == 2 and '[WARN]' in lines[0] and '[WARN]' in lines[1]
+    ignored = int(lines[1].split('burst over: ')[1].split(' commands ignored')[0])
+    assert 0 < ignored <= len(bad)  # the plant's best-effort queue may drop a few
     depth = probe.watches[topics.DEPTH]
     probe.wait_for(lambda: depth.count > n_before[0] + 100, WAIT, '100 more samples', cr.sup)
     cr.sup.check()  # no node died of it
@@ -152,6 +162,12 @@ def test_recorder_sigkill_then_repair_keeps_all_but_the_last_flush(graph):
             decoded[conn.topic] = decoded.get(conn.topic, 0) + 1
     assert sum(decoded.values()) == report.message_count > 0
     assert read_series(cr.bag_dir)[topics.DEPTH].stamp_ns.size == decoded[topics.DEPTH]
+    # The whole graph is recorded by default: the applied thrust, and the latched status
+    # (the controller's mode at least from when the recorder matched).
+    from rov_depth_control.bag.reader import read_statuses
+    assert decoded.get(topics.THRUST_APPLIED, 0) > 100
+    modes = [text for _, text in read_statuses(cr.bag_dir)]
+    assert modes and 'ok' in modes, modes
 
     recorded = read_series(cr.bag_dir)
     # Every message the probe (an independent subscriber) had received one flush
@@ -221,23 +237,85 @@ def _t0_from_reference(ref: Series, traj: TrajectoryParams) -> int:
     return int(np.median(ref.stamp_ns[ok] - t * 1e9))
 
 
+NS = 1_000_000_000
+# The controller's watchdogs, set here because the check below reasons with them.
+CONTROLLER_TIMEOUTS = {'state_timeout': 0.1, 'estimate_timeout': 0.1,
+                       'reference_timeout': 0.5}
+
+
+def _records(series, names):
+    """(stamps, values per name) of the stamps every named topic has: the complete
+    records, as the controller's StampedRecords assembles them by header stamp."""
+    stamps = series[names[0]].stamp_ns
+    for name in names[1:]:
+        stamps = np.intersect1d(stamps, series[name].stamp_ns)
+    columns = []
+    for name in names:
+        s = by_stamp(series[name])
+        columns.append(s.value[np.searchsorted(s.stamp_ns, stamps)])
+    return np.asarray(stamps, dtype=np.int64), columns
+
+
+def _explain_ticks(series, law_params, timeouts):
+    """Which of the controller's outputs reproduces each recorded thrust exactly.
+
+    Per tick (thrust stamp T = the tick's clock reading, command u), from the
+    recorded inputs the controller could hold at T - a state no older than
+    state_timeout, a reference (held as (z, 0, 0) beyond reference_timeout), an
+    estimate no older than estimate_timeout (the node's own comparisons), each
+    stamped at most 0.1 s after T (the tick takes its queued inputs just after
+    reading the clock): 'fl' for Eq. 4 with d_hat = 0, 'd_hat' for Eq. 4 with a
+    recorded estimate and not with 0, 'safe' for the zero output, None for none.
+    Equality is exact: the node evaluates law.control in float64 on the values the
+    bag holds, and numpy's elementwise float64 + - * round as Python's do, so the
+    inputs it used reproduce u to the bit; other inputs (the state 10 ms apart, the
+    estimate of another tick) miss it by far more than an ulp.
+    """
+    late_ns = NS // 10  # far beyond any preemption between clock reading and drain
+    s_t, (z, z_dot) = _records(series, (topics.DEPTH, topics.VELOCITY))
+    r_t, (zr, zr_dot, zr_ddot) = _records(series, (topics.REF_DEPTH, topics.REF_VELOCITY,
+                                                   topics.REF_ACCELERATION))
+    e_t, (d_hat,) = _records(series, (topics.DISTURBANCE_ESTIMATE,))
+    thrust = by_stamp(series[topics.THRUST])
+
+    def near(stamps, t_ns, before_s):
+        return slice(*np.searchsorted(stamps, [t_ns - int(before_s * NS) - 1, t_ns + late_ns],
+                                      side='right'))
+
+    kinds = []
+    for t_ns, u in zip(thrust.stamp_ns.tolist(), thrust.value.tolist()):
+        i = near(s_t, t_ns, timeouts['state_timeout'])
+        fresh = (t_ns - s_t[i]) / NS <= timeouts['state_timeout']
+        zs, zs_dot = z[i][fresh], z_dot[i][fresh]
+        i = near(r_t, t_ns, timeouts['reference_timeout'] + 2.0)
+        fresh = (t_ns - r_t[i]) / NS <= timeouts['reference_timeout']
+        ref = Reference(zr[i], np.where(fresh, zr_dot[i], 0.0), np.where(fresh, zr_ddot[i], 0.0))
+        i = near(e_t, t_ns, timeouts['estimate_timeout'])
+        d = d_hat[i][((t_ns - e_t[i]) / NS <= timeouts['estimate_timeout'])
+                     & np.isfinite(d_hat[i])]
+        fl = law.control(zs[:, None], zs_dot[:, None], ref, 0.0, law_params)
+        if (fl == u).any():
+            kinds.append('fl')
+        elif (fl[..., None] + d == u).any():  # law.control adds d_hat last
+            kinds.append('d_hat')
+        else:
+            kinds.append('safe' if u == 0.0 else None)
+    return thrust.stamp_ns.tolist(), kinds
+
+
 def test_estimator_killed_controller_falls_back_to_conventional_fl(tmp_path):
     """After SIGKILL of the estimator, the controller is conventional FL (d_hat = 0).
 
-    Its error then obeys the same linear, stable dynamics as FL's, driven by the
-    same disturbance d(z_dot): the difference from the in-process FL run is the
-    response to the state at the kill, decaying as (1 + lambda t) e^{-lambda t}
-    (0.3 % after 4 s at lambda = 2), plus the plant noise (another realization:
-    the window's RMS error varies by ~1.5 % between seeds) and the real-time
-    sampling: the controller's and the plant's timers have their own phases, so the
-    state a tick uses is up to one plant period older than the schedule's and its
-    command starts up to one plant period later - at these rates 10-20 ms more loop
-    delay than the in-process run, which alone moved the RMS error by -1.2 ... +10.3 %
-    over 12 runs (session 2; the nodes' timing is punctual since, the phase is
-    random). 15 % bounds these together; the in-process run cannot reproduce the
-    phase (a real-time FL reference would).
+    Checked on the bag, tick by tick: once the newest recorded estimate is older
+    than estimate_timeout, every command is Eq. 4 with d_hat = 0 evaluated exactly
+    on a state and a reference the controller had (or the zero output of the state
+    watchdog), from the first tick past the timeout on. That holds by construction
+    whatever the timers' phases and the machine's load; the closed loop's RMS error
+    against the in-process FL run (printed) does not: the real-time sampling phase
+    adds 10-20 ms of loop delay at these rates that the in-process run has not.
     """
-    with running_graph(tmp_path / 'out', 'perceptron') as cr:
+    with running_graph(tmp_path / 'out', 'perceptron',
+                       {'controller': CONTROLLER_TIMEOUTS}) as cr:
         probe = cr.probe
         ref = probe.watches[topics.REF_DEPTH]
         traj = TrajectoryParams.from_values(cr.cfg.scenario)
@@ -252,41 +330,57 @@ def test_estimator_killed_controller_falls_back_to_conventional_fl(tmp_path):
         n = len(probe.statuses[STATUS])
         t_kill = time.monotonic()
         assert cr.sup.kill('estimator', signal.SIGKILL) == -signal.SIGKILL
+        kill_ns = time.time_ns()  # the estimator is reaped: it publishes nothing after this
         fallback = 'fallback: estimate stale'
         log = probe.statuses[STATUS]
         probe.wait_for(lambda: log[n:] and log[-1][1] == fallback, WAIT, 'controller fallback',
                        cr.sup)
         # The last change into fallback (a status published before the kill may
-        # still arrive after it).
+        # still arrive after it); wall time at the probe, printed only.
         i = len(log) - 1
         while i > n and log[i - 1][1] == fallback:
             i -= 1
-        latency = log[i][0] - t_kill
-        # estimate_timeout (0.1 s) plus a control period and the probe's poll.
-        assert latency < 1.0
+        latency_wall = log[i][0] - t_kill
         probe.wait_for(lambda: t_ref() >= window[1] + 0.1, WAIT, 'end of the window', cr.sup)
-        # No valid estimate ever again (messages in flight at the kill aside).
-        later = [s for wall, s in log[n:] if wall > t_kill + 0.5]
-        assert 'ok' not in later, later
+        # Every node runs until here; later ticks may meet the graph being stopped.
+        end_ns = time.time_ns()
+    series = read_series(cr.bag_dir)
 
-        depth = probe.watches[topics.DEPTH]
-        data = {topics.DEPTH: Series(np.array(depth.stamps), np.array(depth.values)),
-                topics.REF_DEPTH: Series(np.array(ref.stamps), np.array(ref.values))}
-    t0 = _t0_from_reference(data[topics.REF_DEPTH], traj)
-    al = align(data)
-    t = (data[topics.REF_DEPTH].stamp_ns - t0) / 1e9
+    ticks = [(t, k) for t, k in zip(*_explain_ticks(
+        series, law.LawParams.from_values(cr.cfg.scenario), CONTROLLER_TIMEOUTS)) if t < end_ns]
+    stamps, kinds = [t for t, _ in ticks], [k for _, k in ticks]
+    unexplained = [t for t, k in zip(stamps, kinds) if k is None]
+    assert not unexplained, (f'{len(unexplained)} of {len(kinds)} commands are no output of '
+                             f'the controller for its inputs, first at {unexplained[0]} ns')
+    # The estimator's last d_hat answers a thrust it received before it died.
+    last_ns = int(series[topics.DISTURBANCE_ESTIMATE].stamp_ns.max())
+    assert last_ns < kill_ns
+    # Before the kill the estimate was applied ('ok' was seen), and the check tells it
+    # from d_hat = 0 (the perceptron's d_hat is the drag, several N, never exactly 0).
+    assert 'd_hat' in [k for t, k in zip(stamps, kinds) if t < last_ns]
+    # From the first tick past estimate_timeout on (the controller's own comparison),
+    # no estimate is fresh, and every command is conventional FL or the safe zero:
+    # the fallback comes within estimate_timeout plus one tick interval of the last
+    # estimate, at the first tick that can see it stale (the latency is printed).
+    first = next(j for j, t in enumerate(stamps)
+                 if (t - last_ns) / NS > CONTROLLER_TIMEOUTS['estimate_timeout'])
+    after = kinds[first:]
+    assert set(after) <= {'fl', 'safe'} and 'fl' in after, sorted(set(after), key=str)
+
+    t0 = _t0_from_reference(series[topics.REF_DEPTH], traj)
+    al = align(series)
+    t = (series[topics.REF_DEPTH].stamp_ns - t0) / 1e9
     in_window = (t >= window[0]) & (t < window[1])
     rms_sil = np.sqrt(np.mean(al.z_err[in_window] ** 2))
-
     sim = simulation.simulate(dict(cr.cfg.scenario, duration=window[1] + 0.5), 'none')
     idx = np.searchsorted(sim.plant_t_ns, sim.t_ns, side='right') - 1
     e_fl = sim.z[idx] - sim.z_d
     ts = sim.t_ns / 1e9
     rms_fl = np.sqrt(np.mean(e_fl[(ts >= window[0]) & (ts < window[1])] ** 2))
-    print(f'kill -> fallback {latency:.3f} s; RMS error after: sil {rms_sil:.5f} m, '
-          f'FL {rms_fl:.5f} m ({100 * (rms_sil / rms_fl - 1):+.1f} %)')
-    assert in_window.sum() > 0.8 * (window[1] - window[0]) * cr.cfg.scenario['control_rate']
-    assert rms_sil == pytest.approx(rms_fl, rel=0.15)
+    print(f'kill -> fallback status at the probe {latency_wall:.3f} s; last d_hat -> first '
+          f'FL tick {(stamps[first] - last_ns) / 1e6:.1f} ms; {after.count("fl")} FL and '
+          f'{after.count("safe")} safe ticks after; RMS error in the window: sil '
+          f'{rms_sil:.5f} m, in-process FL {rms_fl:.5f} m ({100 * (rms_sil / rms_fl - 1):+.1f} %)')
 
 
 def test_parameter_services_answer_while_the_loops_run(graph):

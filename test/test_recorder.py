@@ -17,11 +17,13 @@ from mcap.records import Message
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 
 from node_harness import graph
 from rov_depth_control import topics
 from rov_depth_control.bag import read_info, read_series
+from rov_depth_control.bag.reader import SCENARIO_KEY, read_scenario, read_statuses
 from rov_depth_control.bag.repair import ScanResult, scan_mcap
 from rov_depth_control.core.params import load_scenario
 from rov_depth_control.nodes import common
@@ -36,13 +38,13 @@ RECORDER = str(Path(sys.executable).parent / 'recorder')
 class Talker(Node):
     """Publishes known values on the graph's topics, as the real nodes would (PUBLISH_QOS)."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, qos=PUBLISH_QOS, **kwargs):
         super().__init__('talker', **kwargs)
-        self.pubs = {t: self.create_publisher(common.msg_type(t), t, PUBLISH_QOS)
+        self.pubs = {t: self.create_publisher(common.msg_type(t), t, qos)
                      for t in topics.TOPICS}
 
-    def matched(self) -> bool:
-        return all(p.get_subscription_count() >= 1 for p in self.pubs.values())
+    def matched(self, subscriptions: int = 1) -> bool:
+        return all(p.get_subscription_count() >= subscriptions for p in self.pubs.values())
 
     def publish_all(self, n: int, t0_ns: int) -> None:
         for k in range(n):
@@ -122,8 +124,50 @@ def test_records_exactly_what_was_published(tmp_path):
     for s in series.values():
         assert before <= s.recv_ns.min() and s.recv_ns.max() <= after
     assert info.custom_data[CUSTOM_PREFIX + 'missed_messages'] == '0'
+    # Every topic it subscribed (by default all of the graph's) is counted.
     assert json.loads(info.custom_data[CUSTOM_PREFIX + 'sequence_gaps']) == \
-        {t: 0 for t in topics.TOPICS}
+        {t: 0 for t in topics.RECORDED_TOPICS}
+    assert SCENARIO_KEY not in info.custom_data  # given none: it claims none
+
+
+def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
+    from std_msgs.msg import String
+    from rov_depth_control.nodes.qos import STATUS_QOS
+    from rclpy.qos import DurabilityPolicy
+    n, t0 = 5, 9 * NS
+    bag_dir = tmp_path / 'bag'
+    with graph() as g:
+        talker = g.add(Talker)
+        applied = talker.create_publisher(common.msg_type(topics.THRUST_APPLIED),
+                                          topics.THRUST_APPLIED, PUBLISH_QOS)
+        # The controller's status is latched: published before the recorder exists.
+        status = talker.create_publisher(String, topics.CONTROLLER_STATUS, STATUS_QOS)
+        status.publish(String(data='safe: no reference'))
+        rec = g.add(Recorder, bag_path=str(bag_dir), duration=12.5, seed=3)
+        assert list(rec.types) == list(topics.RECORDED_TOPICS)
+        assert rec._subs[topics.CONTROLLER_STATUS].qos_profile.durability == \
+            DurabilityPolicy.TRANSIENT_LOCAL
+        assert rec._subs[topics.THRUST_APPLIED].qos_profile.durability == \
+            DurabilityPolicy.VOLATILE
+        assert g.spin_until(lambda: rec.bag.counts.get(topics.CONTROLLER_STATUS) == 1, 15), \
+            'the latched status was not recorded'
+        assert g.spin_until(lambda: talker.matched() and applied.get_subscription_count(), 15)
+        talker.publish_all(n, t0)
+        for k in range(n):
+            applied.publish(common.make_msg(topics.THRUST_APPLIED, t0 + k, 0.5 * k))
+        status.publish(String(data='ok'))
+        want = dict({t: n for t in topics.GRAPH_TOPICS}, **{topics.CONTROLLER_STATUS: 2})
+        assert g.spin_until(lambda: rec.bag.counts == want, 15), rec.bag.counts
+        g.remove(rec)
+    info = read_info(bag_dir)
+    assert info.counts == want
+    assert info.types == topics.RECORDED_TOPICS
+    assert json.loads(info.custom_data[SCENARIO_KEY]) == {'duration': 12.5, 'seed': 3}
+    assert read_scenario(info) == {'duration': 12.5, 'seed': 3}
+    assert [text for _, text in read_statuses(bag_dir)] == ['safe: no reference', 'ok']
+    applied_series = read_series(bag_dir, topics.GRAPH_TOPICS)[topics.THRUST_APPLIED]
+    np.testing.assert_array_equal(applied_series.value, 0.5 * np.arange(n))
+    assert list(read_series(bag_dir)) == list(topics.TOPICS)  # the analysed ones
 
 
 def test_log_time_is_ros_time_under_use_sim_time(tmp_path):
@@ -279,6 +323,38 @@ def _cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+# The cheapest subscriber rclpy's executor dispatches: raw bytes, RECORD_QOS as the
+# recorder's, a callback that only counts. On SIGINT it prints how many messages it
+# took and the process's CPU time (all threads, as /proc counts the recorder's) from
+# the first to the last of them.
+DISPATCHING_SUBSCRIBER = """
+import json, time
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rov_depth_control import topics
+from rov_depth_control.nodes import common
+from rov_depth_control.nodes.qos import RECORD_QOS
+rclpy.init()
+node = rclpy.create_node('dispatching_subscriber')
+seen = []
+for t in topics.TOPICS:
+    node.create_subscription(common.msg_type(t), t, lambda _m: seen.append(time.process_time()),
+                             RECORD_QOS, raw=True)
+executor = SingleThreadedExecutor()
+executor.add_node(node)
+try:
+    executor.spin()
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+print(json.dumps({'messages': len(seen), 'cpu_s': seen[-1] - seen[0] if seen else 0.0}))
+"""
+
+
+# Reliable and never overwriting a message not yet acknowledged.
+LOSSLESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+
+
 def test_executable_loses_nothing_at_the_graph_rates(tmp_path):
     seconds = 3.0
     bag_dir = tmp_path / 'bag'
@@ -287,29 +363,45 @@ def test_executable_loses_nothing_at_the_graph_rates(tmp_path):
             [RECORDER, '--ros-args', '-p', f'bag_path:={bag_dir}'],
             env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             preexec_fn=_default_signals)
+        base = subprocess.Popen(
+            [sys.executable, '-c', DISPATCHING_SUBSCRIBER],
+            env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            preexec_fn=_default_signals)
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=domain)
-        talker = Talker(context=ctx)
+        # The talker's writers keep every message until it is acknowledged: one the
+        # transport drops is resent at the next heartbeat (3 s by default), which
+        # PUBLISH_QOS's 2 s of the 500 Hz stream may not outlast (the graph's runs use
+        # a 20 ms heartbeat). The recorder's queues (RECORD_QOS, 2000) hold more than
+        # a topic gets here (1500: the talker skips ticks, never bursts), so nothing
+        # can be missed but by the recorder itself, however loaded the machine.
+        talker = Talker(context=ctx, qos=LOSSLESS_QOS)
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(talker)
         try:
             deadline = time.monotonic() + 30
-            while not talker.matched() and time.monotonic() < deadline and proc.poll() is None:
+            while (not talker.matched(2) and time.monotonic() < deadline
+                   and proc.poll() is None and base.poll() is None):
                 executor.spin_once(timeout_sec=0.05)
-            assert talker.matched(), 'the recorder did not subscribe'
+            assert talker.matched(2), 'the recorder or the dispatching subscriber did not subscribe'
             cpu0 = _cpu_seconds(proc.pid)
             stamps = talker.publish_at_graph_rates(seconds)
-            assert talker.all_acked(), 'the recorder did not acknowledge everything'
+            # Several heartbeats: time for resends.
+            assert talker.all_acked(timeout=30), 'the recorder did not acknowledge everything'
             cpu = _cpu_seconds(proc.pid) - cpu0
             proc.send_signal(signal.SIGINT)  # what is still queued is taken on the way out
+            base.send_signal(signal.SIGINT)
             out, err = proc.communicate(timeout=30)
+            base_out, base_err = base.communicate(timeout=30)
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.communicate()
+            for p in (proc, base):
+                if p.poll() is None:
+                    p.kill()
+                    p.communicate()
             executor.shutdown()
             talker.destroy_node()
             rclpy.try_shutdown(context=ctx)
+    # What the talker published (its own count, not the nominal rate's), all of it.
     published = sum(len(v) for v in stamps.values())
     assert proc.returncode == 0, err
     assert f'closed {bag_dir}: {published} messages, 0 missed' in err, err[-2000:]
@@ -320,9 +412,18 @@ def test_executable_loses_nothing_at_the_graph_rates(tmp_path):
         np.testing.assert_array_equal(series.stamp_ns, stamps[topic])
     for topic, seqs in bag_sequences(bag_dir).items():
         assert np.all(np.diff(seqs) == 1), f'{topic}: publisher sequence numbers not contiguous'
-    # Per-message executor dispatch alone cost ~150-250 us here; draining costs ~60.
-    assert cpu / published < 150e-6, \
-        f'recorder CPU {1e6 * cpu / published:.0f} us per message ({published} messages)'
+    # The recorder takes the same raw messages as the dispatching subscriber, beside
+    # it on the same machine at the same time, and writes them too: it costs less
+    # per message only because it drains its queues instead of having each message
+    # dispatched. A ratio, not a time: both pay the machine's load alike.
+    assert base.returncode == 0, base_err[-2000:]
+    took = json.loads(base_out.strip().splitlines()[-1])
+    assert took['messages'] > 1
+    base_us = 1e6 * took['cpu_s'] / (took['messages'] - 1)
+    rec_us = 1e6 * cpu / published
+    print(f'CPU per message: recorder {rec_us:.0f} us, dispatching subscriber {base_us:.0f} us')
+    assert rec_us < base_us, \
+        f'recorder {rec_us:.0f} us per message, dispatching subscriber {base_us:.0f} us'
 
 
 @pytest.mark.parametrize('value', ['0.0', '5.0'])
