@@ -572,7 +572,10 @@ class GraphProbe:
                                                                   topics.DISTURBANCE_ESTIMATE),
                  status_topics: Iterable[str] = (STATUS_TOPIC,), name: str = 'sil_probe',
                  latched: bool = False):
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range()
+        # LOCALHOST here, whatever the children get: this process's Fast DDS may have
+        # read its profiles before ours was set (one read per process), and SUBNET
+        # without our profile's locators would discover over multicast.
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         import rclpy
         from rclpy.context import Context
         from rclpy.qos import QoSProfile

@@ -2,11 +2,13 @@
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-# Publishers offer reliable delivery with 2 s of the 500 Hz stream in their history,
+# Publishers offer reliable delivery with 4 s of the 500 Hz stream in their history,
 # so that a reliable subscriber (the recorder) misses nothing even when it is held up
-# by a process start-up, while control subscribers choose best effort (compatible
-# with a reliable publisher).
-PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+# by a process start-up, and a message its transport dropped is still there when
+# Fast DDS's default heartbeat (every 3 s, outside `rov-depth sil`'s profile) asks
+# for it again; control subscribers choose best effort (compatible with a reliable
+# publisher).
+PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 # Control loops want the newest sample, never a backlog: sensor-data style.
