@@ -514,3 +514,20 @@ def test_direct_cdr_reading_equals_the_rosbags_deserializer(tmp_path, monkeypatc
     for topic in topics.TOPICS:
         for a, b in zip(fast[topic], slow[topic]):
             np.testing.assert_array_equal(a, b)
+
+
+def test_flush_record_says_what_is_on_disk_and_goes_on_close(tmp_path):
+    from rov_depth_control import cdr
+    from rov_depth_control.bag.writer import FLUSH_RECORD, BagWriter, read_flush_record
+    bag = tmp_path / 'b'
+    w = BagWriter(bag, flush_interval=None, fsync=False)
+    w.add_topic(topics.DEPTH, topics.GRAPH_TOPICS[topics.DEPTH][0])
+    for k in range(5):
+        w.write(topics.DEPTH, cdr.encode(topics.DEPTH, k, 0.1 * k), k)
+    assert read_flush_record(bag) is None          # nothing flushed yet
+    w.flush()
+    assert read_flush_record(bag) == {topics.DEPTH: 5}
+    w.write(topics.DEPTH, cdr.encode(topics.DEPTH, 5, 0.5), 5)
+    assert read_flush_record(bag) == {topics.DEPTH: 5}  # the sixth is not on disk yet
+    w.close()
+    assert not (bag / FLUSH_RECORD).exists()

@@ -16,6 +16,7 @@ loss leaves everything older than one interval on disk, recoverable by
 from __future__ import annotations
 
 import functools
+import json
 import os
 import re
 import struct
@@ -273,6 +274,28 @@ def _dump(value) -> str:
     return yaml.safe_dump(value, sort_keys=False, default_flow_style=False)
 
 
+# The writer's own record of what its last flush put on disk (removed on a clean
+# close, where metadata.yaml says it all); JSON {topic: messages}.
+FLUSH_RECORD = 'flushed_before_crash.json'
+
+
+def _write_flush_record(bag_dir: Path, counts: Mapping[str, int]) -> None:
+    tmp = bag_dir / (FLUSH_RECORD + '.tmp')
+    try:
+        tmp.write_text(json.dumps(dict(counts)))
+        tmp.replace(bag_dir / FLUSH_RECORD)
+    except OSError:  # a record, not the data: the bag itself is what counts
+        pass
+
+
+def read_flush_record(bag_dir: PathLike) -> Optional[Dict[str, int]]:
+    """Messages per topic the writer had flushed when it last recorded it, or None."""
+    try:
+        return json.loads((Path(bag_dir) / FLUSH_RECORD).read_text())
+    except (OSError, ValueError):
+        return None
+
+
 def _fsync_dir(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:
@@ -465,7 +488,11 @@ class BagWriter:
         self._custom_data[str(key)] = str(value)
 
     def flush(self) -> None:
-        """Close the current chunk, write it out and fsync (if enabled)."""
+        """Close the current chunk, write it out and fsync (if enabled).
+
+        Then :data:`FLUSH_RECORD` in the bag directory says how many messages per
+        topic are on disk: what a repair after a crash must recover at least.
+        """
         with self._lock:
             self._check_open()
             if not self._unflushed:
@@ -475,6 +502,7 @@ class BagWriter:
             except OSError as exc:
                 self._fail(exc)
             self._unflushed = 0
+            on_disk = self.counts
         if self._fsync:  # outside the lock: writers go on while the disk syncs
             try:
                 os.fsync(self._file.fileno())
@@ -482,6 +510,8 @@ class BagWriter:
                 with self._lock:
                     if not self._closed:
                         self._fail(exc)
+                return
+        _write_flush_record(self.path, on_disk)
 
     def _flush_loop(self) -> None:
         # Deadlines on the monotonic clock: the period stays flush_interval however long
@@ -567,6 +597,7 @@ class BagWriter:
                 raise self._error
         if write_metadata_file:
             write_metadata(self.path, info)
+        (self.path / FLUSH_RECORD).unlink(missing_ok=True)
 
     def __enter__(self) -> 'BagWriter':
         return self
