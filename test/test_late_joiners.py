@@ -47,24 +47,52 @@ def _shared_memory_maps(pids):
     return out
 
 
+class RealTimeCase:
+    """``rov-depth sil --estimators none`` running in the background.
+
+    Entered once its experiment runs (the progress line of t = 0); ``finish()``
+    waits for it and returns (exit code, all its output). Left early, it stops
+    the run with SIGINT.
+    """
+
+    def __init__(self, out: Path, duration: float):
+        self.out, self.duration = out, duration
+        self.lines = []
+        self.domain = None
+
+    def __enter__(self):
+        self.proc = subprocess.Popen(
+            [str(VENV_BIN / 'rov-depth'), 'sil', '--estimators', 'none', '--duration',
+             f'{self.duration:g}', '--out', str(self.out)],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        for line in self.proc.stdout:
+            self.lines.append(line)
+            if 'starting on ROS_DOMAIN_ID' in line:
+                self.domain = int(line.split()[-1])
+            if f'/{self.duration:g} s' in line:  # progress at t = 0
+                return self
+        self.__exit__()
+        raise AssertionError('the case never started: ' + ''.join(self.lines))
+
+    def __exit__(self, *exc):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            self.proc.wait(timeout=60)
+
+    def processes(self):
+        return sil.find_run_processes(str(self.out.absolute()))
+
+    def finish(self):
+        rest, _ = self.proc.communicate(timeout=120)
+        self.lines.append(rest)
+        return self.proc.returncode, ''.join(self.lines)
+
+
 @pytest.mark.timeout(180)
 def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
     out = tmp_path / 'run'
-    proc = subprocess.Popen(
-        [str(VENV_BIN / 'rov-depth'), 'sil', '--estimators', 'none', '--duration',
-         str(DURATION), '--out', str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines, domain = [], None
-    try:
-        for line in proc.stdout:
-            lines.append(line)
-            if 'starting on ROS_DOMAIN_ID' in line:
-                domain = int(line.split()[-1])
-            if domain is not None and '/' in line and ' s' in line:  # progress: running
-                break
-        assert domain is not None, ''.join(lines)
-        env = _joiner_env(domain)
-        marker = str(out.absolute())
+    with RealTimeCase(out, DURATION) as case:
+        env = _joiner_env(case.domain)
         joined, shm = [], {}
         for kind in ('subscriber', 'recorder', 'params', 'blink', 'subscriber'):
             t0 = time.monotonic()
@@ -74,32 +102,26 @@ def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
                      f'bag_path:={tmp_path / "second_bag"}'], env=env,
                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
                 time.sleep(2.0)
-                shm.update(_shared_memory_maps(sil.find_run_processes(marker)))
+                shm.update(_shared_memory_maps(case.processes()))
                 rec.send_signal(signal.SIGINT)
                 joined.append((kind, rec.communicate(timeout=20)[0].strip()[-200:]))
             else:
-                j = subprocess.run([sys.executable, str(JOINER), kind, str(domain), '1.5'],
+                j = subprocess.run([sys.executable, str(JOINER), kind, str(case.domain), '1.5'],
                                    env=env, capture_output=True, text=True, timeout=60)
                 assert j.returncode == 0, j.stderr[-2000:]
                 joined.append((kind, j.stdout.strip()))
-                shm.update(_shared_memory_maps(sil.find_run_processes(marker)))
+                shm.update(_shared_memory_maps(case.processes()))
             assert time.monotonic() - t0 < 20
-        rest, _ = proc.communicate(timeout=120)
-        lines.append(rest)
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            proc.wait(timeout=60)
-    text = ''.join(lines)
-    assert proc.returncode == 0, text
+        code, text = case.finish()
+    assert code == 0, text
     # The joiners were there: the subscribers received the graph's messages.
     assert all(int(what.split()[1]) > 0 for kind, what in joined
                if kind in ('subscriber', 'blink', 'params')), joined
     assert shm and not any(shm.values()), shm
 
-    case = json.loads((out / 'sil_run.json').read_text())['cases']['none']
-    evidence = case['deadlines']
-    assert case['status'] == 'ok', case['status']
+    record = json.loads((out / 'sil_run.json').read_text())['cases']['none']
+    evidence = record['deadlines']
+    assert record['status'] == 'ok', record['status']
     budget = deadlines.BUDGET_S
     for topic, gap in evidence['streams'].items():
         assert gap['gap_s'] <= budget, (topic, gap)
@@ -111,3 +133,26 @@ def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
     print({t: round(g['periods'], 2) for t, g in evidence['streams'].items()})
     print({n: (r['largest_late_ns'] / 1e6, r['late_ticks'], r['ticks'])
            for n, r in evidence['loops'].items()})
+
+
+@pytest.mark.timeout(120)
+def test_a_stalled_plant_makes_the_case_degraded_exit_3(tmp_path):
+    # SIGSTOP the plant for 0.3 s mid-run: it skips the lost time, the case is degraded,
+    # named, marked in table1.md, and rov-depth sil exits 3 (not 0, not a failure's 1).
+    out = tmp_path / 'run'
+    with RealTimeCase(out, 5.0) as case:
+        time.sleep(1.0)
+        plant = [p for p in case.processes()
+                 if b'/plant' in Path(f'/proc/{p}/cmdline').read_bytes()]
+        assert len(plant) == 1, plant
+        os.kill(plant[0], signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(plant[0], signal.SIGCONT)
+        code, text = case.finish()
+    assert code == 3, text
+    status = json.loads((out / 'sil_run.json').read_text())['cases']['none']['status']
+    assert status.startswith('degraded: ') and 'plant skipped 0.' in status, status
+    assert '/rov/depth lost 0.' in status, status
+    md = (out / 'table1.md').read_text()
+    assert '†' in md and f'† Conventional FL: {status}' in md
+    assert 'rov-depth sil: degraded' in text
