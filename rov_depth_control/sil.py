@@ -64,8 +64,8 @@ PUBLISHES = {
 }
 # Environment marker on every child: tells a run's processes apart (tests look for orphans).
 RUN_MARKER_ENV = 'ROV_DEPTH_SIL_RUN'
-# Real-time nodes with a fixed-rate loop, each writing its deadline record.
-LOOP_NODES = ('plant', 'controller', 'trajectory')
+# Real-time nodes that write a deadline record (the estimator: d_hat before the next tick).
+LOOP_NODES = ('plant', 'controller', 'trajectory', 'estimator')
 
 DEFAULT_TIMEOUT = 30.0
 STOP_TIMEOUT = 5.0          # per node, after SIGINT, before SIGTERM

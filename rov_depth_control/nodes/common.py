@@ -238,6 +238,28 @@ def housekeep(executor, own: GatedGroup) -> None:
         own.open = True
 
 
+def _declare_loop_report(node) -> str:
+    return node.declare_parameter('loop_report', '', ParameterDescriptor(
+        type=ParameterType.PARAMETER_STRING, read_only=True,
+        description="file to write the loop's deadline record to at exit, as JSON "
+                    "('' = only the summary line in the log)")).value
+
+
+def _report_deadlines(node, rec: deadlines.LoopRecord, path: str) -> None:
+    """A loop's deadline record at exit: a log line (a warning beyond the budget), and
+    the JSON file if ``path``."""
+    if rec.ticks == 0:
+        return
+    over = max(rec.largest_late_ns, max((n for _, n in rec.skips), default=0))
+    log = node.get_logger()
+    (log.warning if over > deadlines.BUDGET_S * NS else log.info)(f'deadlines: {rec.summary()}')
+    if path:
+        try:
+            rec.write(Path(path), node.get_name())
+        except OSError as exc:
+            log.error(f"loop_report: cannot write '{path}': {exc.strerror}")
+
+
 class InputLoop:
     """A node's message-driven inputs and its own wait loop, bypassing the executor.
 
@@ -265,10 +287,16 @@ class InputLoop:
     HOUSEKEEPING_PERIOD = 0.02  # [s] wall
     WAIT_PERIOD = 0.05          # [s] longest wait: how soon a signal ends the loop
 
-    def __init__(self, node, qos, on_ready: Callable[[], Optional[Iterable[str]]]):
+    def __init__(self, node, qos, on_ready: Callable[[], Optional[Iterable[str]]],
+                 deadline_period_ns: Optional[int] = None):
         self._node = node
         self._qos = qos
         self._on_ready = on_ready
+        # Real time: each step is due one period after the stamp it serves (the node
+        # calls record.tick); the record is reported at exit like PeriodicLoop's.
+        self.record = (deadlines.LoopRecord(int(deadline_period_ns))
+                       if deadline_period_ns else None)
+        self._report = _declare_loop_report(node) if self.record is not None else ''
         self._group = GatedGroup()
         self._subs: List[Tuple[Any, Callable[[int, float], None]]] = []
         self._by_topic: Dict[str, Any] = {}
@@ -296,6 +324,11 @@ class InputLoop:
                 handler(*decode(got[0]))
                 n += 1
         return n
+
+    def finish(self) -> None:
+        """Report the deadline record, if the loop keeps one."""
+        if self.record is not None:
+            _report_deadlines(self._node, self.record, self._report)
 
     def spin(self, executor) -> None:
         """Run the node until its context shuts down."""
@@ -368,10 +401,7 @@ class PeriodicLoop:
         self.period_ns = int(period_ns)
         self._on_tick = on_tick
         self.record = deadlines.LoopRecord(self.period_ns)
-        self._report = node.declare_parameter('loop_report', '', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="file to write the loop's deadline record to at exit, as JSON "
-                        "('' = only the summary line in the log)")).value
+        self._report = _declare_loop_report(node)
         self._group = GatedGroup()
         self._timer = node.create_timer(self.period_ns / NS, self._on_timer,
                                         callback_group=self._group)
@@ -387,18 +417,7 @@ class PeriodicLoop:
 
     def finish(self) -> None:
         """Report the loop's deadline record: a log line, and the JSON file if asked."""
-        rec = self.record
-        if rec.ticks == 0:
-            return
-        over = max(rec.largest_late_ns, max((n for _, n in rec.skips), default=0))
-        log = self._node.get_logger()
-        (log.warning if over > deadlines.BUDGET_S * NS else log.info)(
-            f'deadlines: {rec.summary()}')
-        if self._report:
-            try:
-                rec.write(Path(self._report), self._node.get_name())
-            except OSError as exc:
-                log.error(f"loop_report: cannot write '{self._report}': {exc.strerror}")
+        _report_deadlines(self._node, self.record, self._report)
 
     def spin(self, executor) -> None:
         """Run the node until its context shuts down."""

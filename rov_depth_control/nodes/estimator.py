@@ -19,6 +19,7 @@ weights. No other node depends on the kind.
 from __future__ import annotations
 
 import math
+import time
 from typing import List, Optional
 
 from rclpy.node import Node
@@ -90,7 +91,9 @@ class EstimatorNode(Node):
                 self._inputs.add(topic, lambda t_ns, value, _rx=0, r=records, f=field:
                                  r.put(t_ns, f, value))
         if not self.lockstep:  # the thrust is the tick: the node's own wait loop
-            self.loop = common.InputLoop(self, CONTROL_QOS, lambda: None)
+            # d_hat of tick k is due before tick k+1: one control period after t_k.
+            self.loop = common.InputLoop(self, CONTROL_QOS, lambda: None,
+                                         deadline_period_ns=self.t_c)
             self.loop.add(topics.THRUST, self._on_thrust)
         self._pub = self.create_publisher(
             common.msg_type(topics.DISTURBANCE_ESTIMATE), topics.DISTURBANCE_ESTIMATE,
@@ -125,6 +128,7 @@ class EstimatorNode(Node):
         else:
             d_hat = self._estimate(*sample, ref[1])
         self._publish(t_k, d_hat)
+        self.loop.record.tick(t_k, time.time_ns())
 
     def drain_inputs(self) -> int:
         """Take the inputs queued since the last tick (samples, refs, applied thrusts)."""
