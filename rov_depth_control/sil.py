@@ -1290,6 +1290,14 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
         table = finish(cfg, run_doc, observed)
         if not cfg.lockstep:
             run_doc.setdefault('warnings', []).extend(realtime_warnings(cfg, run_doc))
+            summary = deadline_summary(run_doc)
+            for line in summary:
+                progress.line(line)
+            with open(cfg.out / 'table1.md', 'a') as md:
+                md.write('\nDeadlines (budget '
+                         f'{deadlines.BUDGET_S * 1e3:g} ms; the largest stamp gap of any '
+                         'analysed stream in the window, the latest tick of any loop):\n\n'
+                         + ''.join(f'- {line}\n' for line in summary))
         degraded = {c: r['status'] for c, r in run_doc['cases'].items()
                     if r.get('status', 'ok') != 'ok'}
         for case, text in degraded.items():
@@ -1470,6 +1478,24 @@ def finish(cfg: SilConfig, run_doc: Dict[str, Any],
     status = {c: run_doc['cases'][c].get('status', 'ok') for c in cfg.cases}
     return write_report(cfg.out, windows, dict(cfg.scenario, estimator=None), source='sil',
                         extra={'case_status': status} if not cfg.lockstep else None)
+
+
+def deadline_summary(run_doc: Mapping[str, Any]) -> List[str]:
+    """One line per real-time case: its largest stream gap and its latest loop tick."""
+    out = []
+    for case, rec in run_doc['cases'].items():
+        d = rec.get('deadlines')
+        if not d:
+            continue
+        topic, gap = max(d['streams'].items(), key=lambda kv: kv[1]['gap_s'])
+        loops = {n: r for n, r in d['loops'].items() if r}
+        text = (f"sil {case}: largest gap {topic} {gap['gap_s'] * 1e3:.1f} ms "
+                f"({gap['periods']:.1f} periods) at t = {gap['at_s']:.2f} s")
+        if loops:
+            node, r = max(loops.items(), key=lambda kv: kv[1]['largest_late_ns'])
+            text += f", latest tick {node} {r['largest_late_ns'] / 1e6:.1f} ms late"
+        out.append(text + ('' if rec.get('status') == 'ok' else ' - ' + rec['status']))
+    return out
 
 
 def deadline_check(cfg: SilConfig, case: str, series: Mapping[str, Any], start_ns: int

@@ -68,3 +68,18 @@ def test_table_marks_every_cell_of_a_degraded_case():
             line.startswith('| Position')]
     assert all(r.count('†') == 1 and '20.6 †' in r or '0.0078 †' in r for r in rows)
     assert "† Rosenblatt's perceptron: degraded: /rov/depth lost 0.336 s" in md
+
+
+def test_sil_states_each_cases_largest_gap_and_latest_tick():
+    from rov_depth_control.sil import deadline_summary
+    run_doc = {'cases': {'none': {'status': 'ok', 'deadlines': {
+        'streams': {'/rov/depth': {'gap_s': 0.002, 'at_s': 0.0, 'periods': 1.0},
+                    '/rov/thrust': {'gap_s': 0.0123, 'at_s': 3.25, 'periods': 2.46}},
+        'loops': {'plant': {'largest_late_ns': 4_100_000}, 'controller': None}}},
+        'rbf_gd': {'status': 'degraded: x', 'deadlines': {
+            'streams': {'/rov/depth': {'gap_s': 0.336, 'at_s': 0.0, 'periods': 168.0}},
+            'loops': {}}}}}
+    assert deadline_summary(run_doc) == [
+        'sil none: largest gap /rov/thrust 12.3 ms (2.5 periods) at t = 3.25 s, latest tick '
+        'plant 4.1 ms late',
+        'sil rbf_gd: largest gap /rov/depth 336.0 ms (168.0 periods) at t = 0.00 s - degraded: x']
