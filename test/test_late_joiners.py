@@ -26,7 +26,8 @@ from rov_depth_control import deadlines, sil
 
 VENV_BIN = Path(sys.executable).parent
 JOINER = Path(__file__).parent / 'late_joiner.py'
-DURATION = 16.0
+# Long enough for the five joins below (about 14 s of process starts and stays).
+DURATION = 26.0
 
 
 def _joiner_env(domain: int) -> dict:
@@ -88,10 +89,11 @@ class RealTimeCase:
         return self.proc.returncode, ''.join(self.lines)
 
 
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(240)
 def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
     out = tmp_path / 'run'
     with RealTimeCase(out, DURATION) as case:
+        started = time.monotonic()
         env = _joiner_env(case.domain)
         joined, shm = [], {}
         for kind in ('subscriber', 'recorder', 'params', 'blink', 'subscriber'):
@@ -112,6 +114,8 @@ def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
                 joined.append((kind, j.stdout.strip()))
                 shm.update(_shared_memory_maps(case.processes()))
             assert time.monotonic() - t0 < 20
+        # Every joiner came and went while the experiment ran (else it proves nothing).
+        assert time.monotonic() - started < DURATION - 1.0, 'the joins outlasted the run'
         code, text = case.finish()
     assert code == 0, text
     # The joiners were there: the subscribers received the graph's messages.
