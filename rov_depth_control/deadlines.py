@@ -21,6 +21,7 @@ periods); a quiet run's largest gaps are 2-3 control periods.
 
 from __future__ import annotations
 
+import heapq
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -47,6 +48,12 @@ class LoopRecord:
     largest_late_at_ns: int = 0  # scheduled time of that tick
     skipped_ns: int = 0          # time the node gave up on (the plant's lost time)
     skips: List[Tuple[int, int]] = field(default_factory=list)  # (at, length) [ns]
+    # (scheduled, lateness) [ns] of the ticks later than one period, the largest
+    # MAX_LATE of them: an experiment's window judges only its own ticks (a node's
+    # start-up, while the other processes start, is not part of it).
+    late: List[Tuple[int, int]] = field(default_factory=list)
+
+    MAX_LATE = 2000
 
     def tick(self, scheduled_ns: int, now_ns: int) -> None:
         """A tick scheduled at ``scheduled_ns`` runs at ``now_ns``."""
@@ -55,6 +62,10 @@ class LoopRecord:
         if late > self.period_ns:
             self.late_ticks += 1
             self.missed_periods += late // self.period_ns
+            if len(self.late) < self.MAX_LATE:
+                heapq.heappush(self.late, (late, scheduled_ns))
+            elif late > self.late[0][0]:
+                heapq.heapreplace(self.late, (late, scheduled_ns))
         if late > self.largest_late_ns:
             self.largest_late_ns, self.largest_late_at_ns = late, scheduled_ns
 
@@ -72,9 +83,25 @@ class LoopRecord:
     def write(self, path: Path, node: str) -> None:
         """JSON next to the node's log; written whole, then renamed (never half a file)."""
         path = Path(path)
+        doc = dict(asdict(self), node=node)
+        doc['late'] = sorted(((t, n) for n, t in self.late))  # (scheduled, lateness)
         tmp = path.with_name(path.name + '.tmp')
-        tmp.write_text(json.dumps(dict(asdict(self), node=node)) + '\n')
+        tmp.write_text(json.dumps(doc) + '\n')
         tmp.replace(path)
+
+
+def in_window(rec: Mapping[str, Any], start_ns: int, end_ns: int) -> Dict[str, Any]:
+    """A written loop record restricted to the ticks scheduled in [start, end).
+
+    Returns ``{'largest_late_ns', 'largest_late_at_ns', 'late_ticks', 'skips'}``; the
+    lateness of a window without a tick later than one period is reported as 0 (below
+    one period: on time).
+    """
+    late = [(t, n) for t, n in rec.get('late', []) if start_ns <= t < end_ns]
+    worst = max(late, key=lambda x: x[1], default=(0, 0))
+    return {'largest_late_ns': worst[1], 'largest_late_at_ns': worst[0],
+            'late_ticks': len(late),
+            'skips': [[t, n] for t, n in rec.get('skips', []) if start_ns <= t < end_ns]}
 
 
 def read_loop_report(path: Path) -> Optional[Dict[str, Any]]:
@@ -121,6 +148,7 @@ def verdict(gaps: Mapping[str, Mapping[str, float]],
             budget_s: float = BUDGET_S) -> List[str]:
     """What was late beyond the budget, one phrase each; empty: within budget.
 
+    ``loops`` are records of the window (:func:`in_window`).
     e.g. "/rov/depth lost 0.336 s at t = 0.00 s", "plant loop 0.120 s late at t = 3.10 s".
     """
     out = []

@@ -1488,12 +1488,13 @@ def deadline_summary(run_doc: Mapping[str, Any]) -> List[str]:
         if not d:
             continue
         topic, gap = max(d['streams'].items(), key=lambda kv: kv[1]['gap_s'])
-        loops = {n: r for n, r in d['loops'].items() if r}
+        loops = {n: r for n, r in d.get('loops_in_window', d['loops']).items() if r}
         text = (f"sil {case}: largest gap {topic} {gap['gap_s'] * 1e3:.1f} ms "
                 f"({gap['periods']:.1f} periods) at t = {gap['at_s']:.2f} s")
         if loops:
             node, r = max(loops.items(), key=lambda kv: kv[1]['largest_late_ns'])
-            text += f", latest tick {node} {r['largest_late_ns'] / 1e6:.1f} ms late"
+            text += (f", latest tick {node} {r['largest_late_ns'] / 1e6:.1f} ms late"
+                     if r['largest_late_ns'] else ', no tick later than one period')
         out.append(text + ('' if rec.get('status') == 'ok' else ' - ' + rec['status']))
     return out
 
@@ -1505,8 +1506,15 @@ def deadline_check(cfg: SilConfig, case: str, series: Mapping[str, Any], start_n
     periods = {t: (cfg.t_p if t in PUBLISHES['plant'] else cfg.t_c) for t in topics.TOPICS}
     gaps = deadlines.stream_gaps(series, periods, start_ns, start_ns + cfg.n_ticks * cfg.t_c)
     log_dir = cfg.out / 'logs' / case
+    end_ns = start_ns + cfg.n_ticks * cfg.t_c
     loops = {n: deadlines.read_loop_report(log_dir / f'{n}.loop.json') for n in LOOP_NODES}
-    late = deadlines.verdict(gaps, loops, start_ns)
+    window = {n: deadlines.in_window(r, start_ns, end_ns) if r is not None else None
+              for n, r in loops.items()}
+    late = deadlines.verdict(gaps, window, start_ns)
     # No record means no evidence that the loop kept its deadlines.
     late += [f'{n} wrote no deadline record' for n, r in loops.items() if r is None]
-    return {'budget_s': deadlines.BUDGET_S, 'streams': gaps, 'loops': loops, 'late': late}
+    for rec in loops.values():
+        if rec is not None:
+            rec.pop('late', None)  # kept in the node's own file; the window's is below
+    return {'budget_s': deadlines.BUDGET_S, 'streams': gaps, 'loops': loops,
+            'loops_in_window': window, 'late': late}

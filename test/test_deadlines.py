@@ -83,3 +83,37 @@ def test_sil_states_each_cases_largest_gap_and_latest_tick():
         'sil none: largest gap /rov/thrust 12.3 ms (2.5 periods) at t = 3.25 s, latest tick '
         'plant 4.1 ms late',
         'sil rbf_gd: largest gap /rov/depth 336.0 ms (168.0 periods) at t = 0.00 s - degraded: x']
+    # The window's records when present, and a window with no tick late by a period.
+    run_doc['cases']['none']['deadlines']['loops_in_window'] = {
+        'plant': {'largest_late_ns': 0}, 'controller': None}
+    assert deadline_summary(run_doc)[0].endswith('no tick later than one period')
+
+
+def test_the_window_judges_only_its_own_ticks(tmp_path):
+    # A start-up tick 66 ms late (before t = 0) does not count against the experiment;
+    # one 60 ms late inside it does, and so does a skip inside it.
+    rec = deadlines.LoopRecord(5 * MS)
+    rec.tick(-850 * MS, -850 * MS + 66 * MS)
+    for k in range(100):
+        rec.tick(k * 5 * MS, k * 5 * MS + (60 * MS if k == 40 else 1 * MS))
+    rec.skip(-900 * MS, 200 * MS)
+    rec.skip(300 * MS, 120 * MS)
+    rec.write(tmp_path / 'c.json', 'controller')
+    doc = deadlines.read_loop_report(tmp_path / 'c.json')
+    assert doc['late'] == [[-850 * MS, 66 * MS], [200 * MS, 60 * MS]]
+    win = deadlines.in_window(doc, 0, 500 * MS)
+    assert win == {'largest_late_ns': 60 * MS, 'largest_late_at_ns': 200 * MS,
+                   'late_ticks': 1, 'skips': [[300 * MS, 120 * MS]]}
+    assert deadlines.verdict({}, {'controller': win}, 0) == [
+        'controller loop 0.060 s late at t = 0.20 s', 'controller skipped 0.120 s at t = 0.30 s']
+    quiet = deadlines.in_window(doc, 210 * MS, 300 * MS)
+    assert quiet['largest_late_ns'] == 0 and deadlines.verdict({}, {'c': quiet}, 0) == []
+
+
+def test_loop_record_keeps_the_largest_late_ticks_when_full():
+    rec = deadlines.LoopRecord(2 * MS)
+    rec.MAX_LATE = 3
+    for k, late in enumerate([3, 9, 4, 8, 5]):
+        rec.tick(k * 10 * MS, k * 10 * MS + late * MS)
+    assert sorted(n for n, _ in rec.late) == [5 * MS, 8 * MS, 9 * MS]
+    assert rec.late_ticks == 5 and rec.largest_late_ns == 9 * MS

@@ -30,6 +30,13 @@ JOINER = Path(__file__).parent / 'late_joiner.py'
 DURATION = 26.0
 
 
+# Joiners run at the lowest priority: the test is about what the middleware does to
+# the loops when someone joins, not about the CPU a Python start-up takes (on 2 cores
+# with one busy, that alone can starve the graph for 0.1 s, which the deadline check
+# rightly calls degraded).
+NICE = ['nice', '-n', '19']
+
+
 def _joiner_env(domain: int) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in sil.PROFILE_ENV}
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -100,7 +107,7 @@ def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
             t0 = time.monotonic()
             if kind == 'recorder':
                 rec = subprocess.Popen(
-                    [str(VENV_BIN / 'recorder'), '--ros-args', '-p',
+                    [*NICE, str(VENV_BIN / 'recorder'), '--ros-args', '-p',
                      f'bag_path:={tmp_path / "second_bag"}'], env=env,
                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
                 time.sleep(2.0)
@@ -108,7 +115,8 @@ def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
                 rec.send_signal(signal.SIGINT)
                 joined.append((kind, rec.communicate(timeout=20)[0].strip()[-200:]))
             else:
-                j = subprocess.run([sys.executable, str(JOINER), kind, str(case.domain), '1.5'],
+                j = subprocess.run([*NICE, sys.executable, str(JOINER), kind, str(case.domain),
+                                    '1.5'],
                                    env=env, capture_output=True, text=True, timeout=60)
                 assert j.returncode == 0, j.stderr[-2000:]
                 joined.append((kind, j.stdout.strip()))
@@ -129,14 +137,14 @@ def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
     budget = deadlines.BUDGET_S
     for topic, gap in evidence['streams'].items():
         assert gap['gap_s'] <= budget, (topic, gap)
-    for node, rec in evidence['loops'].items():
+    for node, rec in evidence['loops_in_window'].items():
         assert rec is not None, node
         assert rec['largest_late_ns'] <= budget * deadlines.NS, (node, rec)
-        assert rec['skipped_ns'] == 0, (node, rec)
+        assert rec['skips'] == [], (node, rec)
     # Reported for the record (pytest -s): the figures of this run.
     print({t: round(g['periods'], 2) for t, g in evidence['streams'].items()})
-    print({n: (r['largest_late_ns'] / 1e6, r['late_ticks'], r['ticks'])
-           for n, r in evidence['loops'].items()})
+    print({n: (r['largest_late_ns'] / 1e6, r['late_ticks'])
+           for n, r in evidence['loops_in_window'].items()})
 
 
 @pytest.mark.timeout(120)
