@@ -918,7 +918,7 @@ class CaseRun:
         self.times: Dict[str, float] = {}
         self.t0_ns: Optional[int] = None
         self.observed: Dict[str, TopicWatch] = {}  # what the probe received, per topic
-        self._last_bag_scan, self._bag_has_depth = 0.0, False
+        self._last_bag_scan, self._bag_lacks = 0.0, [topics.DEPTH]
 
     # -- pieces
 
@@ -1004,15 +1004,21 @@ class CaseRun:
         if 'plant' in names and not self.probe.watches[topics.DEPTH].count:
             return f'no {topics.DEPTH} sample received'
         if 'recorder' in names and 'plant' in names and not self.cfg.lockstep:
-            # The recorder has matched the plant: its bag holds depth samples (so
-            # everything from t = 0 on is recorded, even when discovery is slow).
-            # Not in lockstep: there the plant publishes sample 0 once and waits.
+            # The recorder's side of each match of what flows before t = 0: its bag
+            # holds the plant's samples and, once the controller runs, its (zero)
+            # commands. A publisher's wait for subscribers sees only its own side,
+            # which discovery can tell seconds earlier; a bag that began later would
+            # lack the first seconds of that topic. Not in lockstep: there the plant
+            # publishes sample 0 once and waits.
+            wanted = [topics.DEPTH, topics.THRUST_APPLIED] + (
+                [topics.THRUST] if 'controller' in names else [])
             now = time.monotonic()
             if now - self._last_bag_scan > 0.2:
                 self._last_bag_scan = now
-                self._bag_has_depth = bool(recorded_topics(self.bag_dir).get(topics.DEPTH))
-            if not self._bag_has_depth:
-                return f'no {topics.DEPTH} sample in the bag yet'
+                have = recorded_topics(self.bag_dir)
+                self._bag_lacks = [t for t in wanted if not have.get(t)]
+            if self._bag_lacks:
+                return 'no ' + ', '.join(self._bag_lacks) + ' message in the bag yet'
         return ''
 
     def graph_ready(self, names: Sequence[str]) -> bool:

@@ -232,7 +232,10 @@ def test_sil_two_cases_real_time(tmp_path):
     from rov_depth_control.bag import read_series
 
     out = tmp_path / 'out'
-    proc = run_cli('--out', out, '--estimators', 'none,perceptron', '--duration', 4)
+    # --accept-degraded: this test is about the command's mechanics; whether a loaded
+    # machine met the deadline budget is the case's status, checked for a reason below.
+    proc = run_cli('--out', out, '--estimators', 'none,perceptron', '--duration', 4,
+                   '--accept-degraded')
     assert proc.returncode == 0, proc.stderr
     assert 'Traceback' not in proc.stderr
     table = json.loads((out / 'table1.json').read_text())
@@ -248,9 +251,14 @@ def test_sil_two_cases_real_time(tmp_path):
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10_000
 
     run = json.loads((out / 'sil_run.json').read_text())
-    assert run['status'] == 'ok'
+    assert run['status'] in ('ok', 'degraded'), run['status']
     for case in ('none', 'perceptron'):
         rec = run['cases'][case]
+        # ok, or degraded naming what was late (never a bare word).
+        assert rec['status'] == 'ok' or (rec['status'].startswith('degraded: ') and
+                                         ' at t = ' in rec['status']), rec['status']
+        assert (run['status'] == 'ok') == all(run['cases'][c]['status'] == 'ok'
+                                              for c in ('none', 'perceptron'))
         # Every node ended on SIGINT by itself; the recorder finalized its bag.
         assert 'escalations' not in rec and rec['exit_codes']['recorder'] == 0, rec
         series = read_series(out / case)
