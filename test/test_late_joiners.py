@@ -31,8 +31,12 @@ VENV_BIN = Path(sys.executable).parent
 JOINER = Path(__file__).parent / 'late_joiner.py'
 STALL_S = 0.1      # the controller's state timeout (see the module's docstring)
 EXIT_DEGRADED = 3  # rov-depth sil: a case beyond the 50 ms deadline budget
-# Long enough for the five joins below (about 14 s of process starts and stays).
-DURATION = 26.0
+# Each joiner stays 4 s: longer than Fast DDS's 3 s announcement period, so it has
+# been discovered by every participant of the graph, and has received messages,
+# whatever its participant id (a joiner's initial announcements reach only the
+# first few ids). The case is long enough for the five joins (about 25 s).
+STAY = 4.0
+DURATION = 36.0
 
 
 # Joiners run at the lowest priority: the test is about what the middleware does to
@@ -115,13 +119,13 @@ def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
                     [*NICE, str(VENV_BIN / 'recorder'), '--ros-args', '-p',
                      f'bag_path:={tmp_path / "second_bag"}'], env=env,
                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-                time.sleep(2.0)
+                time.sleep(STAY)
                 shm.update(_shared_memory_maps(case.processes()))
                 rec.send_signal(signal.SIGINT)
                 joined.append((kind, rec.communicate(timeout=20)[0].strip()[-200:]))
             else:
                 j = subprocess.run([*NICE, sys.executable, str(JOINER), kind, str(case.domain),
-                                    '1.5'],
+                                    str(STAY)],
                                    env=env, capture_output=True, text=True, timeout=60)
                 assert j.returncode == 0, j.stderr[-2000:]
                 joined.append((kind, j.stdout.strip()))
