@@ -6,19 +6,41 @@
     # Plant, Eq. 2 (paper: m = 50 kg, c = 250 kg/m, noise sigma = 0.02, 500 Hz RK4)
     mass: 50.0
     drag_coefficient: 250.0
+    # The world (config/scenarios/ changes these; the paper's vehicle is the model)
+    plant_mass_scale: 1.0
+    plant_drag_scale: 1.0
     external_force: 0.0
+    payload_force: 0.0
+    payload_pickup_time: 0.0
+    payload_drop_time: 0.0
+    wave_force_amplitude: 0.0
+    wave_period: 8.0
+    thruster_time_constant: 0.0
+    depth_sensor_rate: 0.0
+    depth_sensor_noise: 0.0
+    depth_filter_theta: 0.8
     noise_std: 0.02
     plant_rate: 500.0
     initial_depth: 0.5
     initial_velocity: 0.0
     thrust_limit: 1000.0
     seed: 1
-    # Reference z_d = 0.5 (1 - cos(2 pi t / 20))
+    # Reference z_d = 0.5 (1 - cos(2 pi t / 20)); or steps (config/scenarios/setpoint_steps.yaml)
+    trajectory: cosine
+    setpoint_times: [0.0]
+    setpoint_depths: [0.0]
+    reference_bandwidth: 1.0
     trajectory_amplitude: 0.5
     trajectory_period: 20.0
     # FL law, Eq. 4 (paper: lambda = 1, 200 Hz)
     lambda: 1.0
     control_rate: 200.0
+    # Baseline laws (the paper's is feedback_linearization)
+    law: feedback_linearization
+    pid_velocity_bandwidth: 5.0
+    smc_gain: 50.0
+    smc_boundary: 0.1
+    observer_cutoff: 2.0
     # Estimators, Algs. 1-3
     estimator: perceptron
     learning_rate: 0.5

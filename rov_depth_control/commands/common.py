@@ -8,7 +8,7 @@ import tempfile
 from typing import List
 
 from ..cli import UsageError
-from ..core.estimators import ESTIMATORS
+from ..core.controllers import CONTROLLERS, PAPER_CASES
 
 
 def add_scenario_arguments(parser) -> None:
@@ -16,23 +16,27 @@ def add_scenario_arguments(parser) -> None:
                         help='output directory (created if needed)')
     parser.add_argument('--params-file', type=Path, metavar='FILE',
                         help='ROS 2 parameters YAML overriding config/default.yaml')
-    parser.add_argument('--estimators', default=','.join(ESTIMATORS), metavar='LIST',
-                        help='comma-separated estimator cases (default: %(default)s)')
+    parser.add_argument('--controllers', '--estimators', dest='controllers',
+                        default=','.join(PAPER_CASES), metavar='LIST',
+                        help="comma-separated cases: the paper's estimators with Eq. 4, or "
+                             f"baselines ({', '.join(CONTROLLERS)}; default: %(default)s)")
     parser.add_argument('--seed', type=int, metavar='N', help='noise seed (default: from params)')
     parser.add_argument('--duration', type=float, metavar='S',
                         help='simulated duration in seconds (default: from params)')
 
 
-def estimator_list(text: str) -> List[str]:
-    """Parse ``--estimators``; unknown names are refused."""
+def controller_list(text: str) -> List[str]:
+    """Parse ``--controllers`` (core/controllers.py); unknown names are refused."""
     names = [n.strip() for n in text.split(',') if n.strip()]
     if not names:
-        raise UsageError('--estimators is empty')
-    unknown = [n for n in names if n not in ESTIMATORS]
+        raise UsageError('--controllers is empty')
+    if names == ['all']:
+        return list(CONTROLLERS)
+    unknown = [n for n in names if n not in CONTROLLERS]
     if unknown:
-        raise UsageError(f"unknown estimator '{unknown[0]}' (known: {', '.join(ESTIMATORS)})")
+        raise UsageError(f"unknown controller '{unknown[0]}' (known: {', '.join(CONTROLLERS)})")
     if len(set(names)) != len(names):
-        raise UsageError('--estimators names a case twice')
+        raise UsageError('--controllers names a case twice')
     return names
 
 

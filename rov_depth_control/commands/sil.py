@@ -12,7 +12,7 @@ import json
 import signal
 import sys
 
-from .common import (add_scenario_arguments, estimator_list, scenario_overrides,
+from .common import (add_scenario_arguments, controller_list, scenario_overrides,
                      terminate_like_ctrl_c as _terminate, writable_dir)
 from ..cli import UsageError
 
@@ -39,7 +39,7 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from .. import sil
 
-    cases = estimator_list(args.estimators)
+    cases = controller_list(args.controllers)
     try:  # every check before anything is created or started
         cfg = sil.prepare(args.out, cases, args.params_file, scenario_overrides(args),
                           lockstep=args.lockstep, timeout=args.timeout)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
-from .common import add_scenario_arguments, estimator_list, scenario_overrides, writable_dir
+from .common import add_scenario_arguments, controller_list, scenario_overrides, writable_dir
 from ..analysis.report import write_report
 from ..analysis.series import from_simulation
 from ..cli import UsageError
@@ -24,7 +24,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    cases = estimator_list(args.estimators)
+    cases = controller_list(args.controllers)
     scenario = load_scenario(args.params_file, scenario_overrides(args))
     if args.seeds < 1:
         raise UsageError(f'--seeds must be at least 1 (got {args.seeds})')

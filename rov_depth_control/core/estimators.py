@@ -18,14 +18,13 @@ Both use only correctly rounded operations (``exp`` from :mod:`.fpmath`, no
 
 from __future__ import annotations
 
-import bisect
 import math
 import operator
 from typing import Any, Callable, Dict, List, Mapping, NamedTuple
 
 import numpy as np
 
-from . import fpmath
+from . import elementwise, fpmath
 
 # Smallest diagonal added to the normal equations of Alg. 3 (see RbfPseudoinverse).
 _RIDGE = 1e-9
@@ -42,89 +41,6 @@ class EstimatorInput(NamedTuple):
     z_dot: Any
     sigma: Any
     target: Any
-
-
-class _ScalarOps:
-    """Element-wise functions on floats (one vehicle)."""
-
-    exp = staticmethod(fpmath.exp)
-
-    @staticmethod
-    def isfinite(x):
-        return math.isfinite(x)
-
-    @staticmethod
-    def where(cond, a, b):
-        return a if cond else b
-
-    @staticmethod
-    def clip_all(xs, lim):
-        if max(xs, default=0.0) <= lim and min(xs, default=0.0) >= -lim:
-            return xs
-        return [-lim if x < -lim else (lim if x > lim else x) for x in xs]
-
-    @staticmethod
-    def maximum(a, b):
-        return a if a > b else b
-
-    @staticmethod
-    def minimum(a, b):
-        return a if a < b else b
-
-    @staticmethod
-    def count(mask):
-        return int(bool(mask))
-
-    @staticmethod
-    def count_below(table, a):
-        """How many entries of the ascending ``table`` are < a."""
-        return bisect.bisect_left(table, a)
-
-    @staticmethod
-    def lookup(table, i):
-        return table[int(i)]
-
-    @staticmethod
-    def zeros(batch):
-        return 0.0
-
-    @staticmethod
-    def ones(batch):
-        return 1.0
-
-
-class _ArrayOps:
-    """The same functions on arrays of shape (B,) (a batch of vehicles)."""
-
-    exp = staticmethod(fpmath.exp_array)
-    isfinite = staticmethod(np.isfinite)
-    where = staticmethod(np.where)
-    maximum = staticmethod(np.maximum)
-    minimum = staticmethod(np.minimum)
-
-    @staticmethod
-    def clip_all(xs, lim):
-        return [np.clip(x, -lim, lim) for x in xs]
-
-    @staticmethod
-    def count(mask):
-        return int(np.count_nonzero(mask))
-
-    @staticmethod
-    def count_below(table, a):
-        return np.searchsorted(table, a, side='left')
-
-    @staticmethod
-    def lookup(table, i):
-        return np.asarray(table)[i.astype(np.intp)]
-
-    @staticmethod
-    def zeros(batch):
-        return np.zeros(batch)
-
-    @staticmethod
-    def ones(batch):
-        return np.ones(batch)
 
 
 class Estimator:
@@ -145,7 +61,7 @@ class Estimator:
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.batch = batch
-        self.ops = _ScalarOps if batch is None else _ArrayOps
+        self.ops = elementwise.ops_for(batch)
         self.weight_limit = float(values['weight_limit'])
         self.reset()
 
@@ -353,6 +269,51 @@ class RbfPseudoinverse(_Rbf, Estimator):
             return (np.linalg.pinv(np.nan_to_num(lhs)) @ rhs[..., None])[..., 0]
 
 
+class ExactModel(Estimator):
+    """
+    An oracle, not an estimator: d_hat = c z_dot|z_dot| with the plant's true c.
+
+    The drag term of Eq. 3 exactly (F_ext not included: nothing models it), so
+    FL with it is the best any estimator of the drag can do; with no noise and
+    no F_ext only the initial transient's error remains.
+    """
+
+    kind = 'exact_model'
+
+    def __init__(self, values, batch=None):
+        self.drag = float(values['drag_coefficient']) * float(values['plant_drag_scale'])
+        super().__init__(values, batch)
+
+    def step(self, inp):
+        """Return c z_dot|z_dot| [N] (NaN where z_dot is not finite)."""
+        return self.drag * inp.z_dot * abs(inp.z_dot)
+
+
+class DisturbanceObserver(Estimator):
+    """
+    The textbook disturbance observer: d_hat = low-pass filtered f = u - m z_ddot.
+
+    A first-order filter per control tick, d_hat <- d_hat + a (f - d_hat) with
+    a = 1 - e^(-2 pi f_c Tc) (the filter's exact discretization at cut-off f_c):
+    a constant disturbance is matched exactly in steady state.
+    """
+
+    kind = 'disturbance_observer'
+    n_weights = 1
+
+    def __init__(self, values, batch=None):
+        tc = 1.0 / float(values['control_rate'])
+        self.gain = 1.0 - fpmath.exp(-2.0 * math.pi * float(values['observer_cutoff']) * tc)
+        super().__init__(values, batch)
+
+    def features(self, inp):
+        return [self.ops.ones(self.batch)]
+
+    def train(self, phi, target, ok):
+        w = self.weights[0]
+        self.weights = [self.ops.where(ok, w + self.gain * (target - w), w)]
+
+
 try:  # the gufunc under np.linalg.solve; its Python wrapper costs more than a 7x7 solve
     from numpy.linalg._umath_linalg import solve1 as _solve1
 except ImportError:  # pragma: no cover - other numpy layouts
@@ -371,6 +332,8 @@ ESTIMATORS: Dict[str, Callable[..., Estimator]] = {
     'perceptron': Perceptron,
     'rbf_gd': RbfGradientDescent,
     'rbf_pinv': RbfPseudoinverse,
+    'exact_model': ExactModel,
+    'disturbance_observer': DisturbanceObserver,
 }
 
 

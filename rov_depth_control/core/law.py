@@ -1,16 +1,22 @@
 """
-Feedback-linearization law, Eq. 4: u = m (z_ddot_d - 2 lam e_dot - lam^2 e) + d_hat.
+The control laws: the paper's Eq. 4, and the baselines it is compared with.
+
+Feedback linearization, Eq. 4: u = m (z_ddot_d - 2 lam e_dot - lam^2 e) + d_hat.
 
 e = z - z_d is the tracking error z~ (Alg. 1 line 6). The paper's Algs. 1-2
 write z_dot where Eq. 4 has e_dot; we follow Eq. 4 (and Alg. 3). With the
 estimate error d~ = d - d_hat bounded by eps, the error converges to
-|e| <= eps/(m lam^2) (Tanaka, Fernandes and Bessa, 2013).
+|e| <= eps/(m lam^2) (Tanaka, Fernandes and Bessa, 2013). The baselines
+(a cascaded PID, sliding mode) are chosen by name through :data:`LAWS`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any, Mapping
+
+from .elementwise import ops_for
+from .schedule import NS, period_ns
 
 
 @dataclass(frozen=True)
@@ -40,3 +46,108 @@ def control(z, z_dot, ref, d_hat, params: LawParams):
     e, e_dot = tracking_error(z, z_dot, ref)
     lam = params.lam
     return params.mass * (ref.z_ddot - 2.0 * lam * e_dot - lam * lam * e) + d_hat
+
+
+class FeedbackLinearization:
+    """
+    The paper's law, Eq. 4, as a registered law: ``control(z, z_dot, ref, d_hat)``.
+
+    Every law has that call (once per control tick) and ``reset()``; floats
+    (one vehicle) or arrays of shape (B,) (a batch).
+    """
+
+    name = 'feedback_linearization'
+
+    def __init__(self, values: Mapping[str, Any], batch=None):
+        self.params = LawParams.from_values(values)
+
+    def reset(self) -> None:
+        """Nothing to forget: Eq. 4 has no state."""
+
+    def control(self, z, z_dot, ref, d_hat):
+        """Return u of Eq. 4 [N]."""
+        return control(z, z_dot, ref, d_hat, self.params)
+
+
+class CascadedPid:
+    """
+    Depth hold as ArduSub flies it: position P -> velocity PI -> thrust, with anti-windup.
+
+    z_dot_cmd = z_dot_d - Kp e (outer loop, bandwidth Kp = lambda, as Eq. 4's);
+    u = Kv (z_dot_cmd - z_dot) + Ki integral(z_dot_cmd - z_dot) (inner loop).
+    Tuning rule: the inner loop on the nominal m v_dot = u is critically damped
+    at bandwidth w_v (``pid_velocity_bandwidth``): Kv = 2 m w_v, Ki = m w_v^2,
+    with w_v well above lambda so the loops separate. Anti-windup by clamping:
+    the integral does not grow while the command is beyond the thrust limit and
+    the error pushes it further. No model of the drag or of F_ext: the integral
+    removes a constant force in steady state. d_hat is not used.
+    """
+
+    name = 'pid'
+
+    def __init__(self, values: Mapping[str, Any], batch=None):
+        m, w_v = float(values['mass']), float(values['pid_velocity_bandwidth'])
+        self.kp = float(values['lambda'])
+        self.kv, self.ki = 2.0 * m * w_v, m * w_v * w_v
+        self.dt = period_ns(values['control_rate']) / NS
+        self.limit = float(values['thrust_limit'])
+        self.batch = batch
+        self.ops = ops_for(batch)
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero integral."""
+        self.integral = self.ops.zeros(self.batch)
+
+    def control(self, z, z_dot, ref, d_hat):
+        """Return u [N] and advance the integral by one control period."""
+        e_v = ref.z_dot - self.kp * (z - ref.z) - z_dot
+        integral = self.integral + self.ki * self.dt * e_v
+        u = self.kv * e_v + integral
+        windup = (abs(u) > self.limit) & (e_v * u > 0.0)
+        self.integral = self.ops.where(windup, self.integral, integral)
+        return self.ops.where(windup, self.kv * e_v + self.integral, u)
+
+
+class SlidingMode:
+    """
+    Sliding-mode control with a boundary layer (Slotine and Li, ch. 7) on sigma = e_dot + lam e.
+
+    u = m (z_ddot_d - lam e_dot) + c z_dot|z_dot| - K sat(sigma / phi), with the
+    nominal m and c. Inside the layer |sigma| < phi the switching term is the
+    linear -K sigma / phi, so a force mismatch |d~| <= D < K leaves
+    |sigma| <= D phi / K < phi, hence |e| <= phi / lam once settled. d_hat is
+    not used.
+    """
+
+    name = 'sliding_mode'
+
+    def __init__(self, values: Mapping[str, Any], batch=None):
+        self.mass, self.drag = float(values['mass']), float(values['drag_coefficient'])
+        self.lam = float(values['lambda'])
+        self.gain, self.boundary = float(values['smc_gain']), float(values['smc_boundary'])
+        self.ops = ops_for(batch)
+
+    def reset(self) -> None:
+        """Nothing to forget: the law has no state."""
+
+    def control(self, z, z_dot, ref, d_hat):
+        """Return u [N]."""
+        e, e_dot = tracking_error(z, z_dot, ref)
+        s = sliding_variable(e, e_dot, self.lam)
+        switching = self.gain * self.ops.clip(s / self.boundary, -1.0, 1.0)
+        return (self.mass * (ref.z_ddot - self.lam * e_dot) + self.drag * z_dot * abs(z_dot)
+                - switching)
+
+
+LAWS = {cls.name: cls for cls in (FeedbackLinearization, CascadedPid, SlidingMode)}
+
+
+def make_law(values: Mapping[str, Any], batch=None):
+    """Build the law named by ``values['law']``; unknown names are refused."""
+    name = values['law']
+    try:
+        cls = LAWS[name]
+    except KeyError:
+        raise ValueError(f"unknown law '{name}' (known: {', '.join(LAWS)})") from None
+    return cls(values, batch)

@@ -24,7 +24,6 @@ from typing import NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
-from . import law
 from .schedule import NS
 from .trajectory import Reference
 
@@ -126,17 +125,18 @@ def decide(t_ns: int, state: Stamped, ref: Stamped, estimate: Stamped,
     return Mode('; '.join(notes), reference, 0.0, False)
 
 
-def thrust(mode: Mode, state: Optional[Sequence[float]], params: law.LawParams
-           ) -> Tuple[float, str]:
+def thrust(mode: Mode, state: Optional[Sequence[float]], control_law) -> Tuple[float, str]:
     """
     (u [N], status) of a tick in ``mode`` with state (z, z_dot).
 
-    u of Eq. 4, or zero thrust in the safe output (``state`` unused, may be
-    None) and where Eq. 4 gives a non-finite u (``safe: non-finite command``).
+    u of the law (core/law.py: Eq. 4 or a baseline), or zero thrust in the safe
+    output (``state`` unused, may be None; the law is not called, so a PID's
+    integral does not move) and where the law gives a non-finite u
+    (``safe: non-finite command``).
     """
     if mode.reference is None:
         return 0.0, mode.status
-    u = law.control(state[0], state[1], mode.reference, mode.d_hat, params)
+    u = control_law.control(state[0], state[1], mode.reference, mode.d_hat)
     if not math.isfinite(u):
         return 0.0, SAFE_NONFINITE_COMMAND
     return u, mode.status

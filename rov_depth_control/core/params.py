@@ -42,15 +42,45 @@ class ParamSpec:
         return f'{lo}{self.low}, {self.high}]'
 
 
-ESTIMATOR_KINDS = ('none', 'perceptron', 'rbf_gd', 'rbf_pinv')
+ESTIMATOR_KINDS = ('none', 'perceptron', 'rbf_gd', 'rbf_pinv', 'exact_model',
+                   'disturbance_observer')
+LAWS = ('feedback_linearization', 'pid', 'sliding_mode')
+TRAJECTORIES = ('cosine', 'steps')
 
 _SPECS = (
     # Plant, Eq. 2 (Section "Numerical results" gives m, c, sigma and the rates).
-    ParamSpec('mass', 'float', 'ROV mass m in Eq. 2 and in the FL law Eq. 4 [kg]', 0.0, 1e5, True),
-    ParamSpec('drag_coefficient', 'float', 'quadratic drag coefficient c in Eq. 2 [kg/m]',
+    ParamSpec('mass', 'float', 'nominal ROV mass m of Eq. 2, used by the laws and estimators '
+              '[kg]', 0.0, 1e5, True),
+    ParamSpec('drag_coefficient', 'float', 'nominal quadratic drag coefficient c of Eq. 2 [kg/m]',
               0.0, 1e6),
+    # The world a scenario sets: the plant may differ from the nominal model.
+    ParamSpec('plant_mass_scale', 'float', "the plant's true mass over the nominal mass [-]",
+              0.0, 100.0, True),
+    ParamSpec('plant_drag_scale', 'float',
+              "the plant's true drag coefficient over the nominal one [-]", 0.0, 100.0),
     ParamSpec('external_force', 'float',
               'constant unmodelled force on the vehicle, positive down [N]', -1e5, 1e5),
+    ParamSpec('payload_force', 'float',
+              'force of a payload carried from payload_pickup_time until payload_drop_time, '
+              'positive down (its weight in water) [N]', -1e5, 1e5),
+    ParamSpec('payload_pickup_time', 'float', 'time the payload is picked up [s]', 0.0, 1e6),
+    ParamSpec('payload_drop_time', 'float', 'time the payload is dropped [s]', 0.0, 1e6),
+    ParamSpec('wave_force_amplitude', 'float',
+              'amplitude of a sinusoidal heave force (waves, swell) [N]', 0.0, 1e5),
+    ParamSpec('wave_period', 'float', 'period of the sinusoidal heave force [s]',
+              0.0, 1e6, True),
+    ParamSpec('thruster_time_constant', 'float',
+              'first-order lag of the thrusters (0: thrust follows the command at once) [s]',
+              0.0, 100.0),
+    ParamSpec('depth_sensor_rate', 'float',
+              'pressure-sensor rate; depth, velocity and acceleration then come from a '
+              'g-h-k filter of its readings (0: the exact state at the plant rate) [Hz]',
+              0.0, 1e5),
+    ParamSpec('depth_sensor_noise', 'float', 'std of the pressure-sensor depth noise [m]',
+              0.0, 100.0),
+    ParamSpec('depth_filter_theta', 'float',
+              'fading-memory factor theta of the critically damped g-h-k depth filter '
+              '(closer to 1: smoother, slower) [-]', 0.0, 1.0, True),
     ParamSpec('noise_std', 'float',
               'std of the Gaussian noise added to the acceleration z_ddot [m/s^2]', 0.0, 100.0),
     ParamSpec('plant_rate', 'float', 'plant integration (RK4) and state publication rate [Hz]',
@@ -60,7 +90,15 @@ _SPECS = (
     ParamSpec('thrust_limit', 'float', 'actuator saturation |u| <= thrust_limit [N]',
               0.0, 1e6, True),
     ParamSpec('seed', 'int', 'seed of the plant noise generator', 0, 2**63 - 1),
-    # Reference trajectory z_d = A (1 - cos(2 pi t / T)).
+    # Reference: the paper's z_d = A (1 - cos(2 pi t / T)), or setpoint steps.
+    ParamSpec('trajectory', 'str', "reference: the paper's cosine, or setpoint steps",
+              choices=TRAJECTORIES),
+    ParamSpec('setpoint_times', 'float_array', 'steps: times the pilot commands a depth [s]'),
+    ParamSpec('setpoint_depths', 'float_array',
+              'steps: depth commanded at each setpoint time (0 m before the first) [m]'),
+    ParamSpec('reference_bandwidth', 'float',
+              'steps: natural frequency of the critically damped reference model that shapes '
+              'each step into z_d, z_dot_d, z_ddot_d [rad/s]', 0.0, 1e3, True),
     ParamSpec('trajectory_amplitude', 'float', 'amplitude A of z_d = A(1 - cos(2 pi t/T)) [m]',
               -1e3, 1e3),
     ParamSpec('trajectory_period', 'float', 'period T of the reference trajectory [s]',
@@ -68,6 +106,17 @@ _SPECS = (
     # FL law, Eq. 4.
     ParamSpec('lambda', 'float', 'FL gain lambda > 0 in Eq. 4 [1/s]', 0.0, 1e3, True),
     ParamSpec('control_rate', 'float', 'FL law and reference sampling rate [Hz]', 0.0, 1e5, True),
+    # Baseline laws (core/law.py).
+    ParamSpec('law', 'str', 'control law of the controller node', choices=LAWS),
+    ParamSpec('pid_velocity_bandwidth', 'float',
+              'pid: bandwidth of the inner velocity PI loop; the outer position P gain is '
+              'lambda [rad/s]', 0.0, 1e4, True),
+    ParamSpec('smc_gain', 'float', 'sliding_mode: switching gain K [N]', 0.0, 1e6),
+    ParamSpec('smc_boundary', 'float', 'sliding_mode: boundary-layer width phi of sigma [m/s]',
+              0.0, 1e3, True),
+    ParamSpec('observer_cutoff', 'float',
+              'disturbance_observer: cut-off of its first-order low-pass filter [Hz]',
+              0.0, 1e5, True),
     # Estimators, Algs. 1-3.
     ParamSpec('estimator', 'str', 'disturbance estimator kind', choices=ESTIMATOR_KINDS),
     ParamSpec('learning_rate', 'float',
@@ -271,11 +320,34 @@ def load_scenario(params_file: Optional[Path | str] = None,
 
 
 def check_consistency(values: Mapping[str, Any]) -> None:
-    """Check the constraints that involve more than one parameter."""
-    ratio = values['plant_rate'] / values['control_rate']
-    if ratio < 1.0:
+    """
+    Check the constraints that involve more than one parameter.
+
+    A node holds only the names it declares: a constraint is checked where all
+    of its names are present.
+    """
+    def has(*names):
+        return all(n in values for n in names)
+
+    if has('plant_rate', 'control_rate') and values['plant_rate'] < values['control_rate']:
         raise ParameterError('plant_rate must be at least control_rate '
                              f"({values['plant_rate']} < {values['control_rate']})")
+    if has('depth_sensor_rate', 'plant_rate') and values['depth_sensor_rate']:
+        rate = values['depth_sensor_rate']
+        ratio = values['plant_rate'] / rate
+        if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9:
+            raise ParameterError(f'depth_sensor_rate {rate:g} Hz must divide plant_rate '
+                                 f"{values['plant_rate']:g} Hz (readings at plant samples)")
+    if has('setpoint_times', 'setpoint_depths'):
+        times, depths = values['setpoint_times'], values['setpoint_depths']
+        if len(times) != len(depths):
+            raise ParameterError(f'setpoint_times has {len(times)} entries, setpoint_depths '
+                                 f'{len(depths)}: one depth per time')
+        if times[0] < 0.0 or any(b <= a for a, b in zip(times, times[1:])):
+            raise ParameterError('setpoint_times must be >= 0 and increasing')
+    if has('payload_pickup_time', 'payload_drop_time') and (
+            values['payload_drop_time'] < values['payload_pickup_time']):
+        raise ParameterError('payload_drop_time must not be before payload_pickup_time')
 
 
 def subset(values: Mapping[str, Any], names: Iterable[str]) -> Dict[str, Any]:

@@ -1,36 +1,47 @@
 """
-Heave dynamics of the ROV, Eq. 2: m z_ddot = -c z_dot |z_dot| + u (+ F_ext).
+Heave dynamics of the ROV, Eq. 2: m z_ddot = -c z_dot |z_dot| + u + F_ext(t).
 
 Notation (Fossen-style, NED so depth z is positive down):
-z [m] depth, z_dot [m/s] heave velocity, u [N] commanded thrust, F_ext [N]
-a constant unmodelled force. The functions are written with arithmetic
-operators only, so ``z`` and ``z_dot`` may be floats (one run) or numpy arrays
-(a batch of runs, one per element) without a second implementation.
+z [m] depth, z_dot [m/s] heave velocity, u [N] thrust, F_ext [N] the
+unmodelled external force of the scenario (buoyancy, a payload, waves). The
+functions are written with arithmetic operators only, so ``z`` and ``z_dot``
+may be floats (one run) or numpy arrays (a batch of runs, one per element)
+without a second implementation; F_ext(t) is one float per instant, computed
+with Python's math for every element alike.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import Any, Mapping, Tuple
+
+from . import fpmath
 
 
 @dataclass(frozen=True)
 class PlantParams:
     """
-    Physical constants of Eq. 2.
+    Physical constants of the plant: Eq. 2, its external force, its thrusters.
 
     Attributes
     ----------
     mass : float
-        m [kg].
+        The plant's true m [kg] (the nominal one times ``plant_mass_scale``).
     drag_coefficient : float
-        c [kg/m].
+        The plant's true c [kg/m].
     external_force : float
-        Constant force, positive down [N]; part of the disturbance d.
+        Constant force, positive down [N] (net buoyancy); part of the disturbance d.
     noise_std : float
         Std of the white acceleration noise [m/s^2], held over one step.
     thrust_limit : float
-        Actuator saturation [N]; saturation lives in the plant.
+        Thruster saturation [N]; saturation lives in the plant.
+    payload_force, payload_pickup_time, payload_drop_time : float
+        A payload's force [N] while pickup <= t < drop [s].
+    wave_force_amplitude, wave_period : float
+        A sinusoidal force A sin(2 pi t / T) [N], [s].
+    thruster_time_constant : float
+        First-order thruster lag tau [s]; 0: the thrust is the command.
 
     """
 
@@ -39,42 +50,64 @@ class PlantParams:
     external_force: float = 0.0
     noise_std: float = 0.0
     thrust_limit: float = float('inf')
+    payload_force: float = 0.0
+    payload_pickup_time: float = 0.0
+    payload_drop_time: float = 0.0
+    wave_force_amplitude: float = 0.0
+    wave_period: float = 1.0
+    thruster_time_constant: float = 0.0
 
     @classmethod
     def from_values(cls, v: Mapping[str, Any]) -> 'PlantParams':
-        return cls(v['mass'], v['drag_coefficient'], v['external_force'], v['noise_std'],
-                   v['thrust_limit'])
+        """Return the plant of a scenario: the nominal model scaled to the true vehicle."""
+        return cls(v['mass'] * v['plant_mass_scale'],
+                   v['drag_coefficient'] * v['plant_drag_scale'], v['external_force'],
+                   v['noise_std'], v['thrust_limit'], v['payload_force'],
+                   v['payload_pickup_time'], v['payload_drop_time'], v['wave_force_amplitude'],
+                   v['wave_period'], v['thruster_time_constant'])
 
 
-def disturbance(z_dot, params: PlantParams):
+def external_force(t: float, params: PlantParams) -> float:
+    """Return F_ext(t) [N] at time ``t`` [s]: constant + payload step + sinusoid."""
+    f = params.external_force
+    if params.payload_force and params.payload_pickup_time <= t < params.payload_drop_time:
+        f += params.payload_force
+    if params.wave_force_amplitude:
+        f += params.wave_force_amplitude * math.sin(2.0 * math.pi * t / params.wave_period)
+    return f
+
+
+def disturbance(z_dot, params: PlantParams, t: float = 0.0):
     """
-    Return the unmodelled force d of Eq. 3 (z_ddot = (u - d)/m) [N].
+    Return the unmodelled force d of Eq. 3 (z_ddot = (u - d)/m) at time ``t`` [N].
 
-    d = c z_dot|z_dot| - F_ext.
+    d = c z_dot|z_dot| - F_ext(t).
     """
-    return params.drag_coefficient * z_dot * abs(z_dot) - params.external_force
+    return params.drag_coefficient * z_dot * abs(z_dot) - external_force(t, params)
 
 
-def acceleration(z_dot, u, params: PlantParams, w=0.0):
-    """z_ddot of Eq. 2 with the noise sample ``w`` [m/s^2] added."""
-    return (u - disturbance(z_dot, params)) / params.mass + w
+def acceleration(z_dot, u, params: PlantParams, w=0.0, t: float = 0.0):
+    """z_ddot of Eq. 2 at time ``t`` with the noise sample ``w`` [m/s^2] added."""
+    return (u - disturbance(z_dot, params, t)) / params.mass + w
 
 
 def update(t: float, x: Tuple[Any, Any], u, params: PlantParams, dt: float, w=0.0):
     """
-    One RK4 step of Eq. 2 over ``dt`` [s] with thrust ``u`` and noise ``w`` held constant.
+    One RK4 step of Eq. 2 from ``t`` over ``dt`` [s] with u, F_ext(t) and noise ``w`` held.
 
-    Pure function ``f(t, x, u, params)``; ``t`` is unused (the plant is time invariant).
+    Pure function ``f(t, x, u, params)``. Holding F_ext over one plant period
+    (2 ms) is a zero-order hold far faster than any force of the scenarios.
 
     Returns
     -------
     (z, z_dot, z_ddot) at ``t + dt``; z_ddot is the measured (noisy) acceleration
-    at the end of the step, i.e. ``acceleration(z_dot_new, u, params, w)``.
+    at the end of the step, with the force of the step.
 
     """
     z, v = x
     # Eq. 2 inlined: this is the innermost loop of every simulation.
-    c_m, b = params.drag_coefficient / params.mass, (u + params.external_force) / params.mass + w
+    c_m = params.drag_coefficient / params.mass
+    b = (u + external_force(t, params)) / params.mass + w
     k1 = b - c_m * v * abs(v)
     v2 = v + 0.5 * dt * k1
     k2 = b - c_m * v2 * abs(v2)
@@ -95,9 +128,20 @@ def saturate(u, params: PlantParams):
     return u.clip(-lim, lim)
 
 
+def thruster_gain(params: PlantParams, dt: float) -> float:
+    """
+    Return a = 1 - e^(-dt/tau) of the thrusters' first-order lag per step (1: no lag).
+
+    The lag's exact discretization for a command held over the step:
+    u_applied <- u_applied + a (u_saturated - u_applied).
+    """
+    tau = params.thruster_time_constant
+    return 1.0 if tau <= 0.0 else 1.0 - fpmath.exp(-dt / tau)
+
+
 class NoiseSource:
     """
-    Deterministic white acceleration noise: one N(0, std^2) sample per plant step.
+    Deterministic white noise: one N(0, std^2) sample per call (a plant step, a reading).
 
     Each seed has its own generator; a batch of seeds draws the same sequence
     per seed as a single run with that seed, so batched runs equal single ones.
@@ -105,11 +149,13 @@ class NoiseSource:
 
     CHUNK = 4096
 
-    def __init__(self, seeds, std: float):
+    def __init__(self, seeds, std: float, stream: int = 0):
         import numpy as np
         self._np = np
         self._scalar = np.ndim(seeds) == 0
-        self._gens = [np.random.default_rng(int(s)) for s in np.atleast_1d(seeds)]
+        # Stream 0 is the plant's; another stream (a sensor's) is independent of it.
+        self._gens = [np.random.default_rng(int(s) if stream == 0 else (int(s), stream))
+                      for s in np.atleast_1d(seeds)]
         self._std = float(std)
         self._buf = None
         self._pos = self.CHUNK
@@ -117,20 +163,26 @@ class NoiseSource:
     def next(self):  # noqa: A003 (public API: simulation.py and test_plant.py call .next())
         """Return the next noise sample: a float for one seed, an array for a batch."""
         if self._pos == self.CHUNK:
-            np = self._np
-            buf = np.stack([g.standard_normal(self.CHUNK) for g in self._gens], axis=1)
+            # One row per seed, filled in place (a stacked copy would cost more than
+            # drawing the samples); a step's samples are then column ``pos``.
+            buf = self._np.empty((len(self._gens), self.CHUNK))
+            for g, row in zip(self._gens, buf):
+                g.standard_normal(out=row)
             buf *= self._std
             # One vehicle: plain floats, cheaper to hand out one at a time.
-            self._buf = buf[:, 0].tolist() if self._scalar else buf
+            self._buf = buf[0].tolist() if self._scalar else buf.T
             self._pos = 0
-        row = self._buf[self._pos]
+        sample = self._buf[self._pos]
         self._pos += 1
-        return row
+        return sample
 
 
 class Plant:
     """
-    Stateful plant for one vehicle: Eq. 2 integrated by RK4 at a fixed step.
+    Stateful plant: Eq. 2 integrated by RK4 at a fixed step, behind the thrusters.
+
+    One vehicle on floats (``seed`` an int) or a batch on arrays (``seed`` an
+    array of seeds, one vehicle each).
 
     Parameters
     ----------
@@ -139,31 +191,48 @@ class Plant:
         Initial depth [m] and velocity [m/s].
     dt : float
         Integration step [s] (1/plant_rate).
-    seed : int
-        Seed of the noise generator.
+    seed : int or array of int
+        Seed(s) of the noise generator.
 
     """
 
-    def __init__(self, params: PlantParams, z0: float, z_dot0: float, dt: float, seed: int):
+    def __init__(self, params: PlantParams, z0: float, z_dot0: float, dt: float, seed):
+        import numpy as np
         self.params = params
         self.dt = dt
-        self.z, self.z_dot = float(z0), float(z_dot0)
-        self.z_ddot = float(acceleration(self.z_dot, 0.0, params))
+        single = np.ndim(seed) == 0
+        shape = () if single else (len(seed),)
+        self.z = float(z0) if single else np.full(shape, float(z0))
+        self.z_dot = float(z_dot0) if single else np.full(shape, float(z_dot0))
+        self.z_ddot = acceleration(self.z_dot, 0.0, params)
+        self.thrust = 0.0 if single else np.zeros(shape)  # what the thrusters deliver [N]
         self._noise = NoiseSource(seed, params.noise_std)
+        self._single = single
         self.steps = 0
         self.saturated_steps = 0
 
     @property
-    def disturbance(self) -> float:
-        """Return the true unmodelled force d at the current state [N]."""
-        return float(disturbance(self.z_dot, self.params))
+    def t(self) -> float:
+        """Time of the current state [s]."""
+        return self.steps * self.dt
 
-    def step(self, u_cmd: float) -> float:
-        """Advance one step with commanded thrust ``u_cmd``; returns the applied thrust."""
-        u = saturate(float(u_cmd), self.params)
-        if u != u_cmd:
-            self.saturated_steps += 1
-        self.z, self.z_dot, self.z_ddot = update(0.0, (self.z, self.z_dot), u, self.params,
-                                                 self.dt, self._noise.next())
+    @property
+    def disturbance(self):
+        """Return the true unmodelled force d at the current state [N]."""
+        d = disturbance(self.z_dot, self.params, self.t)
+        return float(d) if self._single else d
+
+    def step(self, u_cmd):
+        """Advance one step with commanded thrust ``u_cmd``; return the thrust applied over it."""
+        p = self.params
+        u = saturate(float(u_cmd) if self._single else u_cmd, p)
+        if self._single:
+            self.saturated_steps += u != u_cmd
+        a = thruster_gain(p, self.dt)
+        if a != 1.0:  # first-order thruster lag, the exact step response
+            u = self.thrust + a * (u - self.thrust)
+        self.thrust = u
+        self.z, self.z_dot, self.z_ddot = update(self.t, (self.z, self.z_dot), u, p, self.dt,
+                                                 self._noise.next())
         self.steps += 1
         return u

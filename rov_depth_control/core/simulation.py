@@ -1,7 +1,11 @@
 """
-The closed loop of Figure 1 in one process: plant, reference, FL law, estimator.
+The closed loop of Figure 1 in one process: plant, sensors, reference, law, estimator.
 
 Samples are used as :mod:`.schedule` defines (shared with the node graph).
+:func:`closed_loop` runs the loop once and hands every plant sample and
+control tick to an observer: :func:`simulate` records the whole time series
+(:class:`SimulationResult`), a comparison keeps running metrics only
+(``rov_depth_control.compare``), so both fly exactly the same loop.
 """
 
 from __future__ import annotations
@@ -11,7 +15,7 @@ from typing import Any, Dict, Mapping, Optional
 
 import numpy as np
 
-from . import law, modes, plant, schedule, training, trajectory
+from . import controllers, law, modes, plant, schedule, sensors, training, trajectory
 from .estimators import make_estimator
 
 NS = schedule.NS
@@ -24,8 +28,10 @@ class SimulationResult:
     Time series of one run (or a batch: value arrays then have a trailing axis B).
 
     ``plant_*`` are sampled at the plant rate, the others at the control ticks.
-    Times are in nanoseconds. ``d_hat`` at tick k is the estimate computed at
-    tick k (applied at tick k+1); ``u`` is the commanded thrust.
+    Times are in nanoseconds. z, z_dot, z_ddot are what the vehicle reports
+    (the sensors' output: the plant's state unless the scenario has a pressure
+    sensor), d the true disturbance. ``d_hat`` at tick k is the estimate
+    computed at tick k (applied at tick k+1); ``u`` is the commanded thrust.
     """
 
     kind: str
@@ -43,68 +49,108 @@ class SimulationResult:
     scenario: Dict[str, Any] = field(default_factory=dict)
 
 
-def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
-             ) -> SimulationResult:
-    """
-    Run one scenario with estimator ``kind`` (default: ``values['estimator']``).
+class Grid:
+    """The run's time grid: plant period, control period, samples and ticks (integer ns)."""
 
-    ``seeds`` None runs one vehicle with ``values['seed']`` on floats; an
-    array of seeds runs that many independent vehicles at once, vectorized.
-    """
-    kind = kind or values['estimator']
-    pp = plant.PlantParams.from_values(values)
-    lp = law.LawParams.from_values(values)
-    tp_ = trajectory.TrajectoryParams.from_values(values)
-    t_p, t_c = period_ns(values['plant_rate']), period_ns(values['control_rate'])
-    dt = t_p / NS
-    n_ticks = int(round(values['duration'] * NS)) // t_c
-    n_samples = schedule.sample_for_tick(n_ticks - 1, t_p, t_c) + 1
+    def __init__(self, values: Mapping[str, Any]):
+        self.t_p, self.t_c = period_ns(values['plant_rate']), period_ns(values['control_rate'])
+        self.dt = self.t_p / NS
+        self.n_ticks = int(round(values['duration'] * NS)) // self.t_c
+        self.n_samples = schedule.sample_for_tick(self.n_ticks - 1, self.t_p, self.t_c) + 1
 
+
+def closed_loop(values: Mapping[str, Any], seeds, observer) -> None:
+    """
+    Fly the scenario ``values`` (its ``law`` and ``estimator``) once, feeding ``observer``.
+
+    ``seeds`` None: one vehicle with ``values['seed']`` on floats; an array:
+    that many vehicles at once on arrays. The observer gets
+    ``sample(j, plant, reported)`` for every plant sample j (``plant`` the
+    core Plant, ``reported`` the sensors' (z, z_dot, z_ddot)) and
+    ``tick(k, ref, u, d_hat)`` for every control tick.
+    """
+    grid = Grid(values)
+    t_p, t_c = grid.t_p, grid.t_c
     single = seeds is None
-    batch = 1 if single else len(seeds)
-    noise = plant.NoiseSource(values['seed'] if single else np.asarray(seeds), pp.noise_std)
-    est = make_estimator(kind, values, None if single else batch)
-    shape = () if single else (batch,)
-
-    def buf(n):
-        # One vehicle: Python floats throughout (numpy scalars are several times slower).
-        return [0.0] * n if single else np.zeros((n,) + shape)
-
-    z_s, v_s, a_s = (buf(n_samples) for _ in range(3))
-    z_d, zd_d, zdd_d, u_k, dh_k = (buf(n_ticks) for _ in range(5))
-    z = np.full(shape, float(values['initial_depth'])) if not single else float(
-        values['initial_depth'])
-    v = np.full(shape, float(values['initial_velocity'])) if not single else float(
-        values['initial_velocity'])
-    a = plant.acceleration(v, 0.0, pp)
-    z_s[0], v_s[0], a_s[0] = z, v, a
-
-    j = 0
-    d_hat = 0.0 if single else np.zeros(batch)
-    m = pp.mass
+    seed = values['seed'] if single else np.asarray(seeds)
+    batch = None if single else len(seeds)
+    pl = plant.Plant(plant.PlantParams.from_values(values), values['initial_depth'],
+                     values['initial_velocity'], grid.dt, seed)
+    sensor = sensors.DepthSensor(values, seed)
+    est = make_estimator(values['estimator'], values, batch)
+    control = law.make_law(values, batch).control
+    tp_ = trajectory.TrajectoryParams.from_values(values)
+    m, lam = values['mass'], values['lambda']  # the nominal model
+    reported = sensor.read(0, pl.z, pl.z_dot, pl.z_ddot)
+    observer.sample(0, pl, reported)
+    zero = 0.0 if single else np.zeros(batch)
+    d_hat = u = zero
+    commands = [zero, zero]  # of ticks k-2 and k-1: a step applies one of them (ZOH)
     # Local names: this loop runs 10^4-10^5 times per case.
-    saturate, update, next_noise = plant.saturate, plant.update, noise.next
-    tick_for_step, reference, control = schedule.tick_for_step, trajectory.reference, law.control
+    tick_for_step, reference, step, read = (schedule.tick_for_step, trajectory.reference,
+                                            pl.step, sensor.read)
     has_step_behind, sample = training.has_step_behind, training.sample
     # The law never applies a non-finite estimate (conventional FL instead).
     in_use = modes.estimate_in_use if single else modes.estimates_in_use
-    for k in range(n_ticks):
+    j = 0
+    for k in range(grid.n_ticks):
         tk = k * t_c
         while (j + 1) * t_p <= tk:
-            # ZOH: the command of the latest tick at or before t_j.
-            u = saturate(u_k[tick_for_step(j, t_p, t_c)], pp)  # what the plant applies
-            z, v, a = update(j * dt, (z, v), u, pp, dt, next_noise())
+            # ZOH: the command of the latest tick at or before t_j (k-1 or k-2).
+            u = step(commands[tick_for_step(j, t_p, t_c) - k + 2])
             j += 1
-            z_s[j], v_s[j], a_s[j] = z, v, a
+            reported = read(j, pl.z, pl.z_dot, pl.z_ddot)
+            observer.sample(j, pl, reported)
         ref = reference(tk / NS, tp_)
-        z_d[k], zd_d[k], zdd_d[k] = ref
-        u_k[k] = control(z, v, ref, d_hat, lp)
+        z, z_dot, z_ddot = reported
+        command = control(z, z_dot, ref, d_hat)
         if has_step_behind(j * t_p, t_p):  # sample 0: nothing to learn from yet
-            # Algs. 1-3 on sample j; u: the thrust applied over the step that produced a.
-            d_hat = in_use(est.step(sample(z, v, a, ref, u, m, lp.lam)))
-        dh_k[k] = d_hat
-    z_s, v_s, a_s, z_d, zd_d, zdd_d, u_k, dh_k = (
-        np.asarray(x, dtype=float) for x in (z_s, v_s, a_s, z_d, zd_d, zdd_d, u_k, dh_k))
-    return SimulationResult(kind, np.arange(n_samples, dtype=np.int64) * t_p, z_s, v_s, a_s,
-                            plant.disturbance(v_s, pp), np.arange(n_ticks, dtype=np.int64) * t_c,
-                            z_d, zd_d, zdd_d, u_k, dh_k, dict(values, estimator=kind))
+            # Algs. 1-3 on sample j; u: the thrust applied over the step that produced it.
+            d_hat = in_use(est.step(sample(z, z_dot, z_ddot, ref, u, m, lam)))
+        commands = [commands[1], command]
+        observer.tick(k, ref, command, d_hat)
+
+
+class _Recorder:
+    """Observer keeping every sample and tick: the whole time series."""
+
+    def __init__(self, grid: Grid):
+        self.samples = {n: [None] * grid.n_samples for n in ('z', 'z_dot', 'z_ddot', 'd')}
+        self.ticks = {n: [None] * grid.n_ticks for n in ('z_d', 'z_dot_d', 'z_ddot_d', 'u',
+                                                         'd_hat')}
+
+    def sample(self, j, pl, reported):
+        s = self.samples
+        s['z'][j], s['z_dot'][j], s['z_ddot'][j] = reported
+        s['d'][j] = pl.disturbance
+
+    def tick(self, k, ref, u, d_hat):
+        t = self.ticks
+        t['z_d'][k], t['z_dot_d'][k], t['z_ddot_d'][k] = ref
+        t['u'][k], t['d_hat'][k] = u, d_hat
+
+
+def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
+             ) -> SimulationResult:
+    """
+    Run one scenario with controller ``kind`` and return its time series.
+
+    ``kind``: a name of core/controllers.py (default: the law and estimator of
+    ``values``). ``seeds`` None runs one vehicle with ``values['seed']`` on floats; an
+    array of seeds runs that many independent vehicles at once, vectorized.
+    """
+    values = controllers.configure(values, kind) if kind else dict(values)
+    grid = Grid(values)
+    rec = _Recorder(grid)
+    closed_loop(values, seeds, rec)
+    s, t = ({n: np.asarray(x, dtype=float) for n, x in d.items()}
+            for d in (rec.samples, rec.ticks))
+    if seeds is not None:  # every series of a batch has the trailing axis B
+        for n in ('z_d', 'z_dot_d', 'z_ddot_d'):
+            t[n] = np.repeat(t[n][:, None], len(seeds), axis=1)
+    name = controllers.name_of(values)
+    return SimulationResult(name, np.arange(grid.n_samples, dtype=np.int64) * grid.t_p,
+                            s['z'], s['z_dot'], s['z_ddot'], s['d'],
+                            np.arange(grid.n_ticks, dtype=np.int64) * grid.t_c,
+                            t['z_d'], t['z_dot_d'], t['z_ddot_d'], t['u'], t['d_hat'],
+                            dict(values, estimator=values['estimator']))

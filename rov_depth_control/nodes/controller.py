@@ -1,10 +1,11 @@
 """
-Controller node: the feedback-linearization law of Eq. 4 on topics.
+Controller node: the feedback-linearization law of Eq. 4 (or a baseline law) on topics.
 
 ==========  ===================================================================
 subscribes  /rov/depth, /rov/velocity (the state), /rov/ref/depth, velocity,
             acceleration (the reference), /rov/disturbance_estimate (d_hat)
-computes    u = m (z_ddot_d - 2 lam e_dot - lam^2 e) + d_hat (core.law), in
+computes    u = m (z_ddot_d - 2 lam e_dot - lam^2 e) + d_hat (core.law; the
+            ``law`` parameter picks a baseline instead: pid, sliding_mode), in
             the mode core.modes.decide gives for the inputs at hand
 publishes   /rov/thrust stamped with the tick; /rov/controller/status
             (latched, on change)
@@ -41,7 +42,9 @@ from .. import timing_log, topics
 from ..core import law, modes, schedule
 from ..core.schedule import NS
 
-SCENARIO = ('mass', 'lambda', 'control_rate', 'plant_rate', 'duration')
+LAW_PARAMS = ('law', 'mass', 'drag_coefficient', 'lambda', 'thrust_limit',
+              'pid_velocity_bandwidth', 'smc_gain', 'smc_boundary')
+SCENARIO = LAW_PARAMS + ('control_rate', 'plant_rate', 'duration')
 READ_ONLY = ('control_rate', 'plant_rate', 'duration', 'lockstep', 'stall_warning',
              'wait_for_subscribers', 'subscriber_wait_timeout', 'cpu_slice')
 STATE_TIMEOUT = node_param(
@@ -75,7 +78,7 @@ class ControllerNode(Node):
         super().__init__('controller', **kwargs)
         self.params = NodeParameters(self, SCENARIO, EXTRA, READ_ONLY, self._on_params)
         v = self.params.values
-        self.law = law.LawParams.from_values(v)
+        self.law = law.make_law(v)
         self.t_p = schedule.period_ns(v['plant_rate'])
         self.t_c = schedule.period_ns(v['control_rate'])
         self.lockstep = v['lockstep']
@@ -150,7 +153,9 @@ class ControllerNode(Node):
             log.warning(f'{status}' + (' (zero thrust)' if status.startswith('safe') else ''))
 
     def _on_params(self, changed) -> None:
-        self.law = law.LawParams.from_values(self.params.values)
+        if any(name in LAW_PARAMS for name in changed):
+            self.law = law.make_law(self.params.values)  # a new law starts afresh
+            self.get_logger().info(f'law {self.law.name}: restarted (parameters changed)')
 
     def destroy_node(self):
         if self.timing is not None:

@@ -19,7 +19,8 @@ u in f is the thrust the plant applied over the step that produced sample j:
 is not learned from (no guess at u); lockstep waits for it. When a tick
 happens is :mod:`.estimator_stepping`'s.
 
-The kind (``estimator`` = none | perceptron | rbf_gd | rbf_pinv) comes from
+The kind (``estimator`` = none | perceptron | rbf_gd | rbf_pinv | exact_model |
+disturbance_observer) comes from
 core.estimators.make_estimator; changing it (or any hyperparameter) at run
 time, or calling ``~/reset``, restarts from the initial weights. No other
 node depends on the kind.
@@ -45,7 +46,7 @@ from ..core.trajectory import Reference
 
 ESTIMATOR_PARAMS = ('estimator', 'learning_rate', 'train_threshold', 'train_max_iterations',
                     'rbf_centers', 'rbf_width', 'pinv_regularization', 'pinv_window',
-                    'weight_limit')
+                    'weight_limit', 'observer_cutoff', 'drag_coefficient', 'plant_drag_scale')
 SCENARIO = ESTIMATOR_PARAMS + ('mass', 'lambda', 'plant_rate', 'control_rate', 'duration')
 READ_ONLY = ('plant_rate', 'control_rate', 'duration', 'lockstep', 'stall_warning')
 TARGET_LIMIT = node_param(

@@ -4,8 +4,9 @@ Plant node: the ROV heave dynamics of Eq. 2 (core Plant, RK4) on topics.
 ==========  ===================================================================
 subscribes  /rov/thrust: the command u, stamped with its control tick
 computes    one plant period of Eq. 2 per step (core.plant.Plant.step, with
-            the thrust saturated at ``thrust_limit``)
-publishes   /rov/depth, /rov/velocity, /rov/acceleration (measured) and
+            the thrust saturated at ``thrust_limit`` and the thrusters' lag),
+            and what the vehicle's sensors report (core.sensors)
+publishes   /rov/depth, /rov/velocity, /rov/acceleration (as reported) and
             /rov/disturbance (the true d), stamped with the sample's time;
             /rov/thrust_applied (after saturation), stamped with the step's
             start; /clock in lockstep
@@ -37,13 +38,18 @@ from .. import timing_log, topics
 from ..core import schedule
 from ..core.plant import Plant, PlantParams
 from ..core.schedule import NS
+from ..core.sensors import DepthSensor
 
-SCENARIO = ('mass', 'drag_coefficient', 'external_force', 'noise_std', 'plant_rate',
-            'initial_depth', 'initial_velocity', 'thrust_limit', 'seed', 'control_rate',
+SCENARIO = ('mass', 'drag_coefficient', 'plant_mass_scale', 'plant_drag_scale',
+            'external_force', 'payload_force', 'payload_pickup_time', 'payload_drop_time',
+            'wave_force_amplitude', 'wave_period', 'thruster_time_constant', 'noise_std',
+            'plant_rate', 'initial_depth', 'initial_velocity', 'thrust_limit', 'seed',
+            'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta', 'control_rate',
             'duration')
 # Physical constants may change while running (e.g. a step in external_force);
-# rates, initial state, seed and noise fix the schedule and the noise sequence.
+# rates, initial state, seed, noise and the sensor fix the schedule and the noise.
 READ_ONLY = ('noise_std', 'plant_rate', 'initial_depth', 'initial_velocity', 'seed',
+             'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta',
              'control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
              'subscriber_wait_timeout', 'clock_period', 'cpu_slice')
 THRUST_TIMEOUT = node_param(
@@ -76,6 +82,7 @@ class PlantNode(Node):
         # dt from the integer period, exactly as core.simulation does.
         self.plant = Plant(PlantParams.from_values(v), v['initial_depth'],
                            v['initial_velocity'], self.t_p / NS, v['seed'])
+        self.sensor = DepthSensor(v, v['seed'])  # what the vehicle reports of its state
         self.lockstep = v['lockstep']
         self.timing = declare_timing_log(self)  # rov-depth bench only; None: off
         self.thrust = ThrustHold(self)  # the command in effect
@@ -106,7 +113,8 @@ class PlantNode(Node):
     def publish_sample(self, t_ns: int) -> None:
         """Publish the plant's state now as the sample stamped ``t_ns``."""
         p = self.plant
-        for topic, value in zip(SAMPLE_TOPICS, (p.z, p.z_dot, p.z_ddot, p.disturbance)):
+        reported = self.sensor.read(p.steps, p.z, p.z_dot, p.z_ddot)
+        for topic, value in zip(SAMPLE_TOPICS, reported + (p.disturbance,)):
             self._pubs[topic].publish(encode(topic, t_ns, value))
 
     @property

@@ -25,7 +25,8 @@ from .. import topics
 from ..core import schedule
 from ..core.trajectory import reference, TrajectoryParams
 
-SCENARIO = ('trajectory_amplitude', 'trajectory_period', 'control_rate', 'duration')
+SCENARIO = ('trajectory', 'trajectory_amplitude', 'trajectory_period', 'setpoint_times',
+            'setpoint_depths', 'reference_bandwidth', 'control_rate', 'duration')
 READ_ONLY = ('control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
              'cpu_slice')
 WAIT_FOR_SUBSCRIBERS = node_param(

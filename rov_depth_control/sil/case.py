@@ -24,6 +24,7 @@ from .processes import Child, Supervisor
 from .progress import Progress
 from .. import topics
 from ..core import schedule
+from ..core.controllers import CONTROLLERS
 
 # The recorder finalizes the bag on SIGINT: it gets longer than the nodes.
 RECORDER_STOP_TIMEOUT = 20.0
@@ -66,7 +67,8 @@ class CaseRun:
         if name == 'recorder':
             over['bag_path'] = str(self.bag_dir)
         else:
-            over['estimator'] = self.case
+            # The case's law (controller node) and estimator (estimator node).
+            over['law'], over['estimator'] = CONTROLLERS[self.case]
         if self.cfg.lockstep:
             over['lockstep'] = True
             over['use_sim_time'] = True

@@ -17,6 +17,7 @@ import yaml
 from .errors import SilError
 from .executables import find_executable
 from .graph import NODES
+from ..core import controllers
 from ..core import params as core_params
 from ..core import schedule
 
@@ -104,7 +105,10 @@ def prepare(out: Path, cases: Sequence[str], params_file: Optional[Path] = None,
     if not timeout > 0 or not math.isfinite(timeout):
         raise SilError(f'--timeout must be a positive number of seconds, not {timeout:g}')
     for case in cases:
-        core_params.validate('estimator', case)
+        try:
+            controllers.check(case)
+        except ValueError as exc:
+            raise SilError(str(exc)) from None
         bag = out / case
         if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
             raise SilError(f"'{bag}' exists already: choose a new --out (a run never "

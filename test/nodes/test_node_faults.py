@@ -346,7 +346,7 @@ def test_stale_reference_holds_the_last_desired_depth():
             g.spin_for(0.02)
         assert probe.last_status() == hold, probe.status
         assert g.spin_until(lambda: probe.count(topics.THRUST) >= 3, 1.0)
-        expected = law.control(0.5, 0.1, Reference(ref[0], 0.0, 0.0), 0.0, ctl.law)
+        expected = ctl.law.control(0.5, 0.1, Reference(ref[0], 0.0, 0.0), 0.0)
         n = probe.count(topics.THRUST)
         assert g.spin_until(lambda: probe.count(topics.THRUST) > n, 1.0)
         assert probe.last(topics.THRUST) == expected

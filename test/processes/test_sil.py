@@ -298,7 +298,7 @@ def test_sil_two_cases_real_time(tmp_path):
 
 
 @pytest.mark.parametrize('make_args, expect', [
-    (lambda d: ['--estimators', 'none,bogus'], "unknown estimator 'bogus'"),
+    (lambda d: ['--estimators', 'none,bogus'], "unknown controller 'bogus'"),
     (lambda d: ['--params-file', d / 'missing.yaml'], 'cannot read params file'),
     (lambda d: ['--params-file', d], 'cannot read params file'),
     (lambda d: ['--params-file', write_params(d / 'bad.yaml', {'mass': -1.0})],

@@ -50,7 +50,7 @@ def _yaml(tmp_path, body):
 
 
 @pytest.mark.parametrize('make_args, message', [
-    (lambda t: ['--estimators', 'none,mlp'], "unknown estimator 'mlp'"),
+    (lambda t: ['--estimators', 'none,mlp'], "unknown controller 'mlp'"),
     (lambda t: ['--params-file', _yaml(t, '/**:\n  ros__parameters:\n    mass: -5.0\n')],
      "'mass' = -5.0 is out of range"),
     (lambda t: ['--params-file', _yaml(t, '/**:\n  ros__parameters:\n    plant_rate: -1.0\n')],

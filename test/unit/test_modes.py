@@ -73,7 +73,7 @@ def test_decide_in_lockstep_has_no_timeouts(state, ref, estimate, status, d_hat)
     assert (mode.status, mode.d_hat) == (status, d_hat)
 
 
-LAW = law.LawParams(mass=50.0, lam=2.0)
+LAW = law.FeedbackLinearization({'mass': 50.0, 'lambda': 2.0})
 
 
 @pytest.mark.parametrize('state,ref,estimate', [
@@ -82,7 +82,7 @@ LAW = law.LawParams(mass=50.0, lam=2.0)
 def test_thrust_is_eq4_with_the_modes_reference_and_estimate(state, ref, estimate):
     mode = modes.decide(T, state, ref, estimate, TIMEOUTS)
     u, status = modes.thrust(mode, state[1], LAW)
-    assert u == law.control(*state[1], mode.reference, mode.d_hat, LAW)
+    assert u == law.control(*state[1], mode.reference, mode.d_hat, LAW.params)
     assert status == mode.status
 
 

@@ -1,0 +1,46 @@
+"""
+The unit of work of ``rov-depth compare``: a chunk of seeds of one (scenario, controller) cell.
+
+A :class:`ChunkTask` is plain data (it crosses process and machine boundaries
+to Dask workers); its :class:`ChunkResult` is a pure function of it, so the same
+seeds give the same bytes wherever a chunk runs.
+"""
+
+from __future__ import annotations
+
+from typing import Dict, NamedTuple, Optional, Tuple
+
+import numpy as np
+
+
+class ChunkTask(NamedTuple):
+    """Seeds of one cell of the matrix; ``trace``: also keep seeds[0]'s time series."""
+
+    scenario: str
+    controller: str
+    seeds: Tuple[int, ...]
+    trace: bool = False
+
+
+class ChunkResult(NamedTuple):
+    """Per-seed metrics of one chunk (arrays of shape (n,)), and seeds[0]'s trace if asked."""
+
+    scenario: str
+    controller: str
+    seeds: np.ndarray
+    metrics: Dict[str, np.ndarray]
+    trace: Optional[Dict[str, np.ndarray]]
+    steps: int
+    wall_s: float
+
+
+# name -> (unit, what it is); smaller is better for every one.
+METRICS: Dict[str, Tuple[str, str]] = {
+    'u_mse': ('N^2', 'mean square of the commanded thrust u (Table 1)'),
+    'z_err_mse': ('m^2', 'mean square of the depth error z - z_d (Table 1)'),
+    'peak_abs_error': ('m', 'largest |z - z_d| once settled'),
+    'settling_time': ('s', 'time until |z - z_d| stays within the tolerance, after the '
+                           'initial error or a setpoint step (largest)'),
+    'peak_abs_thrust': ('N', 'largest commanded |u|'),
+    'thrust_margin': ('-', 'peak |u| over the thruster limit (> 1: saturated)'),
+}

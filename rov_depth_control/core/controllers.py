@@ -1,0 +1,53 @@
+"""
+The controllers a comparison flies: a law (core/law.py) with an estimator (core/estimators.py).
+
+The paper's four cases are Eq. 4 with each estimator ('none' is conventional
+FL); the baselines are FL with the exact drag model (the best an estimator
+can do), FL with a disturbance observer, a cascaded PID and sliding mode. On
+the node graph a controller is the controller node's ``law`` and the
+estimator node's ``estimator``; unknown names are refused.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, Mapping, Tuple
+
+FL = 'feedback_linearization'
+# name -> (law, estimator)
+CONTROLLERS: Dict[str, Tuple[str, str]] = {
+    'none': (FL, 'none'),
+    'perceptron': (FL, 'perceptron'),
+    'rbf_gd': (FL, 'rbf_gd'),
+    'rbf_pinv': (FL, 'rbf_pinv'),
+    'exact_model': (FL, 'exact_model'),
+    'disturbance_observer': (FL, 'disturbance_observer'),
+    'pid': ('pid', 'none'),
+    'sliding_mode': ('sliding_mode', 'none'),
+}
+PAPER_CASES = ('none', 'perceptron', 'rbf_gd', 'rbf_pinv')
+TITLES = {'none': 'Conventional FL', 'perceptron': "Rosenblatt's perceptron",
+          'rbf_gd': 'RBF - delta rule', 'rbf_pinv': 'RBF - pseudoinverse',
+          'exact_model': 'FL, exact drag model', 'disturbance_observer':
+          'FL, disturbance observer', 'pid': 'Cascaded PID', 'sliding_mode': 'Sliding mode'}
+
+
+def check(name: str) -> str:
+    """Return ``name`` if it is a controller, else raise ValueError naming the known ones."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller '{name}' (known: {', '.join(CONTROLLERS)})")
+    return name
+
+
+def configure(values: Mapping[str, Any], name: str) -> Dict[str, Any]:
+    """Return the scenario ``values`` with the law and estimator of controller ``name``."""
+    law, estimator = CONTROLLERS[check(name)]
+    return dict(values, law=law, estimator=estimator)
+
+
+def name_of(values: Mapping[str, Any]) -> str:
+    """Return the controller that ``values``' law and estimator make (or 'law+estimator')."""
+    pair = (values['law'], values['estimator'])
+    for name, p in CONTROLLERS.items():
+        if p == pair:
+            return name
+    return '+'.join(pair)
