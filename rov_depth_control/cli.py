@@ -23,6 +23,7 @@ COMMANDS = {
     'analyze': ('analyze', 'compute Table 1 and Figure 3 from rosbag2 bags'),
     'bag-repair': ('bag_repair', 'make a bag left by a crashed recorder readable again'),
     'bench': ('bench', 'measure loop timing, latency and CPU of the node graph'),
+    'compare': ('compare', 'every scenario x controller over many seeds, with 95% intervals'),
 }
 
 

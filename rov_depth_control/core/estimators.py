@@ -179,10 +179,17 @@ class _Rbf:
         self.width = float(values['rbf_width'])
         self._k = -0.5 / self.width ** 2
         self.n_weights = len(self.centers)
+        self._center_column = np.asarray(self.centers)[:, None]
 
     def features(self, inp):
-        s, k, exp = inp.sigma, self._k, self.ops.exp
-        return [exp(k * (s - c) * (s - c)) for c in self.centers]
+        s, k = inp.sigma, self._k
+        if self.batch is None:
+            exp = self.ops.exp
+            return [exp(k * (s - c) * (s - c)) for c in self.centers]
+        # A batch: all neurons in one call (the same operations per element, far
+        # fewer numpy calls).
+        d = s - self._center_column
+        return list(self.ops.exp(k * d * d))
 
 
 class RbfGradientDescent(_Rbf, _NormalizedInnerLoop):

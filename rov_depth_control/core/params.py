@@ -187,6 +187,30 @@ def default_params_path() -> Path:
                          '(is the package installed?)')
 
 
+def scenario_names() -> Tuple[str, ...]:
+    """Return the scenarios installed under ``config/scenarios/`` (file names without .yaml)."""
+    return tuple(sorted(p.stem for p in (default_params_path().parent / 'scenarios').glob(
+        '*.yaml')))
+
+
+def scenario_file(name: str) -> Path:
+    """
+    Return the params file of scenario ``name``: an installed name, or a path to a YAML file.
+
+    Unknown names are refused, listing the known ones.
+    """
+    if name.endswith(('.yaml', '.yml')):
+        path = Path(name)
+        if not path.is_file():
+            raise ParameterError(f"scenario file '{name}' not found")
+        return path
+    path = default_params_path().parent / 'scenarios' / f'{name}.yaml'
+    if not path.is_file():
+        raise ParameterError(f"unknown scenario '{name}' (known: {', '.join(scenario_names())}; "
+                             'or a path to a params file)')
+    return path
+
+
 def read_params_document(path: Path | str) -> Dict[str, Dict[str, Any]]:
     """
     Return the node sections ``{node: {name: value}}`` of a ROS 2 parameters YAML.

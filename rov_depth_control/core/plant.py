@@ -147,7 +147,11 @@ class NoiseSource:
     per seed as a single run with that seed, so batched runs equal single ones.
     """
 
+    # Samples drawn per generator at a time, at most: a batch draws fewer, so that
+    # its buffer stays in the CPU's cache (a pure speed choice: a generator's
+    # sequence is the same whatever the sizes it is drawn in).
     CHUNK = 4096
+    BATCH_BUFFER = 1 << 18
 
     def __init__(self, seeds, std: float, stream: int = 0):
         import numpy as np
@@ -156,16 +160,17 @@ class NoiseSource:
         # Stream 0 is the plant's; another stream (a sensor's) is independent of it.
         self._gens = [np.random.default_rng(int(s) if stream == 0 else (int(s), stream))
                       for s in np.atleast_1d(seeds)]
+        self._chunk = max(64, min(self.CHUNK, self.BATCH_BUFFER // len(self._gens)))
         self._std = float(std)
         self._buf = None
-        self._pos = self.CHUNK
+        self._pos = self._chunk
 
     def next(self):  # noqa: A003 (public API: simulation.py and test_plant.py call .next())
         """Return the next noise sample: a float for one seed, an array for a batch."""
-        if self._pos == self.CHUNK:
+        if self._pos == self._chunk:
             # One row per seed, filled in place (a stacked copy would cost more than
             # drawing the samples); a step's samples are then column ``pos``.
-            buf = self._np.empty((len(self._gens), self.CHUNK))
+            buf = self._np.empty((len(self._gens), self._chunk))
             for g, row in zip(self._gens, buf):
                 g.standard_normal(out=row)
             buf *= self._std

@@ -1,0 +1,155 @@
+"""
+``rov-depth compare``: every scenario x every controller over N seeds, with 95 % intervals.
+
+The matrix is cut into chunks of seeds (compare/tasks.py), flown by the
+core's closed loop with running metrics only (compare/engine.py), on local
+worker processes or a Dask cluster (compare/executors.py), and reported as
+compare.json, compare.md and figures (compare/report.py). Memory is bounded
+by the chunk, not by N.
+"""
+
+from __future__ import annotations
+
+import datetime
+from pathlib import Path
+import platform
+import resource
+import sys
+import time
+from typing import List
+
+import numpy as np
+
+from .common import controller_list, writable_dir
+from ..cli import UsageError
+from ..compare import engine, executors, report
+from ..compare.tasks import ChunkTask
+from ..core import controllers, params
+from ..core.simulation import simulate
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument('--out', required=True, type=str, metavar='DIR',
+                        help='output directory (created if needed)')
+    parser.add_argument('--scenarios', default='all', metavar='LIST',
+                        help='comma-separated scenarios of config/scenarios/ (or paths to '
+                             f"params files), or all ({', '.join(params.scenario_names())})")
+    parser.add_argument('--controllers', default='all', metavar='LIST',
+                        help=f"comma-separated controllers, or all ({', '.join(controllers.CONTROLLERS)})")
+    parser.add_argument('--seeds', type=int, default=1000, metavar='N',
+                        help='noise seeds per cell: first-seed, first-seed+1, ... '
+                             '(default %(default)s)')
+    parser.add_argument('--first-seed', type=int, default=1, metavar='S',
+                        help='the first seed (default %(default)s)')
+    parser.add_argument('--reference', default='none', metavar='CONTROLLER',
+                        help='paired differences are against this controller '
+                             '(default %(default)s: conventional FL)')
+    parser.add_argument('--chunk', type=int, default=1000, metavar='N',
+                        help='seeds per task; memory is bounded by it (default %(default)s)')
+    parser.add_argument('--workers', type=int, metavar='N',
+                        help='local worker processes (default: one per CPU)')
+    parser.add_argument('--scheduler', metavar='ADDRESS',
+                        help='a Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: local '
+                             'processes, nothing to start)')
+
+
+def scenario_list(text: str) -> List[str]:
+    """Parse ``--scenarios``; every scenario is loaded (and so checked) here."""
+    names = [n.strip() for n in text.split(',') if n.strip()]
+    if names == ['all']:
+        known = params.scenario_names()
+        names = ['paper'] + [n for n in known if n != 'paper'] if 'paper' in known else list(known)
+    if not names:
+        raise UsageError('--scenarios is empty')
+    if len(set(names)) != len(names):
+        raise UsageError('--scenarios names a scenario twice')
+    for n in names:
+        engine.scenario_values(n)  # ParameterError: one line, naming the file and value
+    return names
+
+
+def make_tasks(scenarios, names, seeds: np.ndarray, chunk: int) -> List[ChunkTask]:
+    """Chunks of every cell; the first chunk of each keeps its first seed's trace."""
+    tasks = []
+    for s in scenarios:
+        for c in names:
+            for i in range(0, len(seeds), chunk):
+                tasks.append(ChunkTask(s, c, tuple(int(x) for x in seeds[i:i + chunk]), i == 0))
+    # The slowest controller first: the workers then finish together.
+    return sorted(tasks, key=lambda t: t.controller != 'rbf_pinv')
+
+
+def _baseline_steps_per_s(n_seeds: int) -> float:
+    """Plant steps per second of ``rov-depth simulate --seeds``' batched path, here and now."""
+    values = params.load_scenario(params.scenario_file('paper'), {'duration': 4.0})
+    seeds = np.arange(n_seeds)
+    t0 = time.perf_counter()
+    res = simulate(values, 'none', seeds=seeds)
+    return res.z.size / (time.perf_counter() - t0)
+
+
+def run(args) -> int:
+    scenarios = scenario_list(args.scenarios)
+    names = list(controllers.CONTROLLERS) if args.controllers == 'all' else controller_list(
+        args.controllers)
+    if args.reference not in controllers.CONTROLLERS:
+        raise UsageError(f"unknown --reference '{args.reference}' "
+                         f"(known: {', '.join(controllers.CONTROLLERS)})")
+    if args.reference not in names:
+        names.insert(0, args.reference)
+    if args.seeds < 2:
+        raise UsageError(f'--seeds must be at least 2 for an interval (got {args.seeds})')
+    if args.chunk < 1 or (args.workers is not None and args.workers < 1):
+        raise UsageError('--chunk and --workers must be at least 1')
+    out = writable_dir(Path(args.out))
+    seeds = args.first_seed + np.arange(args.seeds, dtype=np.int64)
+    tasks = make_tasks(scenarios, names, seeds, args.chunk)
+    try:
+        where = executors.describe(args.scheduler, args.workers)
+    except executors.SchedulerError as exc:
+        raise UsageError(str(exc)) from None
+    print(f'compare: {len(scenarios)} scenarios x {len(names)} controllers x {args.seeds} seeds '
+          f'= {len(tasks)} tasks on {where}', file=sys.stderr)
+    from tqdm import tqdm
+    t0 = time.perf_counter()
+    with tqdm(total=len(tasks), unit='chunk', file=sys.stderr, mininterval=1.0) as bar:
+        results = list(executors.run_tasks(engine.run_chunk, tasks, args.scheduler,
+                                           args.workers, lambda _r: bar.update()))
+    wall = time.perf_counter() - t0
+    # The matrix's memory, before the baseline below and the figures add theirs.
+    rss = {'this_process': _rss_mib(resource.RUSAGE_SELF),
+           'largest_local_worker': _rss_mib(resource.RUSAGE_CHILDREN)}
+    cells = report.assemble(results)
+    summary = report.compare_summary(cells, scenarios, names, args.reference)
+    steps = sum(r.steps for r in results)
+    baseline = _baseline_steps_per_s(min(args.chunk, args.seeds))
+    meta = {
+        'command': ' '.join(sys.argv), 'date': datetime.datetime.now(
+            datetime.timezone.utc).isoformat(timespec='seconds'),
+        'machine': {'cpu': _cpu(), 'python': platform.python_version(),
+                    'numpy': np.__version__},
+        'executor': where, 'seeds': [int(seeds[0]), int(seeds[-1])], 'chunk': args.chunk,
+        'wall_s': wall, 'plant_steps': steps, 'plant_steps_per_s': steps / wall,
+        'chunk_steps_per_s_per_worker': steps / sum(r.wall_s for r in results),
+        'baseline_simulate_steps_per_s': baseline,
+        'peak_rss_mib': rss,
+    }
+    limits = {s: engine.scenario_values(s)['thrust_limit'] for s in scenarios}
+    report.write_compare(out, cells, summary, limits, meta)
+    print(report.markdown(summary), end='')
+    print(f'compare: {steps / 1e6:.0f} M plant steps in {wall:.1f} s: {steps / wall / 1e6:.1f} M '
+          f'steps/s ({steps / wall / baseline:.1f} x the batched simulate path in one process, '
+          f'{baseline / 1e6:.2f} M steps/s); peak memory {meta["peak_rss_mib"]["this_process"]:.0f} '
+          f'MiB here, {meta["peak_rss_mib"]["largest_local_worker"]:.0f} MiB per worker; '
+          f'wrote {out}/compare.json, compare.md, compare_heatmap.png, scenario_*.png',
+          file=sys.stderr)
+    return 0
+
+
+def _cpu() -> str:
+    from ..bench.meters import cpu_model
+    return cpu_model()
+
+
+def _rss_mib(who: int) -> float:
+    return resource.getrusage(who).ru_maxrss / 1024.0  # ru_maxrss is in KiB on Linux
