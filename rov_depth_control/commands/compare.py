@@ -35,7 +35,8 @@ def add_arguments(parser) -> None:
                         help='comma-separated scenarios of config/scenarios/ (or paths to '
                              f"params files), or all ({', '.join(params.scenario_names())})")
     parser.add_argument('--controllers', default='all', metavar='LIST',
-                        help=f"comma-separated controllers, or all ({', '.join(controllers.CONTROLLERS)})")
+                        help='comma-separated controllers, or all '
+                             f"({', '.join(controllers.CONTROLLERS)})")
     parser.add_argument('--seeds', type=int, default=1000, metavar='N',
                         help='noise seeds per cell: first-seed, first-seed+1, ... '
                              '(default %(default)s)')
@@ -44,6 +45,8 @@ def add_arguments(parser) -> None:
     parser.add_argument('--reference', default='none', metavar='CONTROLLER',
                         help='paired differences are against this controller '
                              '(default %(default)s: conventional FL)')
+    parser.add_argument('--duration', type=float, metavar='S',
+                        help="simulated duration of every scenario (default: each scenario's)")
     parser.add_argument('--chunk', type=int, default=1000, metavar='N',
                         help='seeds per task; memory is bounded by it (default %(default)s)')
     parser.add_argument('--workers', type=int, metavar='N',
@@ -53,7 +56,7 @@ def add_arguments(parser) -> None:
                              'processes, nothing to start)')
 
 
-def scenario_list(text: str) -> List[str]:
+def scenario_list(text: str, overrides=()) -> List[str]:
     """Parse ``--scenarios``; every scenario is loaded (and so checked) here."""
     names = [n.strip() for n in text.split(',') if n.strip()]
     if names == ['all']:
@@ -64,17 +67,19 @@ def scenario_list(text: str) -> List[str]:
     if len(set(names)) != len(names):
         raise UsageError('--scenarios names a scenario twice')
     for n in names:
-        engine.scenario_values(n)  # ParameterError: one line, naming the file and value
+        engine.scenario_values(n, overrides)  # ParameterError: one line, naming the value
     return names
 
 
-def make_tasks(scenarios, names, seeds: np.ndarray, chunk: int) -> List[ChunkTask]:
+def make_tasks(scenarios, names, seeds: np.ndarray, chunk: int, overrides=()
+               ) -> List[ChunkTask]:
     """Chunks of every cell; the first chunk of each keeps its first seed's trace."""
     tasks = []
     for s in scenarios:
         for c in names:
             for i in range(0, len(seeds), chunk):
-                tasks.append(ChunkTask(s, c, tuple(int(x) for x in seeds[i:i + chunk]), i == 0))
+                tasks.append(ChunkTask(s, c, tuple(int(x) for x in seeds[i:i + chunk]), i == 0,
+                                       overrides))
     # The slowest controller first: the workers then finish together.
     return sorted(tasks, key=lambda t: t.controller != 'rbf_pinv')
 
@@ -89,7 +94,8 @@ def _baseline_steps_per_s(n_seeds: int) -> float:
 
 
 def run(args) -> int:
-    scenarios = scenario_list(args.scenarios)
+    overrides = () if args.duration is None else (('duration', args.duration),)
+    scenarios = scenario_list(args.scenarios, overrides)
     names = list(controllers.CONTROLLERS) if args.controllers == 'all' else controller_list(
         args.controllers)
     if args.reference not in controllers.CONTROLLERS:
@@ -103,7 +109,7 @@ def run(args) -> int:
         raise UsageError('--chunk and --workers must be at least 1')
     out = writable_dir(Path(args.out))
     seeds = args.first_seed + np.arange(args.seeds, dtype=np.int64)
-    tasks = make_tasks(scenarios, names, seeds, args.chunk)
+    tasks = make_tasks(scenarios, names, seeds, args.chunk, overrides)
     try:
         where = executors.describe(args.scheduler, args.workers)
     except executors.SchedulerError as exc:
@@ -134,13 +140,13 @@ def run(args) -> int:
         'baseline_simulate_steps_per_s': baseline,
         'peak_rss_mib': rss,
     }
-    limits = {s: engine.scenario_values(s)['thrust_limit'] for s in scenarios}
+    limits = {s: engine.scenario_values(s, overrides)['thrust_limit'] for s in scenarios}
     report.write_compare(out, cells, summary, limits, meta)
     print(report.markdown(summary), end='')
     print(f'compare: {steps / 1e6:.0f} M plant steps in {wall:.1f} s: {steps / wall / 1e6:.1f} M '
           f'steps/s ({steps / wall / baseline:.1f} x the batched simulate path in one process, '
-          f'{baseline / 1e6:.2f} M steps/s); peak memory {meta["peak_rss_mib"]["this_process"]:.0f} '
-          f'MiB here, {meta["peak_rss_mib"]["largest_local_worker"]:.0f} MiB per worker; '
+          f'{baseline / 1e6:.2f} M steps/s); peak memory {rss["this_process"]:.0f} MiB here, '
+          f'{rss["largest_local_worker"]:.0f} MiB per worker; '
           f'wrote {out}/compare.json, compare.md, compare_heatmap.png, scenario_*.png',
           file=sys.stderr)
     return 0

@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from typing import Any, Dict, List, Mapping, Optional
+from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 
@@ -36,9 +36,10 @@ TRACE_FIELDS = ('t', 'z', 'z_d', 'u', 'd', 'd_hat')
 
 
 @functools.lru_cache(maxsize=None)
-def scenario_values(scenario: str) -> Mapping[str, Any]:
+def scenario_values(scenario: str, overrides: Tuple[Tuple[str, Any], ...] = ()
+                    ) -> Mapping[str, Any]:
     """Return the values of ``scenario`` (a name under config/scenarios/ or a path)."""
-    return params.load_scenario(params.scenario_file(scenario))
+    return params.load_scenario(params.scenario_file(scenario), dict(overrides))
 
 
 class MetricsObserver:
@@ -105,7 +106,8 @@ def _event_index(events, t: float) -> int:
 def run_chunk(task: ChunkTask) -> ChunkResult:
     """Fly the seeds of ``task`` and return their metrics (a pure function of the task)."""
     t0 = time.perf_counter()
-    values = controllers.configure(scenario_values(task.scenario), task.controller)
+    values = controllers.configure(scenario_values(task.scenario, task.overrides),
+                                   task.controller)
     seeds = np.asarray(task.seeds, dtype=np.int64)
     obs = MetricsObserver(values, len(seeds), task.trace)
     closed_loop(values, seeds, obs)

@@ -8,18 +8,24 @@ seeds give the same bytes wherever a chunk runs.
 
 from __future__ import annotations
 
-from typing import Dict, NamedTuple, Optional, Tuple
+from typing import Any, Dict, NamedTuple, Optional, Tuple
 
 import numpy as np
 
 
 class ChunkTask(NamedTuple):
-    """Seeds of one cell of the matrix; ``trace``: also keep seeds[0]'s time series."""
+    """
+    Seeds of one cell of the matrix.
+
+    ``trace``: also keep seeds[0]'s time series; ``overrides``: (name, value)
+    pairs applied over the scenario's file (e.g. a shorter duration).
+    """
 
     scenario: str
     controller: str
     seeds: Tuple[int, ...]
     trace: bool = False
+    overrides: Tuple[Tuple[str, Any], ...] = ()
 
 
 class ChunkResult(NamedTuple):

@@ -1,20 +1,31 @@
 """
 Compare's executors on a real Dask cluster: two worker processes on localhost.
 
+To point ``rov-depth compare --scheduler`` at a real cluster, its workers need
+this package installed; the test cluster's workers are this machine's.
+
 The cluster's workers are spawned processes that get this process's sys.path,
 so they import this test module to unpickle its task functions by reference,
 as a real cluster imports the package's chunk function.
 """
 
+import json
 import os
+from pathlib import Path
 import socket
+import subprocess
+import sys
 import time
 
 import distributed
+import numpy as np
 import pytest
 
-from rov_depth_control.compare import executors
+from rov_depth_control.compare import engine, executors
 from rov_depth_control.compare.executors import describe, run_tasks, SchedulerError
+from rov_depth_control.compare.tasks import ChunkTask
+
+ROV_DEPTH = Path(sys.executable).with_name('rov-depth')
 
 
 def slow_pid(i):
@@ -69,3 +80,32 @@ def test_unreachable_scheduler(monkeypatch):
     assert address in message and '\n' not in message
     with pytest.raises(SchedulerError, match='nonsense'):
         run_tasks(slow_pid, range(3), scheduler='nonsense')
+
+
+@pytest.mark.timeout(300)
+def test_the_matrix_on_dask_is_the_local_matrix(cluster, tmp_path):
+    # Chunks as tasks on the cluster's two workers: the same bytes as in this process.
+    tasks = [ChunkTask(s, c, seeds, seeds[0] == 1, (('duration', 3.0),))
+             for s in ('paper', 'waves') for c in ('rbf_pinv', 'pid') for seeds in ((1, 2), (3,))]
+    remote = {(r.scenario, r.controller, tuple(r.seeds)): r for r in run_tasks(
+        engine.run_chunk, tasks, scheduler=cluster.scheduler_address)}
+    assert len(remote) == len(tasks)
+    for task in tasks:
+        here = engine.run_chunk(task)
+        there = remote[(task.scenario, task.controller, task.seeds)]
+        for m in here.metrics:
+            assert np.array_equal(here.metrics[m], there.metrics[m], equal_nan=True), (task, m)
+        assert (here.trace is None) == (there.trace is None)
+    # And the command line, pointed at the cluster, reports what a local run reports.
+    args = ['--scenarios', 'paper,waves', '--controllers', 'rbf_pinv,pid', '--seeds', '3',
+            '--duration', '3', '--chunk', '2']
+    docs = {}
+    for name, extra in (('dask', ['--scheduler', cluster.scheduler_address]),
+                        ('local', ['--workers', '2'])):
+        r = subprocess.run([str(ROV_DEPTH), 'compare', '--out', str(tmp_path / name), *args,
+                            *extra], capture_output=True, text=True, timeout=240)
+        assert r.returncode == 0, r.stderr
+        docs[name] = json.loads((tmp_path / name / 'compare.json').read_text())
+    assert docs['dask']['stats'] == docs['local']['stats']
+    assert docs['dask']['paired'] == docs['local']['paired']
+    assert docs['dask']['meta']['executor'].startswith('dask: ')

@@ -22,7 +22,7 @@ E0 = 0.5  # initial error [m]: initial_depth 0.5 m, reference 0
 
 
 def quiet(scenario, **over):
-    """A noise-free copy of the scenario with a constant reference z_d = 0."""
+    """Return a noise-free copy of the scenario with a constant reference z_d = 0."""
     return dict(scenario, noise_std=0.0, trajectory_amplitude=0.0, **over)
 
 
