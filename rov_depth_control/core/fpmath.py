@@ -50,9 +50,11 @@ def exp_array(x) -> np.ndarray:
     xc = np.where(inside, x, 0.0)
     n = np.floor(xc * _INV_LN2 + 0.5)
     r = (xc - n * _LN2_HI) - n * _LN2_LO
-    p = np.zeros_like(r)
-    for c in _COEFFS:
-        p = p * r + c
+    # Horner in place: the same operations as exp's, without a temporary per step.
+    p = np.full_like(r, _COEFFS[0])
+    for c in _COEFFS[1:]:
+        np.multiply(p, r, out=p)
+        np.add(p, c, out=p)
     out = np.ldexp(p, n.astype(np.int32))
     if not inside.all():
         out = np.where(inside, out, np.where(x < 0.0, 0.0, np.where(x > 0.0, math.inf, x)))
