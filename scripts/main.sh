@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# The main job: Table 1 and Figure 3, in-process (seconds) and on the ROS 2 node
-# graph in real time (about 4 minutes), into results/. Sets up .venv first if needed.
+# The main job, into results/: Table 1 and Figure 3 in-process (seconds), the
+# comparison of every scenario x controller over 1000 seeds (about 2 minutes),
+# and Table 1 and Figure 3 on the ROS 2 node graph in real time (about 4
+# minutes). Extra arguments go to simulate and sil. Sets up .venv first if needed.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 bash "$root/scripts/bootstrap.sh"
@@ -12,5 +14,7 @@ if [ -e "$root/results/sil" ]; then  # the recorder refuses to overwrite a bag
 fi
 echo "== rov-depth simulate (in-process core) -> results/simulate" >&2
 "$rov_depth" simulate --out "$root/results/simulate" "$@"
+echo "== rov-depth compare (every scenario x controller, 1000 seeds) -> results/compare" >&2
+"$rov_depth" compare --out "$root/results/compare"
 echo "== rov-depth sil (node graph, separate processes, real time) -> results/sil" >&2
 "$rov_depth" sil --out "$root/results/sil" "$@"

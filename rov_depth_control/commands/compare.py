@@ -42,9 +42,9 @@ def add_arguments(parser) -> None:
                              '(default %(default)s)')
     parser.add_argument('--first-seed', type=int, default=1, metavar='S',
                         help='the first seed (default %(default)s)')
-    parser.add_argument('--reference', default='none', metavar='CONTROLLER',
-                        help='paired differences are against this controller '
-                             '(default %(default)s: conventional FL)')
+    parser.add_argument('--reference', default='exact_model', metavar='CONTROLLER',
+                        help='paired differences are against this controller (default '
+                             '%(default)s: FL with the true drag, the bound of an estimator)')
     parser.add_argument('--duration', type=float, metavar='S',
                         help="simulated duration of every scenario (default: each scenario's)")
     parser.add_argument('--chunk', type=int, default=1000, metavar='N',

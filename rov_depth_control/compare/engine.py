@@ -30,8 +30,10 @@ from ..core.simulation import closed_loop, Grid, NS
 # depth hold, ten times the pressure sensor's resolution.
 SETTLE_TOLERANCE = 0.02
 # peak_abs_error leaves out this long after the start and after each step [s]:
-# five time constants 1/lambda of the paper's law, the transient being removed.
-SETTLE_WINDOW = 5.0
+# ten time constants 1/lambda of the paper's law, when what is left of the
+# initial error's transient, e0 (1 + lambda t) e^(-lambda t), is below 0.3 mm:
+# the peak is then the tracking error the vehicle keeps.
+SETTLE_WINDOW = 10.0
 TRACE_FIELDS = ('t', 'z', 'z_d', 'u', 'd', 'd_hat')
 
 

@@ -24,7 +24,7 @@ from rov_depth_control.compare.tasks import ChunkTask, METRICS
 from rov_depth_control.core import controllers, simulation
 
 ROV_DEPTH = Path(sys.executable).with_name('rov-depth')
-SHORT = (('duration', 10.0),)
+SHORT = (('duration', 14.0),)  # past SETTLE_WINDOW: peak_abs_error has samples
 
 
 def rov_depth(*args):
