@@ -24,8 +24,10 @@ import numpy as np
 from .tasks import ChunkResult, METRICS
 from ..analysis.montecarlo import summarize
 
-RANK_METRIC = 'z_err_mse'  # the tracking error is what a depth controller is for
-PAIRED_IN_MARKDOWN = ('z_err_mse', 'u_mse')  # the two Table 1 cells
+# The tracking error the vehicle keeps once the initial error is gone: Table 1's
+# z_err_mse is dominated by that initial transient, the same for every FL variant.
+RANK_METRIC = 'peak_abs_error'
+PAIRED_IN_MARKDOWN = ('peak_abs_error', 'z_err_mse', 'u_mse')  # tracking, then Table 1's
 TRACE_KEYS = ('t', 'z', 'z_d', 'u', 'd', 'd_hat')
 
 Cell = Tuple[str, str]
@@ -192,7 +194,7 @@ def compare_summary(cells: Mapping[Cell, CellData], scenarios: list, controllers
         ``stats[scenario][controller][metric]`` = summarize() + 'nan_count';
         ``paired[scenario][controller][metric]`` (controller - reference)
         = summarize() + 'significant', 'relative', 'nan_count';
-        ``ranking[scenario]`` (by mean z_err_mse, best first), ``best``,
+        ``ranking[scenario]`` (by mean RANK_METRIC, best first), ``best``,
         ``worst``, ``n_seeds``, ``metrics`` (units), ``reference``.
 
     Raises
@@ -328,7 +330,7 @@ def _num(x: Optional[float]) -> float:
 
 
 def _heat_values(summary: Mapping[str, Any]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return mean z_err_mse, its CI half-width [% of the mean], log10(mean / reference's)."""
+    """Return mean RANK_METRIC, its CI half-width [% of the mean], log10(mean / reference's)."""
     ctrl = summary['controllers']
     cells = [[summary['stats'][s][c][RANK_METRIC] for c in ctrl] for s in summary['scenarios']]
     mean = np.array([[_num(x['mean']) for x in row] for row in cells])
@@ -344,10 +346,10 @@ def _heat_values(summary: Mapping[str, Any]) -> Tuple[np.ndarray, np.ndarray, np
 
 def plot_heatmap(summary: Mapping[str, Any], path: Path) -> None:
     """
-    Write scenarios x controllers coloured by log10 of mean z_err_mse over the reference's.
+    Write scenarios x controllers coloured by log10 of mean RANK_METRIC over the reference's.
 
     Blue is better than the reference, red worse (a diverging map centred at 0);
-    each cell is annotated with its mean z_err_mse and the 95% CI half-width as
+    each cell is annotated with its mean RANK_METRIC and the 95% CI half-width as
     a percentage of that mean.
     """
     from matplotlib import colormaps
@@ -368,7 +370,8 @@ def plot_heatmap(summary: Mapping[str, Any], path: Path) -> None:
                   rotation=30, ha='right')
     ax.set_yticks(range(len(scen)), labels=scen)
     fig.colorbar(img, ax=ax).set_label(f'log10(mean / mean of {ref})', fontsize=8)
-    ax.set_title(f'mean {RANK_METRIC} [m^2] \u00b1 95% CI half-width (% of the mean)',
+    unit = METRICS.get(RANK_METRIC, ('?', ''))[0]
+    ax.set_title(f'mean {RANK_METRIC} [{unit}] \u00b1 95% CI half-width (% of the mean)',
                  fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

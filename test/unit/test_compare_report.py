@@ -177,7 +177,8 @@ def test_seeds_unlike_the_reference_are_refused():
 def test_ranking_by_mean_tracking_error(matrix):
     _, _, summary = matrix
     for s in ('paper', 'waves'):
-        means = {c: summary['stats'][s][c]['z_err_mse']['mean'] for c in ('none', 'rbf_gd', 'pid')}
+        means = {c: summary['stats'][s][c][report.RANK_METRIC]['mean']
+                 for c in ('none', 'rbf_gd', 'pid')}
         assert summary['ranking'][s] == sorted(means, key=means.get)
         assert summary['best'][s] == min(means, key=means.get) == 'rbf_gd'
         assert summary['worst'][s] == max(means, key=means.get) == 'pid'
