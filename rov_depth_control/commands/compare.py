@@ -145,8 +145,7 @@ def run(args) -> int:
     print(report.markdown(summary), end='')
     print(f'compare: {steps / 1e6:.0f} M plant steps in {wall:.1f} s: {steps / wall / 1e6:.1f} M '
           f'steps/s ({steps / wall / baseline:.1f} x the batched simulate path in one process, '
-          f'{baseline / 1e6:.2f} M steps/s); peak memory {rss["this_process"]:.0f} MiB here, '
-          f'{rss["largest_local_worker"]:.0f} MiB per worker; '
+          f'{baseline / 1e6:.2f} M steps/s); peak memory {_memory_text(rss)}; '
           f'wrote {out}/compare.json, compare.md, compare_heatmap.png, scenario_*.png',
           file=sys.stderr)
     return 0
@@ -155,6 +154,13 @@ def run(args) -> int:
 def _cpu() -> str:
     from ..bench.meters import cpu_model
     return cpu_model()
+
+
+def _memory_text(rss) -> str:
+    text = f"{rss['this_process']:.0f} MiB here"
+    if rss['largest_local_worker']:  # 0: no local worker (one task, or a Dask cluster)
+        text += f", {rss['largest_local_worker']:.0f} MiB per worker"
+    return text
 
 
 def _rss_mib(who: int) -> float:

@@ -114,10 +114,15 @@ def closed_loop(values: Mapping[str, Any], seeds, observer) -> None:
 class _Recorder:
     """Observer keeping every sample and tick: the whole time series."""
 
-    def __init__(self, grid: Grid):
-        self.samples = {n: [None] * grid.n_samples for n in ('z', 'z_dot', 'z_ddot', 'd')}
-        self.ticks = {n: [None] * grid.n_ticks for n in ('z_d', 'z_dot_d', 'z_ddot_d', 'u',
-                                                         'd_hat')}
+    def __init__(self, grid: Grid, batch: Optional[int]):
+        def buf(n, shape=()):
+            # One vehicle: a list of floats (numpy scalars are slower); a batch: one array.
+            return [0.0] * n if batch is None else np.empty((n,) + shape)
+
+        lanes = () if batch is None else (batch,)
+        self.samples = {n: buf(grid.n_samples, lanes) for n in ('z', 'z_dot', 'z_ddot', 'd')}
+        self.ticks = {n: buf(grid.n_ticks, lanes) for n in ('u', 'd_hat')}
+        self.ticks.update({n: buf(grid.n_ticks) for n in ('z_d', 'z_dot_d', 'z_ddot_d')})
 
     def sample(self, j, pl, reported):
         s = self.samples
@@ -141,7 +146,7 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
     """
     values = controllers.configure(values, kind) if kind else dict(values)
     grid = Grid(values)
-    rec = _Recorder(grid)
+    rec = _Recorder(grid, None if seeds is None else len(seeds))
     closed_loop(values, seeds, rec)
     s, t = ({n: np.asarray(x, dtype=float) for n, x in d.items()}
             for d in (rec.samples, rec.ticks))
