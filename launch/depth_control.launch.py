@@ -4,9 +4,11 @@ The paper's experiment on the node graph: plant, trajectory, controller, estimat
 ``ros2 launch rov_depth_control depth_control.launch.py estimator:=rbf_pinv``
 
 Every node reads the scenario from ``params_file`` (default: the installed
-config/default.yaml, the paper's values); ``estimator`` picks the disturbance
-estimator (none, perceptron, rbf_gd, rbf_pinv: the registry refuses other
-names) and ``bag_path`` where the recorder writes its bag. Replace the
+config/default.yaml, the paper's values; a scenario of config/scenarios/ goes
+over it); ``estimator`` picks the disturbance estimator (none, perceptron,
+rbf_gd, rbf_pinv, exact_model, disturbance_observer: the registry refuses
+other names), ``law`` the controller's law (feedback_linearization, pid,
+sliding_mode) and ``bag_path`` where the recorder writes its bag. Replace the
 simulated plant by a real vehicle by leaving out ``plant`` (``use_plant:=false``)
 and remapping the vehicle's topics to /rov/depth, /rov/velocity and /rov/thrust.
 """
@@ -32,14 +34,18 @@ def generate_launch_description():
                               description='ROS 2 params file of the scenario (/** section)'),
         DeclareLaunchArgument('estimator', default_value='perceptron',
                               description='disturbance estimator: none, perceptron, rbf_gd, '
-                                          'rbf_pinv'),
+                                          'rbf_pinv, exact_model, disturbance_observer'),
+        DeclareLaunchArgument('law', default_value='feedback_linearization',
+                              description='control law: feedback_linearization, pid, '
+                                          'sliding_mode'),
         DeclareLaunchArgument('bag_path', default_value='rov_depth_bag',
                               description="directory of the recorder's MCAP bag (must not exist)"),
         DeclareLaunchArgument('use_plant', default_value='true',
                               description="false: a real vehicle publishes the plant's topics"),
     ]
-    # The estimator kind is part of the scenario: every node gets the same value.
-    scenario = [params_file, {'estimator': LaunchConfiguration('estimator')}]
+    # The estimator kind and the law are part of the scenario: every node gets the same.
+    scenario = [params_file, {'estimator': LaunchConfiguration('estimator'),
+                              'law': LaunchConfiguration('law')}]
     own = {'recorder': [{'bag_path': LaunchConfiguration('bag_path')}]}
     nodes = [
         Node(package=PACKAGE, executable=name, name=name, output='screen',

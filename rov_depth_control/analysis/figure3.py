@@ -18,6 +18,19 @@ _STYLE = {'none': ('tab:red', '-'), 'perceptron': ('tab:blue', '-'),
           'rbf_gd': ('tab:green', '--'), 'rbf_pinv': ('tab:purple', ':')}
 
 
+def label_panels(ax) -> None:
+    """Title, axis labels, grid and legend of Figure 3's four panels (a 2 x 2 axes array)."""
+    (a, b), (c, d) = ax
+    a.set(title='(a) depth', xlabel='t [s]', ylabel='z [m] (down)')
+    b.set(title='(b) control signal', xlabel='t [s]', ylabel='u [N]')
+    c.set(title='(c) disturbance and estimate', xlabel='t [s]', ylabel='force [N]')
+    d.set(title='(d) phase portrait of the tracking error', xlabel=r'$\tilde z$ [m]',
+          ylabel=r'$\dot{\tilde z}$ [m/s]')
+    for x in ax.flat:
+        x.grid(True, alpha=0.3)
+        x.legend(fontsize=7)
+
+
 def plot_figure3(cases: Mapping[str, Mapping[str, Series]], path: Path) -> None:
     """Write the four panels with every case overlaid, as in the paper."""
     fig, ax = plt.subplots(2, 2, figsize=(11, 8))
@@ -44,14 +57,7 @@ def plot_figure3(cases: Mapping[str, Mapping[str, Series]], path: Path) -> None:
             c.plot((est.stamp_ns - t0) / 1e9, est.value, color=color, ls=ls, lw=0.6,
                    label=r'$\hat d$ ' + label)
         d.plot(al.z_err, al.z_err_dot, color=color, ls=ls, lw=0.8, label=label)
-    a.set(title='(a) depth', xlabel='t [s]', ylabel='z [m] (down)')
-    b.set(title='(b) control signal', xlabel='t [s]', ylabel='u [N]')
-    c.set(title='(c) disturbance and estimate', xlabel='t [s]', ylabel='force [N]')
-    d.set(title='(d) phase portrait of the tracking error', xlabel=r'$\tilde z$ [m]',
-          ylabel=r'$\dot{\tilde z}$ [m/s]')
-    for x in ax.flat:
-        x.grid(True, alpha=0.3)
-        x.legend(fontsize=7)
+    label_panels(ax)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -426,21 +426,15 @@ def plot_best_worst(cells: Mapping[Cell, CellData], summary: Mapping[str, Any], 
     traces = [_trace(cells, scenario, name) for _, name, _, _ in shown]
     plt = _pyplot()
     fig, ax = plt.subplots(2, 2, figsize=(11, 8))
-    (a, b), (c, d) = ax
+    a, b = ax[0]
     a.plot(traces[0]['t'], traces[0]['z_d'], color='black', lw=1.0, ls='--', label='$z_d$')
     for (role, name, style, d_color), tr in zip(shown, traces):
         _draw(ax, tr, f'{role}: {name}', style, d_color)
     if math.isfinite(thrust_limit):
         b.axhline(thrust_limit, color='black', ls=':', lw=0.8, label='thruster limit')
         b.axhline(-thrust_limit, color='black', ls=':', lw=0.8)
-    a.set(title='(a) depth', xlabel='t [s]', ylabel='z [m] (down)')
-    b.set(title='(b) control signal', xlabel='t [s]', ylabel='u [N]')
-    c.set(title='(c) disturbance and estimate', xlabel='t [s]', ylabel='force [N]')
-    d.set(title='(d) phase portrait of the tracking error', xlabel=r'$\tilde z$ [m]',
-          ylabel=r'$\dot{\tilde z}$ [m/s]')
-    for x in ax.flat:
-        x.grid(True, alpha=0.3)
-        x.legend(fontsize=7)
+    from ..analysis.figure3 import label_panels  # imports matplotlib: only when drawing
+    label_panels(ax)
     fig.suptitle(f"scenario '{scenario}': best and worst controller by mean {RANK_METRIC} "
                  '(one seed each)')
     fig.tight_layout()
