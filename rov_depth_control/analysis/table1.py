@@ -15,6 +15,7 @@ import numpy as np
 
 from .series import by_stamp, Series
 from .. import topics
+from ..core.controllers import TITLES
 
 # Table 1 of the paper: (control signal u, position error z~) mean squares.
 PAPER_TABLE1 = {
@@ -23,8 +24,7 @@ PAPER_TABLE1 = {
     'rbf_gd': {'u_mse': 20.7395211, 'z_err_mse': 0.0074494},
     'rbf_pinv': {'u_mse': 20.6879134, 'z_err_mse': 0.0074569},
 }
-CASE_TITLES = {'none': 'Conventional FL', 'perceptron': "Rosenblatt's perceptron",
-               'rbf_gd': 'RBF - delta rule', 'rbf_pinv': 'RBF - pseudoinverse'}
+CASE_TITLES = TITLES  # the controllers' names as the paper and its baselines call them
 
 
 class MissingData(ValueError):
