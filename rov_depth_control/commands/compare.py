@@ -4,7 +4,8 @@
 The matrix is cut into chunks of seeds (compare/tasks.py), flown by the
 core's closed loop with running metrics only (compare/engine.py), on local
 worker processes or a Dask cluster (compare/executors.py), and reported as
-compare.json, compare.md and figures (compare/report.py). Memory is bounded
+compare.json, compare.md and figures (compare/summary.py, figures.py,
+report.py). Memory is bounded
 by the chunk, not by N.
 """
 
@@ -22,7 +23,7 @@ import numpy as np
 
 from .common import controller_list, writable_dir
 from ..cli import UsageError
-from ..compare import engine, executors, report
+from ..compare import engine, executors, report, summary as cmp
 from ..compare.tasks import ChunkTask
 from ..core import controllers, params
 from ..core.simulation import simulate
@@ -125,8 +126,8 @@ def run(args) -> int:
     # The matrix's memory, before the baseline below and the figures add theirs.
     rss = {'this_process': _rss_mib(resource.RUSAGE_SELF),
            'largest_local_worker': _rss_mib(resource.RUSAGE_CHILDREN)}
-    cells = report.assemble(results)
-    summary = report.compare_summary(cells, scenarios, names, args.reference)
+    cells = cmp.assemble(results)
+    summary = cmp.compare_summary(cells, scenarios, names, args.reference)
     steps = sum(r.steps for r in results)
     baseline = _baseline_steps_per_s(min(args.chunk, args.seeds))
     meta = {

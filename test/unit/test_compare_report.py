@@ -7,7 +7,7 @@ import numpy as np
 from numpy.testing import assert_allclose, assert_array_equal
 import pytest
 
-from rov_depth_control.compare import report
+from rov_depth_control.compare import figures, report, summary as cmp
 from rov_depth_control.compare.tasks import ChunkResult, METRICS
 
 Z95 = 1.959963984540054
@@ -70,8 +70,8 @@ def matrix():
     for (s, c), v in vals.items():
         order = [range(0, 10), range(10, 20), range(20, 30)]
         chunks += _chunks(s, c, v, order[::-1] if c == 'rbf_gd' else order)
-    cells = report.assemble(chunks[::-1])
-    summary = report.compare_summary(cells, ['paper', 'waves'], ['none', 'rbf_gd', 'pid'], 'none')
+    cells = cmp.assemble(chunks[::-1])
+    summary = cmp.compare_summary(cells, ['paper', 'waves'], ['none', 'rbf_gd', 'pid'], 'none')
     return vals, cells, summary
 
 
@@ -79,7 +79,7 @@ def test_assemble_joins_chunks_in_seed_order_and_keeps_the_trace():
     rng = np.random.default_rng(1)
     values = _values(rng, 12)
     chunks = _chunks('paper', 'pid', values, [[4, 5, 6, 7], [0, 1, 2, 3], [8, 9, 10, 11]])
-    cells = report.assemble([chunks[2], chunks[0], chunks[1]])
+    cells = cmp.assemble([chunks[2], chunks[0], chunks[1]])
     cell = cells[('paper', 'pid')]
     assert list(cells) == [('paper', 'pid')]
     assert cell.seeds.dtype == np.int64
@@ -93,7 +93,7 @@ def test_assemble_refuses_a_seed_twice():
     values = _values(np.random.default_rng(2), 8)
     chunks = _chunks('waves', 'none', values, [[0, 1, 2, 3], [3, 4, 5]])
     with pytest.raises(ValueError, match=r"\('waves', 'none'\).*seed 3 arrived twice"):
-        report.assemble(chunks)
+        cmp.assemble(chunks)
 
 
 def test_assemble_refuses_chunks_with_different_metrics():
@@ -101,7 +101,7 @@ def test_assemble_refuses_chunks_with_different_metrics():
     a, b = _chunks('paper', 'none', values, [[0, 1], [2, 3]])
     b = b._replace(metrics={'u_mse': b.metrics['u_mse']})
     with pytest.raises(ValueError, match='different metrics'):
-        report.assemble([a, b])
+        cmp.assemble([a, b])
 
 
 def test_summary_statistics_equal_numpy(matrix):
@@ -135,9 +135,9 @@ def test_a_constant_offset_is_significant_and_zero_mean_noise_follows_its_ci():
     ref = _values(rng, n)
     noise = 1e-3 * rng.standard_normal(n)
     other = {m: v + (0.25 if m == 'u_mse' else noise) for m, v in ref.items()}
-    cells = report.assemble(_chunks('paper', 'none', ref, [range(n)])
-                            + _chunks('paper', 'pid', other, [range(6, n), range(6)]))
-    p = report.compare_summary(cells, ['paper'], ['none', 'pid'], 'none')['paired']['paper']['pid']
+    cells = cmp.assemble(_chunks('paper', 'none', ref, [range(n)])
+                         + _chunks('paper', 'pid', other, [range(6, n), range(6)]))
+    p = cmp.compare_summary(cells, ['paper'], ['none', 'pid'], 'none')['paired']['paper']['pid']
     assert p['u_mse']['significant'] is True
     assert_allclose(p['u_mse']['mean'], 0.25, rtol=RTOL)
     _, _, (lo, hi) = _ci(other['z_err_mse'] - ref['z_err_mse'])
@@ -152,9 +152,9 @@ def test_nan_values_are_left_out_and_counted():
     ref, other = _values(rng, n), _values(rng, n)
     ref['settling_time'][[2, 7]] = np.nan
     other['settling_time'][[7, 11, 15]] = np.nan
-    cells = report.assemble(_chunks('paper', 'none', ref, [range(10), range(10, n)])
-                            + _chunks('paper', 'pid', other, [range(n)]))
-    summary = report.compare_summary(cells, ['paper'], ['none', 'pid'], 'none')
+    cells = cmp.assemble(_chunks('paper', 'none', ref, [range(10), range(10, n)])
+                         + _chunks('paper', 'pid', other, [range(n)]))
+    summary = cmp.compare_summary(cells, ['paper'], ['none', 'pid'], 'none')
     st = summary['stats']['paper']['pid']['settling_time']
     assert st['nan_count'] == 3
     _assert_stats(st, other['settling_time'][~np.isnan(other['settling_time'])])
@@ -166,18 +166,18 @@ def test_nan_values_are_left_out_and_counted():
 
 def test_seeds_unlike_the_reference_are_refused():
     rng = np.random.default_rng(7)
-    cells = report.assemble(_chunks('waves', 'none', _values(rng, 10), [range(10)])
-                            + _chunks('waves', 'pid', _values(rng, 10), [range(9)]))
+    cells = cmp.assemble(_chunks('waves', 'none', _values(rng, 10), [range(10)])
+                         + _chunks('waves', 'pid', _values(rng, 10), [range(9)]))
     with pytest.raises(ValueError, match=r"scenario 'waves'.*'pid'.*reference 'none'"):
-        report.compare_summary(cells, ['waves'], ['none', 'pid'], 'none')
+        cmp.compare_summary(cells, ['waves'], ['none', 'pid'], 'none')
     with pytest.raises(ValueError, match=r"no results for cell.*\('waves', 'rbf_gd'\)"):
-        report.compare_summary(cells, ['waves'], ['none', 'rbf_gd'], 'none')
+        cmp.compare_summary(cells, ['waves'], ['none', 'rbf_gd'], 'none')
 
 
 def test_ranking_by_mean_tracking_error(matrix):
     _, _, summary = matrix
     for s in ('paper', 'waves'):
-        means = {c: summary['stats'][s][c][report.RANK_METRIC]['mean']
+        means = {c: summary['stats'][s][c][cmp.RANK_METRIC]['mean']
                  for c in ('none', 'rbf_gd', 'pid')}
         assert summary['ranking'][s] == sorted(means, key=means.get)
         assert summary['best'][s] == min(means, key=means.get) == 'rbf_gd'
@@ -213,7 +213,7 @@ def test_write_compare_writes_every_file_and_valid_json(matrix, tmp_path):
     vals, cells, summary = matrix
     # A cell that never settled on any seed: its mean is NaN, null in the JSON.
     cells[('waves', 'pid')].metrics['settling_time'][:] = np.nan
-    summary = report.compare_summary(cells, ['paper', 'waves'], ['none', 'rbf_gd', 'pid'], 'none')
+    summary = cmp.compare_summary(cells, ['paper', 'waves'], ['none', 'rbf_gd', 'pid'], 'none')
     meta = {'machine': 'test', 'wall_s': np.float64(1.5), 'workers': np.int64(4)}
     report.write_compare(tmp_path / 'out', cells, summary, {'paper': 40.0}, meta)
     out = tmp_path / 'out'
@@ -231,7 +231,7 @@ def test_write_compare_writes_every_file_and_valid_json(matrix, tmp_path):
 
 def test_heatmap_is_a_png(matrix, tmp_path):
     _, _, summary = matrix
-    report.plot_heatmap(summary, tmp_path / 'h.png')
+    figures.plot_heatmap(summary, tmp_path / 'h.png')
     assert _png(tmp_path / 'h.png')
 
 
@@ -239,9 +239,9 @@ def test_best_worst_without_a_trace_names_the_cell(matrix, tmp_path):
     _, cells, summary = matrix
     cells[('paper', 'pid')] = cells[('paper', 'pid')]._replace(trace=None)
     with pytest.raises(ValueError, match=r"\('paper', 'pid'\) has no trace"):
-        report.plot_best_worst(cells, summary, 'paper', tmp_path / 'p.png', thrust_limit=40.0)
+        figures.plot_best_worst(cells, summary, 'paper', tmp_path / 'p.png', thrust_limit=40.0)
     with pytest.raises(ValueError, match=r"\('paper', 'pid'\) has no trace"):
         report.write_compare(tmp_path / 'out', cells, summary, {}, {})
     assert not (tmp_path / 'out').exists()  # refused before writing anything
-    report.plot_best_worst(cells, summary, 'waves', tmp_path / 'w.png', thrust_limit=math.inf)
+    figures.plot_best_worst(cells, summary, 'waves', tmp_path / 'w.png', thrust_limit=math.inf)
     assert _png(tmp_path / 'w.png')
