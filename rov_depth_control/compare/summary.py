@@ -1,5 +1,5 @@
 """
-The report of ``rov-depth compare``: chunks -> cells -> statistics -> files.
+The statistics of ``rov-depth compare``: chunks -> cells -> statistics.
 
 Chunks arrive in any order from any worker; :func:`assemble` puts each
 (scenario, controller) cell back together in seed order, so that every
