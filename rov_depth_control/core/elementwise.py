@@ -45,6 +45,11 @@ class ScalarOps:
         return lo if x < lo else (hi if x > hi else x)
 
     @staticmethod
+    def sqrt_positive(x):
+        """sqrt(x) for x > 0, NaN otherwise (a Cholesky pivot that is not positive)."""
+        return math.sqrt(x) if x > 0.0 else math.nan
+
+    @staticmethod
     def minimum(a, b):
         return a if a < b else b
 
@@ -79,6 +84,10 @@ class ArrayOps:
     maximum = staticmethod(np.maximum)
     minimum = staticmethod(np.minimum)
     clip = staticmethod(np.clip)
+
+    @staticmethod
+    def sqrt_positive(x):
+        return np.sqrt(np.where(x > 0.0, x, np.nan))  # sqrt(NaN) warns of nothing
 
     @staticmethod
     def clip_all(xs, lim):

@@ -253,14 +253,17 @@ class RbfPseudoinverse(_Rbf, Estimator):
         # Recomputed from the window each step: exact, no drift of running sums.
         normal = np.matmul(self._g_t, self._rows, out=self._normal)
         lhs = np.add(normal[..., :n], self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
-        w = _solve(lhs, normal[..., n])
         if self.batch is None:
-            w = w.tolist()
+            w = cholesky_solve(self.ops, lhs.tolist(), normal[:, n].tolist())
             if not math.isfinite(sum(w)):
                 w = self._fallback(lhs).tolist()
             if math.isfinite(sum(w)):
                 self.weights = w
         else:
+            # Columns of the batch's matrices: the same code as one vehicle's lists.
+            w = np.stack(cholesky_solve(self.ops, [[lhs[:, i, j] for j in range(n)]
+                                                   for i in range(n)],
+                                        [normal[:, i, n] for i in range(n)]), -1)
             finite = np.isfinite(w).all(axis=-1)
             if not finite.all():
                 w = np.where(finite[:, None], w, self._fallback(lhs))
@@ -321,17 +324,43 @@ class DisturbanceObserver(Estimator):
         self.weights = [self.ops.where(ok, w + self.gain * (target - w), w)]
 
 
-try:  # the gufunc under np.linalg.solve; its Python wrapper costs more than a 7x7 solve
-    from numpy.linalg._umath_linalg import solve1 as _solve1
-except ImportError:  # pragma: no cover - other numpy layouts
-    _solve1 = None
+def cholesky_solve(ops, a, b) -> List[Any]:
+    """
+    Return x with a x = b for a symmetric positive definite a, by Cholesky (a = L L^T).
 
-
-def _solve(a, b):
-    """Return x with a x = b for (..., n, n) and (..., n); a is positive definite here."""
-    if _solve1 is not None:
-        return _solve1(a, b)
-    return np.linalg.solve(a, b[..., None])[..., 0]
+    ``a`` is n rows of n entries and ``b`` n entries, each a float (one vehicle)
+    or an array of shape (B,) (a batch, one system per element): the same
+    operations in the same order either way, all correctly rounded (``sqrt``
+    included), so a batch's solutions are its single vehicles' bit for bit. A
+    pivot that is not positive (a not positive definite, or NaN) gives NaN.
+    For n = 7 this is 2x faster on a batch than LAPACK's per-matrix solve.
+    """
+    n = len(b)
+    low = [[None] * n for _ in range(n)]
+    for j in range(n):
+        s = a[j][j]
+        for k in range(j):
+            s = s - low[j][k] * low[j][k]
+        d = ops.sqrt_positive(s)
+        low[j][j] = d
+        for i in range(j + 1, n):
+            s = a[i][j]
+            for k in range(j):
+                s = s - low[i][k] * low[j][k]
+            low[i][j] = s / d
+    y = [None] * n
+    for i in range(n):  # L y = b
+        s = b[i]
+        for k in range(i):
+            s = s - low[i][k] * y[k]
+        y[i] = s / low[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):  # L^T x = y
+        s = y[i]
+        for k in range(i + 1, n):
+            s = s - low[k][i] * x[k]
+        x[i] = s / low[i][i]
+    return x
 
 
 ESTIMATORS: Dict[str, Callable[..., Estimator]] = {

@@ -157,3 +157,21 @@ def test_batch_equals_single_runs_bit_for_bit(scenario, kind):
         out = batch.step(E.EstimatorInput(*row.T))
         for b, est in enumerate(singles):
             assert out[b] == est.step(E.EstimatorInput(*row[b]))
+
+
+def test_cholesky_solve_is_a_solve_and_the_same_bits_for_a_batch():
+    from rov_depth_control.core.elementwise import ArrayOps, ScalarOps
+    rng = np.random.default_rng(7)
+    g = rng.random((50, 20, 7))
+    a = g.transpose(0, 2, 1) @ g + 1e-3 * np.eye(7)  # G^T G + a ridge: well conditioned
+    b = rng.random((50, 7))
+    batch = np.stack(E.cholesky_solve(ArrayOps, [[a[:, i, j] for j in range(7)]
+                                                 for i in range(7)],
+                                      [b[:, i] for i in range(7)]), -1)
+    # cond(a) < 1e6 here: a backward-stable solve is within cond * eps of numpy's.
+    np.testing.assert_allclose(batch, np.linalg.solve(a, b[..., None])[..., 0], rtol=1e-9)
+    for k in (0, 17, 49):
+        single = E.cholesky_solve(ScalarOps, a[k].tolist(), b[k].tolist())
+        assert single == batch[k].tolist()
+    not_pd = -np.eye(3)
+    assert all(math.isnan(x) for x in E.cholesky_solve(ScalarOps, not_pd.tolist(), [1.0] * 3))
