@@ -168,7 +168,7 @@ def test_cholesky_solve_is_a_solve_and_the_same_bits_for_a_batch():
     batch = np.stack(E.cholesky_solve(ArrayOps, [[a[:, i, j] for j in range(7)]
                                                  for i in range(7)],
                                       [b[:, i] for i in range(7)]), -1)
-    # cond(a) < 1e6 here: a backward-stable solve is within cond * eps of numpy's.
+    # cond(a) < 250 here: both backward-stable solves agree to about cond * eps.
     np.testing.assert_allclose(batch, np.linalg.solve(a, b[..., None])[..., 0], rtol=1e-9)
     for k in (0, 17, 49):
         single = E.cholesky_solve(ScalarOps, a[k].tolist(), b[k].tolist())
