@@ -53,6 +53,7 @@ class MetricsObserver:
         self.plant_params = plant.PlantParams.from_values(values)
         zeros = functools.partial(np.zeros, batch)
         self.sum_e2, self.sum_u2, self.peak_e, self.peak_u = zeros(), zeros(), zeros(), zeros()
+        self.settled_ticks = 0  # ticks outside every SETTLE_WINDOW: what peak_e is over
         # Per event: the last tick time at which |e| was beyond the tolerance.
         self.last_out = [np.full(batch, -math.inf) for _ in self.events]
         self.z = None
@@ -76,6 +77,7 @@ class MetricsObserver:
         np.copyto(out, t, where=abs(e) > SETTLE_TOLERANCE)
         if t >= self.events[i] + SETTLE_WINDOW:
             np.maximum(self.peak_e, abs(e), out=self.peak_e)
+            self.settled_ticks += 1
         if self.trace is not None:
             for f, x in zip(TRACE_FIELDS, (t, self.z[0], ref.z, u[0], self._d0, d_hat[0])):
                 self.trace[f].append(float(x))
@@ -93,7 +95,10 @@ class MetricsObserver:
             this = np.where(np.isfinite(out), out + t_c - start, 0.0)
             settling = np.maximum(settling, np.where(never, np.nan, this))
         return {'u_mse': self.sum_u2 / n, 'z_err_mse': self.sum_e2 / n,
-                'peak_abs_error': self.peak_e, 'settling_time': settling,
+                # A run too short to settle has no peak error once settled.
+                'peak_abs_error': self.peak_e if self.settled_ticks else np.full_like(
+                    self.peak_e, np.nan),
+                'settling_time': settling,
                 'peak_abs_thrust': self.peak_u.copy(),
                 'thrust_margin': self.peak_u / thrust_limit}
 

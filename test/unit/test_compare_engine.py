@@ -128,3 +128,10 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, make_args, expect):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and expect in lines[0], r.stderr
     assert not (tmp_path / 'o' / 'compare.json').exists()
+
+
+def test_a_run_shorter_than_the_settling_window_has_no_peak_error():
+    res = engine.run_chunk(ChunkTask('paper', 'perceptron', (1, 2), False,
+                                     (('duration', engine.SETTLE_WINDOW - 1.0),)))
+    assert np.isnan(res.metrics['peak_abs_error']).all()
+    assert np.isfinite(res.metrics['u_mse']).all()
