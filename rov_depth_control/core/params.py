@@ -16,6 +16,9 @@ from typing import Any, Dict, FrozenSet, Iterable, Mapping, Optional, Tuple
 
 import yaml
 
+from .estimators import ESTIMATORS
+from .law import LAWS as LAW_REGISTRY
+
 
 class ParameterError(ValueError):
     """A scenario value is missing, unknown, of the wrong type or out of range."""
@@ -42,9 +45,9 @@ class ParamSpec:
         return f'{lo}{self.low}, {self.high}]'
 
 
-ESTIMATOR_KINDS = ('none', 'perceptron', 'rbf_gd', 'rbf_pinv', 'exact_model',
-                   'disturbance_observer')
-LAWS = ('feedback_linearization', 'pid', 'sliding_mode')
+# The registries' names: the parameters accept exactly what the registries build.
+ESTIMATOR_KINDS = tuple(ESTIMATORS)
+LAWS = tuple(LAW_REGISTRY)
 TRAJECTORIES = ('cosine', 'steps')
 
 _SPECS = (

@@ -32,7 +32,7 @@ def slow_pid(i):
     """Take long enough that both workers get tasks; return which process ran it."""
     if i < 0:
         raise ValueError(f'task {i} is negative')
-    time.sleep(0.2)
+    time.sleep(0.2)  # a task that lasts, not a wait for a condition
     return i, os.getpid()
 
 

@@ -10,6 +10,7 @@ trajectory, the controller and the estimator node. Every recorded message is
 compared with the in-process run's, bit for bit, and so is Table 1.
 """
 
+import concurrent.futures
 import json
 from pathlib import Path
 import subprocess
@@ -70,32 +71,21 @@ def run_all(jobs, log_dir):
     """
     Run the ``{name: argv}`` jobs, PARALLEL at a time; return ``{name: (rc, stderr)}``.
 
-    Output goes to files (no pipe to fill); every process is killed on the way out.
+    Output goes to files (no pipe to fill); a run past RUN_TIMEOUT is killed
+    (subprocess.run does it) and fails the test naming it.
     """
-    pending, running, done = list(jobs), {}, {}
-    try:
-        while pending or running:
-            while pending and len(running) < PARALLEL:
-                name = pending.pop(0)
-                err = open(log_dir / f'{name}.stderr', 'w+')
-                with open(log_dir / f'{name}.stdout', 'w') as out:
-                    proc = subprocess.Popen(jobs[name], stdout=out, stderr=err, text=True)
-                running[name] = (proc, err, time.monotonic())
-            for name, (proc, err, started) in list(running.items()):
-                if proc.poll() is None:
-                    assert time.monotonic() - started < RUN_TIMEOUT, f'{name}: sil hangs'
-                    continue
-                err.seek(0)
-                done[name] = (proc.returncode, err.read())
-                err.close()
-                del running[name]
-            time.sleep(0.1)
-    finally:
-        for proc, err, _ in running.values():
-            proc.kill()
-            proc.wait()
-            err.close()
-    return done
+    def one(name):
+        out, err = log_dir / f'{name}.stdout', log_dir / f'{name}.stderr'
+        with open(out, 'w') as o, open(err, 'w') as e:
+            try:
+                rc = subprocess.run(jobs[name], stdout=o, stderr=e, text=True,
+                                    timeout=RUN_TIMEOUT).returncode
+            except subprocess.TimeoutExpired:
+                rc = f'{name}: sil hangs (killed after {RUN_TIMEOUT:g} s)'
+        return name, (rc, err.read_text())
+
+    with concurrent.futures.ThreadPoolExecutor(PARALLEL) as pool:
+        return dict(pool.map(one, jobs))
 
 
 class _AppliedThrust:
