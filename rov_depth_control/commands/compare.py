@@ -97,8 +97,7 @@ def _baseline_steps_per_s(n_seeds: int) -> float:
 def run(args) -> int:
     overrides = () if args.duration is None else (('duration', args.duration),)
     scenarios = scenario_list(args.scenarios, overrides)
-    names = list(controllers.CONTROLLERS) if args.controllers == 'all' else controller_list(
-        args.controllers)
+    names = controller_list(args.controllers)
     if args.reference not in controllers.CONTROLLERS:
         raise UsageError(f"unknown --reference '{args.reference}' "
                          f"(known: {', '.join(controllers.CONTROLLERS)})")

@@ -213,6 +213,7 @@ class Plant:
         self.thrust = 0.0 if single else np.zeros(shape)  # what the thrusters deliver [N]
         self._noise = NoiseSource(seed, params.noise_std)
         self._single = single
+        self._lag = (None, 1.0)  # (params, thruster_gain of them): once per params, not per step
         self.steps = 0
         self.saturated_steps = 0
 
@@ -233,7 +234,9 @@ class Plant:
         u = saturate(float(u_cmd) if self._single else u_cmd, p)
         if self._single:
             self.saturated_steps += u != u_cmd
-        a = thruster_gain(p, self.dt)
+        if self._lag[0] is not p:  # params may be replaced while running (the node's updates)
+            self._lag = (p, thruster_gain(p, self.dt))
+        a = self._lag[1]
         if a != 1.0:  # first-order thruster lag, the exact step response
             u = self.thrust + a * (u - self.thrust)
         self.thrust = u

@@ -157,5 +157,4 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
     return SimulationResult(name, np.arange(grid.n_samples, dtype=np.int64) * grid.t_p,
                             s['z'], s['z_dot'], s['z_ddot'], s['d'],
                             np.arange(grid.n_ticks, dtype=np.int64) * grid.t_c,
-                            t['z_d'], t['z_dot_d'], t['z_ddot_d'], t['u'], t['d_hat'],
-                            dict(values, estimator=values['estimator']))
+                            t['z_d'], t['z_dot_d'], t['z_ddot_d'], t['u'], t['d_hat'], values)

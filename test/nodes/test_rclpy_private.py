@@ -23,18 +23,10 @@ from rov_depth_control.nodes import rclpy_private
 from rov_depth_control.nodes.loops import DrainedGroup
 from rov_depth_control.nodes.messages import msg_type
 from rov_depth_control.nodes.qos import PUBLISH_QOS, RECORD_QOS
+from rov_depth_control.sil.processes import wait_until
 
 TOPIC = topics.DEPTH
 WAIT = 10.0  # [s] discovery and delivery on a loaded machine
-
-
-def _until(condition, timeout=WAIT) -> bool:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 @pytest.fixture
@@ -59,7 +51,7 @@ def _pair(node, pub_qos=PUBLISH_QOS, sub_qos=RECORD_QOS):
 
 def test_take_raw_takes_serialized_messages_and_their_info(node):
     pub, sub = _pair(node)
-    assert _until(lambda: pub.get_subscription_count() == 1), 'no match'
+    assert wait_until(lambda: pub.get_subscription_count() == 1, WAIT), 'no match'
     sent = [(5 * 10**9 + i, 0.25 * i) for i in range(3)]
     for t_ns, value in sent:
         pub.publish(encode(TOPIC, t_ns, value))
@@ -77,7 +69,7 @@ def test_take_raw_takes_serialized_messages_and_their_info(node):
     assert list(rclpy_private.take_raw(sub)) == []  # the queue is empty now
 
     pub.publish(encode(TOPIC, 1, 1.0))
-    assert _until(lambda: len(list(rclpy_private.take_raw(sub, limit=1))) == 1)
+    assert wait_until(lambda: len(list(rclpy_private.take_raw(sub, limit=1))) == 1, WAIT)
     pub.publish(encode(TOPIC, 2, 2.0))
     node.destroy_subscription(sub)
     assert list(rclpy_private.take_raw(sub)) == []  # destroyed: nothing, no error
@@ -105,7 +97,7 @@ def test_a_subscription_event_is_polled_without_a_wait_set(node):
         if status is not None and status.total_count_change:
             changes.append(status)
         return bool(changes)
-    assert _until(fired), 'no incompatible-QoS event'
+    assert wait_until(fired, WAIT), 'no incompatible-QoS event'
     assert changes[0].total_count >= 1
     try:  # the middleware may not report lost messages: then this event is not there
         lost = rclpy_private.subscription_event(
