@@ -2,7 +2,7 @@
 Controller node: the feedback-linearization law of Eq. 4 (or a baseline law) on topics.
 
 ==========  ===================================================================
-subscribes  /rov/depth, /rov/velocity (the state), /rov/ref/depth, velocity,
+subscribes  /rov/depth, /rov/velocity (the state), /rov/reference/depth, velocity,
             acceleration (the reference), /rov/disturbance_estimate (d_hat)
 computes    u = m (z_ddot_d - 2 lam e_dot - lam^2 e) + d_hat (core.law; the
             ``law`` parameter picks a baseline instead: pid, sliding_mode), in

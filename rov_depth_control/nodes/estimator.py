@@ -3,7 +3,7 @@ Estimator node: the online disturbance estimate d_hat of Algs. 1-3 on topics.
 
 ==========  ===================================================================
 subscribes  /rov/depth, /rov/velocity, /rov/acceleration (the plant sample),
-            /rov/ref/depth, velocity, acceleration, /rov/thrust_applied
+            /rov/reference/depth, velocity, acceleration, /rov/thrust_applied
             (the thrust over each plant step, after saturation); /rov/thrust
             in real time (the tick)
 computes    once per control tick, on the sample core/schedule.py prescribes:

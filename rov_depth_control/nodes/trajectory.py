@@ -5,7 +5,7 @@ Trajectory node: the desired depth z_d = A (1 - cos(2 pi t / T)) and its derivat
 subscribes  /rov/thrust in lockstep only (how far ahead it may publish)
 computes    z_d, z_dot_d, z_ddot_d at t (core.trajectory.reference), the
             reference of the paper's "Numerical results" section
-publishes   /rov/ref/depth, /rov/ref/velocity, /rov/ref/acceleration
+publishes   /rov/reference/depth, /rov/reference/velocity, /rov/reference/acceleration
 parameters  SCENARIO (core/params.py) and the node's own below
 ==========  ===================================================================
 
