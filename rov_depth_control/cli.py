@@ -32,17 +32,14 @@ class UsageError(Exception):
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='rov-depth', description=__doc__.strip().splitlines()[0])
+    parser = argparse.ArgumentParser(prog='rov-depth',
+                                     description=__doc__.strip().splitlines()[0].replace('``', ''))
     sub = parser.add_subparsers(dest='verb', metavar='VERB')
     sub.required = True
     for verb, (module, help_text) in COMMANDS.items():
-        try:
-            mod = importlib.import_module(f'{__package__}.commands.{module}')
-        except ModuleNotFoundError as exc:
-            if exc.name != f'{__package__}.commands.{module}':
-                raise
-            continue  # verb not built yet
-        p = sub.add_parser(verb, help=help_text, description=help_text)
+        mod = importlib.import_module(f'{__package__}.commands.{module}')
+        # argparse %-formats help (not description): '95% intervals' needs its % doubled.
+        p = sub.add_parser(verb, help=help_text.replace('%', '%%'), description=help_text)
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser
