@@ -65,7 +65,8 @@ def scenario_list(text: str, overrides=()) -> List[str]:
         names = ['paper'] + [n for n in known if n != 'paper'] if 'paper' in known else list(known)
     if not names:
         raise UsageError('--scenarios is empty')
-    if len(set(names)) != len(names):
+    files = [params.scenario_file(n).resolve() for n in names]  # ParameterError: unknown
+    if len(set(files)) != len(files):
         raise UsageError('--scenarios names a scenario twice')
     for n in names:
         engine.scenario_values(n, overrides)  # ParameterError: one line, naming the value
@@ -125,8 +126,10 @@ def run(args) -> int:
     # The matrix's memory, before the baseline below and the figures add theirs.
     rss = {'this_process': _rss_mib(resource.RUSAGE_SELF),
            'largest_local_worker': _rss_mib(resource.RUSAGE_CHILDREN)}
-    cells = cmp.assemble(results)
-    summary = cmp.compare_summary(cells, scenarios, names, args.reference)
+    # Tables and figure files name a scenario by its file's stem, not the path given.
+    labels = report.scenario_labels(scenarios)
+    cells = {(labels[s], c): cell for (s, c), cell in cmp.assemble(results).items()}
+    summary = cmp.compare_summary(cells, [labels[s] for s in scenarios], names, args.reference)
     steps = sum(r.steps for r in results)
     baseline = _baseline_steps_per_s(min(args.chunk, args.seeds))
     meta = {
@@ -139,8 +142,9 @@ def run(args) -> int:
         'chunk_steps_per_s_per_worker': steps / sum(r.wall_s for r in results),
         'baseline_simulate_steps_per_s': baseline,
         'peak_rss_mib': rss,
+        'scenario_files': {labels[s]: str(params.scenario_file(s)) for s in scenarios},
     }
-    limits = {s: engine.scenario_values(s, overrides)['thrust_limit'] for s in scenarios}
+    limits = {labels[s]: engine.scenario_values(s, overrides)['thrust_limit'] for s in scenarios}
     report.write_compare(out, cells, summary, limits, meta)
     print(report.markdown(summary), end='')
     print(f'compare: {steps / 1e6:.0f} M plant steps in {wall:.1f} s: {steps / wall / 1e6:.1f} M '

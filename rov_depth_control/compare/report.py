@@ -11,7 +11,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, List, Mapping, Sequence
+from typing import Any, Dict, List, Mapping, Sequence
 
 import numpy as np
 
@@ -19,6 +19,43 @@ from .figures import plot_best_worst, plot_heatmap
 from .summary import Cell, CellData, RANK_METRIC, significant, trace_of
 
 PAIRED_IN_MARKDOWN = ('peak_abs_error', 'z_err_mse', 'u_mse')  # tracking, then Table 1's
+
+
+def scenario_labels(scenarios: Sequence[str]) -> Dict[str, str]:
+    """
+    Return the name each scenario has in the tables and figure files: its file's stem.
+
+    An installed name is its own stem; a path ``/some/dir/x.yaml`` is ``x``.
+    Stems that collide get ``_2``, ``_3``, ... in the order given, skipping a
+    label that is taken or is another scenario's stem, so every label is unique
+    and a valid file name.
+
+    Parameters
+    ----------
+    scenarios : sequence of str
+        As ``--scenarios`` names them (installed names or paths to params files).
+
+    Returns
+    -------
+    dict of str to str
+        Scenario as given -> label.
+
+    Examples
+    --------
+    >>> scenario_labels(['paper', '/a/x.yaml', '/b/x.yaml', 'c/x_2.yml'])
+    {'paper': 'paper', '/a/x.yaml': 'x', '/b/x.yaml': 'x_3', 'c/x_2.yml': 'x_2'}
+
+    """
+    stems = [Path(s).stem if s.endswith(('.yaml', '.yml')) else s for s in scenarios]
+    labels: Dict[str, str] = {}
+    taken = set()
+    for s, stem in zip(scenarios, stems):
+        label, k = stem, 2
+        while label in taken or (label != stem and label in stems):
+            label, k = f'{stem}_{k}', k + 1
+        taken.add(label)
+        labels[s] = label
+    return labels
 
 
 def _with_ci(s: Mapping[str, Any]) -> str:
