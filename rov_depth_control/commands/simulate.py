@@ -41,7 +41,7 @@ def run(args) -> int:
         print(f'{case}: {scenario["duration"]:g} s simulated in '
               f'{time.perf_counter() - t0:.2f} s', file=sys.stderr)
     result = write_report(out, series, dict(scenario, estimator=None), source='simulate')
-    print((out / 'table1.md').read_text(), end='')
+    print((out / 'table1.md').read_text().rstrip('\n'))  # Table 1 on stdout, as written
     return 0 if result['cases'] else 1
 
 
@@ -52,5 +52,5 @@ def _montecarlo(out, scenario, cases, n_seeds) -> int:
     print(f'{n_seeds} seeds x {len(cases)} cases in {time.perf_counter() - t0:.1f} s',
           file=sys.stderr)
     write_montecarlo(out, mc, dict(scenario, estimator=None))
-    print(markdown(mc), end='')
+    print(markdown(mc).rstrip('\n'))
     return 0
