@@ -10,15 +10,19 @@ duration, and the matrix's does not depend on the number of seeds.
 The metrics (tasks.METRICS) are of the true depth z, not of what the sensors
 report: with a pressure sensor the vehicle's own estimate differs from where
 it is. At tick k, z is the plant sample the tick used (the latest at or
-before t_k), as Table 1 is computed from a bag.
+before t_k), as Table 1 is computed from a bag; integrals over time are sums
+over the ticks times the control period (the command is held over it).
+A chunk starts the vehicle on the reference unless its task says otherwise
+(:func:`start_on_reference`).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 import functools
 import math
 import time
-from typing import Any, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -34,6 +38,9 @@ SETTLE_TOLERANCE = 0.02
 # initial error's transient, e0 (1 + lambda t) e^(-lambda t), is below 0.3 mm:
 # the peak is then the tracking error the vehicle keeps.
 SETTLE_WINDOW = 10.0
+# Back within this after a disturbance step counts as recovered [m]: 2.5 Bar30
+# resolution steps, above the 2-3 mm a pressure-sensed hold keeps in calm water.
+RECOVERY_TOLERANCE = 0.005
 TRACE_FIELDS = ('t', 'z', 'z_d', 'u', 'd', 'd_hat')
 
 
@@ -44,40 +51,129 @@ def scenario_values(scenario: str, overrides: Tuple[Tuple[str, Any], ...] = ()
     return params.load_scenario(params.scenario_file(scenario), dict(overrides))
 
 
+def start_on_reference(values: Mapping[str, Any]) -> Dict[str, Any]:
+    """
+    Return ``values`` with the vehicle starting on the reference: z(0) = z_d(0), z_dot(0) = z_dot_d(0).
+
+    A comparison measures how a controller holds and follows a depth; an
+    initial error only measures each law's answer to a step nobody flies
+    (Table 1's 0.5 m, kept by ``rov-depth simulate``).
+    """
+    ref = trajectory.reference(0.0, trajectory.TrajectoryParams.from_values(values))
+    return dict(values, initial_depth=ref.z, initial_velocity=ref.z_dot)
+
+
+def chunk_values(task: ChunkTask) -> Dict[str, Any]:
+    """Return the scenario values a chunk flies (its controller, its start)."""
+    values = controllers.configure(scenario_values(task.scenario, task.overrides),
+                                   task.controller)
+    return start_on_reference(values) if task.start_on_reference else values
+
+
+def disturbance_steps(values: Mapping[str, Any]) -> Tuple[float, ...]:
+    """Return the times [s] F_ext steps at: the payload's pickup and drop (none at t = 0)."""
+    if not values['payload_force'] or values['payload_drop_time'] <= values['payload_pickup_time']:
+        return ()
+    return tuple(t for t in (values['payload_pickup_time'], values['payload_drop_time'])
+                 if t > 0.0)
+
+
+class _Intervals:
+    """Per interval [t_i, t_i+1) of some event times: the last tick time |e| was beyond a tolerance."""
+
+    def __init__(self, events: Sequence[float], batch: int, tolerance: float):
+        self.events, self.tolerance, self.batch = tuple(events), tolerance, batch
+        self.last_out = [np.full(batch, -math.inf) for _ in self.events]
+        self.peak = [np.zeros(batch) for _ in self.events]  # within SETTLE_WINDOW of each
+        self.ticks_in_window = [0 for _ in self.events]
+
+    def index(self, t: float) -> int:
+        """Return the interval of tick time ``t``; -1 before the first event."""
+        i = -1
+        while i + 1 < len(self.events) and t >= self.events[i + 1]:
+            i += 1
+        return i
+
+    def tick(self, i: int, t: float, abs_e: np.ndarray, peak: bool) -> None:
+        np.copyto(self.last_out[i], t, where=abs_e > self.tolerance)
+        if peak and t < self.events[i] + SETTLE_WINDOW:
+            np.maximum(self.peak[i], abs_e, out=self.peak[i])
+            self.ticks_in_window[i] += 1
+
+    def times(self, last_tick: float, t_c: float) -> np.ndarray:
+        """Return the largest time to stay within the tolerance after an event (NaN: never)."""
+        ends = list(self.events[1:]) + [last_tick + t_c]
+        out = np.zeros(self.batch)
+        for start, end, last in zip(self.events, ends, self.last_out):
+            if start > last_tick:  # the run ends before this event
+                continue
+            # Still outside at the interval's last tick: never settled (NaN).
+            never = last >= min(end, last_tick + t_c) - t_c - 1e-12
+            this = np.where(np.isfinite(last), last + t_c - start, 0.0)
+            out = np.maximum(out, np.where(never, np.nan, this))
+        return out
+
+    def peak_error(self) -> np.ndarray:
+        """Return the largest |e| within SETTLE_WINDOW of an event (NaN: no tick there)."""
+        peaks = [p for p, n in zip(self.peak, self.ticks_in_window) if n]
+        return np.max(peaks, axis=0) if peaks else np.full(self.batch, np.nan)
+
+
 class MetricsObserver:
     """Observer of closed_loop: running sums and extremes per seed, one seed's trace if asked."""
 
     def __init__(self, values: Mapping[str, Any], batch: int, trace: bool):
         self.grid = Grid(values)
+        self.t_c = self.grid.t_c / NS
+        self.limit = float(values['thrust_limit'])
         self.events = trajectory.TrajectoryParams.from_values(values).events()
-        self.plant_params = plant.PlantParams.from_values(values)
+        self.settling = _Intervals(self.events, batch, SETTLE_TOLERANCE)
+        self.recovery = _Intervals(disturbance_steps(values), batch, RECOVERY_TOLERANCE)
         zeros = functools.partial(np.zeros, batch)
         self.sum_e2, self.sum_u2, self.peak_e, self.peak_u = zeros(), zeros(), zeros(), zeros()
+        self.sum_abs_e, self.sum_settled_e2, self.sum_du2 = zeros(), zeros(), zeros()
+        self.sum_power, self.saturated = zeros(), zeros()
+        self.u_last = None
         self.settled_ticks = 0  # ticks outside every SETTLE_WINDOW: what peak_e is over
-        # Per event: the last tick time at which |e| was beyond the tolerance.
-        self.last_out = [np.full(batch, -math.inf) for _ in self.events]
         self.z = None
         self.trace: Optional[Dict[str, List[float]]] = (
             {f: [] for f in TRACE_FIELDS} if trace else None)
         self._d0 = math.nan
+        self._lane0 = (None, None)  # (the plant's params, seed 0's vehicle of them)
 
     def sample(self, j, pl, reported):
         self.z = pl.z
         if self.trace is not None:  # the true d of seed 0 only: cheap
-            self._d0 = float(plant.disturbance(pl.z_dot[0], self.plant_params, pl.t))
+            if self._lane0[0] is not pl.params:
+                self._lane0 = (pl.params, _lane0(pl.params))
+            self._d0 = float(plant.disturbance(pl.z_dot[0], self._lane0[1], pl.t))
 
     def tick(self, k, ref, u, d_hat):
-        t = k * self.grid.t_c / NS
+        t = k * self.t_c
         e = self.z - ref.z
-        self.sum_e2 += e * e
+        e2 = e * e
+        abs_e = np.abs(e)
+        abs_u = np.abs(u)
+        self.sum_e2 += e2
+        self.sum_abs_e += abs_e
         self.sum_u2 += u * u
-        np.maximum(self.peak_u, abs(u), out=self.peak_u)
-        i = _event_index(self.events, t)
-        out = self.last_out[i]
-        np.copyto(out, t, where=abs(e) > SETTLE_TOLERANCE)
+        np.maximum(self.peak_u, abs_u, out=self.peak_u)
+        self.saturated += abs_u > self.limit
+        applied = np.minimum(abs_u, self.limit)
+        self.sum_power += applied * np.sqrt(applied)
+        if self.u_last is not None:
+            du = u - self.u_last
+            self.sum_du2 += du * du
+        self.u_last = u
+        i = self.settling.index(t)
+        self.settling.tick(i, t, abs_e, peak=False)
         if t >= self.events[i] + SETTLE_WINDOW:
-            np.maximum(self.peak_e, abs(e), out=self.peak_e)
+            np.maximum(self.peak_e, abs_e, out=self.peak_e)
+            self.sum_settled_e2 += e2
             self.settled_ticks += 1
+        i = self.recovery.index(t)
+        if i >= 0:
+            self.recovery.tick(i, t, abs_e, peak=True)
         if self.trace is not None:
             for f, x in zip(TRACE_FIELDS, (t, self.z[0], ref.z, u[0], self._d0, d_hat[0])):
                 self.trace[f].append(float(x))
@@ -85,36 +181,37 @@ class MetricsObserver:
     def metrics(self, thrust_limit: float) -> Dict[str, np.ndarray]:
         """Return the per-seed metrics of tasks.METRICS."""
         n = self.grid.n_ticks
-        t_c = self.grid.t_c / NS
+        t_c = self.t_c
         last_tick = (n - 1) * t_c
-        ends = list(self.events[1:]) + [last_tick + t_c]
-        settling = np.zeros_like(self.sum_e2)
-        for start, end, out in zip(self.events, ends, self.last_out):
-            # Still outside at the interval's last tick: never settled (NaN).
-            never = out >= min(end, last_tick + t_c) - t_c - 1e-12
-            this = np.where(np.isfinite(out), out + t_c - start, 0.0)
-            settling = np.maximum(settling, np.where(never, np.nan, this))
+        nan = np.full_like(self.sum_e2, np.nan)
+        settled = self.settled_ticks
         return {'u_mse': self.sum_u2 / n, 'z_err_mse': self.sum_e2 / n,
                 # A run too short to settle has no peak error once settled.
-                'peak_abs_error': self.peak_e if self.settled_ticks else np.full_like(
-                    self.peak_e, np.nan),
-                'settling_time': settling,
+                'peak_abs_error': self.peak_e if settled else nan,
+                'settling_time': self.settling.times(last_tick, t_c),
                 'peak_abs_thrust': self.peak_u.copy(),
-                'thrust_margin': self.peak_u / thrust_limit}
+                'thrust_margin': self.peak_u / thrust_limit,
+                'steady_rms_error': np.sqrt(self.sum_settled_e2 / settled) if settled else nan,
+                'iae': self.sum_abs_e * t_c,
+                'disturbance_peak_error': self.recovery.peak_error(),
+                'recovery_time': (self.recovery.times(last_tick, t_c)
+                                  if self.recovery.events and self.recovery.events[0] <= last_tick
+                                  else nan),
+                'saturated_fraction': self.saturated / n,
+                'thrust_chatter': np.sqrt(self.sum_du2 / (n - 1)) if n > 1 else nan,
+                'thrust_energy': self.sum_power * t_c}
 
 
-def _event_index(events, t: float) -> int:
-    i = 0
-    while i + 1 < len(events) and t >= events[i + 1]:
-        i += 1
-    return i
+def _lane0(p: plant.PlantParams) -> plant.PlantParams:
+    """Return seed 0's vehicle of a batch's plant (its fields may be per-seed arrays)."""
+    return replace(p, **{f: float(np.ravel(getattr(p, f))[0])
+                         for f in ('mass', 'drag_coefficient', 'external_force')})
 
 
 def run_chunk(task: ChunkTask) -> ChunkResult:
     """Fly the seeds of ``task`` and return their metrics (a pure function of the task)."""
     t0 = time.perf_counter()
-    values = controllers.configure(scenario_values(task.scenario, task.overrides),
-                                   task.controller)
+    values = chunk_values(task)
     seeds = np.asarray(task.seeds, dtype=np.int64)
     obs = MetricsObserver(values, len(seeds), task.trace)
     closed_loop(values, seeds, obs)

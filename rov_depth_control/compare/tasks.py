@@ -18,7 +18,9 @@ class ChunkTask(NamedTuple):
     Seeds of one cell of the matrix.
 
     ``trace``: also keep seeds[0]'s time series; ``overrides``: (name, value)
-    pairs applied over the scenario's file (e.g. a shorter duration).
+    pairs applied over the scenario's file (e.g. a shorter duration, a gain of
+    a sweep); ``start_on_reference``: the vehicle starts at z_d(0), z_dot_d(0)
+    instead of the scenario's initial state (engine.start_on_reference).
     """
 
     scenario: str
@@ -26,6 +28,7 @@ class ChunkTask(NamedTuple):
     seeds: Tuple[int, ...]
     trace: bool = False
     overrides: Tuple[Tuple[str, Any], ...] = ()
+    start_on_reference: bool = True
 
 
 class ChunkResult(NamedTuple):
@@ -49,4 +52,14 @@ METRICS: Dict[str, Tuple[str, str]] = {
                            'initial error or a setpoint step (largest)'),
     'peak_abs_thrust': ('N', 'largest commanded |u|'),
     'thrust_margin': ('-', 'peak |u| over the thruster limit (> 1: saturated)'),
+    'steady_rms_error': ('m', 'RMS of z - z_d once settled (the ticks of peak_abs_error)'),
+    'iae': ('m s', 'integral of |z - z_d| over the run'),
+    'disturbance_peak_error': ('m', 'largest |z - z_d| within the settling window after a '
+                                    'disturbance step (payload pickup or drop; NaN: none)'),
+    'recovery_time': ('s', 'time until |z - z_d| stays within the recovery tolerance after '
+                           'a disturbance step (largest; NaN: never)'),
+    'saturated_fraction': ('-', 'fraction of control ticks with |u| beyond the thruster limit'),
+    'thrust_chatter': ('N', 'RMS of the change of u from one control tick to the next'),
+    'thrust_energy': ('N^1.5 s', 'integral of |u|^1.5 (u clipped to the limit): a '
+                                 "thruster's electrical energy up to a constant"),
 }

@@ -24,7 +24,8 @@ from rov_depth_control.compare.tasks import ChunkTask, METRICS
 from rov_depth_control.core import controllers, simulation
 
 ROV_DEPTH = Path(sys.executable).with_name('rov-depth')
-SHORT = (('duration', 14.0),)  # past SETTLE_WINDOW: peak_abs_error has samples
+# Past SETTLE_WINDOW (peak_abs_error has samples) and past the payload's pickup (10 s).
+SHORT = (('duration', 14.0),)
 
 
 def rov_depth(*args):
@@ -32,10 +33,31 @@ def rov_depth(*args):
                           timeout=300)
 
 
+def _after(t, events, e, tolerance):
+    """Largest time after an event until |e| stays within ``tolerance`` (NaN: never)."""
+    out = np.zeros(e.shape[1])
+    ends = list(events[1:]) + [np.inf]
+    for start, end in zip(events, ends):
+        inside = (t >= start) & (t < end)
+        if not inside.any():
+            continue
+        ti, ei = t[inside], np.abs(e[inside])
+        for lane in range(e.shape[1]):
+            beyond = np.flatnonzero(ei[:, lane] > tolerance)
+            if beyond.size == 0:
+                continue
+            if beyond[-1] == ti.size - 1:
+                out[lane] = np.nan
+            elif not np.isnan(out[lane]):
+                out[lane] = max(out[lane], ti[beyond[-1] + 1] - start)
+    return out
+
+
 def direct_metrics(values, controller, seeds):
-    """Return simulate()'s series, its error and metrics computed from them directly."""
+    """Return simulate()'s series, its error and every metric computed from them directly."""
     r = simulation.simulate(values, controller, seeds=np.asarray(seeds))
     t = r.t_ns / 1e9
+    t_c = 1.0 / values['control_rate']
     j = r.t_ns // r.plant_t_ns[1]
     e = r.z[j] - r.z_d  # z at the latest sample at or before each tick
     events = [0.0] + list(values['setpoint_times'][1:]) if values['trajectory'] == 'steps' \
@@ -43,26 +65,53 @@ def direct_metrics(values, controller, seeds):
     window = np.zeros(len(t), bool)
     for ev in events:
         window |= (t >= ev) & (t < ev + engine.SETTLE_WINDOW)
-    return r, e, {'peak_abs_error': np.abs(e[~window]).max(axis=0),
-                  'peak_abs_thrust': np.abs(r.u).max(axis=0)}
+    steps = engine.disturbance_steps(values)
+    after_step = np.zeros(len(t), bool)
+    for a, b in zip(steps, list(steps[1:]) + [np.inf]):
+        after_step |= (t >= a) & (t < min(b, a + engine.SETTLE_WINDOW))
+    lim = values['thrust_limit']
+    applied = np.minimum(np.abs(r.u), lim)
+    nan = np.full(len(seeds), np.nan)
+    return r, e, {
+        'u_mse': np.mean(r.u ** 2, axis=0), 'z_err_mse': np.mean(e ** 2, axis=0),
+        'peak_abs_error': np.abs(e[~window]).max(axis=0),
+        'settling_time': _after(t, events, e, engine.SETTLE_TOLERANCE),
+        'peak_abs_thrust': np.abs(r.u).max(axis=0),
+        'thrust_margin': np.abs(r.u).max(axis=0) / lim,
+        'steady_rms_error': np.sqrt(np.mean(e[~window] ** 2, axis=0)),
+        'iae': np.sum(np.abs(e), axis=0) * t_c,
+        'disturbance_peak_error': np.abs(e[after_step]).max(axis=0) if steps else nan,
+        'recovery_time': _after(t, steps, e, engine.RECOVERY_TOLERANCE) if steps else nan,
+        'saturated_fraction': np.mean(np.abs(r.u) > lim, axis=0),
+        'thrust_chatter': np.sqrt(np.mean(np.diff(r.u, axis=0) ** 2, axis=0)),
+        'thrust_energy': np.sum(applied ** 1.5, axis=0) * t_c}
 
 
-@pytest.mark.parametrize('scenario,controller', [
-    ('paper', 'none'), ('paper', 'rbf_pinv'), ('payload', 'pid'),
-    ('setpoint_steps', 'sliding_mode'), ('thrusters', 'disturbance_observer')])
-def test_chunk_metrics_are_table1_and_the_series(scenario, controller):
+# Sums of 2800 terms in another order: a few ulps apart. Extremes and the
+# times of a tick are the same numbers: exact.
+EXACT = ('peak_abs_error', 'peak_abs_thrust', 'disturbance_peak_error', 'settling_time',
+         'recovery_time', 'saturated_fraction')
+
+
+@pytest.mark.parametrize('scenario,controller,start_on_reference', [
+    ('paper', 'none', False), ('paper', 'rbf_pinv', True), ('payload', 'pid', True),
+    ('payload', 'none', False), ('setpoint_steps', 'sliding_mode', True),
+    ('thrusters', 'disturbance_observer', False), ('thrusters', 'pid', False)])
+def test_chunk_metrics_are_table1_and_the_series(scenario, controller, start_on_reference):
     seeds = (5, 6, 7)
-    res = engine.run_chunk(ChunkTask(scenario, controller, seeds, True, SHORT))
+    task = ChunkTask(scenario, controller, seeds, True, SHORT, start_on_reference)
+    res = engine.run_chunk(task)
     assert list(res.metrics) == list(METRICS)
-    values = controllers.configure(engine.scenario_values(scenario, SHORT), controller)
+    values = engine.chunk_values(task)
     r, e, direct = direct_metrics(values, controller, seeds)
     cell = table1_cell(from_simulation(r))
     assert_allclose(res.metrics['u_mse'], cell['u_mse'], rtol=1e-12)
     assert_allclose(res.metrics['z_err_mse'], cell['z_err_mse'], rtol=1e-12)
-    for m in ('peak_abs_error', 'peak_abs_thrust'):
-        assert np.array_equal(res.metrics[m], direct[m]), m
-    assert_allclose(res.metrics['thrust_margin'],
-                    direct['peak_abs_thrust'] / values['thrust_limit'], rtol=1e-15)
+    for m in METRICS:
+        if m in EXACT:
+            assert np.array_equal(res.metrics[m], direct[m], equal_nan=True), m
+        else:
+            assert_allclose(res.metrics[m], direct[m], rtol=1e-12, atol=0.0, err_msg=m)
     # Settling (one event: the start): from it on the error stays within the
     # tolerance and one tick before it did not; NaN: still outside at the end.
     if values['trajectory'] == 'cosine':
@@ -73,12 +122,24 @@ def test_chunk_metrics_are_table1_and_the_series(scenario, controller):
                 continue
             k = int(round(ts * values['control_rate']))
             assert np.all(np.abs(e[k:, i]) <= engine.SETTLE_TOLERANCE)
-            assert abs(e[k - 1, i]) > engine.SETTLE_TOLERANCE and t[k] == pytest.approx(ts)
+            assert k == 0 or (abs(e[k - 1, i]) > engine.SETTLE_TOLERANCE
+                              and t[k] == pytest.approx(ts))
     # The trace is seed 5's run.
     single = simulation.simulate(dict(values, seed=5), controller)
     assert np.array_equal(res.trace['u'], single.u)
     assert np.array_equal(res.trace['d_hat'], single.d_hat)
+    assert np.array_equal(res.trace['d'], single.d[np.asarray(r.t_ns // r.plant_t_ns[1])])
     assert res.steps == len(seeds) * len(r.plant_t_ns)
+
+
+@pytest.mark.parametrize('scenario', ['paper', 'setpoint_steps'])
+def test_a_comparison_starts_on_the_reference(scenario):
+    values = engine.chunk_values(ChunkTask(scenario, 'none', (1,), overrides=SHORT))
+    r = simulation.simulate(values, 'none')
+    assert r.z[0] == r.z_d[0] and r.z_dot[0] == r.z_dot_d[0]
+    kept = engine.chunk_values(ChunkTask(scenario, 'none', (1,), overrides=SHORT,
+                                         start_on_reference=False))
+    assert kept['initial_depth'] == engine.scenario_values(scenario, SHORT)['initial_depth']
 
 
 def test_a_chunk_is_a_pure_function_of_its_seeds():
