@@ -14,6 +14,10 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/config/scenarios', glob('config/scenarios/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        # `source .../environment/loopback_udp.sh`: the profile next to the script.
+        ('share/' + package_name + '/environment',
+         ['rov_depth_control/data/loopback_udp.sh',
+          'rov_depth_control/data/fastdds_loopback_udp.xml']),
     ],
     package_data={package_name: ['data/*.yaml', 'data/*.xml']},
     scripts=['scripts/rov_depth_sil'],

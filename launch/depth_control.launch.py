@@ -11,16 +11,23 @@ other names), ``law`` the controller's law (feedback_linearization, pid,
 sliding_mode) and ``bag_path`` where the recorder writes its bag. Replace the
 simulated plant by a real vehicle by leaving out ``plant`` (``use_plant:=false``)
 and remapping the vehicle's topics to /rov/depth, /rov/velocity and /rov/thrust.
+
+The nodes run on the loopback-UDP Fast DDS profile of ``rov-depth sil`` (no
+shared memory, discovery on 127.0.0.1; docs/design.md, "Middleware"): the launch
+sets FASTRTPS_DEFAULT_PROFILES_FILE and ROS_AUTOMATIC_DISCOVERY_RANGE for its
+own nodes only. ``loopback_udp:=false`` leaves both as the environment has them:
+one's own middleware configuration, e.g. for a graph across machines.
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, GroupAction, SetEnvironmentVariable
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from rov_depth_control.sil.dds import loopback_environment
 
 PACKAGE = 'rov_depth_control'
 NODES = ('plant', 'trajectory', 'controller', 'estimator', 'recorder')
@@ -42,6 +49,11 @@ def generate_launch_description():
                               description="directory of the recorder's MCAP bag (must not exist)"),
         DeclareLaunchArgument('use_plant', default_value='true',
                               description="false: a real vehicle publishes the plant's topics"),
+        DeclareLaunchArgument('loopback_udp', default_value='true',
+                              description='true: the nodes use the loopback-UDP Fast DDS '
+                                          'profile (one machine, no shared memory); false: '
+                                          'they keep the middleware configuration of the '
+                                          'environment (e.g. across machines)'),
     ]
     # The estimator kind and the law are part of the scenario: every node gets the same.
     scenario = [params_file, {'estimator': LaunchConfiguration('estimator'),
@@ -53,4 +65,9 @@ def generate_launch_description():
              condition=IfCondition(LaunchConfiguration('use_plant')) if name == 'plant' else None)
         for name in NODES
     ]
-    return LaunchDescription(arguments + nodes)
+    # The variables of `rov-depth sil`'s children (sil/dds.py), for this group's
+    # nodes only: scoped, they do not reach a launch file that includes this one.
+    loopback = IfCondition(LaunchConfiguration('loopback_udp'))
+    middleware = [SetEnvironmentVariable(name, value, condition=loopback)
+                  for name, value in loopback_environment().items()]
+    return LaunchDescription(arguments + [GroupAction(middleware + nodes, scoped=True)])

@@ -14,10 +14,24 @@ from .processes import RUN_MARKER_ENV
 
 # The Fast DDS profile of the run's processes (loopback UDP, no shared memory, a
 # 20 ms heartbeat); the file says why. One copy is written into the run's logs.
-FASTDDS_PROFILE = (Path(__file__).parent.parent / 'data' / 'fastdds_loopback_udp.xml'
-                   ).read_text()
+PROFILE_PATH = Path(__file__).parent.parent / 'data' / 'fastdds_loopback_udp.xml'
+FASTDDS_PROFILE = PROFILE_PATH.read_text()
 OWN_PROFILE_NAME = 'rov_depth_control_fastdds.xml'
 PROFILE_ENV = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+DISCOVERY_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+# The file names our profile has: the run's copy, and the package's file (which the
+# launch file and share/rov_depth_control/environment/loopback_udp.sh name).
+OUR_PROFILE_NAMES = (OWN_PROFILE_NAME, PROFILE_PATH.name)
+
+
+def loopback_environment() -> Dict[str, str]:
+    """
+    Return the variables that put a process on :data:`PROFILE_PATH`, one machine.
+
+    What the launch file gives its nodes: the profile, and SUBNET as
+    :func:`discovery_range` says under it.
+    """
+    return {PROFILE_ENV[0]: str(PROFILE_PATH), DISCOVERY_ENV: 'SUBNET'}
 
 
 def use_fastdds_profile(log_dir: Path) -> str:
@@ -48,7 +62,7 @@ def discovery_range(environ: Optional[Mapping[str, str]] = None) -> str:
     memory transport the profile leaves out. Under a user's profile, LOCALHOST.
     """
     environ = os.environ if environ is None else environ
-    ours = [environ.get(name, '').endswith(OWN_PROFILE_NAME) for name in PROFILE_ENV]
+    ours = [Path(environ.get(name, '')).name in OUR_PROFILE_NAMES for name in PROFILE_ENV]
     return 'SUBNET' if any(ours) else 'LOCALHOST'
 
 
@@ -58,7 +72,7 @@ def child_env(domain_id: int, marker: str, base: Optional[Mapping[str, str]] = N
     env = dict(os.environ if base is None else base)
     env.update({
         'ROS_DOMAIN_ID': str(domain_id),
-        'ROS_AUTOMATIC_DISCOVERY_RANGE': discovery_range(env),
+        DISCOVERY_ENV: discovery_range(env),
         'PYTHONUNBUFFERED': '1',
         'RCUTILS_COLORIZED_OUTPUT': '0',
         'RCUTILS_LOGGING_BUFFERED_STREAM': '0',

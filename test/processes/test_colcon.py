@@ -47,6 +47,30 @@ def test_install_layout(install):
             'rov_depth_control').exists()
     assert (prefix / 'share' / 'rov_depth_control' / 'package.xml').exists()
     assert (prefix / 'share' / 'rov_depth_control' / 'config' / 'default.yaml').exists()
+    for name in ('loopback_udp.sh', 'fastdds_loopback_udp.xml'):
+        assert (prefix / 'share' / 'rov_depth_control' / 'environment' / name).exists(), name
+
+
+def test_sourced_environment_script_gives_the_loopback_profile(install):
+    # What the README has `ros2 run` users source; `ros2 pkg prefix --share` is
+    # the ament index's share directory, as get_package_share_directory finds it.
+    share = install / 'rov_depth_control' / 'share' / 'rov_depth_control'
+    find_share = (f'{sys.executable} -c "from ament_index_python.packages import '
+                  'get_package_share_directory as s; print(s(\'rov_depth_control\'))"')
+    r = sourced(install, f'source "$({find_share})/environment/loopback_udp.sh" && '
+                         'echo "$FASTRTPS_DEFAULT_PROFILES_FILE" && '
+                         'echo "$ROS_AUTOMATIC_DISCOVERY_RANGE" && '
+                         f'{sys.executable} -c "from rov_depth_control.sil import dds; '
+                         'print(dds.discovery_range()); print(dds.PROFILE_PATH)"')
+    assert r.returncode == 0 and r.stderr == '', r.stderr
+    profile, discovery, sil_range, launch_profile = r.stdout.split()
+    assert profile == str(share / 'environment' / 'fastdds_loopback_udp.xml')
+    assert discovery == 'SUBNET'
+    # `rov-depth sil` keeps both; the launch file's profile (the installed python
+    # package's copy) is the same file.
+    assert sil_range == 'SUBNET'
+    assert Path(launch_profile).is_relative_to(install)
+    assert Path(launch_profile).read_text() == Path(profile).read_text()
 
 
 def test_sourced_package_is_found_on_the_ament_prefix(install):
