@@ -11,15 +11,8 @@ from typing import Optional
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
-from .. import timing_log as _log
 from ..core.params import ParameterError
-from ..timing_log import STATE_IN, THRUST_IN, TICK, TIMER  # noqa: F401 (the nodes' kinds)
-
-
-class TimingLog(_log.TimingLog):
-    """:class:`rov_depth_control.timing_log.TimingLog`, its row kinds as attributes too."""
-
-    TIMER, THRUST_IN, TICK, STATE_IN = TIMER, THRUST_IN, TICK, STATE_IN
+from ..timing_log import TimingLog
 
 
 def timing_log(node) -> Optional[TimingLog]:

@@ -21,7 +21,6 @@ import numpy as np
 import pytest
 
 from rov_depth_control import bench, sil
-from rov_depth_control.nodes import common
 
 ROV_DEPTH = Path(sys.executable).parent / 'rov-depth'
 STAT_KEYS = {'count', 'mean_ms', 'p50_ms', 'p99_ms', 'max_ms'}
@@ -34,11 +33,6 @@ def _ordered(stats):
 
 
 def test_bench_smoke(tmp_path):
-    # The nodes write the rows this module reads.
-    log = common.TimingLog
-    assert (log.TIMER, log.THRUST_IN, log.TICK, log.STATE_IN) == \
-        (bench.TIMER, bench.THRUST_IN, bench.TICK, bench.STATE_IN)
-
     bad = subprocess.run([str(ROV_DEPTH), 'bench', '--out', str(tmp_path / 'x'),
                           '--duration', '-1'], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
