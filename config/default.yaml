@@ -19,6 +19,13 @@
     depth_sensor_rate: 0.0
     depth_sensor_noise: 0.0
     depth_filter_theta: 0.8
+    # Per-seed vehicles (core/variations.py): each seed flies these uniform on
+    # [value - spread, value + spread]; 0: every seed flies the same vehicle
+    plant_mass_scale_spread: 0.0
+    plant_drag_scale_spread: 0.0
+    external_force_spread: 0.0
+    accelerometer_bias_spread: 0.0
+    measurement_delay_spread: 0.0
     noise_std: 0.02
     plant_rate: 500.0
     initial_depth: 0.5

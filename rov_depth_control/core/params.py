@@ -16,6 +16,7 @@ from typing import Any, Dict, FrozenSet, Iterable, Mapping, Optional, Tuple
 
 import yaml
 
+from . import variations
 from .estimators import ESTIMATORS
 from .law import LAWS as LAW_REGISTRY
 
@@ -141,6 +142,12 @@ _SPECS = (
     # Experiment.
     ParamSpec('duration', 'float', 'simulated duration of one experiment [s]', 0.0, 1e6, True),
 )
+
+# Per-seed vehicles (core/variations.py): a spread per parameter it may vary.
+_SPECS += tuple(ParamSpec(variations.spread_name(n), 'float',
+                          f'per-seed spread of {n}: each seed flies it uniform on '
+                          '[value - spread, value + spread] (0: every seed the same; '
+                          f'unit of {n})', 0.0, 1e6) for n in variations.VARIED)
 
 SPECS: Dict[str, ParamSpec] = {s.name: s for s in _SPECS}
 
@@ -372,6 +379,17 @@ def check_consistency(values: Mapping[str, Any]) -> None:
                                  f'{len(depths)}: one depth per time')
         if times[0] < 0.0 or any(b <= a for a, b in zip(times, times[1:])):
             raise ParameterError('setpoint_times must be >= 0 and increasing')
+    for name, spread in variations.spreads(values).items():
+        if name not in SPECS or name not in values:
+            raise ParameterError(f"parameter '{variations.spread_name(name)}' spreads "
+                                 f"'{name}', which this scenario does not have")
+        for x in (values[name] - spread, values[name] + spread):
+            try:
+                validate(name, x)
+            except ParameterError:
+                raise ParameterError(
+                    f"parameter '{variations.spread_name(name)}' = {spread!r} lets '{name}' "
+                    f"reach {x!r}, out of range {SPECS[name].range_text()}") from None
     if has('payload_pickup_time', 'payload_drop_time') and (
             values['payload_drop_time'] < values['payload_pickup_time']):
         raise ParameterError('payload_drop_time must not be before payload_pickup_time')

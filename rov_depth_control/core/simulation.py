@@ -15,7 +15,8 @@ from typing import Any, Dict, Mapping, Optional
 
 import numpy as np
 
-from . import controllers, law, modes, plant, schedule, sensors, training, trajectory
+from . import (controllers, law, modes, plant, schedule, sensors, training, trajectory,
+               variations)
 from .estimators import make_estimator
 
 NS = schedule.NS
@@ -74,7 +75,8 @@ def closed_loop(values: Mapping[str, Any], seeds, observer) -> None:
     single = seeds is None
     seed = values['seed'] if single else np.asarray(seeds)
     batch = None if single else len(seeds)
-    pl = plant.Plant(plant.PlantParams.from_values(values), values['initial_depth'],
+    world = variations.vehicle(values, seed)  # each seed's own vehicle, if spread
+    pl = plant.Plant(plant.PlantParams.from_values(world), values['initial_depth'],
                      values['initial_velocity'], grid.dt, seed)
     sensor = sensors.DepthSensor(values, seed)
     est = make_estimator(values['estimator'], values, batch)
