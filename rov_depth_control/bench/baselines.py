@@ -117,9 +117,9 @@ def baseline_echo(out: Path) -> int:
     from geometry_msgs.msg import PointStamped, WrenchStamped
     from rclpy.executors import ExternalShutdownException
 
-    from ..nodes.qos import CONTROL_QOS, PUBLISH_QOS
+    from ..nodes.qos import CONTROL_QOS, STREAM_QOS
     rclpy, node, executor = _init_node('bench_echo')
-    pub = node.create_publisher(WrenchStamped, RT_BACK_TOPIC, PUBLISH_QOS)
+    pub = node.create_publisher(WrenchStamped, RT_BACK_TOPIC, STREAM_QOS)
     window = _CpuWindow()
 
     def echo(msg):
@@ -153,10 +153,10 @@ def baseline_rt_source(rate: float, duration: float, out: Path, connect_timeout:
     from geometry_msgs.msg import PointStamped, WrenchStamped
     from rclpy.executors import ExternalShutdownException
 
-    from ..nodes.common import ns_to_stamp
-    from ..nodes.qos import CONTROL_QOS, PUBLISH_QOS
+    from ..nodes.messages import ns_to_stamp
+    from ..nodes.qos import CONTROL_QOS, STREAM_QOS
     rclpy, node, executor = _init_node('bench_rt_source')
-    pub = node.create_publisher(PointStamped, RT_OUT_TOPIC, PUBLISH_QOS)
+    pub = node.create_publisher(PointStamped, RT_OUT_TOPIC, STREAM_QOS)
     data: List[tuple] = []
     ticks: List[int] = []
     clock = node.get_clock()

@@ -13,16 +13,13 @@ from typing import Tuple
 
 from builtin_interfaces.msg import Time
 
-from .. import topics
-from ..cdr import decode, encode, encode_clock  # noqa: F401 (the nodes' codec)
+from ..cdr import encode, encode_clock  # noqa: F401 (the node files' imports)
 from ..core.schedule import NS
+from ..topics import CONTROLLER_STATUS, THRUST_APPLIED  # noqa: F401 (the node files' imports)
+from ..topics import frame_id, GRAPH_TOPICS, message_class
 
-# Topics of the graph beyond the analysed ones (names from topics.py); /clock in lockstep.
-THRUST_APPLIED = topics.THRUST_APPLIED
-CONTROLLER_STATUS = topics.CONTROLLER_STATUS
+# The simulated time of the lockstep graph (rosgraph_msgs/Clock, the ROS convention's name).
 CLOCK = '/clock'
-TOPICS = topics.GRAPH_TOPICS
-frame_id = topics.frame_id
 
 
 def stamp_to_ns(stamp: Time) -> int:
@@ -36,13 +33,9 @@ def ns_to_stamp(t_ns: int) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
-# 'pkg/msg/Type' -> its class, imported once (ImportError / AttributeError if not installed).
-message_class = topics.message_class
-
-
 def msg_type(topic: str) -> type:
     """Return the message class of a topic of the graph."""
-    return message_class(TOPICS[topic][0])
+    return message_class(GRAPH_TOPICS[topic][0])
 
 
 def make_msg(topic: str, t_ns: int, value: float):
@@ -50,7 +43,7 @@ def make_msg(topic: str, t_ns: int, value: float):
     msg = msg_type(topic)()
     msg.header.stamp = ns_to_stamp(t_ns)
     msg.header.frame_id = frame_id(topic)
-    *path, leaf = TOPICS[topic][1].split('.')
+    *path, leaf = GRAPH_TOPICS[topic][1].split('.')
     obj = msg
     for part in path:
         obj = getattr(obj, part)
@@ -61,6 +54,6 @@ def make_msg(topic: str, t_ns: int, value: float):
 def read_msg(topic: str, msg) -> Tuple[int, float]:
     """(stamp [ns], value) of a message of ``topic``."""
     obj = msg
-    for part in TOPICS[topic][1].split('.'):
+    for part in GRAPH_TOPICS[topic][1].split('.'):
         obj = getattr(obj, part)
     return stamp_to_ns(msg.header.stamp), float(obj)

@@ -4,7 +4,7 @@ Recorder node: writes the graph's topics into a rosbag2 (MCAP) bag, as received.
 By default it records every topic of the graph (``topics.RECORDED_TOPICS``: the
 analysed ones, /rov/thrust_applied and /rov/controller/status), as
 ``ros2 bag record`` of the whole graph would. Subscriptions are raw (serialized
-CDR, never decoded here) and reliable (RECORD_QOS); the latched status is
+CDR, never decoded here) and reliable (STREAM_QOS); the latched status is
 subscribed transient local like its publisher, so the mode already in effect
 when the recorder starts is recorded too. The bag layer
 (:mod:`rov_depth_control.bag.writer`) stores each
@@ -21,7 +21,7 @@ the events, every ``drain_period`` instead. rclpy's per-message dispatch (a
 wait set rebuilt for every message) was most of the recorder's CPU at the
 graph's rates; an event in the wait set costs the same, since the middleware
 (Fast DDS) wakes it on every message too. The middleware keeps receiving and
-acknowledging meanwhile, into queues of RECORD_QOS's depth (4 s at 500 Hz).
+acknowledging meanwhile, into queues of STREAM_QOS's depth (4 s at 500 Hz).
 The subscriptions stay on this node: the graph shows the recorder subscribing.
 
 Missed messages are counted two ways and written to metadata.yaml's
@@ -59,11 +59,10 @@ from rclpy.qos import qos_policy_name_from_kind
 
 from .lifecycle import run
 from .loops import DrainedGroup
-from .qos import RECORD_QOS
+from .qos import STREAM_QOS
 from .rclpy_private import parameter_overrides, RCLError, take_raw
-from .recording import (declare_parameters, DEFAULT_DRAIN_PERIOD, LATCHED_RECORD_QOS,  # noqa: F401
-                        message_class_of, parse_topics, plain, PolledEvents, qos_profile_dict,
-                        subscription_qos)
+from .recording import (declare_parameters, message_class_of, plain, PolledEvents,
+                        qos_profile_dict, subscription_qos)
 from ..bag import BagWriteError
 from ..bag.reader import SCENARIO_KEY
 from ..bag.writer import BagWriter
@@ -76,7 +75,7 @@ _SEQUENCE_UNSUPPORTED = 2 ** 63
 CUSTOM_PREFIX = 'rov_depth_control.recorder.'
 # At most this many messages per topic and drain: a flood on one topic cannot starve the
 # others or the executor (a drain leaving a full queue is followed by another one).
-_DRAIN_BATCH = RECORD_QOS.depth
+_DRAIN_BATCH = STREAM_QOS.depth
 
 
 class Recorder(Node):

@@ -12,8 +12,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 from rclpy.event_handler import QoSSubscriptionEventType, UnsupportedEventTypeError
 from rclpy.qos import QoSProfile
 
-from .messages import message_class
-from .qos import LOCKSTEP_LATCHED_QOS, RECORD_QOS, STATUS_QOS
+from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 from .rclpy_private import destroy_event, subscription_event, take_event
 from .. import topics
 from ..bag.writer import DEFAULT_FLUSH_INTERVAL, qos_dict
@@ -47,7 +46,7 @@ def subscription_qos(topic: str, latched: bool) -> QoSProfile:
     """
     if topic in topics.LATCHED_TOPICS:
         return LATCHED_RECORD_QOS
-    return LOCKSTEP_LATCHED_QOS if latched else RECORD_QOS
+    return LOCKSTEP_LATCHED_QOS if latched else STREAM_QOS
 
 
 def plain(value):
@@ -91,7 +90,7 @@ def parse_topics(entries: List[str]) -> List[Tuple[str, str]]:
 
 def message_class_of(msgtype: str) -> type:
     try:
-        return message_class(msgtype)
+        return topics.message_class(msgtype)
     except (ImportError, AttributeError):
         raise ParameterError(f"parameter 'topics': message type {msgtype} is not "
                              'installed') from None
@@ -171,7 +170,7 @@ def declare_parameters(node) -> RecorderParams:
     drain_period = _declare_period(
         node, 'drain_period', DEFAULT_DRAIN_PERIOD, 1.0,
         '[s] period of taking the queued messages (steady clock); the queues hold '
-        'RECORD_QOS depth messages per topic')
+        'STREAM_QOS depth messages per topic')
     latched = node.declare_parameter(
         'latched', False, ParameterDescriptor(
             type=ParameterType.PARAMETER_BOOL, read_only=True,

@@ -87,7 +87,7 @@ class GraphProbe:
         from rclpy.context import Context
         from rclpy.signals import SignalHandlerOptions
 
-        from ..nodes.qos import LOCKSTEP_LATCHED_QOS, RECORD_QOS
+        from ..nodes.qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
 
         self.domain_id = domain_id
         self.context = Context()
@@ -99,7 +99,7 @@ class GraphProbe:
         self.watches: Dict[str, TopicWatch] = {}
         self.statuses: Dict[str, List[tuple]] = {}
         self._subs: List[tuple] = []  # (subscription, handler of (bytes, info))
-        qos = LOCKSTEP_LATCHED_QOS if latched else RECORD_QOS
+        qos = LOCKSTEP_LATCHED_QOS if latched else STREAM_QOS
         for topic in watch:
             self.add_watch(topic, qos)
         for topic in status_topics:
@@ -107,11 +107,11 @@ class GraphProbe:
 
     def add_watch(self, topic: str, qos=None) -> TopicWatch:
         """Watch a stamped topic: its stamps, values and sequence numbers."""
-        from ..nodes.qos import RECORD_QOS
+        from ..nodes.qos import STREAM_QOS
         type_name = topics.TOPICS[topic][0] if topic in topics.TOPICS else _OTHER_TOPIC_TYPE
         w = self.watches[topic] = TopicWatch()
         sub = self.node.create_subscription(topics.message_class(type_name), topic,
-                                            _never_called, qos or RECORD_QOS, raw=True)
+                                            _never_called, qos or STREAM_QOS, raw=True)
 
         def handle(data, info, w=w):
             stamp, value = cdr.decode(data)

@@ -21,7 +21,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from rov_depth_control.nodes import common
+from rov_depth_control import topics
+from rov_depth_control.nodes.messages import make_msg, msg_type, read_msg
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 DEADLINE_SLACK = 3.0
@@ -114,17 +115,17 @@ class Probe(Node):
 
     def listen(self, topic: str) -> None:
         self.data.setdefault(topic, [])
-        self.create_subscription(common.msg_type(topic), topic,
+        self.create_subscription(msg_type(topic), topic,
                                  lambda msg, t=topic: self._on_msg(t, msg), self.qos)
 
     def _on_msg(self, topic, msg) -> None:
-        t_ns, value = common.read_msg(topic, msg)
+        t_ns, value = read_msg(topic, msg)
         self.data[topic].append((t_ns, value, time.monotonic()))
 
     def listen_status(self) -> None:
         from std_msgs.msg import String
         from rov_depth_control.nodes.qos import STATUS_QOS
-        self.create_subscription(String, common.CONTROLLER_STATUS,
+        self.create_subscription(String, topics.CONTROLLER_STATUS,
                                  lambda msg: self.status.append((time.monotonic(), msg.data)),
                                  STATUS_QOS)
 
@@ -140,10 +141,10 @@ class Probe(Node):
     def publish(self, topic: str, t_ns: int, value: float) -> None:
         pub = self._pubs.get(topic)
         if pub is None:
-            from rov_depth_control.nodes.qos import PUBLISH_QOS
-            pub = self._pubs[topic] = self.create_publisher(common.msg_type(topic), topic,
-                                                            PUBLISH_QOS)
-        pub.publish(common.make_msg(topic, t_ns, value))
+            from rov_depth_control.nodes.qos import STREAM_QOS
+            pub = self._pubs[topic] = self.create_publisher(msg_type(topic), topic,
+                                                            STREAM_QOS)
+        pub.publish(make_msg(topic, t_ns, value))
 
     def count(self, topic: str) -> int:
         return len(self.data[topic])

@@ -1,4 +1,4 @@
-"""The nodes' own loops (nodes/common.py): PeriodicLoop's timing contract."""
+"""The nodes' own loops (nodes/loops.py): PeriodicLoop's timing contract."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from node_harness import graph
 import numpy as np
 import rclpy
 
-from rov_depth_control.nodes import common
+from rov_depth_control.nodes.loops import PeriodicLoop
 
 PERIOD = 5_000_000  # [ns], the controller's 200 Hz
 
@@ -24,7 +24,7 @@ def test_periodic_loop_keeps_its_grid_never_early_and_skips_missed_ticks():
                 time.sleep(2.5 * PERIOD / 1e9)  # a slow tick: the next one is missed
             if len(ticks) == 40:
                 g.context.try_shutdown()  # ends spin()
-        loop = common.PeriodicLoop(node, PERIOD, on_tick)
+        loop = PeriodicLoop(node, PERIOD, on_tick)
         g.executor.add_node(node)
         loop.spin(g.executor)
         g.executor.remove_node(node)

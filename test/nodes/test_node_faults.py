@@ -13,11 +13,10 @@ from rov_depth_control import topics
 from rov_depth_control.core import law
 from rov_depth_control.core.estimators import EstimatorInput, make_estimator
 from rov_depth_control.core.trajectory import Reference
-from rov_depth_control.nodes import common
 from rov_depth_control.nodes.controller import ControllerNode
 from rov_depth_control.nodes.estimator import EstimatorNode
 from rov_depth_control.nodes.plant import PlantNode
-from rov_depth_control.nodes.qos import RECORD_QOS
+from rov_depth_control.nodes.qos import STREAM_QOS
 from rov_depth_control.nodes.trajectory import TrajectoryNode
 from std_srvs.srv import Trigger
 
@@ -44,23 +43,23 @@ def _status_time(probe, status, after=0.0):
 
 def test_nonfinite_thrust_is_never_integrated():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (topics.DEPTH, topics.VELOCITY, common.THRUST_APPLIED))
+        probe = g.probe(STREAM_QOS, (topics.DEPTH, topics.VELOCITY, topics.THRUST_APPLIED))
         probe.listen_rosout()
-        plant = g.add(PlantNode, thrust_timeout=1.0, **RATES)
+        plant = g.add(PlantNode, thrust_timeout=1.0, hold_until_reference=False, **RATES)
         probe.publish(topics.THRUST, _now(probe), 100.0)
-        assert g.spin_until(lambda: probe.count(common.THRUST_APPLIED)
-                            and probe.last(common.THRUST_APPLIED) == 100.0, 5.0)
+        assert g.spin_until(lambda: probe.count(topics.THRUST_APPLIED)
+                            and probe.last(topics.THRUST_APPLIED) == 100.0, 5.0)
         # A burst of non-finite commands from a foreign publisher.
-        burst_start = probe.count(common.THRUST_APPLIED)
+        burst_start = probe.count(topics.THRUST_APPLIED)
         for i, u in enumerate([math.nan, math.inf, -math.inf, math.nan, math.nan], 1):
             probe.publish(topics.THRUST, _now(probe), u)
-            assert g.spin_until(lambda: plant.nonfinite_thrusts == i, 2.0)
-        assert g.spin_until(lambda: probe.count(common.THRUST_APPLIED) >= burst_start + 5, 2.0)
-        during = [v for _, v, _ in probe.data[common.THRUST_APPLIED][burst_start:]]
+            assert g.spin_until(lambda: plant.thrust.nonfinite == i, 2.0)
+        assert g.spin_until(lambda: probe.count(topics.THRUST_APPLIED) >= burst_start + 5, 2.0)
+        during = [v for _, v, _ in probe.data[topics.THRUST_APPLIED][burst_start:]]
         assert during == [100.0] * len(during)  # the last valid command, held
 
         probe.publish(topics.THRUST, _now(probe), 50.0)
-        assert g.spin_until(lambda: probe.last(common.THRUST_APPLIED) == 50.0, 2.0)
+        assert g.spin_until(lambda: probe.last(topics.THRUST_APPLIED) == 50.0, 2.0)
         # The burst is over once valid commands alone have come for a second.
         assert not _logged(probe, 'plant', 'burst over')
         end = time.monotonic() + 1.2
@@ -74,22 +73,22 @@ def test_nonfinite_thrust_is_never_integrated():
         assert sum(name == 'plant' and 'non-finite' in msg for name, msg in probe.logs) == 2
 
         # A command that is not renewed expires: zero thrust after thrust_timeout.
-        assert g.spin_until(lambda: probe.last(common.THRUST_APPLIED) == 0.0, 3.0)
+        assert g.spin_until(lambda: probe.last(topics.THRUST_APPLIED) == 0.0, 3.0)
         assert time.monotonic() - last_valid >= 1.0 - 2 / RATES['plant_rate']
         assert g.spin_until(lambda: _logged(probe, 'plant', 'applying zero thrust'), 2.0)
 
-        for topic in (topics.DEPTH, topics.VELOCITY, common.THRUST_APPLIED):
+        for topic in (topics.DEPTH, topics.VELOCITY, topics.THRUST_APPLIED):
             assert np.isfinite(probe.series(topic)[1]).all()
         assert math.isfinite(plant.plant.z) and math.isfinite(plant.plant.z_dot)
 
 
 def test_nonfinite_thrust_interleaved_with_valid_commands_is_one_episode():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (common.THRUST_APPLIED,))
+        probe = g.probe(STREAM_QOS, (topics.THRUST_APPLIED,))
         probe.listen_rosout()
-        plant = g.add(PlantNode, **RATES)
+        plant = g.add(PlantNode, hold_until_reference=False, **RATES)
         probe.publish(topics.THRUST, _now(probe), 10.0)
-        assert g.spin_until(lambda: probe.last(common.THRUST_APPLIED) == 10.0, 5.0)
+        assert g.spin_until(lambda: probe.last(topics.THRUST_APPLIED) == 10.0, 5.0)
         # A foreign publisher sends NaN at 50 Hz for 2 s while valid commands go on.
         end = time.monotonic() + 2.0
         while time.monotonic() < end:
@@ -100,7 +99,7 @@ def test_nonfinite_thrust_interleaved_with_valid_commands_is_one_episode():
         assert 1 <= len(during) <= 2  # the episode's start (a reminder at most)
         assert 'ignored: holding the last valid command 10.000 N' in during[0]
         assert not any('burst over' in msg for msg in during)  # valid ones do not end it
-        n = plant.nonfinite_thrusts
+        n = plant.thrust.nonfinite
         assert n >= 50  # ~100 sent; the best-effort queue may drop a few under load
 
         # 1 s of valid commands only: the summary, with the episode's count.
@@ -112,18 +111,18 @@ def test_nonfinite_thrust_interleaved_with_valid_commands_is_one_episode():
         lines = [msg for name, msg in probe.logs if name == 'plant' and 'non-finite' in msg]
         assert len(lines) <= 3
         assert f'burst over: {n} commands ignored ({n} since start)' in lines[-1]
-        assert plant.nonfinite_thrusts == n
-        assert np.isfinite(probe.series(common.THRUST_APPLIED)[1]).all()
+        assert plant.thrust.nonfinite == n
+        assert np.isfinite(probe.series(topics.THRUST_APPLIED)[1]).all()
 
 
 def test_thrust_beyond_the_limit_is_saturated_and_visible():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (common.THRUST_APPLIED, topics.ACCELERATION))
+        probe = g.probe(STREAM_QOS, (topics.THRUST_APPLIED, topics.ACCELERATION))
         probe.listen_rosout()
-        plant = g.add(PlantNode, thrust_limit=100.0, **RATES)
+        plant = g.add(PlantNode, thrust_limit=100.0, hold_until_reference=False, **RATES)
         for command, applied in ((5000.0, 100.0), (-5000.0, -100.0), (60.0, 60.0)):
             probe.publish(topics.THRUST, _now(probe), command)
-            assert g.spin_until(lambda: probe.last(common.THRUST_APPLIED) == applied, 3.0)
+            assert g.spin_until(lambda: probe.last(topics.THRUST_APPLIED) == applied, 3.0)
         assert plant.plant.saturated_steps >= 2
         assert g.spin_until(lambda: _logged(probe, 'plant', 'beyond thrust_limit 100'), 2.0)
         assert np.isfinite(probe.series(topics.ACCELERATION)[1]).all()
@@ -142,7 +141,7 @@ def _loop(g, **extra):
 
 def test_state_loss_makes_the_controller_safe_until_a_plant_returns():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (topics.THRUST,))
+        probe = g.probe(STREAM_QOS, (topics.THRUST,))
         probe.listen_status()
         plant, ctl, est = _loop(g)
         assert g.spin_until(lambda: probe.last_status() == 'ok', 5.0), probe.status
@@ -172,7 +171,7 @@ def test_state_loss_makes_the_controller_safe_until_a_plant_returns():
 
 def test_estimator_loss_falls_back_to_conventional_fl_and_keeps_tracking():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (topics.DEPTH, topics.REF_DEPTH, topics.THRUST))
+        probe = g.probe(STREAM_QOS, (topics.DEPTH, topics.REF_DEPTH, topics.THRUST))
         probe.listen_status()
         plant, ctl, est = _loop(g)
         # Converged first: |e| < 0.05 m (it starts at 0.5 m).
@@ -213,7 +212,7 @@ def _error_since(probe, since):
 
 def test_nonfinite_state_samples_are_never_used():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (topics.THRUST,))
+        probe = g.probe(STREAM_QOS, (topics.THRUST,))
         probe.listen_status()
         ctl = g.add(ControllerNode, **RATES)
         for topic, value in ((topics.REF_DEPTH, 0.0), (topics.REF_VELOCITY, 0.0),
@@ -245,7 +244,7 @@ def _feed(g, probe, est, t_ns, state, ref, u, applied=True):
                             ref):
         probe.publish(topic, t_ns, value)
     if applied:
-        probe.publish(common.THRUST_APPLIED, t_ns - est.t_p, u)
+        probe.publish(topics.THRUST_APPLIED, t_ns - est.t_p, u)
     # Real time, the node takes its inputs when the thrust comes: take them here to check.
     assert g.spin_until(lambda: est.drain_inputs() >= 0 and est.samples.get(t_ns) is not None
                         and est.refs.get(t_ns) is not None
@@ -263,7 +262,7 @@ T0, TC = 10**9, 20_000_000  # synthetic ticks at 50 Hz (the thrust of tick i-1 i
 
 def test_estimator_reset_restores_the_initial_weights():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (topics.DISTURBANCE_ESTIMATE,))
+        probe = g.probe(STREAM_QOS, (topics.DISTURBANCE_ESTIMATE,))
         est = g.add(EstimatorNode, estimator='perceptron', **RATES)
         initial = np.asarray(make_estimator('perceptron', est.params.values).weights)
         for i in range(8):
@@ -298,12 +297,12 @@ def test_estimator_reset_restores_the_initial_weights():
 
 def test_estimator_does_not_learn_without_the_applied_thrust():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (topics.DISTURBANCE_ESTIMATE,))
+        probe = g.probe(STREAM_QOS, (topics.DISTURBANCE_ESTIMATE,))
         est = g.add(EstimatorNode, estimator='perceptron', **RATES)
         d_hat = _feed(g, probe, est, T0, (0.5, 0.1, 0.2), (0.4, 0.05, 0.0), 30.0)
         weights = np.array(est.est.weights)
         # A thrust applied at another step (the commanded one is no substitute): no guess.
-        probe.publish(common.THRUST_APPLIED, T0, 30.0)
+        probe.publish(topics.THRUST_APPLIED, T0, 30.0)
         again = _feed(g, probe, est, T0 + 2 * TC, (0.6, 0.1, 0.3), (0.4, 0.05, 0.0), 30.0,
                       applied=False)
         assert est.unpaired == 1 and again == d_hat
@@ -312,7 +311,7 @@ def test_estimator_does_not_learn_without_the_applied_thrust():
 
 def test_rbf_pinv_with_a_rank_deficient_window_stays_finite():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (topics.DISTURBANCE_ESTIMATE,))
+        probe = g.probe(STREAM_QOS, (topics.DISTURBANCE_ESTIMATE,))
         # No regularization: with a constant sigma every row of G is the same, so
         # G^T G has rank 1 (Eq. 10) and the plain normal equations are singular.
         est = g.add(EstimatorNode, estimator='rbf_pinv', pinv_regularization=0.0,
@@ -327,7 +326,7 @@ def test_rbf_pinv_with_a_rank_deficient_window_stays_finite():
 
 def test_stale_reference_holds_the_last_desired_depth():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (topics.THRUST,))
+        probe = g.probe(STREAM_QOS, (topics.THRUST,))
         probe.listen_status()
         # A long state_timeout: the state published below stays usable while checking.
         ctl = g.add(ControllerNode, reference_timeout=0.2, state_timeout=5.0, **RATES)

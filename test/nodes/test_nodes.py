@@ -13,11 +13,11 @@ from rosgraph_msgs.msg import Clock
 from rov_depth_control import topics
 from rov_depth_control.core import params, simulation
 from rov_depth_control.core.schedule import NS, period_ns
-from rov_depth_control.nodes import common
 from rov_depth_control.nodes.controller import ControllerNode
 from rov_depth_control.nodes.estimator import EstimatorNode
+from rov_depth_control.nodes.messages import CLOCK, make_msg, msg_type, stamp_to_ns
 from rov_depth_control.nodes.plant import PlantNode
-from rov_depth_control.nodes.qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, RECORD_QOS
+from rov_depth_control.nodes.qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from rov_depth_control.nodes.trajectory import TrajectoryNode
 
 # Real-time runs share one Python executor between all nodes: rates below the
@@ -59,7 +59,7 @@ def _tracking_error(probe, since=None):
 
 def test_closed_loop_tracks_and_learns_the_disturbance():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (topics.DEPTH, topics.REF_DEPTH, topics.DISTURBANCE,
+        probe = g.probe(STREAM_QOS, (topics.DEPTH, topics.REF_DEPTH, topics.DISTURBANCE,
                                      topics.DISTURBANCE_ESTIMATE))
         probe.listen_status()
         plant, ctl, est = _start_loop(g)
@@ -103,7 +103,7 @@ def _graph_shape(node):
 
 def test_swapping_the_estimator_kind_changes_only_d_hat():
     with graph() as g:
-        probe = g.probe(RECORD_QOS, (topics.DISTURBANCE_ESTIMATE, topics.THRUST))
+        probe = g.probe(STREAM_QOS, (topics.DISTURBANCE_ESTIMATE, topics.THRUST))
         probe.listen_status()
         plant, ctl, est = _start_loop(g, 'perceptron')
         assert g.spin_until(lambda: ctl.ticks >= 100 and probe.last_status() == 'ok', 8.0)
@@ -157,8 +157,8 @@ def test_lockstep_equals_the_in_process_simulation(kind, limit):
         probe = g.probe(LOCKSTEP_LATCHED_QOS, (topics.DEPTH, topics.THRUST,
                                                topics.DISTURBANCE_ESTIMATE))
         clock = []
-        probe.create_subscription(Clock, common.CLOCK,
-                                  lambda m: clock.append(common.stamp_to_ns(m.clock)), CLOCK_QOS)
+        probe.create_subscription(Clock, CLOCK,
+                                  lambda m: clock.append(stamp_to_ns(m.clock)), CLOCK_QOS)
         # Plant and trajectory first: their first messages precede the controller and
         # estimator, which must still receive them (startup is loss-free).
         plant = g.add(PlantNode, lockstep=True, duration=duration, external_force=20.0,
@@ -170,7 +170,7 @@ def test_lockstep_equals_the_in_process_simulation(kind, limit):
         assert g.spin_until(
             lambda: (probe.count(topics.DISTURBANCE_ESTIMATE) >= n_ticks
                      and probe.count(topics.DEPTH) >= n_samples), 30.0)
-        assert plant.done and plant.j == n_samples - 1
+        assert plant.driver.done and plant.j == n_samples - 1
         g.spin_until(lambda: clock and clock[-1] == expected.plant_t_ns[-1], 2.0)
 
         for topic, stamps, values in (
@@ -199,15 +199,15 @@ def test_trajectory_waits_for_its_subscribers_and_loses_no_sample(lockstep):
         traj = g.add(TrajectoryNode, control_rate=25.0, wait_for_subscribers=1,
                      lockstep=lockstep, duration=1.0)
         g.spin_for(0.3)  # 7 timer periods with nobody listening
-        assert traj.next_k == 0 if lockstep else traj._t0_ns is None
+        assert traj.driver.k == 0 if lockstep else traj.t0_ns is None
         # Volatile like the recorder: only what is published after matching arrives.
-        probe = g.probe(RECORD_QOS, ref_topics)
+        probe = g.probe(STREAM_QOS, ref_topics)
         want = 1 if lockstep else 3  # lockstep: ref(t_0), then it waits for thrust
         assert g.spin_until(lambda: all(probe.count(t) >= want for t in ref_topics), 2.0)
         for topic in ref_topics:
             stamps, _ = probe.series(topic)
             # t = 0 came after every topic matched: its first sample reached the probe.
-            assert stamps[0] == (0 if lockstep else traj._t0_ns)
+            assert stamps[0] == (0 if lockstep else traj.t0_ns)
         assert probe.series(topics.REF_DEPTH)[1][0] == 0.0  # z_d(0) = A (1 - cos 0)
 
 
@@ -218,7 +218,7 @@ def test_lockstep_controller_ticks_whichever_input_comes_last():
     t_p, t_c = period_ns(500.0), period_ns(200.0)
     with graph() as g:
         probe = g.probe(LOCKSTEP_LATCHED_QOS, (topics.THRUST,))
-        pubs = {t: probe.create_publisher(common.msg_type(t), t, LOCKSTEP_LATCHED_QOS)
+        pubs = {t: probe.create_publisher(msg_type(t), t, LOCKSTEP_LATCHED_QOS)
                 for t in (topics.DEPTH, topics.VELOCITY, topics.REF_DEPTH,
                           topics.REF_VELOCITY, topics.REF_ACCELERATION,
                           topics.DISTURBANCE_ESTIMATE)}
@@ -228,14 +228,14 @@ def test_lockstep_controller_ticks_whichever_input_comes_last():
         def inputs(k):
             t_k, t_j = k * t_c, (k * t_c // t_p) * t_p
             for topic, value in ((topics.DEPTH, 0.5), (topics.VELOCITY, 0.1)):
-                pubs[topic].publish(common.make_msg(topic, t_j, value))
+                pubs[topic].publish(make_msg(topic, t_j, value))
             for topic, value in ((topics.REF_DEPTH, 0.4), (topics.REF_VELOCITY, 0.0),
                                  (topics.REF_ACCELERATION, 0.0)):
-                pubs[topic].publish(common.make_msg(topic, t_k, value))
+                pubs[topic].publish(make_msg(topic, t_k, value))
 
         def d_hat(k):
             pubs[topics.DISTURBANCE_ESTIMATE].publish(
-                common.make_msg(topics.DISTURBANCE_ESTIMATE, (k - 1) * t_c, 1.0))
+                make_msg(topics.DISTURBANCE_ESTIMATE, (k - 1) * t_c, 1.0))
 
         inputs(0)  # tick 0 needs no d_hat
         assert g.spin_until(lambda: probe.count(topics.THRUST) == 1, 2.0)
@@ -253,4 +253,4 @@ def test_lockstep_controller_ticks_whichever_input_comes_last():
         assert list(stamps) == [0, t_c, 2 * t_c]
         # d_hat enters Eq. 4 additively: ticks 1 and 2 differ from tick 0 by exactly it.
         assert u[1] == pytest.approx(u[0] + 1.0) and u[2] == pytest.approx(u[0] + 1.0)
-        assert ctl.k == 3
+        assert ctl.driver.k == 3

@@ -22,7 +22,7 @@ from rov_depth_control.cdr import decode, encode
 from rov_depth_control.nodes import rclpy_private
 from rov_depth_control.nodes.loops import DrainedGroup
 from rov_depth_control.nodes.messages import msg_type
-from rov_depth_control.nodes.qos import PUBLISH_QOS, RECORD_QOS
+from rov_depth_control.nodes.qos import STREAM_QOS
 from rov_depth_control.sil.processes import wait_until
 
 TOPIC = topics.DEPTH
@@ -42,7 +42,7 @@ def node():
             n.destroy_node()
 
 
-def _pair(node, pub_qos=PUBLISH_QOS, sub_qos=RECORD_QOS):
+def _pair(node, pub_qos=STREAM_QOS, sub_qos=STREAM_QOS):
     sub = node.create_subscription(msg_type(TOPIC), TOPIC, lambda _m: None, sub_qos, raw=True,
                                    callback_group=DrainedGroup())
     pub = node.create_publisher(msg_type(TOPIC), TOPIC, pub_qos)

@@ -26,8 +26,8 @@ from rov_depth_control.bag import read_info, read_series
 from rov_depth_control.bag.reader import read_scenario, read_statuses, SCENARIO_KEY
 from rov_depth_control.bag.repair import scan_mcap, ScanResult
 from rov_depth_control.core.params import load_scenario
-from rov_depth_control.nodes import common
-from rov_depth_control.nodes.qos import PUBLISH_QOS
+from rov_depth_control.nodes.messages import make_msg, msg_type, ns_to_stamp
+from rov_depth_control.nodes.qos import STREAM_QOS
 from rov_depth_control.nodes.recorder import CUSTOM_PREFIX, Recorder
 from rov_depth_control.sil import bag_sequences, PUBLISHES
 
@@ -36,11 +36,11 @@ RECORDER = str(Path(sys.executable).parent / 'recorder')
 
 
 class Talker(Node):
-    """Publishes known values on the graph's topics, as the real nodes would (PUBLISH_QOS)."""
+    """Publishes known values on the graph's topics, as the real nodes would (STREAM_QOS)."""
 
-    def __init__(self, qos=PUBLISH_QOS, **kwargs):
+    def __init__(self, qos=STREAM_QOS, **kwargs):
         super().__init__('talker', **kwargs)
-        self.pubs = {t: self.create_publisher(common.msg_type(t), t, qos)
+        self.pubs = {t: self.create_publisher(msg_type(t), t, qos)
                      for t in topics.TOPICS}
 
     def matched(self, subscriptions: int = 1) -> bool:
@@ -49,7 +49,7 @@ class Talker(Node):
     def publish_all(self, n: int, t0_ns: int) -> None:
         for k in range(n):
             for i, (topic, pub) in enumerate(self.pubs.items()):
-                pub.publish(common.make_msg(topic, stamp(t0_ns, k, i), value(k, i)))
+                pub.publish(make_msg(topic, stamp(t0_ns, k, i), value(k, i)))
 
     def all_acked(self, timeout: float = 10.0) -> bool:
         """Every message published so far is in the (reliable) subscribers' queues."""
@@ -82,7 +82,7 @@ class Talker(Node):
                 continue
             t_ns = time.time_ns()
             for topic in streams[i][1]:
-                self.pubs[topic].publish(common.make_msg(topic, t_ns, float(ticks[i])))
+                self.pubs[topic].publish(make_msg(topic, t_ns, float(ticks[i])))
                 stamps[topic].append(t_ns)
             ticks[i] += 1
 
@@ -141,11 +141,13 @@ def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
     bag_dir = tmp_path / 'bag'
     with graph() as g:
         talker = g.add(Talker)
-        applied = talker.create_publisher(common.msg_type(topics.THRUST_APPLIED),
-                                          topics.THRUST_APPLIED, PUBLISH_QOS)
-        # The controller's status is latched: published before the recorder exists.
+        applied = talker.create_publisher(msg_type(topics.THRUST_APPLIED),
+                                          topics.THRUST_APPLIED, STREAM_QOS)
+        # The statuses are latched: published before the recorder exists.
         status = talker.create_publisher(String, topics.CONTROLLER_STATUS, STATUS_QOS)
         status.publish(String(data='safe: no reference'))
+        plant_status = talker.create_publisher(String, topics.PLANT_STATUS, STATUS_QOS)
+        plant_status.publish(String(data=topics.PLANT_STATUS_HOLDING))
         rec = g.add(Recorder, bag_path=str(bag_dir), duration=12.5, seed=3)
         assert list(rec.types) == list(topics.RECORDED_TOPICS)
         assert rec._subs[topics.CONTROLLER_STATUS].qos_profile.durability == \
@@ -157,9 +159,10 @@ def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
         assert g.spin_until(lambda: talker.matched() and applied.get_subscription_count(), 15)
         talker.publish_all(n, t0)
         for k in range(n):
-            applied.publish(common.make_msg(topics.THRUST_APPLIED, t0 + k, 0.5 * k))
+            applied.publish(make_msg(topics.THRUST_APPLIED, t0 + k, 0.5 * k))
         status.publish(String(data='ok'))
-        want = dict({t: n for t in topics.GRAPH_TOPICS}, **{topics.CONTROLLER_STATUS: 2})
+        want = dict({t: n for t in topics.GRAPH_TOPICS},
+                    **{topics.CONTROLLER_STATUS: 2, topics.PLANT_STATUS: 1})
         assert g.spin_until(lambda: rec.bag.counts == want, 15), rec.bag.counts
         g.remove(rec)
     info = read_info(bag_dir)
@@ -168,6 +171,8 @@ def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
     assert json.loads(info.custom_data[SCENARIO_KEY]) == {'duration': 12.5, 'seed': 3}
     assert read_scenario(info) == {'duration': 12.5, 'seed': 3}
     assert [text for _, text in read_statuses(bag_dir)] == ['safe: no reference', 'ok']
+    assert [text for _, text in read_statuses(bag_dir, topics.PLANT_STATUS)] == \
+        [topics.PLANT_STATUS_HOLDING]
     applied_series = read_series(bag_dir, topics.GRAPH_TOPICS)[topics.THRUST_APPLIED]
     np.testing.assert_array_equal(applied_series.value, 0.5 * np.arange(n))
     assert list(read_series(bag_dir)) == list(topics.TOPICS)  # the analysed ones
@@ -182,7 +187,7 @@ def test_log_time_is_ros_time_under_use_sim_time(tmp_path):
         rec = g.add(Recorder, bag_path=str(bag_dir), use_sim_time=True)
         talker = g.add(Talker)
         clock_pub = talker.create_publisher(Clock, '/clock', CLOCK_QOS)
-        clock_msg = Clock(clock=common.ns_to_stamp(sim_ns))
+        clock_msg = Clock(clock=ns_to_stamp(sim_ns))
 
         def sim_time_reached():
             clock_pub.publish(clock_msg)
@@ -201,15 +206,15 @@ class TwoPublishers(Node):
 
     def __init__(self, **kwargs):
         super().__init__('two_publishers', **kwargs)
-        self.pubs = [self.create_publisher(common.msg_type(topics.DEPTH), topics.DEPTH,
-                                           PUBLISH_QOS) for _ in range(2)]
+        self.pubs = [self.create_publisher(msg_type(topics.DEPTH), topics.DEPTH,
+                                           STREAM_QOS) for _ in range(2)]
 
 
 def test_counts_sequence_gaps_and_lost_messages(tmp_path):
     bag_dir = tmp_path / 'bag'
     with graph() as g:
         rec = g.add(Recorder, bag_path=str(bag_dir), topics=[topics.DEPTH])
-        data = serialize_message(common.make_msg(topics.DEPTH, 5 * NS, 1.0))
+        data = serialize_message(make_msg(topics.DEPTH, 5 * NS, 1.0))
 
         def receive(*seqs):
             # the subscription callback, with the message info rclpy would pass
@@ -327,7 +332,7 @@ def _cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-# The cheapest subscriber rclpy's executor dispatches: raw bytes, RECORD_QOS as the
+# The cheapest subscriber rclpy's executor dispatches: raw bytes, STREAM_QOS as the
 # recorder's, a callback that only counts. On SIGINT it prints how many messages it
 # took and the process's CPU time (all threads, as /proc counts the recorder's) from
 # the first to the last of them.
@@ -336,14 +341,14 @@ import json, time
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rov_depth_control import topics
-from rov_depth_control.nodes import common
-from rov_depth_control.nodes.qos import RECORD_QOS
+from rov_depth_control.nodes.messages import msg_type
+from rov_depth_control.nodes.qos import STREAM_QOS
 rclpy.init()
 node = rclpy.create_node('dispatching_subscriber')
 seen = []
 for t in topics.TOPICS:
-    node.create_subscription(common.msg_type(t), t, lambda _m: seen.append(time.process_time()),
-                             RECORD_QOS, raw=True)
+    node.create_subscription(msg_type(t), t, lambda _m: seen.append(time.process_time()),
+                             STREAM_QOS, raw=True)
 executor = SingleThreadedExecutor()
 executor.add_node(node)
 try:
@@ -375,8 +380,8 @@ def test_executable_loses_nothing_at_the_graph_rates(tmp_path):
         rclpy.init(context=ctx, domain_id=domain)
         # The talker's writers keep every message until it is acknowledged: one the
         # transport drops is resent at the next heartbeat (3 s by default), which
-        # PUBLISH_QOS's 2 s of the 500 Hz stream may not outlast (the graph's runs use
-        # a 20 ms heartbeat). The recorder's queues (RECORD_QOS, 2000) hold more than
+        # STREAM_QOS's 4 s of the 500 Hz stream may not outlast (the graph's runs use
+        # a 20 ms heartbeat). The recorder's queues (STREAM_QOS, 2000) hold more than
         # a topic gets here (1500: the talker skips ticks, never bursts), so nothing
         # can be missed but by the recorder itself, however loaded the machine.
         talker = Talker(context=ctx, qos=LOSSLESS_QOS)

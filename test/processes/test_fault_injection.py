@@ -88,7 +88,7 @@ def foreign_node(domain_id):
 def test_nonfinite_thrust_leaves_the_plant_finite(graph):
     from geometry_msgs.msg import WrenchStamped
 
-    from rov_depth_control.nodes.qos import PUBLISH_QOS
+    from rov_depth_control.nodes.qos import STREAM_QOS
     cr = graph
     probe = cr.probe
     watched = [probe.watches[t] for t in (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION,
@@ -98,7 +98,7 @@ def test_nonfinite_thrust_leaves_the_plant_finite(graph):
     plant_log = cr.sup.children['plant'].log_path
     log_before = len(plant_log.read_text().splitlines())
     with foreign_node(cr.domain_id) as node:
-        pub = node.create_publisher(WrenchStamped, topics.THRUST, PUBLISH_QOS)
+        pub = node.create_publisher(WrenchStamped, topics.THRUST, STREAM_QOS)
         # Every subscription of /rov/thrust (the plant's among them) has matched it.
         probe.wait_for(lambda: 'plant' in probe.subscriber_nodes(topics.THRUST) and
                        pub.get_subscription_count() >= len(probe.subscriber_nodes(topics.THRUST)),

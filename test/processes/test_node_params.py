@@ -18,8 +18,8 @@ from rclpy.node import Node
 
 from rov_depth_control import topics
 from rov_depth_control.core.params import SPECS
-from rov_depth_control.nodes import common
-from rov_depth_control.nodes.qos import RECORD_QOS
+from rov_depth_control.nodes.messages import msg_type
+from rov_depth_control.nodes.qos import STREAM_QOS
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
@@ -97,8 +97,8 @@ class _Observer(Node):
         super().__init__('observer', context=context)
         self.seen = set()
         for topic in (topics.DEPTH, topics.REF_DEPTH, topics.THRUST, topics.DISTURBANCE_ESTIMATE):
-            self.create_subscription(common.msg_type(topic), topic,
-                                     lambda msg, t=topic: self.seen.add(t), RECORD_QOS)
+            self.create_subscription(msg_type(topic), topic,
+                                     lambda msg, t=topic: self.seen.add(t), STREAM_QOS)
 
 
 def test_params_file_with_overrides_is_accepted_and_sigint_exits_cleanly():

@@ -9,28 +9,28 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 
-from rov_depth_control import cdr
-from rov_depth_control.nodes import common
+from rov_depth_control import cdr, topics
+from rov_depth_control.nodes.messages import make_msg, msg_type, ns_to_stamp
 
 STAMPS_VALUES = [(0, 0.0), (12 * 10**9 + 345, -0.125), (2**31 * 10**9 - 1, 1e300),
                  (5, math.inf), (7 * 10**9, -math.inf)]
 
 
-@pytest.mark.parametrize('topic', sorted(common.TOPICS))
+@pytest.mark.parametrize('topic', sorted(topics.GRAPH_TOPICS))
 @pytest.mark.parametrize('t_ns,value', STAMPS_VALUES)
 def test_encode_is_the_message_rclpy_would_send(topic, t_ns, value):
     data = cdr.encode(topic, t_ns, value)
-    reference = serialize_message(common.make_msg(topic, t_ns, value))
+    reference = serialize_message(make_msg(topic, t_ns, value))
     # Same layout and length; padding bytes are unspecified in CDR (rclpy leaves
     # garbage there), so compare what a subscriber reads, every field of it.
     assert len(data) == len(reference)
-    msg = deserialize_message(data, common.msg_type(topic))
-    assert msg == common.make_msg(topic, t_ns, value)
+    msg = deserialize_message(data, msg_type(topic))
+    assert msg == make_msg(topic, t_ns, value)
     assert cdr.decode(reference) == (t_ns, value)
 
 
 def test_decode_reads_nan_any_frame_and_big_endian():
-    msg = common.make_msg('/rov/thrust', 3 * 10**9 + 7, math.nan)
+    msg = make_msg('/rov/thrust', 3 * 10**9 + 7, math.nan)
     msg.header.frame_id = 'a_much_longer_frame_id_of_a_real_vehicle'
     t_ns, value = cdr.decode(serialize_message(msg))
     assert t_ns == 3 * 10**9 + 7 and math.isnan(value)
@@ -51,4 +51,4 @@ def test_decode_refuses_what_is_not_cdr(data):
 def test_encode_clock():
     for t_ns in (0, 5, 40 * 10**9 - 2_000_000):
         assert cdr.encode_clock(t_ns) == serialize_message(
-            Clock(clock=common.ns_to_stamp(t_ns)))
+            Clock(clock=ns_to_stamp(t_ns)))
