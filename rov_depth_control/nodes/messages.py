@@ -15,7 +15,6 @@ from builtin_interfaces.msg import Time
 
 from ..cdr import encode, encode_clock  # noqa: F401 (the node files' imports)
 from ..core.schedule import NS
-from ..topics import CONTROLLER_STATUS, THRUST_APPLIED  # noqa: F401 (the node files' imports)
 from ..topics import frame_id, GRAPH_TOPICS, message_class
 
 # The simulated time of the lockstep graph (rosgraph_msgs/Clock, the ROS convention's name).
