@@ -18,7 +18,9 @@ import numpy as np
 from .figures import plot_best_worst, plot_heatmap
 from .summary import Cell, CellData, RANK_METRIC, significant, trace_of
 
-PAIRED_IN_MARKDOWN = ('peak_abs_error', 'z_err_mse', 'u_mse')  # tracking, then Table 1's
+# Tracking, then Table 1's; the robustness tables: the errors a pilot sees.
+PAIRED_IN_MARKDOWN = ('peak_abs_error', 'steady_rms_error', 'z_err_mse', 'u_mse')
+ROBUST_IN_MARKDOWN = ('peak_abs_error', 'steady_rms_error', 'disturbance_peak_error')
 
 
 def scenario_labels(scenarios: Sequence[str]) -> Dict[str, str]:
@@ -99,7 +101,8 @@ def _paired_table(summary: Mapping[str, Any], m: str) -> List[str]:
     others = [c for c in summary['controllers'] if c != ref]
     lines = [f"## Paired differences against '{ref}': {m} [{unit}]", '',
              f'controller - {ref} on the same seeds: mean [95% CI] (relative difference of '
-             'the means); **bold**: the CI excludes 0 (a difference larger than the noise).', '']
+             'the means); **bold**: the CI excludes 0 (a difference larger than the noise); '
+             f"= : equal in practice (a depth difference below {_mm(summary)}).", '']
     lines += _header('scenario', others)
     for s in summary['scenarios']:
         row = []
@@ -108,7 +111,26 @@ def _paired_table(summary: Mapping[str, Any], m: str) -> List[str]:
             rel = p['relative']
             text = _with_ci(p) + (f' ({100.0 * rel:+.3g}%)' if rel is not None
                                   and math.isfinite(rel) else '')
-            row.append(f'**{text}**' if p['significant'] else text)
+            row.append(f'**{text}**' if p['significant'] else
+                       f'= {text}' if p.get('equal') else text)
+        lines.append('| ' + ' | '.join([s, *row]) + ' |')
+    return lines + ['']
+
+
+def _mm(summary: Mapping[str, Any]) -> str:
+    return f"{1e3 * summary.get('threshold', 0.0):g} mm"
+
+
+def _robust_table(summary: Mapping[str, Any], m: str) -> List[str]:
+    """Return the lines of one metric over the seeds: P50 / P95 / worst seed."""
+    unit = summary['metrics'][m]['unit']
+    lines = [f'## Robustness: {m} [{unit}] over the seeds', '',
+             'P50 / P95 / worst seed (with a spread in the scenario, each seed is its own '
+             'vehicle: the fleet, not the error of the mean).', '']
+    lines += _header('scenario', summary['controllers'])
+    for s in summary['scenarios']:
+        row = ['/'.join(significant(summary['stats'][s][c][m].get(k)) for k in
+                        ('p50', 'p95', 'worst')) for c in summary['controllers']]
         lines.append('| ' + ' | '.join([s, *row]) + ' |')
     return lines + ['']
 
@@ -124,7 +146,8 @@ def _ranking_table(summary: Mapping[str, Any]) -> List[str]:
 
 def markdown(summary: Mapping[str, Any]) -> str:
     """
-    Return compare.md: a table per metric, paired differences, the rankings.
+    Return compare.md: a table per metric, robustness over the seeds, paired differences, the
+    rankings.
 
     Parameters
     ----------
@@ -139,6 +162,9 @@ def markdown(summary: Mapping[str, Any]) -> str:
     lines = [_title(summary), '']
     for m in summary['metrics']:
         lines += _metric_table(summary, m)
+    for m in ROBUST_IN_MARKDOWN:
+        if m in summary['metrics']:
+            lines += _robust_table(summary, m)
     for m in PAIRED_IN_MARKDOWN:
         if m in summary['metrics'] and len(summary['controllers']) > 1:
             lines += _paired_table(summary, m)

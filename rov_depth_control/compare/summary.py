@@ -24,6 +24,9 @@ from ..analysis.montecarlo import summarize
 # The tracking error the vehicle keeps once the initial error is gone: Table 1's
 # z_err_mse is dominated by that initial transient, the same for every FL variant.
 RANK_METRIC = 'peak_abs_error'
+# Depth differences below this are equal in practice [m]: a Bar30's resolution
+# (0.2 mbar, about 2 mm of water), what the vehicle can tell apart at all.
+PRACTICAL_THRESHOLD = 0.002
 TRACE_KEYS = ('t', 'z', 'z_d', 'u', 'd', 'd_hat')
 
 Cell = Tuple[str, str]
@@ -110,23 +113,34 @@ def _empty_stats() -> Dict[str, Any]:
 
 
 def _stats(x: np.ndarray) -> Dict[str, Any]:
-    """Return summarize() of the non-NaN values and how many were NaN."""
+    """Return summarize() of the non-NaN values, P50, P95, the worst seed, the NaN count."""
     # Only NaN is left out (a run that never settled): an inf of a diverged run stays and
     # makes the mean inf, rather than making that controller look better.
     kept = x[~np.isnan(x)]
     with np.errstate(invalid='ignore'):  # inf - inf in the std of a diverged cell
         s = summarize(kept) if kept.size else _empty_stats()
+    # Over the seeds (and with a spread, the vehicles): what a fleet sees, not the
+    # Monte Carlo error of the mean. Smaller is better for every metric: the worst is the max.
+    p50, p95 = np.percentile(kept, (50.0, 95.0)) if kept.size else (math.nan, math.nan)
+    s.update(p50=float(p50), p95=float(p95), worst=float(kept.max()) if kept.size else math.nan)
     s['nan_count'] = int(x.size - kept.size)
     return s
 
 
-def _paired(x: np.ndarray, ref: np.ndarray) -> Dict[str, Any]:
-    """Return the statistics of x - ref over the seeds where both are finite."""
+def _paired(x: np.ndarray, ref: np.ndarray, threshold: float = 0.0) -> Dict[str, Any]:
+    """
+    Return the statistics of x - ref over the seeds where both are finite.
+
+    'equal': |mean difference| < ``threshold`` (equal in practice, whatever the
+    interval); 'significant': the 95% interval excludes 0 and they are not equal.
+    """
     both = np.isfinite(x) & np.isfinite(ref)
     diff = x[both] - ref[both]
     s = summarize(diff) if diff.size else _empty_stats()
     lo, hi = s['ci95']
-    s['significant'] = bool(lo > 0.0 or hi < 0.0)  # False when the CI is NaN (n < 2)
+    s['equal'] = bool(abs(s['mean']) < threshold)  # False when the mean is NaN
+    # False when the CI is NaN (n < 2).
+    s['significant'] = bool(lo > 0.0 or hi < 0.0) and not s['equal']
     ref_mean = float(np.mean(ref[both])) if diff.size else math.nan
     # mean(x)/mean(ref) - 1 on the same seeds, written so that it needs no second mean.
     s['relative'] = s['mean'] / ref_mean if ref_mean != 0.0 else math.nan
@@ -170,7 +184,7 @@ def _rank(stats: Mapping[str, Mapping[str, Any]], controllers: Sequence[str]) ->
 
 
 def compare_summary(cells: Mapping[Cell, CellData], scenarios: list, controllers: list,
-                    reference: str) -> Dict[str, Any]:
+                    reference: str, threshold: float = PRACTICAL_THRESHOLD) -> Dict[str, Any]:
     """
     Return the statistics of every cell, paired differences and a ranking per scenario.
 
@@ -182,14 +196,17 @@ def compare_summary(cells: Mapping[Cell, CellData], scenarios: list, controllers
         The matrix to report, in the order of the tables.
     reference : str
         Controller every other is compared with, seed by seed.
+    threshold : float
+        Differences of a metric in metres below this are equal in practice [m].
 
     Returns
     -------
     dict
         Plain floats, ints, bools, str and lists (NaN where undefined):
-        ``stats[scenario][controller][metric]`` = summarize() + 'nan_count';
-        ``paired[scenario][controller][metric]`` (controller - reference)
-        = summarize() + 'significant', 'relative', 'nan_count';
+        ``stats[scenario][controller][metric]`` = summarize() + 'p50', 'p95',
+        'worst', 'nan_count'; ``paired[scenario][controller][metric]``
+        (controller - reference) = summarize() + 'equal', 'significant',
+        'relative', 'nan_count';
         ``ranking[scenario]`` (by mean RANK_METRIC, best first), ``best``,
         ``worst``, ``n_seeds``, ``metrics`` (units), ``reference``.
 
@@ -203,12 +220,15 @@ def compare_summary(cells: Mapping[Cell, CellData], scenarios: list, controllers
     names = _check_matrix(cells, scenarios, controllers, reference)
     stats = {s: {c: {m: _stats(cells[(s, c)].metrics[m]) for m in names} for c in controllers}
              for s in scenarios}
-    paired = {s: {c: {m: _paired(cells[(s, c)].metrics[m], cells[(s, reference)].metrics[m])
+    limit = {m: threshold if METRICS.get(m, ('',))[0] == 'm' else 0.0 for m in names}
+    paired = {s: {c: {m: _paired(cells[(s, c)].metrics[m], cells[(s, reference)].metrics[m],
+                                 limit[m])
                       for m in names} for c in controllers if c != reference}
               for s in scenarios}
     ranking = {s: _rank(stats[s], controllers) for s in scenarios}
     return {
-        'reference': reference, 'scenarios': list(scenarios), 'controllers': list(controllers),
+        'reference': reference, 'threshold': threshold, 'scenarios': list(scenarios),
+        'controllers': list(controllers),
         'metrics': {m: {'unit': METRICS.get(m, ('?', ''))[0],
                         'description': METRICS.get(m, ('', m))[1]} for m in names},
         'n_seeds': {s: int(cells[(s, reference)].seeds.size) for s in scenarios},

@@ -146,6 +146,41 @@ def test_a_constant_offset_is_significant_and_zero_mean_noise_follows_its_ci():
     assert_allclose(p['z_err_mse']['ci95'], [lo, hi], rtol=RTOL, atol=0.0)
 
 
+def test_cells_report_the_median_the_95th_percentile_and_the_worst_seed(matrix):
+    vals, _, summary = matrix
+    for (s, c), v in vals.items():
+        for m in METRICS:
+            x = np.sort(v[m])  # 30 seeds: P50 halfway between the 15th and 16th
+            st = summary['stats'][s][c][m]
+            assert_allclose(st['p50'], 0.5 * (x[14] + x[15]), rtol=RTOL, atol=0.0)
+            # P95 at rank 0.95 (n - 1) = 27.55, linear between ranks 27 and 28.
+            assert_allclose(st['p95'], x[27] + 0.55 * (x[28] - x[27]), rtol=RTOL, atol=0.0)
+            assert st['worst'] == x[-1]
+
+
+@pytest.mark.parametrize('offset,threshold,equal', [
+    (0.25e-3, cmp.PRACTICAL_THRESHOLD, True),  # 0.25 mm: below a Bar30's 2 mm
+    (0.25e-3, 0.1e-3, False),
+    (3e-3, cmp.PRACTICAL_THRESHOLD, False),
+])
+def test_a_difference_below_the_threshold_is_equal_though_its_interval_excludes_zero(
+        offset, threshold, equal):
+    rng = np.random.default_rng(8)
+    n = 40
+    ref = _values(rng, n, scale=0.01)
+    other = {m: v + offset + 1e-6 * rng.standard_normal(n) for m, v in ref.items()}
+    cells = cmp.assemble(_chunks('paper', 'none', ref, [range(n)])
+                         + _chunks('paper', 'pid', other, [range(n)]))
+    summary = cmp.compare_summary(cells, ['paper'], ['none', 'pid'], 'none', threshold)
+    assert summary['threshold'] == threshold
+    for m, (unit, _) in METRICS.items():
+        p = summary['paired']['paper']['pid'][m]
+        assert p['ci95'][0] > 0.0  # the interval excludes zero for every metric
+        # The threshold is a depth: only metrics in metres can be equal by it.
+        assert p['equal'] is (equal and unit == 'm'), m
+        assert p['significant'] is not p['equal'], m
+
+
 def test_nan_values_are_left_out_and_counted():
     rng = np.random.default_rng(6)
     n = 20
@@ -202,6 +237,8 @@ def test_markdown_names_every_cell_with_its_value(matrix):
     assert p['significant']  # pid = 2 x none on every seed
     assert f"**{p['mean']:.3g} [" in md
     assert '| paper | rbf_gd < none < pid | rbf_gd | pid |' in md
+    st = summary['stats']['waves']['pid']['peak_abs_error']
+    assert f"{st['p50']:.3g}/{st['p95']:.3g}/{st['worst']:.3g}" in md
 
 
 def _png(path):
