@@ -52,6 +52,12 @@ def add_arguments(parser) -> None:
                         help='seeds per task; memory is bounded by it (default %(default)s)')
     parser.add_argument('--workers', type=int, metavar='N',
                         help='local worker processes (default: one per CPU)')
+    parser.add_argument('--threshold', type=float, default=cmp.PRACTICAL_THRESHOLD,
+                        metavar='M', help='depth differences below this are equal in practice '
+                                          "(default %(default)s m, a Bar30's resolution)")
+    parser.add_argument('--keep-initial-error', action='store_true',
+                        help="start from each scenario's initial state (default: on the "
+                             'reference, so no controller is scored on an initial step)')
     parser.add_argument('--scheduler', metavar='ADDRESS',
                         help='a Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: local '
                              'processes, nothing to start)')
@@ -73,15 +79,15 @@ def scenario_list(text: str, overrides=()) -> List[str]:
     return names
 
 
-def make_tasks(scenarios, names, seeds: np.ndarray, chunk: int, overrides=()
-               ) -> List[ChunkTask]:
+def make_tasks(scenarios, names, seeds: np.ndarray, chunk: int, overrides=(),
+               start_on_reference: bool = True) -> List[ChunkTask]:
     """Chunks of every cell; the first chunk of each keeps its first seed's trace."""
     tasks = []
     for s in scenarios:
         for c in names:
             for i in range(0, len(seeds), chunk):
                 tasks.append(ChunkTask(s, c, tuple(int(x) for x in seeds[i:i + chunk]), i == 0,
-                                       overrides))
+                                       overrides, start_on_reference))
     # The slowest controller first: the workers then finish together.
     return sorted(tasks, key=lambda t: t.controller != 'rbf_pinv')
 
@@ -110,7 +116,10 @@ def run(args) -> int:
         raise UsageError('--chunk and --workers must be at least 1')
     out = writable_dir(Path(args.out))
     seeds = args.first_seed + np.arange(args.seeds, dtype=np.int64)
-    tasks = make_tasks(scenarios, names, seeds, args.chunk, overrides)
+    if not args.threshold >= 0.0:
+        raise UsageError(f'--threshold must be a depth >= 0 m (got {args.threshold})')
+    tasks = make_tasks(scenarios, names, seeds, args.chunk, overrides,
+                       not args.keep_initial_error)
     try:
         where = executors.describe(args.scheduler, args.workers)
     except executors.SchedulerError as exc:
@@ -129,7 +138,8 @@ def run(args) -> int:
     # Tables and figure files name a scenario by its file's stem, not the path given.
     labels = report.scenario_labels(scenarios)
     cells = {(labels[s], c): cell for (s, c), cell in cmp.assemble(results).items()}
-    summary = cmp.compare_summary(cells, [labels[s] for s in scenarios], names, args.reference)
+    summary = cmp.compare_summary(cells, [labels[s] for s in scenarios], names, args.reference,
+                                  args.threshold)
     steps = sum(r.steps for r in results)
     baseline = _baseline_steps_per_s(min(args.chunk, args.seeds))
     meta = {

@@ -176,6 +176,7 @@ def test_compare_writes_the_matrix_and_is_the_same_however_chunked(tmp_path):
     (lambda d: ['--controllers', 'pid,lqr'], "unknown controller 'lqr'"),
     (lambda d: ['--reference', 'lqr'], "unknown --reference 'lqr'"),
     (lambda d: ['--seeds', 1], '--seeds must be at least 2'),
+    (lambda d: ['--threshold', -0.001], '--threshold must be a depth >= 0 m'),
     (lambda d: ['--scenarios', str(d / 'bad.yaml')],
      "parameter 'thruster_time_constant' = -1.0 is out of range"),
     (lambda d: ['--scenarios', str(d / 'missing.yaml')], 'not found'),
