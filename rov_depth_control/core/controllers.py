@@ -6,6 +6,19 @@ FL); the baselines are FL with the exact drag model (the best an estimator
 can do), FL with a disturbance observer, a cascaded PID and sliding mode. On
 the node graph a controller is the controller node's ``law`` and the
 estimator node's ``estimator``; unknown names are refused.
+
+Examples
+--------
+>>> CONTROLLERS['rbf_pinv'], CONTROLLERS['pid']
+(('feedback_linearization', 'rbf_pinv'), ('pid', 'none'))
+>>> from rov_depth_control.core.params import load_scenario
+>>> values = configure(load_scenario(), 'sliding_mode')
+>>> values['law'], values['estimator'], name_of(values)
+('sliding_mode', 'none', 'sliding_mode')
+>>> check('lqr')  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+...
+ValueError: unknown controller 'lqr' (known: none, perceptron, ...)
 """
 
 from __future__ import annotations

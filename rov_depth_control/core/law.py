@@ -54,6 +54,26 @@ class FeedbackLinearization:
 
     Every law has that call (once per control tick) and ``reset()``; floats
     (one vehicle) or arrays of shape (B,) (a batch).
+
+    Examples
+    --------
+    With config/default.yaml's m = 50 kg and lambda = 1/s, 0.1 m below a
+    resting reference and d_hat = 2 N, Eq. 4 gives 50 (-0.1) + 2 = -3 N:
+
+    >>> from rov_depth_control.core.params import load_scenario
+    >>> from rov_depth_control.core.trajectory import Reference
+    >>> fl = FeedbackLinearization(load_scenario())
+    >>> rest = Reference(z=0.0, z_dot=0.0, z_ddot=0.0)
+    >>> round(fl.control(z=0.1, z_dot=0.0, ref=rest, d_hat=2.0), 9)
+    -3.0
+
+    A batch of two vehicles, 0.1 m below and above:
+
+    >>> import numpy as np
+    >>> u = fl.control(np.array([0.1, -0.1]), np.zeros(2), rest, np.zeros(2))
+    >>> np.round(u, 9).tolist()
+    [-5.0, 5.0]
+
     """
 
     name = 'feedback_linearization'
@@ -144,7 +164,39 @@ LAWS = {cls.name: cls for cls in (FeedbackLinearization, CascadedPid, SlidingMod
 
 
 def make_law(values: Mapping[str, Any], batch=None):
-    """Build the law named by ``values['law']``; unknown names are refused."""
+    """
+    Build the law named by ``values['law']`` (a key of :data:`LAWS`); unknown names are refused.
+
+    Parameters
+    ----------
+    values : mapping
+        Scenario parameters (see :mod:`.params`): the law's name and its gains.
+    batch : int or None
+        None for one vehicle on floats, B for B vehicles on arrays of shape (B,).
+
+    Returns
+    -------
+    FeedbackLinearization, CascadedPid or SlidingMode
+
+    Raises
+    ------
+    ValueError
+        ``values['law']`` is not in :data:`LAWS` (the message lists the known ones).
+
+    Examples
+    --------
+    >>> from rov_depth_control.core.params import load_scenario
+    >>> values = load_scenario()
+    >>> make_law(values).name
+    'feedback_linearization'
+    >>> make_law(dict(values, law='sliding_mode'), batch=8).name
+    'sliding_mode'
+    >>> make_law(dict(values, law='lqr'))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: unknown law 'lqr' (known: feedback_linearization, pid, sliding_mode...)
+
+    """
     name = values['law']
     try:
         cls = LAWS[name]

@@ -142,9 +142,40 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
     """
     Run one scenario with controller ``kind`` and return its time series.
 
-    ``kind``: a name of core/controllers.py (default: the law and estimator of
-    ``values``). ``seeds`` None runs one vehicle with ``values['seed']`` on floats; an
-    array of seeds runs that many independent vehicles at once, vectorized.
+    Parameters
+    ----------
+    values : mapping
+        Scenario parameters (see :mod:`.params`), e.g. from ``load_scenario``.
+    kind : str, optional
+        A name of core/controllers.py (default: the law and estimator of ``values``).
+    seeds : array of int, optional
+        None runs one vehicle with ``values['seed']`` on floats; an array of
+        seeds runs that many independent vehicles at once, vectorized.
+
+    Returns
+    -------
+    SimulationResult
+        Series of shape (n,), or (n, B) for B seeds.
+
+    Examples
+    --------
+    Two seconds of conventional FL: 400 control ticks at 200 Hz.
+
+    >>> import numpy as np
+    >>> from rov_depth_control.core.params import load_scenario
+    >>> values = load_scenario(None, {'duration': 2.0})
+    >>> res = simulate(values, 'none')
+    >>> res.kind, res.u.shape, int(res.t_ns[1] - res.t_ns[0])  # tick period [ns]
+    ('none', (400,), 5000000)
+
+    Three seeds at once; each column is that seed's single run, bit for bit:
+
+    >>> batch = simulate(values, 'none', seeds=np.array([1, 2, 3]))
+    >>> batch.u.shape
+    (400, 3)
+    >>> bool(np.array_equal(batch.u[:, 0], simulate(dict(values, seed=1), 'none').u))
+    True
+
     """
     values = controllers.configure(values, kind) if kind else dict(values)
     grid = Grid(values)
