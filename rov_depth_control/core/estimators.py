@@ -377,7 +377,50 @@ def make_estimator(kind: str, values: Mapping[str, Any], batch=None) -> Estimato
     """
     Build the estimator registered as ``kind``; unknown names are refused.
 
-    ``batch`` None: one vehicle (floats in, float out); an int B: B vehicles.
+    Parameters
+    ----------
+    kind : str
+        A key of :data:`ESTIMATORS` ('none', 'perceptron', 'rbf_gd', ...).
+    values : mapping
+        Scenario parameters (see :mod:`.params`).
+    batch : int or None
+        None: one vehicle (floats in, float out); an int B: B vehicles (arrays of shape (B,)).
+
+    Returns
+    -------
+    Estimator
+
+    Raises
+    ------
+    ValueError
+        ``kind`` is not registered (the message lists the known ones).
+
+    Examples
+    --------
+    One training step of the perceptron (Alg. 1) on a target f = 5 N: the
+    inner loop stops once the residual r satisfies r^2 / 2 <= train_threshold.
+
+    >>> import math
+    >>> from rov_depth_control.core.params import load_scenario
+    >>> values = load_scenario()
+    >>> est = make_estimator('perceptron', values)
+    >>> d_hat = est.step(EstimatorInput(z=0.0, z_dot=0.1, sigma=0.1, target=5.0))
+    >>> abs(d_hat - 5.0) <= math.sqrt(2.0 * values['train_threshold'])
+    True
+
+    The exact drag model is c z_dot|z_dot| (c = 250 kg/m): 10 N at 0.2 m/s,
+    here for a batch of two vehicles.
+
+    >>> import numpy as np
+    >>> oracle = make_estimator('exact_model', values, batch=2)
+    >>> inp = EstimatorInput(np.zeros(2), np.array([0.2, -0.2]), np.zeros(2), np.zeros(2))
+    >>> np.round(oracle.step(inp), 9).tolist()
+    [10.0, -10.0]
+    >>> make_estimator('kalman', values)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: unknown estimator 'kalman' (known: none, perceptron, ...)
+
     """
     try:
         cls = ESTIMATORS[kind]
