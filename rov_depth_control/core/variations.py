@@ -6,8 +6,8 @@ A scenario may give a parameter P of :data:`VARIED` a spread s (the parameter
 parametric uncertainty as robust control states it (a bound, like the
 sliding mode's D, rather than a distribution with tails that reach a negative
 mass). The draw comes from the seed's own stream, numpy's generator seeded
-with (seed, STREAM), independent of the plant's (stream 0) and the pressure
-sensor's (stream 1) noise: it depends on the seed alone, the same in one run,
+with (seed, STREAM), independent of the noise streams of the plant and the
+sensors (0, 1, 2, ...): it depends on the seed alone, the same in one run,
 in a batch, in any chunk on any worker, and every controller meets the same
 vehicle on the same seed. Only the plant's world varies: the laws and the
 estimators keep the scenario's nominal model (what the designer knows).
@@ -25,7 +25,7 @@ import numpy as np
 # s's mass is the same whichever other parameters are spread.
 VARIED = ('plant_mass_scale', 'plant_drag_scale', 'external_force', 'accelerometer_bias',
           'measurement_delay')
-STREAM = 2
+STREAM = 1000  # far from the noise streams, which count up from 0
 
 
 def spread_name(name: str) -> str:
