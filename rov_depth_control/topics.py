@@ -39,6 +39,11 @@ REF_ACCELERATION = '/rov/reference/acceleration'
 THRUST = '/rov/thrust'
 DISTURBANCE_ESTIMATE = '/rov/disturbance_estimate'
 
+# The state the controller uses, the plant's whole sample, the reference.
+STATE_TOPICS = (DEPTH, VELOCITY)
+SAMPLE_TOPICS = (DEPTH, VELOCITY, ACCELERATION)
+REFERENCE_TOPICS = (REF_DEPTH, REF_VELOCITY, REF_ACCELERATION)
+
 # Not analysed, but part of the graph's interface:
 # the thrust the plant applied over the step starting at the stamp (after saturation)
 THRUST_APPLIED = '/rov/thrust_applied'
@@ -48,6 +53,13 @@ CONTROLLER_STATUS = '/rov/controller/status'
 CONTROLLER_STATUS_TYPE = 'std_msgs/msg/String'
 # The mode of a controller with nothing to report (any other text is an episode worth naming).
 STATUS_OK = 'ok'
+# the simulated plant's world, std_msgs/String, latched: 'holding' (the vehicle held at
+# its initial state, the world's clock not started) until the reference's t = 0, then
+# 'running: ...' naming the start instant and how long the world was held
+PLANT_STATUS = '/rov/plant/status'
+PLANT_STATUS_TYPE = 'std_msgs/msg/String'
+PLANT_STATUS_HOLDING = 'holding'
+PLANT_STATUS_RUNNING = 'running'
 
 # What the analysis needs to compute Table 1 and Figure 3 from a bag.
 REQUIRED_FOR_TABLE1 = (DEPTH, REF_DEPTH, THRUST)
@@ -58,9 +70,10 @@ GRAPH_TOPICS = dict(TOPICS, **{THRUST_APPLIED: THRUST_APPLIED_TYPE})
 # Every topic of the graph -> ROS type: what the recorder records by default, as
 # `ros2 bag record --all` of the running graph would.
 RECORDED_TOPICS = dict({t: typ for t, (typ, _) in GRAPH_TOPICS.items()},
-                       **{CONTROLLER_STATUS: CONTROLLER_STATUS_TYPE})
+                       **{CONTROLLER_STATUS: CONTROLLER_STATUS_TYPE,
+                          PLANT_STATUS: PLANT_STATUS_TYPE})
 # Published transient local: a subscription must be too, to get the state already latched.
-LATCHED_TOPICS = (CONTROLLER_STATUS,)
+LATCHED_TOPICS = (CONTROLLER_STATUS, PLANT_STATUS)
 
 # Positions and the whole reference are in the world frame; velocities,
 # accelerations and forces of the vehicle in its body frame.

@@ -33,6 +33,11 @@ def period_ns(rate_hz: float) -> int:
     return int(round(NS / rate_hz))
 
 
+def n_ticks(duration_s: float, t_c: int) -> int:
+    """Control ticks in a run of ``duration_s`` [s] at period ``t_c`` [ns]."""
+    return int(round(duration_s * NS)) // t_c
+
+
 def latest_at_or_before(t_ns: int, period: int) -> int:
     """Index of the latest sample of a ``period`` grid at or before ``t_ns``."""
     return t_ns // period

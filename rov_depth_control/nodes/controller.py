@@ -16,9 +16,10 @@ The modes (core/modes.py): ``safe: ...`` (no usable state or no reference:
 zero thrust, until fresh inputs return; then control resumes by itself),
 ``hold: reference stale`` (the last desired depth, zero desired velocity and
 acceleration), ``fallback: ...`` (no usable d_hat: conventional FL), ``ok``.
-Non-finite state samples are never used. When a tick happens and on which
-inputs is :mod:`.controller_stepping`'s (real time with the timeouts below;
-lockstep waits for the schedule's inputs instead).
+Non-finite state samples are never used. Real time: a tick every control
+period on the wall clock with the newest inputs, their ages judged by the
+timeouts below; lockstep: tick k once the inputs core/schedule.py prescribes
+are in (the latest plant sample at or before t_k, ref(t_k), d_hat of tick k-1).
 """
 
 from __future__ import annotations
@@ -30,12 +31,12 @@ import time
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from .controller_stepping import Lockstep, RealTime
+from .drivers import Lockstep, RealTime, StartGate
 from .lifecycle import run
-from .messages import CONTROLLER_STATUS, encode, msg_type
+from .messages import encode, msg_type
 from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
                      SUBSCRIBER_WAIT_TIMEOUT)
-from .qos import STATUS_QOS
+from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
 from .. import timing_log, topics
@@ -65,9 +66,6 @@ WAIT_FOR_SUBSCRIBERS = node_param(
 EXTRA = [(LOCKSTEP, False), (STATE_TIMEOUT, 0.1), (ESTIMATE_TIMEOUT, 0.1),
          (REFERENCE_TIMEOUT, 0.5), (STALL_WARNING, 2.0), (CPU_SLICE, 1e-4),
          (WAIT_FOR_SUBSCRIBERS, 0), (SUBSCRIBER_WAIT_TIMEOUT, 5.0)]
-STATE_TOPICS = (topics.DEPTH, topics.VELOCITY)
-REF_TOPICS = (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
-
 OK = modes.OK
 
 
@@ -85,23 +83,32 @@ class ControllerNode(Node):
         self.timing = declare_timing_log(self)  # rov-depth bench only; None: off
         self.used = (-1, -1)  # stamps of the state and the d_hat the tick used (-1: none)
 
-        self.states = StampedRecords(('z', 'z_dot'), topics=STATE_TOPICS)
-        self.refs = StampedRecords(('z', 'z_dot', 'z_ddot'), topics=REF_TOPICS)
+        self.states = StampedRecords(('z', 'z_dot'), topics=topics.STATE_TOPICS)
+        self.refs = StampedRecords(('z', 'z_dot', 'z_ddot'), topics=topics.REFERENCE_TOPICS)
         self.estimates = StampedRecords(('d_hat',), topics=(topics.DISTURBANCE_ESTIMATE,))
         self.nonfinite_states = 0
         self.status = None
         self._reminded_ns = 0
         self.ticks = 0
 
-        stepping = Lockstep if self.lockstep else RealTime
         self.thrust_publisher = self.create_publisher(
-            msg_type(topics.THRUST), topics.THRUST, stepping.PUBLISH_QOS)
-        self._status_pub = self.create_publisher(String, CONTROLLER_STATUS, STATUS_QOS)
+            msg_type(topics.THRUST), topics.THRUST,
+            LOCKSTEP_LATCHED_QOS if self.lockstep else STREAM_QOS)
+        self._status_pub = self.create_publisher(String, topics.CONTROLLER_STATUS, STATUS_QOS)
         inputs = [(topic, partial(self._on_input, records, field))
                   for records in (self.states, self.refs, self.estimates)
                   for field, topic in records.topics.items()]
-        self.stepping = stepping(self, inputs)
-        self.loop = self.stepping.loop
+        if self.lockstep:
+            self.driver = Lockstep(self, inputs, schedule.n_ticks(v['duration'], self.t_c),
+                                   self._lockstep_inputs, self._lockstep_tick,
+                                   v['stall_warning'], what='control tick')
+        else:
+            # The first command waits for its subscribers (a command sent before the
+            # recorder matched would be missing from its bag); the plant applies zero meanwhile.
+            gate = StartGate(self, [self.thrust_publisher], v['wait_for_subscribers'],
+                             v['subscriber_wait_timeout'])
+            self.driver = RealTime(self, self.t_c, inputs, self._tick, gate, v['cpu_slice'])
+        self.loop = self.driver.loop
 
     def _on_input(self, records, field, t_ns, value, received_ns: int = 0) -> None:
         if self.timing is not None and records is self.states:
@@ -114,7 +121,40 @@ class ControllerNode(Node):
                 throttle_duration_sec=1.0)
         records.put(t_ns, field, value)  # non-finite records are skipped when read
 
-    def tick(self, t_ns: int, state, mode: modes.Mode) -> None:
+    def _tick(self, _scheduled_ns: int) -> None:
+        """Real time: u from the newest inputs, stamped when the tick runs; ages judged."""
+        now = self.get_clock().now().nanoseconds
+        p = self.params
+        state = self.states.latest()  # finite samples only
+        estimate = self.estimates.latest(finite_only=False)  # a non-finite one: fallback
+        mode = modes.decide(now, state, self.refs.latest(), estimate, modes.Timeouts(
+            p['state_timeout'], p['reference_timeout'], p['estimate_timeout']))
+        if mode.reference is None:
+            self.used = (-1, -1)
+        else:
+            self.used = (state[0], estimate[0] if mode.estimate_used else -1)
+        self._command(now, state and state[1], mode)
+
+    def _lockstep_inputs(self, k: int):
+        """Tick k's inputs (the schedule's), or the topics still lacking."""
+        t_k = k * self.t_c
+        t_j = schedule.sample_for_tick(k, self.t_p, self.t_c) * self.t_p
+        ref, state = self.refs.get(t_k), self.states.get(t_j)
+        est = (0.0,) if k == 0 else self.estimates.get(t_k - self.t_c)  # initial weights: 0
+        if ref is None or state is None or est is None:
+            # In the order they usually come: refs (ahead), d_hat, then the sample.
+            return (self.refs.lacking(t_k) + (self.estimates.lacking(t_k - self.t_c) if k else [])
+                    + self.states.lacking(t_j))
+        return t_k, (t_j, state), (t_k, ref), (t_k - self.t_c, est)
+
+    def _lockstep_tick(self, _k: int, inputs) -> None:
+        t_k, state, ref, est = inputs
+        self._command(t_k, state[1], modes.decide(t_k, state, ref, est))
+        self.states.prune(state[0])
+        self.refs.prune(t_k)
+        self.estimates.prune(est[0])
+
+    def _command(self, t_ns: int, state, mode: modes.Mode) -> None:
         """Publish u of tick ``t_ns`` in ``mode`` with state (z, z_dot) (None: safe output)."""
         u, status = modes.thrust(mode, state, self.law)
         if self.timing is not None:
@@ -126,11 +166,6 @@ class ControllerNode(Node):
         if status == self.status and status.startswith('safe'):
             self._remind(status)
         self._set_status(status)
-
-    @property
-    def k(self) -> int:
-        """Lockstep: the next tick."""
-        return self.stepping.k
 
     def _remind(self, status: str) -> None:
         """Warn once a second while the safe output lasts (the first warning came on entry)."""

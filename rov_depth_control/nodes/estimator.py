@@ -16,8 +16,11 @@ parameters  the estimator's hyperparameters, SCENARIO (core/params.py), the
 
 u in f is the thrust the plant applied over the step that produced sample j:
 /rov/thrust_applied stamped exactly t_j - Tp. Without that message the sample
-is not learned from (no guess at u); lockstep waits for it. When a tick
-happens is :mod:`.estimator_stepping`'s.
+is not learned from (no guess at u); lockstep waits for it. Real time: the
+tick is each thrust command u_k (stamp t_k), on the newest inputs at or before
+t_k, none older than ``state_timeout``; lockstep: tick k as soon as its sample,
+reference and applied thrust are in (tick k needs no u_k: they are all out
+before it, so d_hat_k is computed while the controller works).
 
 The kind (``estimator`` = none | perceptron | rbf_gd | rbf_pinv | exact_model |
 disturbance_observer) comes from
@@ -34,13 +37,15 @@ import math
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from .estimator_stepping import Lockstep, RealTime
+from .drivers import Lockstep, Triggered
 from .lifecycle import run
-from .messages import encode, msg_type, THRUST_APPLIED
+from .messages import encode, msg_type
 from .params import LOCKSTEP, node_param, NodeParameters, STALL_WARNING
+from .qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from .records import StampedRecords
 from .. import topics
 from ..core import schedule, training
+from ..core.schedule import NS
 from ..core.estimators import make_estimator
 from ..core.trajectory import Reference
 
@@ -58,8 +63,6 @@ STATE_TIMEOUT = node_param(
     'real-time: no estimate from a plant sample older than this at the control tick [s]',
     0.0, 3600.0, True)
 EXTRA = [(LOCKSTEP, False), (TARGET_LIMIT, 1e5), (STATE_TIMEOUT, 0.1), (STALL_WARNING, 2.0)]
-SAMPLE_TOPICS = (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION)
-REF_TOPICS = (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
 
 
 def _store(records, field, t_ns, value, _received_ns=0) -> None:
@@ -83,24 +86,73 @@ class EstimatorNode(Node):
         self.rejected_targets = 0    # targets refused by the sanity bound
         self.unpaired = 0            # samples not learned from: their applied thrust unknown
 
-        self.samples = StampedRecords(('z', 'z_dot', 'z_ddot'), topics=SAMPLE_TOPICS)
-        self.refs = StampedRecords(('z', 'z_dot', 'z_ddot'), topics=REF_TOPICS)
-        self.applied = StampedRecords(('u',), topics=(THRUST_APPLIED,))  # by step start
-        stepping = Lockstep if self.lockstep else RealTime
+        self.skipped = 0             # real-time ticks without a fresh sample or reference
+        self.nonfinite_thrusts = 0
+
+        self.samples = StampedRecords(('z', 'z_dot', 'z_ddot'), topics=topics.SAMPLE_TOPICS)
+        self.refs = StampedRecords(('z', 'z_dot', 'z_ddot'), topics=topics.REFERENCE_TOPICS)
+        self.applied = StampedRecords(('u',), topics=(topics.THRUST_APPLIED,))  # by step start
         self._pub = self.create_publisher(
             msg_type(topics.DISTURBANCE_ESTIMATE), topics.DISTURBANCE_ESTIMATE,
-            stepping.PUBLISH_QOS)
+            LOCKSTEP_LATCHED_QOS if self.lockstep else STREAM_QOS)
         inputs = [(topic, partial(_store, records, field))
                   for records in (self.samples, self.refs, self.applied)
                   for field, topic in records.topics.items()]
-        self.stepping = stepping(self, inputs)
-        self.loop = self.stepping.loop
+        if self.lockstep:
+            self.driver = Lockstep(self, inputs, schedule.n_ticks(v['duration'], self.t_c),
+                                   self._lockstep_inputs, self._lockstep_tick,
+                                   v['stall_warning'], what='estimator tick')
+        else:
+            # d_hat of tick k is due before tick k+1: one control period after t_k.
+            self.driver = Triggered(self, topics.THRUST, inputs, self._on_thrust, self.t_c)
+        self.loop = self.driver.loop
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.get_logger().info(f'estimator: {self.est.kind}')
 
-    def drain_inputs(self) -> int:
-        """Take the inputs queued since the last tick (samples, refs, applied thrusts)."""
-        return self.stepping.inputs.drain()
+    def _on_thrust(self, t_k: int, u_k: float) -> None:
+        """Real time: the tick of u_k, on the newest sample and reference at or before t_k."""
+        if not math.isfinite(u_k):
+            # The plant holds its last valid command, so the thrust history skips it too.
+            self.nonfinite_thrusts += 1
+            self.get_logger().warning(f'non-finite thrust ignored ({self.nonfinite_thrusts} '
+                                      'since start)', throttle_duration_sec=1.0)
+            return
+        sample = self.samples.latest(at_or_before=t_k)
+        ref = self.refs.latest(at_or_before=t_k)
+        if sample is None or ref is None or \
+                (t_k - sample[0]) / NS > self.params['state_timeout']:
+            self.skipped += 1
+            self.get_logger().warning(
+                'no fresh plant sample or reference at the control tick: no estimate '
+                f'({self.skipped} ticks so far)', throttle_duration_sec=1.0)
+            return
+        if sample[0] == self.last_sample_ns:
+            d_hat = self.d_hat  # the plant has not moved since: nothing new to learn
+        else:
+            d_hat = self.estimate(*sample, ref[1])
+        self._publish(t_k, d_hat)
+        self.loop.tick(t_k)
+
+    def _lockstep_inputs(self, k: int):
+        """Tick k's sample, reference (the controller's) and applied thrust, or what lacks."""
+        t_k = k * self.t_c
+        t_j = schedule.sample_for_tick(k, self.t_p, self.t_c) * self.t_p
+        sample, ref = self.samples.get(t_j), self.refs.get(t_k)
+        behind = training.has_step_behind(t_j, self.t_p)  # sample 0 has no applied thrust
+        if sample is None or ref is None or (behind and self.applied.get(t_j - self.t_p) is None):
+            # In the order they usually come: refs (ahead), the applied thrust
+            # (published with the step), then the sample's depth, velocity, accel.
+            return (self.refs.lacking(t_k)
+                    + (self.applied.lacking(t_j - self.t_p) if behind else [])
+                    + self.samples.lacking(t_j))
+        return t_k, t_j, sample, ref
+
+    def _lockstep_tick(self, _k: int, inputs) -> None:
+        t_k, t_j, sample, ref = inputs
+        self._publish(t_k, self.estimate(t_j, sample, ref))
+        self.samples.prune(t_j)
+        self.refs.prune(t_k)
+        self.applied.prune(t_j - self.t_p)
 
     def estimate(self, t_j: int, sample, ref) -> float:
         """Train on plant sample ``t_j`` (Algs. 1-3), return d_hat (NaN if rejected)."""
@@ -130,7 +182,7 @@ class EstimatorNode(Node):
             self.d_hat = d_hat
         return d_hat
 
-    def publish(self, t_k: int, d_hat: float) -> None:
+    def _publish(self, t_k: int, d_hat: float) -> None:
         self._pub.publish(encode(topics.DISTURBANCE_ESTIMATE, t_k, d_hat))
 
     def _restart(self, why: str) -> None:

@@ -2,37 +2,47 @@
 Plant node: the ROV heave dynamics of Eq. 2 (core Plant, RK4) on topics.
 
 ==========  ===================================================================
-subscribes  /rov/thrust: the command u, stamped with its control tick
+subscribes  /rov/thrust: the command u, stamped with its control tick;
+            /rov/reference/depth (real time): its first stamp is the world's
+            t = 0
 computes    one plant period of Eq. 2 per step (core.plant.Plant.step, with
             the thrust saturated at ``thrust_limit`` and the thrusters' lag),
             and what the vehicle's sensors report (core.sensors)
 publishes   /rov/depth, /rov/velocity, /rov/acceleration (as reported) and
             /rov/disturbance (the true d), stamped with the sample's time;
             /rov/thrust_applied (after saturation), stamped with the step's
-            start; /clock in lockstep
+            start; /rov/plant/status (latched); /clock in lockstep
 parameters  SCENARIO (core/params.py) and the node's own below
 ==========  ===================================================================
 
-When a step happens and with which command is :mod:`.plant_stepping`'s
-(real time: a fixed-rate loop on the wall clock; lockstep: a step per
-command). Non-finite thrust (NaN/inf) is never integrated: the last valid
-command stays in effect, as if the bad message had been lost; a command that
-stays bad is handled by ``thrust_timeout`` (real time). Saturation lives in
-the core plant; this node makes it visible (/rov/thrust_applied, a counter, a
-throttled warning).
+The world (F_ext(t), the noise streams, the sensors) starts with the
+experiment: in real time the plant holds the vehicle at its initial state,
+as on a launch crane, and publishes that state exactly (status ``holding``)
+until the first reference arrives; sample 0 of the world is then stamped
+with the reference's t = 0 (status ``running: ...``, naming the instant and
+how long the world was held), so a real-time run meets the world at the
+phase the in-process run does. Lockstep starts at t = 0 at once.
+Non-finite thrust is never integrated: the last valid command stays in
+effect, as if the bad message had been lost; a command that stays bad is
+handled by ``thrust_timeout`` (real time).
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
 
+from .drivers import Lockstep, RealTime, StartGate
 from .lifecycle import run
-from .messages import encode, msg_type, THRUST_APPLIED
+from .messages import CLOCK, encode, encode_clock, msg_type
 from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
                      SUBSCRIBER_WAIT_TIMEOUT)
-from .plant_stepping import Lockstep, RealTime, ThrustHold
+from .qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
+from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
 from .. import timing_log, topics
 from ..core import schedule
@@ -45,13 +55,15 @@ SCENARIO = ('mass', 'drag_coefficient', 'plant_mass_scale', 'plant_drag_scale',
             'wave_force_amplitude', 'wave_period', 'thruster_time_constant', 'noise_std',
             'plant_rate', 'initial_depth', 'initial_velocity', 'thrust_limit', 'seed',
             'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta', 'control_rate',
-            'duration')
+            'duration', 'thruster_deadband', 'thruster_rate_limit', 'accelerometer_noise',
+            'accelerometer_bias', 'measurement_delay', 'depth_sensor_resolution')
 # Physical constants may change while running (e.g. a step in external_force);
 # rates, initial state, seed, noise and the sensor fix the schedule and the noise.
 READ_ONLY = ('noise_std', 'plant_rate', 'initial_depth', 'initial_velocity', 'seed',
              'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta',
-             'control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
-             'subscriber_wait_timeout', 'clock_period', 'cpu_slice')
+             'accelerometer_noise', 'accelerometer_bias', 'measurement_delay',
+             'depth_sensor_resolution', 'control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
+             'subscriber_wait_timeout', 'clock_period', 'cpu_slice', 'hold_until_reference')
 THRUST_TIMEOUT = node_param(
     'thrust_timeout', 'float',
     'real-time: zero thrust once the command in effect is older than this (by its stamp) [s]',
@@ -65,9 +77,15 @@ CLOCK_PERIOD = node_param(
     'lockstep: publish /clock every this much simulated time, and at the last sample '
     '(every subscriber of /clock - each node under use_sim_time - takes each one) [s]',
     0.0, 3600.0, True)
+HOLD_UNTIL_REFERENCE = node_param(
+    'hold_until_reference', 'bool',
+    "real-time: hold the vehicle at its initial state until the first reference's stamp, "
+    "the world's t = 0 (false: the world starts with the node)")
 EXTRA = [(LOCKSTEP, False), (THRUST_TIMEOUT, 0.5), (STALL_WARNING, 2.0), (CPU_SLICE, 1e-4),
-         (WAIT_FOR_SUBSCRIBERS, 0), (SUBSCRIBER_WAIT_TIMEOUT, 5.0), (CLOCK_PERIOD, 0.02)]
-SAMPLE_TOPICS = (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION, topics.DISTURBANCE)
+         (WAIT_FOR_SUBSCRIBERS, 0), (SUBSCRIBER_WAIT_TIMEOUT, 5.0), (CLOCK_PERIOD, 0.02),
+         (HOLD_UNTIL_REFERENCE, True)]
+SAMPLE_TOPICS = topics.SAMPLE_TOPICS + (topics.DISTURBANCE,)
+MAX_CATCH_UP = 0.1  # [s] real time further behind (a suspended process): skip the lost time
 
 
 class PlantNode(Node):
@@ -83,24 +101,160 @@ class PlantNode(Node):
         self.plant = Plant(PlantParams.from_values(v), v['initial_depth'],
                            v['initial_velocity'], self.t_p / NS, v['seed'])
         self.sensor = DepthSensor(v, v['seed'])  # what the vehicle reports of its state
-        self.lockstep = v['lockstep']
         self.timing = declare_timing_log(self)  # rov-depth bench only; None: off
         self.thrust = ThrustHold(self)  # the command in effect
-        self.j = 0  # index of the latest published sample
+        self.commands = StampedRecords(('u',))  # real time: valid commands by stamp
+        self.j = 0            # index of the latest sample of the world
+        self.t0_ns = None     # the world's t = 0 (None: not started, holding)
+        self.hold_since_ns = None  # stamps of the first and the last held sample
+        self.held_ns = None
+        self._sample0_due = False
+        self.late_ticks = 0   # real-time ticks that had steps to catch up
+        self._timed_out = False
 
-        stepping = Lockstep if self.lockstep else RealTime
-        self._pubs = {t: self.create_publisher(msg_type(t), t, stepping.PUBLISH_QOS)
-                      for t in SAMPLE_TOPICS + (THRUST_APPLIED,)}
-        self.sample_publishers = [self._pubs[t] for t in SAMPLE_TOPICS]
-        self.stepping = stepping(self, self._on_thrust)  # subscribes /rov/thrust
-        self.loop = self.stepping.loop
+        lockstep = v['lockstep']
+        qos = LOCKSTEP_LATCHED_QOS if lockstep else STREAM_QOS
+        self._pubs = {t: self.create_publisher(msg_type(t), t, qos)
+                      for t in SAMPLE_TOPICS + (topics.THRUST_APPLIED,)}
+        self._status_pub = self.create_publisher(String, topics.PLANT_STATUS, STATUS_QOS)
+        if lockstep:
+            self._clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
+            self._clock_due_ns = 0
+            n_ticks = schedule.n_ticks(v['duration'], self.t_c)
+            n_samples = schedule.sample_for_tick(n_ticks - 1, self.t_p, self.t_c) + 1
+            self._n_steps = n_samples - 1
+            self._thrusts = {}  # lockstep: tick index -> commanded thrust
+            self.driver = Lockstep(self, [(topics.THRUST, self._on_lockstep_thrust)],
+                                   self._n_steps, self._lockstep_ready, self._lockstep_step,
+                                   v['stall_warning'], what='plant step')
+            self._start_world(0, 'lockstep')
+            self._sample0_due = False
+            self._lockstep_sample(0)
+            self.get_logger().info(f'lockstep: {n_samples} samples at {v["plant_rate"]:g} Hz')
+        else:
+            inputs = [(topics.THRUST, self._on_thrust)]
+            if v['hold_until_reference']:
+                inputs.append((topics.REF_DEPTH, self._on_reference))
+            self._max_catch_up = max(1, int(MAX_CATCH_UP * NS) // self.t_p)
+            gate = StartGate(self, [self._pubs[t] for t in SAMPLE_TOPICS],
+                             v['wait_for_subscribers'], v['subscriber_wait_timeout'])
+            self.driver = RealTime(self, self.t_p, inputs, self._tick, gate, v['cpu_slice'])
+            if v['hold_until_reference']:
+                self._status(topics.PLANT_STATUS_HOLDING)
+        self.loop = self.driver.loop
+
+    # -- real time: a tick every plant period on the wall clock ------------------------
+
+    def _tick(self, scheduled_ns: int) -> None:
+        """Hold, or integrate every step due by ``scheduled_ns`` (a late tick catches up)."""
+        now = self.get_clock().now().nanoseconds
+        published = 0
+        if self.t0_ns is None:
+            if self.params['hold_until_reference']:  # the initial state, on the node's grid
+                self._publish(scheduled_ns, self._true_sample())
+                self.hold_since_ns = self.hold_since_ns or scheduled_ns
+                self.held_ns = scheduled_ns
+                return
+            self._start_world(scheduled_ns, 'node start')
+        if self._sample0_due:
+            self._sample0_due = False
+            published += self._publish(self.t0_ns, self._reading())
+        due = self._due(scheduled_ns)
+        while self.j < due:
+            t_j = self.t0_ns + self.j * self.t_p
+            self._step(t_j, self._command_at(t_j))
+            self.j += 1
+            published += self._publish(t_j + self.t_p, self._reading())
+        if self.timing is not None:  # callback time, samples published, newest stamp
+            self.timing.write(timing_log.TIMER, now, published, self.t0_ns + self.j * self.t_p)
+
+    def _on_reference(self, t_ns: int, _z_d: float, _received_ns: int = 0) -> None:
+        if self.t0_ns is None:
+            self._start_world(t_ns, 'first reference')
 
     def _on_thrust(self, t_ns: int, u: float, received_ns: int = 0) -> None:
         if self.timing is not None:
             self.timing.write(timing_log.THRUST_IN, t_ns, received_ns or time.time_ns())
-        self.stepping.on_thrust(t_ns, u)
+        if self.thrust.accept(u):
+            self.commands.put(t_ns, 'u', u)
 
-    def step(self, t_ns: int, u: float) -> None:
+    def _command_at(self, t_ns: int) -> float:
+        """The latest valid command stamped at or before ``t_ns``; zero if too old."""
+        latest = self.commands.latest(at_or_before=t_ns)
+        if latest is None:
+            return 0.0  # no command yet: the world starts unactuated
+        timeout = self.params['thrust_timeout']
+        age = (t_ns - latest[0]) / NS
+        if age > timeout:
+            if not self._timed_out:
+                self._timed_out = True
+                self.get_logger().warning(f'no valid thrust command for {age:.3f} s '
+                                          f'(thrust_timeout {timeout:g} s): applying zero thrust')
+            return 0.0
+        if self._timed_out:
+            self._timed_out = False
+            self.get_logger().info('valid thrust commands again: timeout resolved')
+        return latest[1][0]
+
+    def _due(self, scheduled_ns: int) -> int:
+        """The latest sample whose time has come; time lost beyond catching up is skipped."""
+        due = (scheduled_ns - self.t0_ns) // self.t_p
+        if due - self.j > self._max_catch_up:
+            lost = (due - self.j - 1) * self.t_p
+            self.get_logger().warning(f'plant {(due - self.j) * self.t_p / NS:.3f} s behind '
+                                      'the clock: skipping the lost time',
+                                      throttle_duration_sec=1.0)
+            self.loop.record.skip(self.t0_ns + self.j * self.t_p, lost)
+            self.t0_ns += lost
+            due = self.j + 1
+        if due - self.j > 1:
+            self.late_ticks += 1
+        return due
+
+    # -- lockstep: step j -> j+1 once the thrust of tick_for_step(j) is in -------------
+
+    def _on_lockstep_thrust(self, t_ns: int, u: float) -> None:
+        k, rem = divmod(t_ns, self.t_c)
+        if rem or k in self._thrusts:
+            self.get_logger().warning(f'lockstep: ignored thrust stamped {t_ns} ns (not a new '
+                                      'control tick)', throttle_duration_sec=1.0)
+            return
+        self._thrusts[k] = u
+
+    def _lockstep_ready(self, j: int):
+        k = schedule.tick_for_step(j, self.t_p, self.t_c)
+        return self._thrusts[k] if k in self._thrusts else [topics.THRUST]
+
+    def _lockstep_step(self, j: int, u: float) -> None:
+        self.thrust.accept(u)
+        self._step(j * self.t_p, self.thrust.u)
+        self.j = j + 1
+        self._lockstep_sample(self.j * self.t_p)
+        k = schedule.tick_for_step(j, self.t_p, self.t_c)
+        for old in [i for i in self._thrusts if i < k]:
+            del self._thrusts[old]
+
+    def _lockstep_sample(self, t_ns: int) -> None:
+        """Sample j, and /clock every clock_period of simulated time and at the last one."""
+        self._publish(t_ns, self._reading())
+        if t_ns >= self._clock_due_ns or self.j == self._n_steps:
+            self._clock_pub.publish(encode_clock(t_ns))
+            self._clock_due_ns = t_ns + int(round(self.params['clock_period'] * NS))
+
+    # -- the world ---------------------------------------------------------------------
+
+    def _start_world(self, t0_ns: int, why: str) -> None:
+        """Start the world's clock: sample 0 is stamped ``t0_ns``, the world's t = 0."""
+        self.t0_ns = t0_ns
+        self._sample0_due = True
+        if self.hold_since_ns is not None:
+            self.commands.prune(t0_ns)  # a command sent while held is not the experiment's
+        held = 0.0 if self.hold_since_ns is None else max(0, t0_ns - self.hold_since_ns) / NS
+        stamp = f'{t0_ns // NS}.{t0_ns % NS:09d}'  # exact: a float has no ns at this size
+        self._status(f'{topics.PLANT_STATUS_RUNNING}: t = 0 at stamp {stamp} s ({why}), '
+                     f'held {held:.3f} s')
+
+    def _step(self, t_ns: int, u: float) -> None:
         """Integrate the step starting at ``t_ns`` with command ``u``; publish what was applied."""
         applied = self.plant.step(u)
         if applied != u:
@@ -108,24 +262,29 @@ class PlantNode(Node):
                 f'thrust {u:.1f} N beyond thrust_limit {self.plant.params.thrust_limit:g} N: '
                 f'saturated ({self.plant.saturated_steps} steps so far)',
                 throttle_duration_sec=1.0)
-        self._pubs[THRUST_APPLIED].publish(encode(THRUST_APPLIED, t_ns, applied))
+        self._pubs[topics.THRUST_APPLIED].publish(encode(topics.THRUST_APPLIED, t_ns, applied))
 
-    def publish_sample(self, t_ns: int) -> None:
-        """Publish the plant's state now as the sample stamped ``t_ns``."""
+    def _reading(self):
+        """What the sensors report of the state now, and the true d (reads the sensors)."""
         p = self.plant
-        reported = self.sensor.read(p.steps, p.z, p.z_dot, p.z_ddot)
-        for topic, value in zip(SAMPLE_TOPICS, reported + (p.disturbance,)):
+        return self.sensor.read(p.steps, p.z, p.z_dot, p.z_ddot) + (p.disturbance,)
+
+    def _true_sample(self):
+        """The state now, exactly: what the held vehicle publishes (no sensor is read)."""
+        p = self.plant
+        return p.z, p.z_dot, p.z_ddot, p.disturbance
+
+    def _publish(self, t_ns: int, sample) -> int:
+        """Publish a sample stamped ``t_ns``, unless a held one was stamped as late; 1 if sent."""
+        if self.held_ns is not None and t_ns <= self.held_ns:
+            return 0  # the stamps of a topic never go back (the world started mid-tick)
+        for topic, value in zip(SAMPLE_TOPICS, sample):
             self._pubs[topic].publish(encode(topic, t_ns, value))
+        return 1
 
-    @property
-    def done(self) -> bool:
-        """Lockstep: the last sample is out."""
-        return self.stepping.done
-
-    @property
-    def nonfinite_thrusts(self) -> int:
-        """Non-finite commands ignored since start."""
-        return self.thrust.nonfinite
+    def _status(self, text: str) -> None:
+        self._status_pub.publish(String(data=text))
+        self.get_logger().info(f'world {text}')
 
     def _on_params(self, changed) -> None:
         self.plant.params = PlantParams.from_values(self.params.values)
@@ -134,6 +293,56 @@ class PlantNode(Node):
         if self.timing is not None:
             self.timing.close()
         super().destroy_node()
+
+
+class ThrustHold:
+    """
+    The command in effect: the last valid one (zero-order hold); never a non-finite one.
+
+    Holding, rather than dropping to zero, keeps one corrupted message from
+    kicking the vehicle. Each episode of non-finite commands is logged once at
+    its start, with a throttled reminder while it lasts and a summary with its
+    count at the first valid command ``BURST_DEBOUNCE_NS`` after its last one.
+    """
+
+    # An episode ends after this long without a non-finite command (node clock): a
+    # faulty publisher interleaved with the controller is one episode, not one per message.
+    BURST_DEBOUNCE_NS = NS
+    BURST_REMINDER_S = 10.0
+
+    def __init__(self, node):
+        self._node = node
+        self.u = 0.0                # command in effect [N]
+        self.nonfinite = 0          # non-finite commands ignored since start
+        self._burst = 0             # ... in the current episode
+        self._burst_logged_ns = 0   # node clock of its last warning
+        self._burst_last_ns = 0     # ... and of its last non-finite command
+
+    def accept(self, u: float) -> bool:
+        """Make ``u`` [N] the command in effect if finite (returns True); else count, hold."""
+        log = self._node.get_logger()
+        now = self._node.get_clock().now().nanoseconds
+        if not math.isfinite(u):
+            self.nonfinite += 1
+            self._burst += 1
+            self._burst_last_ns = now
+            if self._burst == 1:
+                log.warning(f'non-finite thrust command ({u}) ignored: holding the last '
+                            f'valid command {self.u:.3f} N')
+                self._burst_logged_ns = now
+            elif now - self._burst_logged_ns >= self.BURST_REMINDER_S * NS:
+                # Throttled as well: the node clock may run ahead of the wall (lockstep).
+                log.warning(f'non-finite thrust commands continue: {self._burst} ignored '
+                            'in this episode', throttle_duration_sec=self.BURST_REMINDER_S)
+                self._burst_logged_ns = now
+            return False
+        if self._burst and now - self._burst_last_ns >= self.BURST_DEBOUNCE_NS:
+            log.warning(f'non-finite thrust burst over: {self._burst} commands ignored '
+                        f'({self.nonfinite} since start), none for '
+                        f'{self.BURST_DEBOUNCE_NS / NS:g} s; command now {u:.3f} N')
+            self._burst = 0
+        self.u = u
+        return True
 
 
 def main(args=None):

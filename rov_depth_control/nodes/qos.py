@@ -2,25 +2,19 @@
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-# Publishers offer reliable delivery with 4 s of the 500 Hz stream in their history,
-# so that a reliable subscriber (the recorder) misses nothing even when it is held up
-# by a process start-up, and a message its transport dropped is still there when
-# Fast DDS's default heartbeat (every 3 s, outside `rov-depth sil`'s profile) asks
-# for it again; control subscribers choose best effort (compatible with a reliable
-# publisher).
-PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-# Control loops want the newest sample, never a backlog: sensor-data style.
+# The graph's streams: publishers offer reliable delivery with 4 s of the 500 Hz
+# stream in their history, and the recorder subscribes with the same profile, so
+# that it misses nothing even when it is held up by a process start-up, and a
+# message its transport dropped is still there when Fast DDS's default heartbeat
+# (every 3 s, outside `rov-depth sil`'s profile) asks for it again.
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# Control loops want the newest sample, never a backlog: sensor-data style, best
+# effort (compatible with a reliable publisher).
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
-# The recorder must miss nothing: reliable, with 4 s of the 500 Hz stream queued.
-RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-# Lockstep: every message is a step of the simulation, none may be dropped.
-LOCKSTEP_QOS = RECORD_QOS
 # Lockstep publishers and subscriptions: reliable and transient_local with a deep
 # history, so a node that joins late (or matches after the first publication)
 # still receives every step from the start: the loop never loses sample 0. Deep

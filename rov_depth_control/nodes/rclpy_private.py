@@ -33,7 +33,6 @@ from typing import Any, Iterable, Iterator, Mapping, Optional, Tuple
 from rclpy.exceptions import InvalidHandle
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-RCLPY_CHECKED = '7.1'
 RCLError = _rclpy.RCLError
 
 

@@ -226,12 +226,6 @@ class Recorder(Node):
         """Messages counted as missed so far, over all topics."""
         return sum(self.missed_on(t) for t in self.types)
 
-    def close_bag(self) -> None:
-        """Finalize the bag (footer, metadata.yaml with the missed counts); idempotent."""
-        logger = self.get_logger()
-        for level, text in self._finalize():
-            _report(logger, level, text)
-
     def _finalize(self) -> List[Tuple[str, str]]:
         """Close the bag; return what to log as (level, text)."""
         if self.bag.closed:

@@ -9,33 +9,41 @@ publishes   /rov/reference/depth, /rov/reference/velocity, /rov/reference/accele
 parameters  SCENARIO (core/params.py) and the node's own below
 ==========  ===================================================================
 
-Real time: published at ``control_rate`` with t = 0 at the first publication;
-lockstep: ref(t_k) at t_k = k Tc, ahead of the loop (:mod:`.trajectory_stepping`).
+Real time: published at ``control_rate``, stamped when published, t = 0 at the
+first publication, which is the experiment's start (the simulated plant starts
+its world on it). Lockstep: ref(t_k) at t_k = k Tc exactly, up to
+``LOCKSTEP_REFERENCE_AHEAD`` ticks ahead of the newest thrust: the reference
+depends on nothing but t, so running ahead keeps this node off the loop's
+critical path. Both start only once every reference topic has
+``wait_for_subscribers`` matched subscriptions (volatile durability: a sample
+published before a subscriber matched is lost to it).
 """
 
 from __future__ import annotations
 
 from rclpy.node import Node
 
+from .drivers import Lockstep, RealTime, StartGate
 from .lifecycle import run
 from .messages import encode, msg_type
-from .params import CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING
-from .trajectory_stepping import Lockstep, RealTime
+from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
+                     SUBSCRIBER_WAIT_TIMEOUT)
+from .qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from .. import topics
 from ..core import schedule
+from ..core.schedule import LOCKSTEP_REFERENCE_AHEAD, NS
 from ..core.trajectory import reference, TrajectoryParams
 
 SCENARIO = ('trajectory', 'trajectory_amplitude', 'trajectory_period', 'setpoint_times',
             'setpoint_depths', 'reference_bandwidth', 'control_rate', 'duration')
 READ_ONLY = ('control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
-             'cpu_slice')
+             'subscriber_wait_timeout', 'cpu_slice')
 WAIT_FOR_SUBSCRIBERS = node_param(
     'wait_for_subscribers', 'int',
     'start t = 0 (lockstep: publish ref(t_0)) only once each reference topic has this '
     'many matched subscriptions (0: start at once)', 0, 1000)
-EXTRA = [(LOCKSTEP, False), (STALL_WARNING, 2.0), (CPU_SLICE, 1e-4), (WAIT_FOR_SUBSCRIBERS, 0)]
-REF_TOPICS = (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
-LOCKSTEP_AHEAD = Lockstep.AHEAD
+EXTRA = [(LOCKSTEP, False), (STALL_WARNING, 2.0), (CPU_SLICE, 1e-4), (WAIT_FOR_SUBSCRIBERS, 0),
+         (SUBSCRIBER_WAIT_TIMEOUT, 5.0)]
 
 
 class TrajectoryNode(Node):
@@ -48,37 +56,52 @@ class TrajectoryNode(Node):
         self.traj = TrajectoryParams.from_values(v)
         self.t_c = schedule.period_ns(v['control_rate'])
         self.lockstep = v['lockstep']
-        self.waiting_logged = False  # 'waiting for subscribers' was logged
-        stepping = Lockstep if self.lockstep else RealTime
-        self._pubs = {t: self.create_publisher(msg_type(t), t, stepping.PUBLISH_QOS)
-                      for t in REF_TOPICS}
-        self.stepping = stepping(self)
-        self.loop = self.stepping.loop
+        self.t0_ns = None  # real time: the stamp of t = 0 (None: not started)
+        self._thrust_k = -1  # lockstep: the newest tick whose thrust is in
+        self._pubs = {t: self.create_publisher(
+            msg_type(t), t, LOCKSTEP_LATCHED_QOS if self.lockstep else STREAM_QOS)
+            for t in topics.REFERENCE_TOPICS}
+        if self.lockstep:  # the loop cannot run without its subscribers: no timeout
+            gate = StartGate(self, self._pubs.values(), v['wait_for_subscribers'])
+            self.driver = Lockstep(self, [(topics.THRUST, self._on_thrust)],
+                                   schedule.n_ticks(v['duration'], self.t_c),
+                                   self._lockstep_ready, self._lockstep_tick,
+                                   v['stall_warning'], gate, what='reference')
+            self.driver.advance()
+        else:
+            gate = StartGate(self, self._pubs.values(), v['wait_for_subscribers'],
+                             v['subscriber_wait_timeout'])
+            self.driver = RealTime(self, self.t_c, [], self._tick, gate, v['cpu_slice'])
+        self.loop = self.driver.loop
 
-    def publish(self, stamp_ns: int, t_s: float) -> None:
+    def _tick(self, _scheduled_ns: int) -> None:
+        """Real time: the reference now, stamped now; the first one is t = 0."""
+        now = self.get_clock().now().nanoseconds
+        if self.t0_ns is None:
+            self.t0_ns = now
+            self.get_logger().info(f't = 0 at stamp {now / NS:.9f} s')
+        self._publish(now, (now - self.t0_ns) / NS)
+
+    def _on_thrust(self, t_ns: int, _u: float) -> None:
+        k, rem = divmod(t_ns, self.t_c)
+        if rem:
+            self.get_logger().warning(f'lockstep: ignored thrust stamped {t_ns} ns '
+                                      '(not a control tick)', throttle_duration_sec=1.0)
+            return
+        self._thrust_k = max(self._thrust_k, k)
+
+    def _lockstep_ready(self, k: int):
+        # ref(t_0) .. ref(t_W) at start, then up to ref(t_{k'+1+W}) once the thrust of k' is in.
+        return None if k <= self._thrust_k + 1 + LOCKSTEP_REFERENCE_AHEAD else [topics.THRUST]
+
+    def _lockstep_tick(self, k: int, _inputs) -> None:
+        t_k = k * self.t_c
+        self._publish(t_k, t_k / NS)  # the same float t as core.simulation
+
+    def _publish(self, stamp_ns: int, t_s: float) -> None:
         """Publish the reference at time ``t_s`` [s], stamped ``stamp_ns``."""
-        for topic, value in zip(REF_TOPICS, reference(t_s, self.traj)):
+        for topic, value in zip(topics.REFERENCE_TOPICS, reference(t_s, self.traj)):
             self._pubs[topic].publish(encode(topic, stamp_ns, value))
-
-    def subscribers_missing(self) -> bool:
-        """Whether a reference topic has fewer than ``wait_for_subscribers`` (logged once)."""
-        wanted = self.params['wait_for_subscribers']
-        missing = [t for t, pub in self._pubs.items() if pub.get_subscription_count() < wanted]
-        if missing and not self.waiting_logged:
-            self.waiting_logged = True
-            self.get_logger().info(f'waiting for {wanted} subscriber(s) on '
-                                   f'{", ".join(missing)} before t = 0')
-        return bool(missing)
-
-    @property
-    def next_k(self) -> int:
-        """Lockstep: the next tick to publish the reference of."""
-        return self.stepping.next_k
-
-    @property
-    def _t0_ns(self):
-        # The stamp of t = 0 (None: not started), as the tests read it.
-        return self.stepping.t0_ns
 
     def _on_params(self, changed) -> None:
         self.traj = TrajectoryParams.from_values(self.params.values)

@@ -122,10 +122,10 @@ class Probe(Node):
         t_ns, value = read_msg(topic, msg)
         self.data[topic].append((t_ns, value, time.monotonic()))
 
-    def listen_status(self) -> None:
+    def listen_status(self, topic: str = topics.CONTROLLER_STATUS) -> None:
         from std_msgs.msg import String
         from rov_depth_control.nodes.qos import STATUS_QOS
-        self.create_subscription(String, topics.CONTROLLER_STATUS,
+        self.create_subscription(String, topic,
                                  lambda msg: self.status.append((time.monotonic(), msg.data)),
                                  STATUS_QOS)
 

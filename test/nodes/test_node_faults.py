@@ -238,15 +238,14 @@ def _feed(g, probe, est, t_ns, state, ref, u, applied=True):
     With ``applied`` the plant's report that ``u`` was applied over the step before
     the sample comes first (/rov/thrust_applied stamped t - Tp).
     """
-    for topic, value in zip((topics.DEPTH, topics.VELOCITY, topics.ACCELERATION), state):
+    for topic, value in zip(topics.SAMPLE_TOPICS, state):
         probe.publish(topic, t_ns, value)
-    for topic, value in zip((topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION),
-                            ref):
+    for topic, value in zip(topics.REFERENCE_TOPICS, ref):
         probe.publish(topic, t_ns, value)
     if applied:
         probe.publish(topics.THRUST_APPLIED, t_ns - est.t_p, u)
     # Real time, the node takes its inputs when the thrust comes: take them here to check.
-    assert g.spin_until(lambda: est.drain_inputs() >= 0 and est.samples.get(t_ns) is not None
+    assert g.spin_until(lambda: est.driver.inputs.drain() >= 0 and est.samples.get(t_ns) is not None
                         and est.refs.get(t_ns) is not None
                         and (not applied or est.applied.get(t_ns - est.t_p) is not None), 2.0)
     n = probe.count(topics.DISTURBANCE_ESTIMATE)
@@ -338,8 +337,7 @@ def test_stale_reference_holds_the_last_desired_depth():
             probe.publish(topics.DEPTH, t, 0.5)
             probe.publish(topics.VELOCITY, t, 0.1)
             if ctl.refs.latest() is None:  # the reference once (until it got through)
-                for topic, value in zip(
-                        (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION), ref):
+                for topic, value in zip(topics.REFERENCE_TOPICS, ref):
                     probe.publish(topic, t, value)
             # Then fresh state only: after reference_timeout the law tracks (z_d, 0, 0).
             g.spin_for(0.02)

@@ -194,7 +194,7 @@ def test_lockstep_equals_the_in_process_simulation(kind, limit):
 
 @pytest.mark.parametrize('lockstep', [False, True])
 def test_trajectory_waits_for_its_subscribers_and_loses_no_sample(lockstep):
-    ref_topics = (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
+    ref_topics = topics.REFERENCE_TOPICS
     with graph() as g:
         traj = g.add(TrajectoryNode, control_rate=25.0, wait_for_subscribers=1,
                      lockstep=lockstep, duration=1.0)
@@ -219,8 +219,7 @@ def test_lockstep_controller_ticks_whichever_input_comes_last():
     with graph() as g:
         probe = g.probe(LOCKSTEP_LATCHED_QOS, (topics.THRUST,))
         pubs = {t: probe.create_publisher(msg_type(t), t, LOCKSTEP_LATCHED_QOS)
-                for t in (topics.DEPTH, topics.VELOCITY, topics.REF_DEPTH,
-                          topics.REF_VELOCITY, topics.REF_ACCELERATION,
+                for t in (*topics.STATE_TOPICS, *topics.REFERENCE_TOPICS,
                           topics.DISTURBANCE_ESTIMATE)}
         ctl = g.add(ControllerNode, lockstep=True, duration=0.1, plant_rate=500.0,
                     control_rate=200.0)

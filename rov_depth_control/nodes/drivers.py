@@ -1,0 +1,190 @@
+"""
+When a node's tick runs: real time on the wall clock, or lockstep on its inputs.
+
+A node owns its tick (take the inputs, call the core, publish); a driver only
+calls it, and knows nothing of what the tick computes:
+
+* :class:`RealTime`: ``on_tick(scheduled_ns)`` every period on the wall clock
+  (:class:`.loops.PeriodicLoop`), the subscriptions' queues taken just before
+  (:class:`.loops.DrainedInputs`: nothing is dispatched between ticks);
+* :class:`Triggered`: ``on_trigger(t_ns, value)`` for each message of one
+  topic (:class:`.loops.InputLoop`), the other inputs taken just before;
+* :class:`Lockstep`: step k of n as soon as ``ready(k)`` finds its inputs
+  (:class:`.loops.InputLoop`, no timeouts), with a stall warning.
+
+Each may hold the node's first output back until its publishers have their
+subscribers (:class:`StartGate`). Every driver has a ``loop`` that
+:func:`.lifecycle.run` spins instead of the executor.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Iterable, List, Optional, Sequence, Tuple
+
+from rclpy.clock import Clock, ClockType
+
+from .loops import DrainedInputs, InputLoop, PeriodicLoop
+from .qos import CONTROL_QOS, LOCKSTEP_LATCHED_QOS
+from ..core.schedule import NS
+
+Inputs = Iterable[Tuple[str, Callable]]  # (topic, handler(t_ns, value[, received_ns]))
+
+
+class StartGate:
+    """
+    Holds a node's first output until each of ``publishers`` has ``wanted`` subscriptions.
+
+    A volatile subscriber (the recorder) misses what was published before it
+    matched. With ``timeout_s`` (real time), the gate opens anyway after that
+    long, with a warning: a missing recorder must not keep a vehicle idle;
+    without (lockstep), it waits: the loop cannot run without its subscribers.
+    """
+
+    def __init__(self, node, publishers: Sequence[Any], wanted: int,
+                 timeout_s: Optional[float] = None):
+        self._node = node
+        self._publishers = list(publishers)
+        self._wanted = wanted
+        self._timeout_s = timeout_s
+        self._created_ns = _steady_ns()
+        self._logged = False
+        self.is_open = wanted <= 0
+
+    def closed(self) -> bool:
+        """Whether to hold the output still; logs the wait once, and its end."""
+        if self.is_open:
+            return False
+        log = self._node.get_logger()
+        missing = [p.topic_name for p in self._publishers
+                   if p.get_subscription_count() < self._wanted]
+        if not missing:
+            self.is_open = True
+            if self._logged:
+                log.info('subscribers matched: starting')
+            return False
+        if self._timeout_s is not None and \
+                (_steady_ns() - self._created_ns) / NS > self._timeout_s:
+            log.warning(f'starting without {self._wanted} subscriber(s) on '
+                        f'{", ".join(missing)} after {self._timeout_s:g} s')
+            self.is_open = True
+            return False
+        if not self._logged:
+            self._logged = True
+            log.info(f'waiting for {self._wanted} subscriber(s) on {", ".join(missing)}')
+        return True
+
+
+class RealTime:
+    """``on_tick(scheduled_ns)`` every ``period_ns`` of wall time, the inputs taken first."""
+
+    def __init__(self, node, period_ns: int, inputs: Inputs,
+                 on_tick: Callable[[int], None], gate: Optional[StartGate] = None,
+                 cpu_slice_s: float = 0.0):
+        self.inputs = DrainedInputs(node, CONTROL_QOS, inputs)
+        self._on_tick = on_tick
+        self._gate = gate
+        self.loop = PeriodicLoop(node, period_ns, self._tick, cpu_slice_s)
+
+    def _tick(self, scheduled_ns: int) -> None:
+        self.inputs.drain()
+        if self._gate is not None and self._gate.closed():
+            return
+        self._on_tick(scheduled_ns)
+
+
+class Triggered:
+    """
+    ``on_trigger(t_ns, value)`` for each message on ``trigger``, the other inputs taken first.
+
+    A tick serving stamp t is due one ``deadline_period_ns`` after it: the
+    node reports it done with ``loop.tick(t)`` (the deadline record).
+    """
+
+    def __init__(self, node, trigger: str, inputs: Inputs,
+                 on_trigger: Callable[[int, float], None], deadline_period_ns: int):
+        self.inputs = DrainedInputs(node, CONTROL_QOS, inputs)
+        self._on_trigger = on_trigger
+        self.loop = InputLoop(node, CONTROL_QOS, lambda: None,
+                              deadline_period_ns=deadline_period_ns)
+        self.loop.add(trigger, self._triggered)
+
+    def _triggered(self, t_ns: int, value: float) -> None:
+        self.inputs.drain()
+        self._on_trigger(t_ns, value)
+
+
+class Lockstep:
+    """
+    Step k = 0 .. n-1 in order, each as soon as its inputs are in; then done.
+
+    ``ready(k)`` returns the step's inputs, or the list of topics it still
+    lacks (the one expected last at the end: the loop wakes for that one);
+    ``on_step(k, inputs)`` does the step. No timeouts: a step waits for
+    exactly what core/schedule.py says it uses, so the graph gives
+    core.simulation's numbers bit for bit. A warning every ``stall_warning``
+    of wall time without a step names what step k lacks.
+    """
+
+    def __init__(self, node, inputs: Inputs, n_steps: int,
+                 ready: Callable[[int], Any], on_step: Callable[[int, Any], None],
+                 stall_warning_s: float, gate: Optional[StartGate] = None,
+                 what: str = 'step'):
+        self._node = node
+        self._ready = ready
+        self._on_step = on_step
+        self._what = what
+        self.n_steps = int(n_steps)
+        self.k = 0  # the next step
+        self.done = False
+        self._lacking: List[str] = []
+        self.loop = InputLoop(node, LOCKSTEP_LATCHED_QOS, self.advance)
+        for topic, handler in inputs:
+            self.loop.add(topic, handler)
+        self._gate = gate
+        self._gate_timer = None
+        if gate is not None and gate.closed():  # poll the matching (steady: no /clock yet)
+            self._gate_timer = node.create_timer(
+                0.01, self._poll_gate, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._stalled_at: Optional[Tuple[int, Tuple[str, ...]]] = None
+        node.create_timer(stall_warning_s, self._check_stall,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def advance(self) -> Optional[List[str]]:
+        """Every step whose inputs are in; returns the topics the next one lacks."""
+        if self._gate_timer is not None:
+            return None  # not started: the subscribers are not all there yet
+        while self.k < self.n_steps:
+            got = self._ready(self.k)
+            if isinstance(got, list):
+                self._lacking = got
+                return got
+            self._on_step(self.k, got)
+            self.k += 1
+        if not self.done:
+            self.done = True
+            self._node.get_logger().info(f'lockstep: done after {self.n_steps} {self._what}s')
+        return None
+
+    def _poll_gate(self) -> None:
+        if self._gate.closed():
+            return
+        self._node.destroy_timer(self._gate_timer)
+        self._gate_timer = None
+        self.advance()
+
+    def _check_stall(self) -> None:
+        # The same step lacking the same inputs at two checks in a row: no progress.
+        if self.done:
+            return
+        now = (self.k, tuple(self._lacking))
+        if now == self._stalled_at:
+            what = ('the subscribers of its outputs' if self._gate_timer is not None
+                    else ', '.join(self._lacking) or 'its inputs')
+            self._node.get_logger().warning(
+                f'lockstep: no {self._what} for the last check period, waiting for '
+                f'{what} ({self._what} {self.k})')
+        self._stalled_at = now
+
+
+def _steady_ns() -> int:
+    return Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds
