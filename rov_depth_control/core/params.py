@@ -380,9 +380,9 @@ def check_consistency(values: Mapping[str, Any]) -> None:
         if times[0] < 0.0 or any(b <= a for a, b in zip(times, times[1:])):
             raise ParameterError('setpoint_times must be >= 0 and increasing')
     for name, spread in variations.spreads(values).items():
-        if name not in SPECS or name not in values:
-            raise ParameterError(f"parameter '{variations.spread_name(name)}' spreads "
-                                 f"'{name}', which this scenario does not have")
+        if name not in variations.FLOWN or name not in values:
+            raise ParameterError(f"parameter '{variations.spread_name(name)}': '{name}' is not "
+                                 f"drawn per seed (only {', '.join(variations.FLOWN)} are)")
         for x in (values[name] - spread, values[name] + spread):
             try:
                 validate(name, x)

@@ -26,6 +26,9 @@ import numpy as np
 VARIED = ('plant_mass_scale', 'plant_drag_scale', 'external_force', 'accelerometer_bias',
           'measurement_delay')
 STREAM = 1000  # far from the noise streams, which count up from 0
+# What closed_loop flies per seed: the plant's parameters. The sensors take one
+# bias and one delay line per batch, so their spreads are refused (params).
+FLOWN = ('plant_mass_scale', 'plant_drag_scale', 'external_force')
 
 
 def spread_name(name: str) -> str:
