@@ -22,12 +22,12 @@ periods); a quiet run's largest gaps are 2-3 control periods.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, InitVar
 import heapq
 import json
 import os
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 
@@ -45,8 +45,9 @@ class ThreadTimes:
     waiting for a CPU (the machine is busy), waiting for another thread of its
     process that was itself waiting for a CPU (the middleware's receive and
     event threads: the wake-up of a message-driven loop, a writer's lock held
-    by a preempted thread), or blocked for any other reason (a lock held
-    across a slow call, a stopped process, a hypervisor's steal). The run-queue
+    by a preempted thread), stolen by the hypervisor (:class:`StealTime`), or
+    blocked for any other reason (a lock held across a slow call, a stopped
+    process). The run-queue
     wait summed over the process's threads tells the CPU's share from the
     rest; summed over threads that may have waited at the same time, it can
     exceed the lateness, so what is left, *blocked*, is a lower bound. Created
@@ -114,12 +115,52 @@ class ThreadTimes:
         self._own, self._fds = None, {}
 
 
+class StealTime:
+    """
+    Time the hypervisor ran something else on this VM's CPUs: /proc/stat's steal [ns].
+
+    The ``cpu`` line's 8th value is the steal of all CPUs in USER_HZ jiffies
+    (``os.sysconf('SC_CLK_TCK')``, 10 ms at 100 Hz); divided by the number of
+    CPUs (its ``cpuN`` lines) it is the steal of each CPU on average, so a
+    freeze of the whole VM reads as its length. A read takes ~10 us; the
+    resolution is one jiffy per CPU count.
+    """
+
+    PATH = '/proc/stat'
+
+    def __init__(self, path: str = PATH):
+        self._fd = os.open(path, os.O_RDONLY)  # OSError: no such counter here
+        lines = os.pread(self._fd, 1 << 20, 0).split(b'\n')
+        n_cpus = sum(1 for line in lines if line[:3] == b'cpu' and line[3:4].isdigit())
+        # The CPUs counted once (the file is read whole at each read: keep the parse short).
+        self._ns_per_jiffy = NS / os.sysconf('SC_CLK_TCK') / max(1, n_cpus)
+
+    def __call__(self) -> Optional[int]:
+        """Return the cumulative steal per CPU [ns], or None if the file reads no steal."""
+        try:
+            first = os.pread(self._fd, 256, 0).split(b'\n', 1)[0].split()
+            return int(int(first[8]) * self._ns_per_jiffy) if first[0] == b'cpu' else None
+        except (OSError, IndexError, ValueError):  # a kernel before 2.6.11 has no steal
+            return None
+
+
+def steal_reader() -> Optional[Callable[[], Optional[int]]]:
+    """Return a :class:`StealTime` of this machine, or None where /proc/stat is missing."""
+    try:
+        return StealTime()
+    except OSError:
+        return None
+
+
 @dataclass
 class LoopRecord:
     """
     Lateness of one fixed-rate loop: every tick's delay after its scheduled time.
 
     Times are on the loop's clock (the system clock in real time) in ns.
+    ``steal``: a function returning the VM's cumulative steal [ns] or None
+    (default None: this machine's :class:`StealTime`); it is read only at a late
+    tick and every STEAL_REFRESH_NS of the loop's clock, never every tick.
     """
 
     period_ns: int
@@ -129,18 +170,39 @@ class LoopRecord:
     largest_late_ns: int = 0
     largest_late_at_ns: int = 0  # scheduled time of that tick
     largest_late_cpu_wait_ns: int = 0  # of which waiting for a CPU
+    largest_late_steal_ns: int = 0     # of which the hypervisor's steal
     skipped_ns: int = 0          # time the node gave up on (the plant's lost time)
     skips: List[Tuple[int, int]] = field(default_factory=list)  # (at, length) [ns]
-    # (scheduled, lateness, cpu_wait, on_cpu, input_late) [ns] of the ticks later
-    # than one period, the largest MAX_LATE of them: an experiment's window judges
-    # only its own ticks (a node's start-up, while the other processes start, is not
-    # part of it). cpu_wait and on_cpu: the thread's run-queue wait and CPU time
-    # since the previous tick (:class:`ThreadTimes`); input_late: how long after
+    # (scheduled, lateness, cpu_wait, on_cpu, input_late, steal) [ns] of the ticks
+    # later than one period, the largest MAX_LATE of them: an experiment's window
+    # judges only its own ticks (a node's start-up, while the other processes start,
+    # is not part of it). cpu_wait and on_cpu: the thread's run-queue wait and CPU
+    # time since the previous tick (:class:`ThreadTimes`); input_late: how long after
     # the scheduled time the input that completed the step arrived (a message-driven
-    # loop waits for its publisher; a periodic one has 0).
+    # loop waits for its publisher; a periodic one has 0); steal: the VM's steal
+    # since the last read (:class:`StealTime`), at most the lateness.
     late: List[Tuple[int, ...]] = field(default_factory=list)
+    steal: InitVar[Optional[Callable[[], Optional[int]]]] = None
 
     MAX_LATE = 2000
+    # A late tick is charged the steal since the last read: read this often on time,
+    # so that what came before a tick's scheduled time is at most this window's.
+    STEAL_REFRESH_NS = 100_000_000
+
+    def __post_init__(self, steal) -> None:
+        self._steal = steal_reader() if steal is None else steal
+        self._steal_at: Optional[int] = None  # loop clock [ns] of the last read
+        self._steal_last: Optional[int] = self._steal() if self._steal else None
+
+    def _charge_steal(self, now_ns: int, late_ns: int) -> int:
+        """Read the steal counter (a late or a due tick); return a late tick's share [ns]."""
+        if self._steal is None:
+            return 0
+        value, last = self._steal(), self._steal_last
+        self._steal_at, self._steal_last = now_ns, value
+        if late_ns <= self.period_ns or value is None or last is None:
+            return 0
+        return min(max(0, value - last), late_ns)
 
     def tick(self, scheduled_ns: int, now_ns: int, cpu_wait_ns: int = 0,
              on_cpu_ns: int = 0, input_late_ns: int = 0) -> None:
@@ -152,10 +214,16 @@ class LoopRecord:
         """
         late = now_ns - scheduled_ns
         self.ticks += 1
+        steal = 0
+        # The counter costs ~15 us a read: a late tick, or the low-rate refresh only.
+        if (late > self.period_ns or self._steal_at is None
+                or now_ns - self._steal_at >= self.STEAL_REFRESH_NS):
+            steal = self._charge_steal(now_ns, late)
         if late > self.period_ns:
             self.late_ticks += 1
             self.missed_periods += late // self.period_ns
-            entry = (late, scheduled_ns, int(cpu_wait_ns), int(on_cpu_ns), int(input_late_ns))
+            entry = (late, scheduled_ns, int(cpu_wait_ns), int(on_cpu_ns), int(input_late_ns),
+                     steal)
             if len(self.late) < self.MAX_LATE:
                 heapq.heappush(self.late, entry)
             elif late > self.late[0][0]:
@@ -163,6 +231,7 @@ class LoopRecord:
         if late > self.largest_late_ns:
             self.largest_late_ns, self.largest_late_at_ns = late, scheduled_ns
             self.largest_late_cpu_wait_ns = min(late, int(cpu_wait_ns))
+            self.largest_late_steal_ns = steal
 
     def skip(self, at_ns: int, length_ns: int) -> None:
         """Record that the node skipped ``length_ns`` of its schedule at ``at_ns``."""
@@ -173,7 +242,8 @@ class LoopRecord:
     def summary(self) -> str:
         return (f'{self.ticks} ticks of {self.period_ns / 1e6:g} ms: {self.late_ticks} later '
                 f'than one period, largest lateness {self.largest_late_ns / 1e6:.2f} ms '
-                f'({self.largest_late_cpu_wait_ns / 1e6:.2f} ms of it waiting for a CPU), '
+                f'({self.largest_late_cpu_wait_ns / 1e6:.2f} ms of it waiting for a CPU, '
+                f"{self.largest_late_steal_ns / 1e6:.2f} ms the hypervisor's steal), "
                 f'{self.skipped_ns / NS:.3f} s skipped')
 
     def write(self, path: Path, node: str) -> None:
@@ -186,14 +256,16 @@ class LoopRecord:
         tmp.replace(path)
 
 
-def blocked_ns(late_ns: int, cpu_wait_ns: int, on_cpu_ns: int, input_late_ns: int = 0) -> int:
+def blocked_ns(late_ns: int, cpu_wait_ns: int, on_cpu_ns: int, input_late_ns: int = 0,
+               steal_ns: int = 0) -> int:
     """
     Return the part of a tick's lateness its thread was blocked.
 
     That is the part its thread was neither running, nor waiting for a CPU, nor waiting for a late
-    input (at least: its own work before the tick is in ``on_cpu_ns`` too).
+    input, nor stopped with the VM by the hypervisor (at least: its own work before the tick is
+    in ``on_cpu_ns`` too).
     """
-    return max(0, late_ns - cpu_wait_ns - on_cpu_ns - input_late_ns)
+    return max(0, late_ns - cpu_wait_ns - on_cpu_ns - input_late_ns - steal_ns)
 
 
 def in_window(rec: Mapping[str, Any], start_ns: int, end_ns: int) -> Dict[str, Any]:
@@ -201,20 +273,22 @@ def in_window(rec: Mapping[str, Any], start_ns: int, end_ns: int) -> Dict[str, A
     Return a written loop record restricted to the ticks scheduled in [start, end).
 
     Returns ``{'largest_late_ns', 'largest_late_at_ns', 'largest_late_cpu_wait_ns',
-    'largest_blocked_ns', 'largest_blocked_at_ns', 'late_ticks', 'skips'}``; the
-    lateness of a window without a tick later than one period is reported as 0 (below
-    one period: on time).
+    'largest_late_steal_ns', 'largest_blocked_ns', 'largest_blocked_at_ns',
+    'largest_steal_ns', 'late_ticks', 'skips'}``; the lateness of a window without a
+    tick later than one period is reported as 0 (below one period: on time).
     """
-    # (scheduled, lateness[, cpu_wait, on_cpu, input_late]): a record without the
-    # thread's times counts its lateness as blocked.
-    late = [tuple((list(e) + [0, 0, 0])[:5]) for e in rec.get('late', [])
+    # (scheduled, lateness[, cpu_wait, on_cpu, input_late[, steal]]): a record without
+    # the thread's times counts its lateness as blocked.
+    late = [tuple((list(e) + [0, 0, 0, 0])[:6]) for e in rec.get('late', [])
             if start_ns <= e[0] < end_ns]
-    worst = max(late, key=lambda x: x[1], default=(0, 0, 0, 0, 0))
+    worst = max(late, key=lambda x: x[1], default=(0, 0, 0, 0, 0, 0))
     blocked = max(((t, blocked_ns(n, *rest)) for t, n, *rest in late), key=lambda x: x[1],
                   default=(0, 0))
     return {'largest_late_ns': worst[1], 'largest_late_at_ns': worst[0],
             'largest_late_cpu_wait_ns': min(worst[2], worst[1]),
+            'largest_late_steal_ns': worst[5],
             'largest_blocked_ns': blocked[1], 'largest_blocked_at_ns': blocked[0],
+            'largest_steal_ns': max((e[5] for e in late), default=0),
             'late_ticks': len(late),
             'skips': [[t, n] for t, n in rec.get('skips', []) if start_ns <= t < end_ns]}
 
@@ -278,9 +352,13 @@ def verdict(gaps: Mapping[str, Mapping[str, float]],
         late = rec['largest_late_ns'] / NS
         if late > budget_s:
             wait = rec.get('largest_late_cpu_wait_ns', 0) / NS
+            steal = rec.get('largest_late_steal_ns', 0) / NS
+            parts = [text for value, text in (
+                (wait, f'{wait:.3f} s of it waiting for a CPU'),
+                (steal, f"{steal:.3f} s the hypervisor's steal")) if value >= 0.001]
             out.append(f'{node} loop {late:.3f} s late at t = '
                        f"{(rec['largest_late_at_ns'] - start_ns) / NS:.2f} s"
-                       + (f' ({wait:.3f} s of it waiting for a CPU)' if wait >= 0.001 else ''))
+                       + (f" ({', '.join(parts)})" if parts else ''))
         for at, length in rec.get('skips', []):
             out.append(f'{node} skipped {length / NS:.3f} s at t = {(at - start_ns) / NS:.2f} s')
     return out

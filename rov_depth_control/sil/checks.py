@@ -141,6 +141,8 @@ def deadline_summary(run_doc: Mapping[str, Any]) -> List[str]:
             node, r = max(loops.items(), key=lambda kv: kv[1]['largest_late_ns'])
             text += (f", latest tick {node} {r['largest_late_ns'] / 1e6:.1f} ms late"
                      if r['largest_late_ns'] else ', no tick later than one period')
+            steal = r.get('largest_late_steal_ns', 0) / 1e6
+            text += f" ({steal:.1f} ms of it the hypervisor's steal)" if steal >= 0.1 else ''
         out.append(text + ('' if rec.get('status') == 'ok' else ' - ' + rec['status']))
     return out
 

@@ -95,7 +95,7 @@ def test_sil_states_each_cases_largest_gap_and_latest_tick():
 def test_the_window_judges_only_its_own_ticks(tmp_path):
     # A start-up tick 66 ms late (before t = 0) does not count against the experiment;
     # one 60 ms late inside it does, and so does a skip inside it.
-    rec = deadlines.LoopRecord(5 * MS)
+    rec = deadlines.LoopRecord(5 * MS, steal=lambda: 0)  # a VM never stopped
     rec.tick(-850 * MS, -850 * MS + 66 * MS)
     for k in range(100):
         rec.tick(k * 5 * MS, k * 5 * MS + (60 * MS if k == 40 else 1 * MS))
@@ -103,11 +103,12 @@ def test_the_window_judges_only_its_own_ticks(tmp_path):
     rec.skip(300 * MS, 120 * MS)
     rec.write(tmp_path / 'c.json', 'controller')
     doc = deadlines.read_loop_report(tmp_path / 'c.json')
-    assert doc['late'] == [[-850 * MS, 66 * MS, 0, 0, 0], [200 * MS, 60 * MS, 0, 0, 0]]
+    assert doc['late'] == [[-850 * MS, 66 * MS, 0, 0, 0, 0], [200 * MS, 60 * MS, 0, 0, 0, 0]]
     win = deadlines.in_window(doc, 0, 500 * MS)
     assert win == {'largest_late_ns': 60 * MS, 'largest_late_at_ns': 200 * MS,
-                   'largest_late_cpu_wait_ns': 0, 'largest_blocked_ns': 60 * MS,
-                   'largest_blocked_at_ns': 200 * MS,
+                   'largest_late_cpu_wait_ns': 0, 'largest_late_steal_ns': 0,
+                   'largest_blocked_ns': 60 * MS, 'largest_blocked_at_ns': 200 * MS,
+                   'largest_steal_ns': 0,
                    'late_ticks': 1, 'skips': [[300 * MS, 120 * MS]]}
     assert deadlines.verdict({}, {'controller': win}, 0) == [
         'controller loop 0.060 s late at t = 0.20 s', 'controller skipped 0.120 s at t = 0.30 s']
@@ -127,7 +128,7 @@ def test_loop_record_keeps_the_largest_late_ticks_when_full():
 def test_a_late_tick_is_split_into_waiting_for_a_cpu_and_blocked():
     # Lateness = own work + run-queue wait + blocked; the window's record keeps the
     # largest lateness, its CPU wait, and (separately) the largest blocked part.
-    rec = deadlines.LoopRecord(2 * MS)
+    rec = deadlines.LoopRecord(2 * MS, steal=lambda: 0)  # a VM never stopped
     rec.tick(0, 108 * MS, cpu_wait_ns=106 * MS, on_cpu_ns=1 * MS)   # starved
     rec.tick(200 * MS, 230 * MS, cpu_wait_ns=1 * MS, on_cpu_ns=1 * MS)  # blocked 28 ms
     # its input came 80 ms late: waiting for the publisher, not blocked itself
@@ -138,7 +139,7 @@ def test_a_late_tick_is_split_into_waiting_for_a_cpu_and_blocked():
     assert (win['largest_blocked_ns'], win['largest_blocked_at_ns']) == (28 * MS, 200 * MS)
     assert deadlines.verdict({}, {'plant': win}, 0, budget_s=0.05) == [
         'plant loop 0.108 s late at t = 0.00 s (0.106 s of it waiting for a CPU)']
-    assert '(106.00 ms of it waiting for a CPU)' in rec.summary()
+    assert '(106.00 ms of it waiting for a CPU, ' in rec.summary()
 
 
 def test_thread_times_tell_running_from_sleeping():
