@@ -19,6 +19,7 @@ Examples
 Traceback (most recent call last):
 ...
 ValueError: unknown controller 'lqr' (known: none, perceptron, ...)
+
 """
 
 from __future__ import annotations
