@@ -16,9 +16,16 @@
     wave_force_amplitude: 0.0
     wave_period: 8.0
     thruster_time_constant: 0.0
+    # Realistic sensing and actuation (config/scenarios/realistic.yaml); 0: ideal, as the paper
+    thruster_deadband: 0.0
+    thruster_rate_limit: 0.0
     depth_sensor_rate: 0.0
     depth_sensor_noise: 0.0
     depth_filter_theta: 0.8
+    depth_sensor_resolution: 0.0
+    accelerometer_noise: 0.0
+    accelerometer_bias: 0.0
+    measurement_delay: 0.0
     # Per-seed vehicles (core/variations.py): each seed flies these uniform on
     # [value - spread, value + spread]; 0: every seed flies the same vehicle
     plant_mass_scale_spread: 0.0
@@ -42,14 +49,28 @@
     # FL law, Eq. 4 (paper: lambda = 1, 200 Hz)
     lambda: 1.0
     control_rate: 200.0
-    # Baseline laws (the paper's is feedback_linearization)
+    # Baseline laws (the paper's is feedback_linearization). Equal tuning
+    # (core/tuning.py): every law's poles at -lambda, as Eq. 4's.
     law: feedback_linearization
-    pid_velocity_bandwidth: 5.0
+    pid_bandwidth: 1.0          # = lambda: poles (s + lambda)^3
     smc_gain: 50.0
-    smc_boundary: 0.1
-    observer_cutoff: 2.0
+    smc_boundary: 1.0           # = K / (m lambda): poles (-lambda, -lambda) in the layer
+    # ArduSub's depth hold (core/ardusub.py): kp = lambda/3, kv = lambda, kia = 3 lambda, kpa = 0
+    psc_posz_p: 0.3333333333333333
+    psc_velz_p: 1.0
+    psc_accz_p: 0.0
+    psc_accz_i: 3.0
+    psc_accz_d: 0.0
+    psc_accz_imax: 3.2          # ArduSub's IMAX 800: 0.8 throttle x 200 N / 50 kg
+    pilot_speed_up: 5.0         # ArduSub's PILOT_SPEED_UP default, 500 cm/s
+    pilot_speed_dn: 5.0         # PILOT_SPEED_DN 0: the same as up
+    pilot_accel_z: 1.0          # PILOT_ACCEL_Z, 100 cm/s^2
+    # Disturbance observer: ArduPilot's filter of the acceleration loop, ACC_Z_FILT_HZ
+    observer_cutoff: 20.0
     # Estimators, Algs. 1-3
     estimator: perceptron
+    # The u of the target u - m z_ddot: applied (measured) or commanded thrust
+    estimator_thrust: applied
     learning_rate: 0.5
     train_threshold: 0.001
     train_max_iterations: 100

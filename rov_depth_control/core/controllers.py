@@ -3,7 +3,9 @@ The controllers a comparison flies: a law (core/law.py) with an estimator (core/
 
 The paper's four cases are Eq. 4 with each estimator ('none' is conventional
 FL); the baselines are FL with the exact drag model (the best an estimator
-can do), FL with a disturbance observer, a cascaded PID and sliding mode. On
+of the drag can do), FL with INDI's estimate (the latest u - m z_ddot,
+nothing learned), FL with a disturbance observer, a PID, sliding mode and
+ArduSub's depth hold, each law tuned to Eq. 4's bandwidth (core/tuning.py). On
 the node graph a controller is the controller node's ``law`` and the
 estimator node's ``estimator``; unknown names are refused.
 
@@ -35,14 +37,17 @@ CONTROLLERS: Dict[str, Tuple[str, str]] = {
     'rbf_pinv': (FL, 'rbf_pinv'),
     'exact_model': (FL, 'exact_model'),
     'disturbance_observer': (FL, 'disturbance_observer'),
+    'indi': (FL, 'indi'),
     'pid': ('pid', 'none'),
     'sliding_mode': ('sliding_mode', 'none'),
+    'ardusub': ('ardusub', 'none'),
 }
 PAPER_CASES = ('none', 'perceptron', 'rbf_gd', 'rbf_pinv')
 TITLES = {'none': 'Conventional FL', 'perceptron': "Rosenblatt's perceptron",
           'rbf_gd': 'RBF - delta rule', 'rbf_pinv': 'RBF - pseudoinverse',
           'exact_model': 'FL, exact drag model', 'disturbance_observer':
-          'FL, disturbance observer', 'pid': 'Cascaded PID', 'sliding_mode': 'Sliding mode'}
+          'FL, disturbance observer', 'indi': 'FL, INDI', 'pid': 'PID',
+          'sliding_mode': 'Sliding mode', 'ardusub': 'ArduSub depth hold'}
 
 
 def check(name: str) -> str:

@@ -299,6 +299,28 @@ class ExactModel(Estimator):
         return self.drag * inp.z_dot * abs(inp.z_dot)
 
 
+class Indi(Estimator):
+    """
+    Incremental nonlinear dynamic inversion's estimate: d_hat = f = u - m z_ddot of the sample.
+
+    Nothing is learned: the force the model m z_ddot = u did not explain at
+    the latest sample is the estimate for the next tick (Sieberling, Chu and
+    Mulder 2010; Smeur, Chu and de Croon 2016), i.e. a disturbance observer
+    of unit gain (:class:`DisturbanceObserver` with a = 1). The perceptron and
+    the gradient-descent RBF network fit the latest sample to the threshold,
+    so their d_hat is within sqrt(2 threshold) of this one at every sample.
+    """
+
+    kind = 'indi'
+
+    def step(self, inp):
+        """Return the target f [N] (NaN where an input is not finite)."""
+        ok = self.ops.isfinite(inp.z + inp.z_dot + inp.sigma + inp.target)
+        if self.batch is None:
+            return inp.target if ok else math.nan
+        return np.where(ok, inp.target, np.nan)
+
+
 class DisturbanceObserver(Estimator):
     """
     The textbook disturbance observer: d_hat = low-pass filtered f = u - m z_ddot.
@@ -370,6 +392,7 @@ ESTIMATORS: Dict[str, Callable[..., Estimator]] = {
     'rbf_pinv': RbfPseudoinverse,
     'exact_model': ExactModel,
     'disturbance_observer': DisturbanceObserver,
+    'indi': Indi,
 }
 
 

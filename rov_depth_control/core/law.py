@@ -7,7 +7,9 @@ e = z - z_d is the tracking error z~ (Alg. 1 line 6). The paper's Algs. 1-2
 write z_dot where Eq. 4 has e_dot; we follow Eq. 4 (and Alg. 3). With the
 estimate error d~ = d - d_hat bounded by eps, the error converges to
 |e| <= eps/(m lam^2) (Tanaka, Fernandes and Bessa, 2013). The baselines
-(a cascaded PID, sliding mode) are chosen by name through :data:`LAWS`.
+(a PID, sliding mode, ArduSub's depth hold in :mod:`.ardusub`) are chosen by
+name through :data:`LAWS`; their default gains follow one tuning rule
+(:mod:`.tuning`).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from .ardusub import ArduSub
 from .elementwise import ops_for
 from .schedule import NS, period_ns
 
@@ -50,10 +53,12 @@ def control(z, z_dot, ref, d_hat, params: LawParams):
 
 class FeedbackLinearization:
     """
-    The paper's law, Eq. 4, as a registered law: ``control(z, z_dot, ref, d_hat)``.
+    The paper's law, Eq. 4, as a registered law: ``control(z, z_dot, ref, d_hat, z_ddot)``.
 
     Every law has that call (once per control tick) and ``reset()``; floats
-    (one vehicle) or arrays of shape (B,) (a batch).
+    (one vehicle) or arrays of shape (B,) (a batch). ``z_ddot``, the measured
+    acceleration, is needed by a law whose ``needs_acceleration`` is true
+    (ArduSub's acceleration loop) and may be omitted (None) for the others.
 
     Examples
     --------
@@ -77,6 +82,7 @@ class FeedbackLinearization:
     """
 
     name = 'feedback_linearization'
+    needs_acceleration = False
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.params = LawParams.from_values(values)
@@ -84,31 +90,32 @@ class FeedbackLinearization:
     def reset(self) -> None:
         """Nothing to forget: Eq. 4 has no state."""
 
-    def control(self, z, z_dot, ref, d_hat):
-        """Return u of Eq. 4 [N]."""
+    def control(self, z, z_dot, ref, d_hat, z_ddot=None):
+        """Return u of Eq. 4 [N] (``z_ddot``, the measured acceleration, is not used)."""
         return control(z, z_dot, ref, d_hat, self.params)
 
 
-class CascadedPid:
+class Pid:
     """
-    Depth hold as ArduSub flies it: position P -> velocity PI -> thrust, with anti-windup.
+    The textbook PID on the depth error, with Eq. 4's acceleration feed-forward and anti-windup.
 
-    z_dot_cmd = z_dot_d - Kp e (outer loop, bandwidth Kp = lambda, as Eq. 4's);
-    u = Kv (z_dot_cmd - z_dot) + Ki integral(z_dot_cmd - z_dot) (inner loop).
-    Tuning rule: the inner loop on the nominal m v_dot = u is critically damped
-    at bandwidth w_v (``pid_velocity_bandwidth``): Kv = 2 m w_v, Ki = m w_v^2,
-    with w_v well above lambda so the loops separate. Anti-windup by clamping:
-    the integral does not grow while the command is beyond the thrust limit and
-    the error pushes it further. No model of the drag or of F_ext: the integral
-    removes a constant force in steady state. d_hat is not used.
+    u = m z_ddot_d - K_D e_dot - K_P e - K_I integral(e). Tuning rule (equal
+    bandwidth, :mod:`.tuning`): on the nominal m z_ddot = u the error obeys
+    m e''' + K_D e'' + K_P e' + K_I e = 0, and K_D = 3 m w, K_P = 3 m w^2,
+    K_I = m w^3 put its three poles at -w (``pid_bandwidth``, lambda by
+    default), as Eq. 4 puts its two at -lambda. Anti-windup by clamping: the
+    integral does not grow while the command is beyond the thrust limit and
+    the error pushes it further. No model of the drag or of F_ext: the
+    integral removes a constant force in steady state. d_hat is not used.
     """
 
     name = 'pid'
+    needs_acceleration = False
 
     def __init__(self, values: Mapping[str, Any], batch=None):
-        m, w_v = float(values['mass']), float(values['pid_velocity_bandwidth'])
-        self.kp = float(values['lambda'])
-        self.kv, self.ki = 2.0 * m * w_v, m * w_v * w_v
+        m, w = float(values['mass']), float(values['pid_bandwidth'])
+        self.mass = m
+        self.kd, self.kp, self.ki = 3.0 * m * w, 3.0 * m * w * w, m * w * w * w
         self.dt = period_ns(values['control_rate']) / NS
         self.limit = float(values['thrust_limit'])
         self.batch = batch
@@ -119,14 +126,15 @@ class CascadedPid:
         """Zero integral."""
         self.integral = self.ops.zeros(self.batch)
 
-    def control(self, z, z_dot, ref, d_hat):
-        """Return u [N] and advance the integral by one control period."""
-        e_v = ref.z_dot - self.kp * (z - ref.z) - z_dot
-        integral = self.integral + self.ki * self.dt * e_v
-        u = self.kv * e_v + integral
-        windup = (abs(u) > self.limit) & (e_v * u > 0.0)
+    def control(self, z, z_dot, ref, d_hat, z_ddot=None):
+        """Return u [N] and advance the integral K_I integral(e) by one control period."""
+        e, e_dot = tracking_error(z, z_dot, ref)
+        pd = self.mass * ref.z_ddot - self.kd * e_dot - self.kp * e
+        integral = self.integral + self.ki * self.dt * e
+        u = pd - integral
+        windup = (abs(u) > self.limit) & (e * u < 0.0)
         self.integral = self.ops.where(windup, self.integral, integral)
-        return self.ops.where(windup, self.kv * e_v + self.integral, u)
+        return self.ops.where(windup, pd - self.integral, u)
 
 
 class SlidingMode:
@@ -136,11 +144,17 @@ class SlidingMode:
     u = m (z_ddot_d - lam e_dot) + c z_dot|z_dot| - K sat(sigma / phi), with the
     nominal m and c. Inside the layer |sigma| < phi the switching term is the
     linear -K sigma / phi, so a force mismatch |d~| <= D < K leaves
-    |sigma| <= D phi / K < phi, hence |e| <= phi / lam once settled. d_hat is
-    not used.
+    |sigma| <= D phi / K < phi, hence |e| <= phi / lam once settled. Inside
+    the layer the error obeys m e'' + (m lam + K/phi) e' + (K/phi) lam e = d~:
+    poles -lam and -K/(m phi). Tuning rule (equal bandwidth, :mod:`.tuning`):
+    K/phi = m lam puts both at -lambda, as Eq. 4's, and the law inside its
+    layer is then Eq. 4 with the nominal drag model c z_dot|z_dot| as d_hat;
+    it differs only outside the layer, where the feedback saturates at K.
+    d_hat is not used.
     """
 
     name = 'sliding_mode'
+    needs_acceleration = False
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.mass, self.drag = float(values['mass']), float(values['drag_coefficient'])
@@ -151,7 +165,7 @@ class SlidingMode:
     def reset(self) -> None:
         """Nothing to forget: the law has no state."""
 
-    def control(self, z, z_dot, ref, d_hat):
+    def control(self, z, z_dot, ref, d_hat, z_ddot=None):
         """Return u [N]."""
         e, e_dot = tracking_error(z, z_dot, ref)
         s = sliding_variable(e, e_dot, self.lam)
@@ -160,7 +174,7 @@ class SlidingMode:
                 - switching)
 
 
-LAWS = {cls.name: cls for cls in (FeedbackLinearization, CascadedPid, SlidingMode)}
+LAWS = {cls.name: cls for cls in (FeedbackLinearization, Pid, SlidingMode, ArduSub)}
 
 
 def make_law(values: Mapping[str, Any], batch=None):

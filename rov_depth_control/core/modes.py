@@ -91,7 +91,8 @@ def decide(t_ns: int, state: Stamped, ref: Stamped, estimate: Stamped,
     t_ns : int
         The tick's time [ns], on the inputs' clock.
     state, ref, estimate : (stamp [ns], values) or None
-        The newest (z, z_dot), (z_d, z_dot_d, z_ddot_d) and (d_hat,) at hand.
+        The newest (z, z_dot) (or (z, z_dot, z_ddot)), (z_d, z_dot_d, z_ddot_d)
+        and (d_hat,) at hand.
     timeouts : Timeouts
         Stale beyond these ages (real time); the default never (lockstep).
 
@@ -127,16 +128,18 @@ def decide(t_ns: int, state: Stamped, ref: Stamped, estimate: Stamped,
 
 def thrust(mode: Mode, state: Optional[Sequence[float]], control_law) -> Tuple[float, str]:
     """
-    (u [N], status) of a tick in ``mode`` with state (z, z_dot).
+    (u [N], status) of a tick in ``mode`` with state (z, z_dot) or (z, z_dot, z_ddot).
 
-    u of the law (core/law.py: Eq. 4 or a baseline), or zero thrust in the safe
+    The measured acceleration z_ddot goes to the law where the state has it
+    (a law with ``needs_acceleration``, ArduSub's, needs it). u of the law
+    (core/law.py: Eq. 4 or a baseline), or zero thrust in the safe
     output (``state`` unused, may be None; the law is not called, so a PID's
     integral does not move) and where the law gives a non-finite u
     (``safe: non-finite command``).
     """
     if mode.reference is None:
         return 0.0, mode.status
-    u = control_law.control(state[0], state[1], mode.reference, mode.d_hat)
+    u = control_law.control(state[0], state[1], mode.reference, mode.d_hat, *state[2:3])
     if not math.isfinite(u):
         return 0.0, SAFE_NONFINITE_COMMAND
     return u, mode.status

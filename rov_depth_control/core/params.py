@@ -19,6 +19,7 @@ import yaml
 from . import variations
 from .estimators import ESTIMATORS
 from .law import LAWS as LAW_REGISTRY
+from .training import ESTIMATOR_THRUSTS
 
 
 class ParameterError(ValueError):
@@ -76,12 +77,28 @@ _SPECS = (
     ParamSpec('thruster_time_constant', 'float',
               'first-order lag of the thrusters (0: thrust follows the command at once) [s]',
               0.0, 100.0),
+    ParamSpec('thruster_deadband', 'float',
+              'dead zone of the thrusters: a command u gives sign(u) max(|u| - deadband, 0) '
+              'before saturation (0: none) [N]', 0.0, 1e6),
+    ParamSpec('thruster_rate_limit', 'float',
+              'largest rate of change of the applied thrust (0: none) [N/s]', 0.0, 1e9),
     ParamSpec('depth_sensor_rate', 'float',
               'pressure-sensor rate; depth, velocity and acceleration then come from a '
               'g-h-k filter of its readings (0: the exact state at the plant rate) [Hz]',
               0.0, 1e5),
     ParamSpec('depth_sensor_noise', 'float', 'std of the pressure-sensor depth noise [m]',
               0.0, 100.0),
+    ParamSpec('depth_sensor_resolution', 'float',
+              'quantization step of the measured depth (a sensor\'s integer output; '
+              '0: none) [m]', 0.0, 100.0),
+    ParamSpec('accelerometer_noise', 'float',
+              'std of the white noise the IMU adds to the measured z_ddot, per plant sample '
+              '(besides noise_std, which is in the dynamics) [m/s^2]', 0.0, 100.0),
+    ParamSpec('accelerometer_bias', 'float',
+              'constant bias of the measured z_ddot, positive down [m/s^2]', -100.0, 100.0),
+    ParamSpec('measurement_delay', 'float',
+              'every sensor sample reaches the controller and the estimator this late; a '
+              'multiple of the plant period [s]', 0.0, 10.0),
     ParamSpec('depth_filter_theta', 'float',
               'fading-memory factor theta of the critically damped g-h-k depth filter '
               '(closer to 1: smoother, slower) [-]', 0.0, 1.0, True),
@@ -112,17 +129,42 @@ _SPECS = (
     ParamSpec('control_rate', 'float', 'FL law and reference sampling rate [Hz]', 0.0, 1e5, True),
     # Baseline laws (core/law.py).
     ParamSpec('law', 'str', 'control law of the controller node', choices=LAWS),
-    ParamSpec('pid_velocity_bandwidth', 'float',
-              'pid: bandwidth of the inner velocity PI loop; the outer position P gain is '
-              'lambda [rad/s]', 0.0, 1e4, True),
+    ParamSpec('pid_bandwidth', 'float',
+              'pid: the error\'s three poles at -pid_bandwidth (K_D = 3 m w, K_P = 3 m w^2, '
+              'K_I = m w^3; equal tuning: lambda) [rad/s]', 0.0, 1e4, True),
     ParamSpec('smc_gain', 'float', 'sliding_mode: switching gain K [N]', 0.0, 1e6),
-    ParamSpec('smc_boundary', 'float', 'sliding_mode: boundary-layer width phi of sigma [m/s]',
+    ParamSpec('smc_boundary', 'float',
+              'sliding_mode: boundary-layer width phi of sigma (equal tuning: K/(m lambda)) '
+              '[m/s]', 0.0, 1e3, True),
+    # ArduSub's depth hold (core/ardusub.py): ArduPilot's names, SI units, scaled to the vehicle.
+    ParamSpec('psc_posz_p', 'float', 'ardusub: position P gain PSC_POSZ_P [1/s]',
               0.0, 1e3, True),
+    ParamSpec('psc_velz_p', 'float', 'ardusub: velocity P gain PSC_VELZ_P [1/s]',
+              0.0, 1e3, True),
+    ParamSpec('psc_accz_p', 'float',
+              'ardusub: acceleration P gain, thrust / (m x acceleration error) '
+              '(0.1 T/m PSC_ACCZ_P) [-]', 0.0, 1e3),
+    ParamSpec('psc_accz_i', 'float', 'ardusub: acceleration I gain (0.1 T/m PSC_ACCZ_I) [1/s]',
+              0.0, 1e4),
+    ParamSpec('psc_accz_d', 'float', 'ardusub: acceleration D gain (0.1 T/m PSC_ACCZ_D) [s]',
+              0.0, 1e3),
+    ParamSpec('psc_accz_imax', 'float',
+              'ardusub: limit of the acceleration integrator (0.001 T/m PSC_ACCZ_IMAX) [m/s^2]',
+              0.0, 1e4, True),
+    ParamSpec('pilot_speed_up', 'float', 'ardusub: largest climb rate PILOT_SPEED_UP [m/s]',
+              0.0, 100.0, True),
+    ParamSpec('pilot_speed_dn', 'float', 'ardusub: largest descent rate PILOT_SPEED_DN [m/s]',
+              0.0, 100.0, True),
+    ParamSpec('pilot_accel_z', 'float',
+              'ardusub: largest vertical acceleration PILOT_ACCEL_Z [m/s^2]', 0.0, 1e3, True),
     ParamSpec('observer_cutoff', 'float',
               'disturbance_observer: cut-off of its first-order low-pass filter [Hz]',
               0.0, 1e5, True),
     # Estimators, Algs. 1-3.
     ParamSpec('estimator', 'str', 'disturbance estimator kind', choices=ESTIMATOR_KINDS),
+    ParamSpec('estimator_thrust', 'str',
+              "the u of the estimators' target u - m z_ddot: the thrust the thrusters "
+              'applied (a vehicle that measures it) or the command', choices=ESTIMATOR_THRUSTS),
     ParamSpec('learning_rate', 'float',
               'normalized learning rate eta of the inner training loop (Eq. 7), 0 < eta < 2',
               0.0, 1.999, True),
@@ -257,9 +299,9 @@ def read_params_document(path: Path | str) -> Dict[str, Dict[str, Any]]:
 NODE_PARAMETERS: Dict[str, FrozenSet[str]] = {
     'plant': frozenset({'lockstep', 'thrust_timeout', 'stall_warning', 'cpu_slice',
                         'wait_for_subscribers', 'subscriber_wait_timeout', 'clock_period',
-                        'timing_log', 'loop_report'}),
+                        'timing_log', 'loop_report', 'hold_until_reference'}),
     'trajectory': frozenset({'lockstep', 'stall_warning', 'cpu_slice', 'wait_for_subscribers',
-                             'loop_report'}),
+                             'subscriber_wait_timeout', 'loop_report'}),
     'controller': frozenset({'lockstep', 'state_timeout', 'estimate_timeout',
                              'reference_timeout', 'stall_warning', 'cpu_slice',
                              'wait_for_subscribers', 'subscriber_wait_timeout', 'timing_log',
@@ -372,6 +414,11 @@ def check_consistency(values: Mapping[str, Any]) -> None:
         if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9:
             raise ParameterError(f'depth_sensor_rate {rate:g} Hz must divide plant_rate '
                                  f"{values['plant_rate']:g} Hz (readings at plant samples)")
+    if has('measurement_delay', 'plant_rate') and values['measurement_delay']:
+        steps = values['measurement_delay'] * values['plant_rate']
+        if abs(steps - round(steps)) > 1e-9:
+            raise ParameterError(f"measurement_delay {values['measurement_delay']:g} s must be "
+                                 f"a multiple of the plant period 1/{values['plant_rate']:g} s")
     if has('setpoint_times', 'setpoint_depths'):
         times, depths = values['setpoint_times'], values['setpoint_depths']
         if len(times) != len(depths):

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import math
 from typing import Any, Mapping, Tuple
 
+import numpy as np
+
 from . import fpmath
 
 
@@ -42,6 +44,10 @@ class PlantParams:
         A sinusoidal force A sin(2 pi t / T) [N], [s].
     thruster_time_constant : float
         First-order thruster lag tau [s]; 0: the thrust is the command.
+    thruster_deadband : float
+        Dead zone d [N] of the thrusters around zero command; 0: none.
+    thruster_rate_limit : float
+        Largest rate of change of the thrust [N/s]; 0: none.
 
     """
 
@@ -56,6 +62,8 @@ class PlantParams:
     wave_force_amplitude: float = 0.0
     wave_period: float = 1.0
     thruster_time_constant: float = 0.0
+    thruster_deadband: float = 0.0
+    thruster_rate_limit: float = 0.0
 
     @classmethod
     def from_values(cls, v: Mapping[str, Any]) -> 'PlantParams':
@@ -64,7 +72,8 @@ class PlantParams:
                    v['drag_coefficient'] * v['plant_drag_scale'], v['external_force'],
                    v['noise_std'], v['thrust_limit'], v['payload_force'],
                    v['payload_pickup_time'], v['payload_drop_time'], v['wave_force_amplitude'],
-                   v['wave_period'], v['thruster_time_constant'])
+                   v['wave_period'], v['thruster_time_constant'], v['thruster_deadband'],
+                   v['thruster_rate_limit'])
 
 
 def external_force(t: float, params: PlantParams) -> float:
@@ -120,6 +129,24 @@ def update(t: float, x: Tuple[Any, Any], u, params: PlantParams, dt: float, w=0.
     return z_new, v_new, b - c_m * v_new * abs(v_new)
 
 
+def dead_zone(u, params: PlantParams):
+    """
+    Return the thrust of command ``u`` through the thrusters' dead zone d [N].
+
+    sign(u) max(|u| - d, 0): the controller maps thrust to the ESC's PWM
+    linearly through neutral, and the ESC gives no thrust within its deadband
+    around neutral, so the first d newtons of every command are lost.
+    """
+    d = params.thruster_deadband
+    x = abs(u) - d
+    if isinstance(u, float):
+        if x < 0.0:  # NaN stays NaN, as in the arrays
+            x = 0.0
+        return -x if u < 0.0 else x
+    x = np.maximum(x, 0.0)
+    return np.where(u < 0.0, -x, x)
+
+
 def saturate(u, params: PlantParams):
     """Clamp the commanded thrust to the actuator limit (returns the applied thrust)."""
     lim = params.thrust_limit
@@ -137,6 +164,27 @@ def thruster_gain(params: PlantParams, dt: float) -> float:
     """
     tau = params.thruster_time_constant
     return 1.0 if tau <= 0.0 else 1.0 - fpmath.exp(-dt / tau)
+
+
+def thruster_response(thrust, u, gain: float, max_step: float):
+    """
+    Return the thrust after one step from ``thrust`` towards the saturated command ``u`` [N].
+
+    The lag's step ``gain`` (u - thrust) (:func:`thruster_gain`), no larger
+    than ``max_step`` = rate limit x dt in magnitude (0: no limit): a
+    propeller spools up no faster than its motor can accelerate it. Floats or
+    arrays.
+    """
+    step = u - thrust if gain == 1.0 else gain * (u - thrust)
+    if max_step:
+        if isinstance(step, float):
+            if abs(step) > max_step:
+                return thrust + (max_step if step > 0.0 else -max_step)
+        else:
+            limited = thrust + np.clip(step, -max_step, max_step)
+            return np.where(abs(step) > max_step, limited,
+                            u if gain == 1.0 else thrust + step)
+    return u if gain == 1.0 else thrust + step
 
 
 class NoiseSource:
@@ -213,7 +261,8 @@ class Plant:
         self.thrust = 0.0 if single else np.zeros(shape)  # what the thrusters deliver [N]
         self._noise = NoiseSource(seed, params.noise_std)
         self._single = single
-        self._lag = (None, 1.0)  # (params, thruster_gain of them): once per params, not per step
+        # (params, thruster_gain, max step per step of them): once per params, not per step
+        self._lag = (None, 1.0, 0.0)
         self.steps = 0
         self.saturated_steps = 0
 
@@ -229,16 +278,26 @@ class Plant:
         return float(d) if self._single else d
 
     def step(self, u_cmd):
-        """Advance one step with commanded thrust ``u_cmd``; return the thrust applied over it."""
+        """
+        Advance one step with commanded thrust ``u_cmd``; return the thrust applied over it.
+
+        The thrusters: dead zone, saturation, then the lag (the exact step
+        response of a first-order lag) with the rate limit; each skipped where
+        its parameter is 0.
+        """
         p = self.params
-        u = saturate(float(u_cmd) if self._single else u_cmd, p)
+        u = float(u_cmd) if self._single else u_cmd
+        if p.thruster_deadband:
+            u = dead_zone(u, p)
+        u_sat = saturate(u, p)
         if self._single:
-            self.saturated_steps += u != u_cmd
+            self.saturated_steps += u_sat != u
+        u = u_sat
         if self._lag[0] is not p:  # params may be replaced while running (the node's updates)
-            self._lag = (p, thruster_gain(p, self.dt))
-        a = self._lag[1]
-        if a != 1.0:  # first-order thruster lag, the exact step response
-            u = self.thrust + a * (u - self.thrust)
+            self._lag = (p, thruster_gain(p, self.dt), p.thruster_rate_limit * self.dt)
+        _, a, max_step = self._lag
+        if a != 1.0 or max_step:
+            u = thruster_response(self.thrust, u, a, max_step)
         self.thrust = u
         self.z, self.z_dot, self.z_ddot = update(self.t, (self.z, self.z_dot), u, p, self.dt,
                                                  self._noise.next())

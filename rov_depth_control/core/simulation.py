@@ -83,10 +83,11 @@ def closed_loop(values: Mapping[str, Any], seeds, observer) -> None:
     control = law.make_law(values, batch).control
     tp_ = trajectory.TrajectoryParams.from_values(values)
     m, lam = values['mass'], values['lambda']  # the nominal model
+    applied = training.uses_applied_thrust(values)
     reported = sensor.read(0, pl.z, pl.z_dot, pl.z_ddot)
     observer.sample(0, pl, reported)
     zero = 0.0 if single else np.zeros(batch)
-    d_hat = u = zero
+    d_hat = u = u_cmd = zero
     commands = [zero, zero]  # of ticks k-2 and k-1: a step applies one of them (ZOH)
     # Local names: this loop runs 10^4-10^5 times per case.
     tick_for_step, reference, step, read = (schedule.tick_for_step, trajectory.reference,
@@ -99,16 +100,19 @@ def closed_loop(values: Mapping[str, Any], seeds, observer) -> None:
         tk = k * t_c
         while (j + 1) * t_p <= tk:
             # ZOH: the command of the latest tick at or before t_j (k-1 or k-2).
-            u = step(commands[tick_for_step(j, t_p, t_c) - k + 2])
+            u_cmd = commands[tick_for_step(j, t_p, t_c) - k + 2]
+            u = step(u_cmd)
             j += 1
             reported = read(j, pl.z, pl.z_dot, pl.z_ddot)
             observer.sample(j, pl, reported)
         ref = reference(tk / NS, tp_)
         z, z_dot, z_ddot = reported
-        command = control(z, z_dot, ref, d_hat)
+        command = control(z, z_dot, ref, d_hat, z_ddot)
         if has_step_behind(j * t_p, t_p):  # sample 0: nothing to learn from yet
-            # Algs. 1-3 on sample j; u: the thrust applied over the step that produced it.
-            d_hat = in_use(est.step(sample(z, z_dot, z_ddot, ref, u, m, lam)))
+            # Algs. 1-3 on sample j; u: the thrust over the step that produced it,
+            # applied or commanded (estimator_thrust).
+            d_hat = in_use(est.step(sample(z, z_dot, z_ddot, ref, u if applied else u_cmd,
+                                           m, lam)))
         commands = [commands[1], command]
         observer.tick(k, ref, command, d_hat)
 

@@ -50,34 +50,35 @@ def test_exact_model_leaves_only_the_initial_transient(scenario):
     assert np.mean(e_fl ** 2) > np.mean(e ** 2)
 
 
-@pytest.mark.parametrize('controller', ['disturbance_observer', 'pid'])
+@pytest.mark.parametrize('controller', ['disturbance_observer', 'indi', 'pid', 'ardusub'])
 def test_observer_and_pid_remove_a_constant_offset(scenario, controller):
     # A constant force F: conventional FL settles at F / (m lam^2) off the
-    # reference; the observer's d_hat -> -F and the PID's integral remove it.
+    # reference; the observer's and INDI's d_hat -> -F, the PID's integral and
+    # ArduSub's acceleration integral remove it.
     force = 10.0
     v = quiet(scenario, external_force=force, duration=40.0)
     t, e, r = fly(v, controller)
     _, e_fl, _ = fly(v, 'none')
     offset = force / (v['mass'] * v['lambda'] ** 2)
     assert_allclose(e_fl[-1], offset, rtol=1e-3)
-    # After 40 s the slowest pole (lambda = 1/s) has decayed by e^-40 (1 + 40):
-    # only rounding remains.
+    # After 40 s the slowest pole (lambda = 1/s, at most triple) has decayed by
+    # e^-40 (1 + 40 + 40^2 / 2) < 1e-14: only rounding remains.
     assert abs(e[-1]) < 1e-6 * offset
-    if controller == 'disturbance_observer':
+    if controller in ('disturbance_observer', 'indi'):
         assert_allclose(r.d_hat[-1], -force, rtol=1e-6)
 
 
 def test_pid_gains_follow_the_tuning_rule_and_the_integral_does_not_wind_up(scenario):
-    pid = law.CascadedPid(dict(scenario, thrust_limit=10.0))
-    w_v, m = scenario['pid_velocity_bandwidth'], scenario['mass']
-    assert (pid.kp, pid.kv, pid.ki) == (scenario['lambda'], 2 * m * w_v, m * w_v ** 2)
+    pid = law.Pid(dict(scenario, thrust_limit=10.0))
+    w, m = scenario['pid_bandwidth'], scenario['mass']
+    assert (pid.kd, pid.kp, pid.ki) == (3 * m * w, 3 * m * w ** 2, m * w ** 3)
     ref = Reference(0.0, 0.0, 0.0)
     u = pid.control(1.0, 0.0, ref, 0.0)  # far below the reference: |u| beyond the limit
     assert abs(u) > 10.0 and pid.integral == 0.0  # clamped: the integral stays
     pid.control(0.0, 0.0, ref, 0.0)  # on the reference: nothing to integrate
     assert pid.integral == 0.0
     u = pid.control(1e-4, 0.0, ref, 0.0)  # within the limit: it integrates
-    assert pid.integral == pytest.approx(-pid.ki * pid.dt * pid.kp * 1e-4, rel=1e-12)
+    assert pid.integral == pytest.approx(pid.ki * pid.dt * 1e-4, rel=1e-12)
 
 
 def test_sliding_mode_settles_inside_its_boundary_layer(scenario):
@@ -225,7 +226,7 @@ def test_batch_equals_single_runs_in_every_scenario():
     # The core's one-source promise, on every scenario and controller: a batch
     # of seeds is its single runs, bit for bit.
     for name in ('payload', 'waves', 'model_mismatch', 'thrusters', 'pressure_sensor',
-                 'setpoint_steps'):
+                 'setpoint_steps', 'realistic'):
         v = dict(load_scenario(scenario_file(name)), duration=1.0)
         for c in controllers.CONTROLLERS:
             batch = simulation.simulate(v, c, seeds=np.array([3, 4]))
