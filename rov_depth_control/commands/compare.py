@@ -21,12 +21,16 @@ from typing import List
 
 import numpy as np
 
+from . import compare_studies as studies
 from .common import controller_list, writable_dir
 from ..cli import UsageError
 from ..compare import engine, executors, report, summary as cmp
 from ..compare.tasks import ChunkTask
 from ..core import controllers, params
 from ..core.simulation import simulate
+
+
+MATRIX_SEEDS = 1000
 
 
 def add_arguments(parser) -> None:
@@ -38,9 +42,10 @@ def add_arguments(parser) -> None:
     parser.add_argument('--controllers', default='all', metavar='LIST',
                         help='comma-separated controllers, or all '
                              f"({', '.join(controllers.CONTROLLERS)})")
-    parser.add_argument('--seeds', type=int, default=1000, metavar='N',
-                        help='noise seeds per cell: first-seed, first-seed+1, ... '
-                             '(default %(default)s)')
+    parser.add_argument('--seeds', type=int, metavar='N',
+                        help='noise seeds per cell: first-seed, first-seed+1, ... (default '
+                             f'{MATRIX_SEEDS}; per point {studies.SWEEP_SEEDS} with --sweep, '
+                             f'{studies.MARGIN_SEEDS} with --delay-margin)')
     parser.add_argument('--first-seed', type=int, default=1, metavar='S',
                         help='the first seed (default %(default)s)')
     parser.add_argument('--reference', default='exact_model', metavar='CONTROLLER',
@@ -58,6 +63,12 @@ def add_arguments(parser) -> None:
     parser.add_argument('--keep-initial-error', action='store_true',
                         help="start from each scenario's initial state (default: on the "
                              'reference, so no controller is scored on an initial step)')
+    parser.add_argument('--sweep', action='store_true',
+                        help="each controller over its main gains: Pareto fronts of steady "
+                             'error against thrust chatter and energy (sweep.md, sweep_*.png)')
+    parser.add_argument('--delay-margin', action='store_true',
+                        help='the smallest measurement_delay at which each loop fails, by '
+                             'bisection (margins.md)')
     parser.add_argument('--scheduler', metavar='ADDRESS',
                         help='a Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: local '
                              'processes, nothing to start)')
@@ -108,16 +119,31 @@ def run(args) -> int:
     if args.reference not in controllers.CONTROLLERS:
         raise UsageError(f"unknown --reference '{args.reference}' "
                          f"(known: {', '.join(controllers.CONTROLLERS)})")
-    if args.reference not in names:
+    study = args.sweep or args.delay_margin
+    if args.sweep and args.delay_margin:
+        raise UsageError('--sweep and --delay-margin are separate runs: give one')
+    if args.reference not in names and not study:
         names.insert(0, args.reference)
-    if args.seeds < 2:
-        raise UsageError(f'--seeds must be at least 2 for an interval (got {args.seeds})')
+    if args.seeds is not None and args.seeds < (1 if study else 2):
+        raise UsageError(f'--seeds must be at least {1 if study else 2}'
+                         f"{'' if study else ' for an interval'} (got {args.seeds})")
     if args.chunk < 1 or (args.workers is not None and args.workers < 1):
         raise UsageError('--chunk and --workers must be at least 1')
-    out = writable_dir(Path(args.out))
-    seeds = args.first_seed + np.arange(args.seeds, dtype=np.int64)
     if not args.threshold >= 0.0:
         raise UsageError(f'--threshold must be a depth >= 0 m (got {args.threshold})')
+    out = writable_dir(Path(args.out))
+    if study:
+        try:
+            where = executors.describe(args.scheduler, args.workers)
+        except executors.SchedulerError as exc:
+            raise UsageError(str(exc)) from None
+        meta = {'command': ' '.join(sys.argv), 'date': _now(), 'executor': where,
+                'machine': {'cpu': _cpu(), 'python': platform.python_version(),
+                            'numpy': np.__version__}}
+        run_study = studies.run_sweep if args.sweep else studies.run_margins
+        return run_study(args, scenarios, names, overrides, out, meta)
+    args.seeds = args.seeds or MATRIX_SEEDS
+    seeds = args.first_seed + np.arange(args.seeds, dtype=np.int64)
     tasks = make_tasks(scenarios, names, seeds, args.chunk, overrides,
                        not args.keep_initial_error)
     try:
@@ -143,8 +169,7 @@ def run(args) -> int:
     steps = sum(r.steps for r in results)
     baseline = _baseline_steps_per_s(min(args.chunk, args.seeds))
     meta = {
-        'command': ' '.join(sys.argv), 'date': datetime.datetime.now(
-            datetime.timezone.utc).isoformat(timespec='seconds'),
+        'command': ' '.join(sys.argv), 'date': _now(),
         'machine': {'cpu': _cpu(), 'python': platform.python_version(),
                     'numpy': np.__version__},
         'executor': where, 'seeds': [int(seeds[0]), int(seeds[-1])], 'chunk': args.chunk,
@@ -163,6 +188,10 @@ def run(args) -> int:
           f'wrote {out}/compare.json, compare.md, compare_heatmap.png, scenario_*.png',
           file=sys.stderr)
     return 0
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
 
 
 def _cpu() -> str:

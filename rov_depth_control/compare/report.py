@@ -172,14 +172,14 @@ def markdown(summary: Mapping[str, Any]) -> str:
     return '\n'.join(lines)
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
     """Return x with numpy types as Python ones and NaN/inf as None (JSON has neither)."""
     if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return jsonable(x.tolist())
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, (bool, np.bool_)):
         return bool(x)
     if isinstance(x, (int, np.integer)):
@@ -213,7 +213,7 @@ def write_compare(out: Path, cells: Mapping[Cell, CellData], summary: Mapping[st
             trace_of(cells, s, c)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    doc = _jsonable({**summary, 'meta': meta})
+    doc = jsonable({**summary, 'meta': meta})
     (out / 'compare.json').write_text(json.dumps(doc, indent=2, allow_nan=False) + '\n')
     (out / 'compare.md').write_text(markdown(summary))
     plot_heatmap(summary, out / 'compare_heatmap.png')

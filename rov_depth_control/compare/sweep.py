@@ -2,9 +2,11 @@
 Gain sweeps of ``rov-depth compare --sweep``: each controller over its main gain(s).
 
 A controller's gains are swept as multiples of the scenario's values (its
-defaults, tuned by a common rule), so the grid follows whatever the defaults
-are; every point is one chunk of seeds through the engine, and a point's
-result is the mean of each metric over its seeds. :mod:`.fronts` turns the
+defaults): lambda, with every law retuned to it by the equal-tuning rule,
+and the controller's own gains where they are free of the rule (the
+observer's cut-off, the sliding mode's K). Every point is one chunk of seeds
+through the engine, and a point's result is the mean of each metric over
+its seeds. :mod:`.fronts` turns the
 points into Pareto fronts.
 """
 
@@ -18,24 +20,24 @@ import numpy as np
 
 from . import engine
 from .tasks import ChunkResult, ChunkTask
+from ..core import tuning
 
-LAMBDA = (0.25, 0.5, 1.0, 2.0, 4.0)
-# controller -> ((parameter, factors of the scenario's value), ...): the grid is
-# their product. FL with any estimator: lambda of Eq. 4; the observer: also its
-# cut-off (the lag it trades against noise); the PID: its two loop bandwidths;
-# the sliding mode: K and the boundary layer phi (chatter against |e| <= phi/lambda).
+# Factors of lambda, the closed-loop bandwidth: every law is retuned to it by
+# the equal-tuning rule (core/tuning.py), so a controller's curve is its
+# structure over the bandwidths, and the default (factor 1) is the matrix's.
+BANDWIDTH = (0.25, 0.5, 1.0, 2.0, 4.0)
+# controller -> ((parameter, factors of the scenario's value), ...) swept besides
+# lambda; the grid is the product. The observer: its cut-off (the lag it trades
+# against the accelerometer's noise); the sliding mode: K, with phi = K/(m lambda)
+# by the rule (chatter against |e| <= phi/lambda); the PID's loop bandwidth and
+# ArduSub's gains follow lambda by the rule.
 GAINS: Dict[str, Tuple[Tuple[str, Tuple[float, ...]], ...]] = {
-    'none': (('lambda', LAMBDA),),
-    'perceptron': (('lambda', LAMBDA),),
-    'rbf_gd': (('lambda', LAMBDA),),
-    'rbf_pinv': (('lambda', LAMBDA),),
-    'exact_model': (('lambda', LAMBDA),),
-    'indi': (('lambda', LAMBDA),),
-    'disturbance_observer': (('lambda', (0.5, 1.0, 2.0)),
-                             ('observer_cutoff', (0.5, 2.5, 10.0, 25.0))),
-    'pid': (('lambda', (0.5, 1.0, 2.0)), ('pid_velocity_bandwidth', (0.5, 1.0, 2.0))),
-    'sliding_mode': (('smc_gain', (0.3, 1.0, 3.0)), ('smc_boundary', (0.3, 1.0, 3.0))),
+    'none': (), 'perceptron': (), 'rbf_gd': (), 'rbf_pinv': (), 'exact_model': (),
+    'indi': (), 'pid': (), 'ardusub': (),
+    'disturbance_observer': (('observer_cutoff', (0.1, 0.25, 0.5, 1.0, 2.5)),),
+    'sliding_mode': (('smc_gain', (0.3, 1.0, 3.0)),),
 }
+OBSERVER_BANDWIDTH = (0.5, 1.0, 2.0)  # fewer lambdas for the observer's 2-D grid
 
 
 class Point(NamedTuple):
@@ -50,7 +52,10 @@ class Point(NamedTuple):
 
 def grid(controller: str, values: Mapping[str, Any]) -> List[Tuple[Tuple[str, float], ...]]:
     """
-    Return the gain settings of ``controller`` in a scenario, as (name, value) pairs.
+    Return the gain settings of ``controller`` in a scenario, as (name, value) overrides.
+
+    Each setting starts with lambda and the swept parameters (what a table
+    shows), then the laws' gains the equal-tuning rule gives for them.
 
     Raises
     ------
@@ -59,9 +64,19 @@ def grid(controller: str, values: Mapping[str, Any]) -> List[Tuple[Tuple[str, fl
 
     """
     axes = GAINS[controller]
-    names = [n for n, _ in axes]
-    return [tuple((n, float(values[n]) * f) for n, f in zip(names, factors))
-            for factors in itertools.product(*(f for _, f in axes))]
+    lambdas = OBSERVER_BANDWIDTH if controller == 'disturbance_observer' else BANDWIDTH
+    out = []
+    for lam, *factors in itertools.product(lambdas, *(f for _, f in axes)):
+        v = dict(values, **{n: float(values[n]) * f for (n, _), f in zip(axes, factors)})
+        v['lambda'] = float(values['lambda']) * lam
+        shown = (('lambda', v['lambda']),) + tuple((n, v[n]) for n, _ in axes)
+        out.append(shown + tuple(sorted(tuning.equal_tuning(v).items())))
+    return out
+
+
+def shown(controller: str, gains: Tuple[Tuple[str, float], ...]) -> Tuple[Tuple[str, float], ...]:
+    """Return the swept part of a setting of :func:`grid`: lambda and the controller's axes."""
+    return gains[:1 + len(GAINS[controller])]
 
 
 def tasks(scenarios: Sequence[str], controllers: Sequence[str], seeds: Sequence[int],
@@ -86,7 +101,7 @@ def run_point(task: ChunkTask) -> Tuple[ChunkTask, ChunkResult]:
 
 def point(task: ChunkTask, result: ChunkResult, n_overrides: int) -> Point:
     """Return the :class:`Point` of a task's result; ``n_overrides``: the run's own overrides."""
-    gains = task.overrides[n_overrides:]
+    gains = shown(task.controller, task.overrides[n_overrides:])
     values = engine.scenario_values(task.scenario, task.overrides[:n_overrides])
     default = all(math.isclose(v, float(values[n]), rel_tol=1e-12) for n, v in gains)
     with np.errstate(invalid='ignore'):

@@ -1,12 +1,18 @@
 """Gain sweeps, Pareto fronts and the delay margin's bisection, on cases with a known answer."""
 
 import itertools
+import json
 import math
+from pathlib import Path
+import subprocess
+import sys
 
 import numpy as np
+from numpy.testing import assert_allclose
 import pytest
 
-from rov_depth_control.compare import fronts, margins, sweep
+from rov_depth_control.compare import engine, fronts, margins, sweep
+from rov_depth_control.compare.tasks import ChunkTask
 
 
 @pytest.mark.parametrize('x,y,expect', [
@@ -50,13 +56,22 @@ def test_fronts_per_controller_and_overall():
     assert '| a | lambda 3 |' not in md  # dominated: not listed
 
 
-def test_the_grid_is_the_product_of_factors_of_the_scenarios_values():
-    values = {'smc_gain': 40.0, 'smc_boundary': 0.2}
+def test_the_grid_retunes_every_law_to_each_bandwidth():
+    values = engine.scenario_values('paper')
     g = sweep.grid('sliding_mode', values)
-    (_, fk), (_, fp) = sweep.GAINS['sliding_mode']
-    assert g == [(('smc_gain', 40.0 * a), ('smc_boundary', 0.2 * b))
-                 for a, b in itertools.product(fk, fp)]
-    assert sum(all(v == values[n] for n, v in gains) for gains in g) == 1  # the default once
+    (_, fk), = sweep.GAINS['sliding_mode']
+    assert len(g) == len(sweep.BANDWIDTH) * len(fk)
+    for gains, (lam, k) in zip(g, itertools.product(sweep.BANDWIDTH, fk)):
+        v = dict(gains)
+        assert v['lambda'] == values['lambda'] * lam and v['smc_gain'] == values['smc_gain'] * k
+        # The rule: the sliding mode's poles at -lambda inside its layer, K/phi = m lambda.
+        assert_allclose(v['smc_gain'] / v['smc_boundary'], values['mass'] * v['lambda'],
+                        rtol=1e-14)
+        assert sweep.shown('sliding_mode', gains) == gains[:2]
+    # Factor 1 everywhere is the scenario's own setting: the matrix's controller.
+    defaults = [gains for gains in g if all(math.isclose(x, values[n], rel_tol=1e-12)
+                                            for n, x in gains)]
+    assert len(defaults) == 1
 
 
 @pytest.mark.parametrize('low,high', [(0, 250), (0, 1), (3, 17)])
@@ -83,3 +98,64 @@ def test_bisection_finds_the_first_failing_integer_of_a_monotone_function(low, h
 ])
 def test_a_loop_fails_when_unstable_or_beyond_the_bound(metrics, expect):
     assert margins.failed({k: np.array(v) for k, v in metrics.items()}) is expect
+
+
+ROV_DEPTH = Path(sys.executable).with_name('rov-depth')
+SHORT = 11.0  # past the settling window: a steady error to score
+
+
+def rov_depth(*args):
+    return subprocess.run([str(ROV_DEPTH), *map(str, args)], capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_sweep_writes_every_setting_and_its_fronts(tmp_path):
+    r = rov_depth('compare', '--sweep', '--out', tmp_path, '--scenarios', 'payload',
+                  '--controllers', 'indi,sliding_mode', '--seeds', 2, '--duration', SHORT)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / 'sweep.json').read_text())
+    values = engine.scenario_values('payload', (('duration', SHORT),))
+    assert len(doc['points']) == len(sweep.grid('indi', values)) + len(
+        sweep.grid('sliding_mode', values))
+    assert sum(p['default'] for p in doc['points']) == 2  # one per controller
+    # A point is its chunk: the same seeds and gains give the same means.
+    p = doc['points'][-1]
+    gains = sweep.grid('sliding_mode', values)[-1]
+    res = engine.run_chunk(ChunkTask('payload', 'sliding_mode', (1, 2), False,
+                                     (('duration', SHORT),) + gains))
+    assert p['gains'] == [list(g) for g in sweep.shown('sliding_mode', gains)]
+    assert_allclose(p['metrics']['steady_rms_error'], np.mean(res.metrics['steady_rms_error']),
+                    rtol=1e-15)
+    assert (tmp_path / 'sweep_payload.png').stat().st_size > 10000
+    assert 'steady_rms_error against thrust_chatter' in (tmp_path / 'sweep.md').read_text()
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith('compare --sweep: 20 gain settings x 2 seeds in ') and ' s on ' in last
+
+
+def test_delay_margin_is_the_first_delay_that_fails(tmp_path):
+    r = rov_depth('compare', '--delay-margin', '--out', tmp_path, '--scenarios', 'paper',
+                  '--controllers', 'indi', '--seeds', 1, '--duration', SHORT)
+    assert r.returncode == 0, r.stderr
+    margin = json.loads((tmp_path / 'margins.json').read_text())['delay_margin_s']['paper']['indi']
+    assert margin is not None and margin > 0.0  # the loop holds without delay, fails by 0.5 s
+    period = 1.0 / engine.scenario_values('paper')['plant_rate']
+    n = round(margin / period)
+
+    def fails(k):
+        task = ChunkTask('paper', 'indi', (1,), False,
+                         (('duration', SHORT), ('measurement_delay', k * period)))
+        return margins.failed(sweep.run_point(task)[1].metrics)
+
+    assert fails(n) and not fails(n - 1)
+    assert '| paper |' in (tmp_path / 'margins.md').read_text()
+
+
+@pytest.mark.parametrize('args,expect', [
+    (['--sweep', '--delay-margin'], '--sweep and --delay-margin are separate runs'),
+    (['--sweep', '--seeds', 0], '--seeds must be at least 1'),
+])
+def test_bad_study_input_is_one_line_and_exit_2(tmp_path, args, expect):
+    r = rov_depth('compare', '--out', tmp_path, *args)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and expect in lines[0], r.stderr
