@@ -113,11 +113,11 @@ def main(argv=None) -> int:
         return 0
     import domain_coordinator
 
-    from rov_depth_control import sil
+    from rov_depth_control.sil.dds import child_env, use_fastdds_profile
     rows = []
     with tempfile.TemporaryDirectory() as tmp, domain_coordinator.domain_id() as dom:
-        sil.use_fastdds_profile(Path(tmp))
-        env = sil.child_env(dom, 'bench_dds')
+        use_fastdds_profile(Path(tmp))
+        env = child_env(dom, 'bench_dds')
         for readers in (int(r) for r in a.readers.split(',')):
             rows.append(measure(readers, a.messages, a.burst, env))
     print(f'{a.messages} messages in bursts of {a.burst}, CPU per message [us] '

@@ -9,7 +9,7 @@ baseline taken in the same run, never concurrently with the graph:
   callback (``get_clock().now()``, the value the node itself stamps with).
   Baseline: a bare rclpy node with one timer at the same rate, alone (the
   ``timer`` program of :mod:`.baselines`). A tick is *late* when its period
-  exceeds :data:`LATE_FACTOR` times the nominal one.
+  exceeds :data:`.stats.LATE_FACTOR` times the nominal one.
 * **Loop latency**: from a plant sample's stamp to the arrival at the plant of
   the thrust the controller computed from that sample. It has three parts:
   the sample's trip to the controller, the wait there for the next control tick
@@ -26,7 +26,7 @@ Where the graph's numbers come from: the plant and the controller write a
 binary timing log when their ``timing_log`` parameter names a file (off by
 default; rows and kinds in :mod:`rov_depth_control.timing_log`); the nodes only
 record times, every difference is computed here. The graph is started as
-``rov-depth sil`` starts it (:class:`rov_depth_control.sil.CaseRun`: recorder,
+``rov-depth sil`` starts it (:class:`rov_depth_control.sil.case.CaseRun`: recorder,
 plant, estimator, controller, then the trajectory; a private ``ROS_DOMAIN_ID``,
 localhost-only discovery), and the window measured is the experiment's:
 ``duration`` seconds from the first reference sample.
@@ -43,21 +43,6 @@ Modules: :mod:`.runner` (the run: validation, baselines, graph, bench.json),
 
 from __future__ import annotations
 
-from .baselines import (baseline_echo, baseline_rt_source, baseline_timer, RT_BACK_TOPIC,
-                        RT_OUT_TOPIC)
-from .meters import CpuMeter, machine_busy, machine_info, proc_cpu_seconds
-from .report import markdown, verdict
-from .runner import (BenchConfig, BenchError, DEFAULT_DURATION, DEFAULT_ESTIMATOR, prepare,
-                     run_baselines, run_bench, run_graph, set_fifo)
-from .stats import (LATE_FACTOR, latency_stats, loop_latency, period_stats, publication_times,
-                    topic_rates, WARMUP_S)
-from ..timing_log import CPU, ECHO_IN, read_log, rows, STATE_IN, THRUST_IN, TICK, TIMER
+from .runner import BenchError, DEFAULT_DURATION, DEFAULT_ESTIMATOR, prepare, run_bench
 
-__all__ = [
-    'CPU', 'DEFAULT_DURATION', 'DEFAULT_ESTIMATOR', 'ECHO_IN', 'LATE_FACTOR', 'RT_BACK_TOPIC',
-    'RT_OUT_TOPIC', 'STATE_IN', 'THRUST_IN', 'TICK', 'TIMER', 'WARMUP_S', 'BenchConfig',
-    'BenchError', 'CpuMeter', 'baseline_echo', 'baseline_rt_source', 'baseline_timer',
-    'latency_stats', 'loop_latency', 'machine_busy', 'machine_info', 'markdown',
-    'period_stats', 'prepare', 'proc_cpu_seconds', 'publication_times', 'read_log', 'rows',
-    'run_baselines', 'run_bench', 'run_graph', 'set_fifo', 'topic_rates', 'verdict',
-]
+__all__ = ['DEFAULT_DURATION', 'DEFAULT_ESTIMATOR', 'BenchError', 'prepare', 'run_bench']

@@ -63,11 +63,12 @@ def prepare(out: Path, duration: float = DEFAULT_DURATION, estimator: str = DEFA
     """
     from .. import sil
     from ..core import params as core_params
+    from ..sil.graph import NODES
     core_params.validate('estimator', estimator)
     for name in fifo:
-        if name not in sil.NODES:
+        if name not in NODES:
             raise sil.SilError(f"--sched-fifo: unknown node '{name}' (nodes: "
-                               f"{', '.join(sil.NODES)})")
+                               f"{', '.join(NODES)})")
     if fifo:
         try:  # refused without root / CAP_SYS_NICE: say so before anything starts
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
@@ -100,12 +101,14 @@ def _run_baseline(cfg: BenchConfig, name: str, procs: Mapping[str, List[str]], m
     """
     import domain_coordinator
 
-    from .. import sil
+    from ..sil.dds import child_env, use_fastdds_profile
+    from ..sil.errors import SilError
+    from ..sil.processes import Supervisor
     with domain_coordinator.domain_id() as dom:
-        sil.use_fastdds_profile(cfg.out / 'logs')
-        env = sil.child_env(dom, str(cfg.out.absolute()) + ':bench')
+        use_fastdds_profile(cfg.out / 'logs')
+        env = child_env(dom, str(cfg.out.absolute()) + ':bench')
         progress.line(f'bench: baseline {name} ({cfg.duration:g} s) on ROS_DOMAIN_ID {dom}')
-        with sil.Supervisor(cfg.out / 'logs' / 'baseline', env) as sup:
+        with Supervisor(cfg.out / 'logs' / 'baseline', env) as sup:
             for proc, argv in procs.items():
                 sup.start(proc, argv)
             child = sup.children[main]
@@ -114,12 +117,12 @@ def _run_baseline(cfg: BenchConfig, name: str, procs: Mapping[str, List[str]], m
             while child.poll() is None:
                 sup.check()
                 if time.monotonic() > limit:
-                    raise sil.SilError(f"baseline '{main}' did not end within "
-                                       f'{cfg.duration + cfg.timeout:g} s: '
-                                       f'{child.last_line() or "no output"}')
+                    raise SilError(f"baseline '{main}' did not end within "
+                                   f'{cfg.duration + cfg.timeout:g} s: '
+                                   f'{child.last_line() or "no output"}')
                 time.sleep(0.05)
             if child.poll() != 0:
-                raise sil.SilError(child.failure())
+                raise SilError(child.failure())
             codes = {}
             for proc in procs:
                 codes[proc] = sup.stop(proc)
@@ -187,17 +190,18 @@ def run_graph(cfg: BenchConfig, progress) -> Dict[str, Any]:
     """
     import domain_coordinator
 
-    from .. import sil
+    from ..sil.case import CaseRun
+    from ..sil.config import write_params_file
     scfg, case = cfg.sil, cfg.estimator
     d = cfg.out / 'timing'
     d.mkdir(parents=True, exist_ok=True)
     logs = {'plant': d / 'plant.bin', 'controller': d / 'controller.bin'}
-    sil.write_params_file(scfg.params_file, scfg.scenario, scfg.node_values)
+    write_params_file(scfg.params_file, scfg.scenario, scfg.node_values)
     extra = {name: {'timing_log': str(path)} for name, path in logs.items()}
     with domain_coordinator.domain_id() as dom:
         progress.line(f'bench: node graph ({case}, {cfg.duration:g} s, with the recorder) '
                       f'on ROS_DOMAIN_ID {dom}')
-        cr = sil.CaseRun(scfg, case, dom, progress, extra_params=extra)
+        cr = CaseRun(scfg, case, dom, progress, extra_params=extra)
         with cr:
             cr.start_graph()
             fifo = {n: set_fifo(cr.sup.children[n].pid) for n in cfg.fifo}
@@ -241,8 +245,8 @@ def run_graph(cfg: BenchConfig, progress) -> Dict[str, Any]:
 
 def run_bench(cfg: BenchConfig, progress=None) -> Dict[str, Any]:
     """Baselines, then the graph; writes DIR/bench.json and DIR/bench.md, returns the doc."""
-    from .. import sil
-    progress = progress or sil.Progress()
+    from ..sil.progress import Progress
+    progress = progress or Progress()
     cfg.out.mkdir(parents=True, exist_ok=True)
     machine = machine_info()
     machine['loadavg_before'] = loadavg()

@@ -6,14 +6,14 @@ case, on a private ``ROS_DOMAIN_ID`` held for the whole case:
 
 1. the recorder, then the plant, the estimator and the controller are started as
    separate processes, the same executables ``ros2 run rov_depth_control <name>``
-   runs (:func:`find_executable`);
-2. an observer node in this process (:class:`GraphProbe`) waits, with a deadline,
+   runs (:func:`.executables.find_executable`);
+2. an observer node in this process (:class:`.probe.GraphProbe`) waits, with a deadline,
    until every node's endpoints are in the graph, depth samples flow and (real
    time) the recorder's bag holds some;
 3. the trajectory node is started: its start is t = 0 of the experiment;
 4. the run lasts ``duration`` seconds of the reference (real time), or, in
    lockstep, until the plant has published its last sample;
-5. the nodes are stopped with SIGINT in :data:`STOP_ORDER`, the recorder last so
+5. the nodes are stopped with SIGINT in :data:`.graph.STOP_ORDER`, the recorder last so
    that it records until the end; SIGTERM, then SIGKILL, if one does not exit.
 
 A child that dies, or a graph that does not come up or stops progressing, ends
@@ -40,40 +40,14 @@ The modules, in the order a run uses them:
 - :mod:`.progress`: the progress line;
 - :mod:`.run`: all cases, then Table 1 (:func:`run_sil`, :func:`finish`).
 
-Every public name is importable from here (``from rov_depth_control import sil;
-sil.NAME``).
+The package exports what a caller of a run needs (``rov-depth sil``,
+``rov-depth bench``): :func:`prepare`, :func:`run_sil`, :class:`SilConfig`,
+:class:`SilError`, :class:`UnavailableError`; every other name is imported
+from its module.
 """
 
-from .bags import bag_sequences, recorded_topics, recorder_report, trim
-from .case import CaseRun, RECORDER_STOP_TIMEOUT
-from .checks import (deadline_check, deadline_summary, grid_check, lockstep_shortfall,
-                     realtime_warnings, sequence_check, stalled_nodes, stop_warnings)
-from .config import DEFAULT_TIMEOUT, node_arguments, prepare, SilConfig, write_params_file
-from .dds import (child_env, discovery_range, FASTDDS_PROFILE, OWN_PROFILE_NAME, PROFILE_ENV,
-                  use_fastdds_profile)
+from .config import prepare, SilConfig
 from .errors import SilError, UnavailableError
-from .executables import executable_dirs, find_executable
-from .graph import (GRAPH_NODES, LOOP_NODES, NODES, PACKAGE, PUBLISHES, STATUS_TOPIC,
-                    STOP_ORDER, THRUST_APPLIED_TOPIC)
-from .probe import GraphProbe, TopicWatch
-from .processes import (Child, describe_exit, find_run_processes, KILL_TIMEOUT, last_line,
-                        RUN_MARKER_ENV, STOP_TIMEOUT, Supervisor, wait_until)
-from .progress import Progress
-from .run import finish, run_sil
-from .. import cdr, deadlines, topics  # noqa: F401  (sil.cdr etc.: used as such by tests)
-from ..core import schedule  # noqa: F401
+from .run import run_sil
 
-# The one codec reads the status strings too; the old name, for its users.
-
-__all__ = [
-    'CaseRun', 'Child', 'DEFAULT_TIMEOUT', 'FASTDDS_PROFILE', 'GRAPH_NODES', 'GraphProbe',
-    'KILL_TIMEOUT', 'LOOP_NODES', 'NODES', 'OWN_PROFILE_NAME', 'PACKAGE', 'PROFILE_ENV',
-    'PUBLISHES', 'Progress', 'RECORDER_STOP_TIMEOUT', 'RUN_MARKER_ENV', 'STATUS_TOPIC',
-    'STOP_ORDER', 'STOP_TIMEOUT', 'SilConfig', 'SilError', 'Supervisor', 'THRUST_APPLIED_TOPIC',
-    'TopicWatch', 'UnavailableError', 'bag_sequences', 'child_env', 'deadline_check',
-    'deadline_summary', 'describe_exit', 'discovery_range', 'executable_dirs',
-    'find_executable', 'find_run_processes', 'finish', 'grid_check', 'last_line',
-    'lockstep_shortfall', 'node_arguments', 'prepare', 'realtime_warnings',
-    'recorded_topics', 'recorder_report', 'run_sil', 'sequence_check', 'stalled_nodes',
-    'stop_warnings', 'trim', 'use_fastdds_profile', 'wait_until', 'write_params_file',
-]
+__all__ = ['SilConfig', 'SilError', 'UnavailableError', 'prepare', 'run_sil']

@@ -13,9 +13,6 @@ from typing import Any, Dict, List, Mapping
 
 from .. import topics
 
-# The reference defines the experiment's window: nothing of it before t = 0.
-_REFERENCE_TOPICS = (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION)
-
 
 def recorded_topics(bag_dir: Path) -> Dict[str, int]:
     """
@@ -81,7 +78,8 @@ def trim(series: Mapping[str, Any], start_ns: int, end_ns: int) -> Dict[str, Any
     for topic, s in series.items():
         st = np.asarray(s.stamp_ns)
         i0 = max(0, int(np.searchsorted(st, start_ns, side='right')) - 1)
-        if i0 < st.size and st[i0] < start_ns and topic in _REFERENCE_TOPICS:
+        # The reference defines the experiment's window: nothing of it before t = 0.
+        if i0 < st.size and st[i0] < start_ns and topic in topics.REFERENCE_TOPICS:
             i0 += 1
         i1 = int(np.searchsorted(st, end_ns, side='left'))
         out[topic] = Series(st[i0:i1], np.asarray(s.value)[i0:i1],

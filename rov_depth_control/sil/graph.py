@@ -14,14 +14,12 @@ NODES = ('recorder', 'plant', 'estimator', 'controller', 'trajectory')
 GRAPH_NODES = ('recorder', 'plant', 'estimator', 'controller')
 # SIGINT order at the end; the recorder comes after all of these.
 STOP_ORDER = ('trajectory', 'controller', 'estimator', 'plant')
-STATUS_TOPIC = topics.CONTROLLER_STATUS
-THRUST_APPLIED_TOPIC = topics.THRUST_APPLIED
 # Who publishes what (the graph is up when these endpoints are visible).
 PUBLISHES = {
-    'plant': (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION, topics.DISTURBANCE),
+    'plant': (*topics.SAMPLE_TOPICS, topics.DISTURBANCE, topics.PLANT_STATUS),
     'controller': (topics.THRUST,),
     'estimator': (topics.DISTURBANCE_ESTIMATE,),
-    'trajectory': (topics.REF_DEPTH, topics.REF_VELOCITY, topics.REF_ACCELERATION),
+    'trajectory': topics.REFERENCE_TOPICS,
 }
 # Real-time nodes that write a deadline record (the estimator: d_hat before the next tick).
 LOOP_NODES = ('plant', 'controller', 'trajectory', 'estimator')

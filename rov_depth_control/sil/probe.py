@@ -12,7 +12,6 @@ import time
 from typing import Callable, Dict, Iterable, List, Optional
 
 from .errors import SilError
-from .graph import STATUS_TOPIC
 from .processes import Supervisor
 from .. import cdr, topics
 
@@ -25,7 +24,7 @@ class TopicWatch:
     What the probe received on one topic.
 
     Header stamps, the publishers' sequence numbers (``publication_sequence_number``: how many
-    messages the publisher had sent), the last value and when it arrived.
+    messages the publisher had sent), the values and when each arrived.
     """
 
     def __init__(self):
@@ -33,8 +32,6 @@ class TopicWatch:
         self.values: List[float] = []
         self.walls: List[float] = []  # time.monotonic() when taken
         self.seqs: List[Optional[int]] = []
-        self.last_value: Optional[float] = None
-        self.last_wall: Optional[float] = None
         self.nonfinite = 0
 
     @property
@@ -49,13 +46,15 @@ class TopicWatch:
     def last_ns(self) -> Optional[int]:
         return self.stamps[-1] if self.stamps else None
 
+    @property
+    def last_wall(self) -> Optional[float]:
+        return self.walls[-1] if self.walls else None
+
     def add(self, stamp_ns: int, value: float, seq: Optional[int] = None) -> None:
-        self.last_wall = time.monotonic()
         self.stamps.append(stamp_ns)
         self.values.append(value)
-        self.walls.append(self.last_wall)
+        self.walls.append(time.monotonic())
         self.seqs.append(seq)
-        self.last_value = value
         if not math.isfinite(value):
             self.nonfinite += 1
 
@@ -77,8 +76,8 @@ class GraphProbe:
     def __init__(self, domain_id: int,
                  watch: Iterable[str] = (topics.DEPTH, topics.REF_DEPTH, topics.THRUST,
                                          topics.DISTURBANCE_ESTIMATE),
-                 status_topics: Iterable[str] = (STATUS_TOPIC,), name: str = 'sil_probe',
-                 latched: bool = False):
+                 status_topics: Iterable[str] = (topics.CONTROLLER_STATUS,),
+                 name: str = 'sil_probe', latched: bool = False):
         # LOCALHOST here, whatever the children get: this process's Fast DDS may have
         # read its profiles before ours was set (one read per process), and SUBNET
         # without our profile's locators would discover over multicast.

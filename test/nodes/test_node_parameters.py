@@ -44,12 +44,12 @@ def test_the_run_params_file_reaches_each_node(tmp_path):
     import domain_coordinator
     import rclpy
 
-    from rov_depth_control import sil
+    from rov_depth_control.sil.config import write_params_file
     user = tmp_path / 'user.yaml'
     user.write_text('/**:\n  ros__parameters:\n    cpu_slice: 0.0002\n'
                     '/controller:\n  ros__parameters:\n    state_timeout: 0.2\n')
     scenario, own = params.split_params_file(user)
-    run = sil.write_params_file(tmp_path / 'run.yaml', params.load_scenario(user), own)
+    run = write_params_file(tmp_path / 'run.yaml', params.load_scenario(user), own)
     with domain_coordinator.domain_id() as domain:
         ctx = rclpy.Context()
         rclpy.init(args=['--ros-args', '--params-file', str(run)], context=ctx,

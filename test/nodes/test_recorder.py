@@ -29,7 +29,8 @@ from rov_depth_control.core.params import load_scenario
 from rov_depth_control.nodes.messages import make_msg, msg_type, ns_to_stamp
 from rov_depth_control.nodes.qos import STREAM_QOS
 from rov_depth_control.nodes.recorder import CUSTOM_PREFIX, Recorder
-from rov_depth_control.sil import bag_sequences, PUBLISHES
+from rov_depth_control.sil.bags import bag_sequences
+from rov_depth_control.sil.graph import PUBLISHES
 
 NS = 1_000_000_000
 RECORDER = str(Path(sys.executable).parent / 'recorder')
@@ -63,7 +64,7 @@ class Talker(Node):
         default scenario's). Return the stamps published per topic.
         """
         values = load_scenario()
-        plant = PUBLISHES['plant']
+        plant = [t for t in PUBLISHES['plant'] if t in self.pubs]
         streams = [(1.0 / values['plant_rate'], plant),
                    (1.0 / values['control_rate'], [t for t in self.pubs if t not in plant])]
         stamps = {t: [] for t in self.pubs}

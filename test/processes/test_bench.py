@@ -20,7 +20,9 @@ import sys
 import numpy as np
 import pytest
 
-from rov_depth_control import bench, sil
+from rov_depth_control.sil.graph import NODES
+from rov_depth_control.sil.processes import find_run_processes
+from rov_depth_control.timing_log import read_log, rows, THRUST_IN, TICK, TIMER
 
 ROV_DEPTH = Path(sys.executable).parent / 'rov-depth'
 STAT_KEYS = {'count', 'mean_ms', 'p50_ms', 'p99_ms', 'max_ms'}
@@ -74,14 +76,14 @@ def test_bench_smoke(tmp_path):
     start = g['window_start_ns']
     end = start + int(round(g['window_s'] * 1e9))
     timing = out / 'timing'
-    plant_log = bench.read_log(timing / 'plant.bin')
+    plant_log = read_log(timing / 'plant.bin')
     # Each sample is stamped with its time on the plant's grid and published once,
     # however late the callbacks (one publishes every sample that fell due): the
     # stamps its log says it published are distinct points of one grid, and the bag's
     # sequence numbers of the window count exactly those.
     t_p = 2_000_000
     stamps = np.sort(np.concatenate([newest - t_p * np.arange(steps) for _, steps, newest
-                                     in bench.rows(plant_log, bench.TIMER).tolist()]))
+                                     in rows(plant_log, TIMER).tolist()]))
     assert np.all(np.diff(stamps) > 0) and np.all((stamps - stamps[0]) % t_p == 0)
     in_window = int(((stamps >= start) & (stamps < end)).sum())
     assert round(rates['/rov/depth']['published'] * g['window_s']) == in_window, rates
@@ -97,8 +99,8 @@ def test_bench_smoke(tmp_path):
 
     # What the plant received is what the controller sent, each once (best effort may
     # drop some: how many is the machine's, reported as thrusts_not_received).
-    thrust_in = bench.rows(plant_log, bench.THRUST_IN)[:, 0]
-    sent = bench.rows(bench.read_log(timing / 'controller.bin'), bench.TICK)[:, 0]
+    thrust_in = rows(plant_log, THRUST_IN)[:, 0]
+    sent = rows(read_log(timing / 'controller.bin'), TICK)[:, 0]
     assert thrust_in.size == np.unique(thrust_in).size > 0
     assert np.isin(thrust_in, sent).all()
     assert g['loop']['count'] > 0
@@ -118,7 +120,7 @@ def test_bench_smoke(tmp_path):
     assert 0 < b['round_trip']['count'] <= b['round_trip']['sent']  # one echo per message at most
 
     cpu = g['cpu_percent']
-    for name in sil.NODES:
+    for name in NODES:
         assert 0 < cpu[name] < 100 * doc['machine']['cores'], cpu
     for name in ('timer_500Hz', 'timer_200Hz', 'rt_source', 'rt_echo'):
         assert 0 < b['cpu_percent'][name] < 100, b['cpu_percent']
@@ -127,7 +129,7 @@ def test_bench_smoke(tmp_path):
 
     # Nothing of the run is left: the graph's children, the baselines'.
     for marker in (str((out / 'graph').absolute()), str(out.absolute()) + ':bench'):
-        assert sil.find_run_processes(marker) == []
+        assert find_run_processes(marker) == []
 
 
 def test_bench_dds_smoke():

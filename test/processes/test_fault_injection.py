@@ -16,19 +16,22 @@ import time
 import domain_coordinator
 import numpy as np
 import pytest
-from rov_depth_control import sil, topics
+from rov_depth_control import topics
 from rov_depth_control.analysis.series import by_stamp, Series
 from rov_depth_control.analysis.table1 import align
 from rov_depth_control.bag import read_series
 from rov_depth_control.core import law, simulation
 from rov_depth_control.core.trajectory import Reference, TrajectoryParams
+from rov_depth_control.sil.bags import recorded_topics
+from rov_depth_control.sil.case import CaseRun
+from rov_depth_control.sil.config import prepare, write_params_file
+from rov_depth_control.sil.processes import find_run_processes
 import yaml
 
 # Low rates keep the five nodes well inside 2 cores; lambda = 2 makes the error
 # dynamics (double pole at -lambda) settle in a few seconds.
 SCENARIO = {'plant_rate': 100.0, 'control_rate': 50.0, 'lambda': 2.0}
 FLUSH_INTERVAL = 0.5
-STATUS = sil.STATUS_TOPIC
 WAIT = 20.0  # deadline of each wait [s]: generous, the machine is shared
 
 
@@ -38,16 +41,16 @@ def running_graph(out, case, extra_params=None):
     out.mkdir(parents=True)
     params = out / 'fault.yaml'
     params.write_text(yaml.safe_dump({'/**': {'ros__parameters': SCENARIO}}))
-    cfg = sil.prepare(out, [case], params, {'duration': 60.0}, timeout=WAIT)
-    sil.write_params_file(cfg.params_file, cfg.scenario)
+    cfg = prepare(out, [case], params, {'duration': 60.0}, timeout=WAIT)
+    write_params_file(cfg.params_file, cfg.scenario)
     with domain_coordinator.domain_id() as dom:
-        with sil.CaseRun(cfg, case, dom, extra_params=extra_params) as cr:
-            for topic in (topics.VELOCITY, topics.ACCELERATION, sil.THRUST_APPLIED_TOPIC):
+        with CaseRun(cfg, case, dom, extra_params=extra_params) as cr:
+            for topic in (topics.VELOCITY, topics.ACCELERATION, topics.THRUST_APPLIED):
                 cr.probe.add_watch(topic)
             cr.start_graph()
             cr.start_trajectory()
             yield cr
-        assert sil.find_run_processes(str(out.absolute())) == []
+        assert find_run_processes(str(out.absolute())) == []
 
 
 @pytest.fixture(scope='module')
@@ -59,11 +62,11 @@ def graph(tmp_path_factory):
 
 
 def statuses_since(cr, n):
-    return [s for _, s in cr.probe.statuses[STATUS][n:]]
+    return [s for _, s in cr.probe.statuses[topics.CONTROLLER_STATUS][n:]]
 
 
 def first_status_after(cr, n, predicate):
-    for wall, text in cr.probe.statuses[STATUS][n:]:
+    for wall, text in cr.probe.statuses[topics.CONTROLLER_STATUS][n:]:
         if predicate(text):
             return wall, text
     return None
@@ -92,7 +95,7 @@ def test_nonfinite_thrust_leaves_the_plant_finite(graph):
     cr = graph
     probe = cr.probe
     watched = [probe.watches[t] for t in (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION,
-                                          sil.THRUST_APPLIED_TOPIC)]
+                                          topics.THRUST_APPLIED)]
     thrust = probe.watches[topics.THRUST]
     bad = [math.nan] * 10 + [math.inf] * 10 + [-math.inf] * 10
     plant_log = cr.sup.children['plant'].log_path
@@ -131,7 +134,7 @@ def test_nonfinite_thrust_leaves_the_plant_finite(graph):
     for w, n in zip(watched, n_before):
         assert w.count > n and w.nonfinite == 0
         assert np.isfinite(w.values).all()
-    applied = np.array(probe.watches[sil.THRUST_APPLIED_TOPIC].values)
+    applied = np.array(probe.watches[topics.THRUST_APPLIED].values)
     assert np.all(np.abs(applied) <= cr.cfg.scenario['thrust_limit'])
 
 
@@ -144,7 +147,7 @@ def test_recorder_sigkill_then_repair_keeps_all_but_the_last_flush(graph):
     cr = graph
     probe = cr.probe
     # Several flush intervals of data on disk already.
-    probe.wait_for(lambda: sil.recorded_topics(cr.bag_dir).get(topics.REF_DEPTH, 0) > 150,
+    probe.wait_for(lambda: recorded_topics(cr.bag_dir).get(topics.REF_DEPTH, 0) > 150,
                    WAIT, '3 s of reference in the bag', cr.sup)
     t_kill = time.monotonic()
     assert cr.sup.kill('recorder', signal.SIGKILL) == -signal.SIGKILL
@@ -188,7 +191,7 @@ def test_plant_restart_controller_goes_safe_and_recovers(graph):
     cr = graph
     probe = cr.probe
     thrust = probe.watches[topics.THRUST]
-    n = len(probe.statuses[STATUS])
+    n = len(probe.statuses[topics.CONTROLLER_STATUS])
     t_stop = time.monotonic()
     assert cr.sup.stop('plant') == 0  # SIGINT: the node is gone
     probe.wait_for(lambda: first_status_after(cr, n, lambda s: s.startswith('safe')), WAIT,
@@ -201,7 +204,7 @@ def test_plant_restart_controller_goes_safe_and_recovers(graph):
     assert thrust.values[i0 + 3:i0 + 15] == [0.0] * 12
 
     depth = probe.watches[topics.DEPTH]
-    n_depth, n = depth.count, len(probe.statuses[STATUS])
+    n_depth, n = depth.count, len(probe.statuses[topics.CONTROLLER_STATUS])
     cr.start_node('plant')
     t_start = time.monotonic()
     probe.wait_for(lambda: first_status_after(cr, n, lambda s: not s.startswith('safe')),
@@ -215,7 +218,7 @@ def test_plant_restart_controller_goes_safe_and_recovers(graph):
     probe.wait_for(lambda: depth.count > n_depth + 10, WAIT, 'samples of the new plant', cr.sup)
     assert depth.seqs[-1] < depth.seqs[n_depth - 1]
     assert np.isfinite(depth.values[n_depth:]).all()
-    applied = probe.watches[sil.THRUST_APPLIED_TOPIC]
+    applied = probe.watches[topics.THRUST_APPLIED]
     probe.wait_for(lambda: applied.values and applied.values[-1] != 0.0, WAIT,
                    'new plant applying thrust', cr.sup)
     print(f'plant SIGINT -> safe {wall_safe - t_stop:.3f} s; restart -> {text!r} '
@@ -276,8 +279,7 @@ def _explain_ticks(series, law_params, timeouts):
     """
     late_ns = NS // 10  # far beyond any preemption between clock reading and drain
     s_t, (z, z_dot) = _records(series, (topics.DEPTH, topics.VELOCITY))
-    r_t, (zr, zr_dot, zr_ddot) = _records(series, (topics.REF_DEPTH, topics.REF_VELOCITY,
-                                                   topics.REF_ACCELERATION))
+    r_t, (zr, zr_dot, zr_ddot) = _records(series, topics.REFERENCE_TOPICS)
     e_t, (d_hat,) = _records(series, (topics.DISTURBANCE_ESTIMATE,))
     thrust = by_stamp(series[topics.THRUST])
 
@@ -331,12 +333,12 @@ def test_estimator_killed_controller_falls_back_to_conventional_fl(tmp_path):
         probe.wait_for(lambda: t_ref() >= kill_at and statuses_since(cr, 0)[-1:] == ['ok'],
                        WAIT, f'perceptron in use at t = {kill_at} s', cr.sup)
         probe.poll()
-        n = len(probe.statuses[STATUS])
+        n = len(probe.statuses[topics.CONTROLLER_STATUS])
         t_kill = time.monotonic()
         assert cr.sup.kill('estimator', signal.SIGKILL) == -signal.SIGKILL
         kill_ns = time.time_ns()  # the estimator is reaped: it publishes nothing after this
         fallback = 'fallback: estimate stale'
-        log = probe.statuses[STATUS]
+        log = probe.statuses[topics.CONTROLLER_STATUS]
         probe.wait_for(lambda: log[n:] and log[-1][1] == fallback, WAIT, 'controller fallback',
                        cr.sup)
         # The last change into fallback (a status published before the kill may

@@ -29,7 +29,10 @@ import time
 
 import pytest
 
-from rov_depth_control import deadlines, sil
+from rov_depth_control import deadlines
+from rov_depth_control.sil.dds import PROFILE_ENV
+from rov_depth_control.sil.graph import PUBLISHES
+from rov_depth_control.sil.processes import find_run_processes
 
 VENV_BIN = Path(sys.executable).parent
 JOINER = Path(__file__).parent / 'late_joiner.py'
@@ -59,7 +62,7 @@ NICE = ['nice', '-n', '19']
 
 
 def _joiner_env(domain: int) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in sil.PROFILE_ENV}
+    env = {k: v for k, v in os.environ.items() if k not in PROFILE_ENV}
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     return env
 
@@ -110,7 +113,7 @@ class RealTimeCase:
             self.proc.wait(timeout=60)
 
     def processes(self):
-        return sil.find_run_processes(str(self.out.absolute()))
+        return find_run_processes(str(self.out.absolute()))
 
     def finish(self):
         rest, _ = self.proc.communicate(timeout=120)
@@ -174,7 +177,7 @@ def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
     # than the two periods either side, is time the middleware lost.
     for topic, gap in evidence['streams'].items():
         if gap['gap_s'] >= STALL_S:
-            node = next(n for n, ts in sil.PUBLISHES.items() if topic in ts)
+            node = next(n for n, ts in PUBLISHES.items() if topic in ts)
             late = max(loops[n]['largest_late_ns'] for n in DEPENDS_ON[node]) / deadlines.NS
             period = gap['gap_s'] / gap['periods']
             assert late >= gap['gap_s'] - 2 * period, (topic, gap, node, loops)

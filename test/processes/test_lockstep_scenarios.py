@@ -19,11 +19,12 @@ import time
 
 import numpy as np
 import pytest
-from rov_depth_control import sil, topics
+from rov_depth_control import topics
 from rov_depth_control.analysis.series import from_simulation, Series
 from rov_depth_control.analysis.table1 import table1_cell
 from rov_depth_control.bag import read_series
 from rov_depth_control.core import controllers, params, schedule, simulation
+from rov_depth_control.sil.processes import find_run_processes
 import yaml
 
 ROV_DEPTH = Path(sys.executable).parent / 'rov-depth'
@@ -153,7 +154,7 @@ def test_every_controller_in_its_scenario_is_bit_exact(tmp_path):
         whole = table1_cell(sim, DURATION)
         for key in ('u_mse', 'z_err_mse'):
             assert table['cases'][controller][key] == expected[key] == whole[key], (what, key)
-        assert sil.find_run_processes(str(out)) == [], what
+        assert find_run_processes(str(out)) == [], what
 
 
 @pytest.mark.timeout(60)
@@ -174,4 +175,4 @@ def test_bad_input_is_refused_before_any_node_starts(tmp_path, problem):
     assert len(lines) == 1 and named in lines[0], proc.stderr
     assert proc.stdout == ''
     assert not out.exists()  # nothing created, so no node started
-    assert sil.find_run_processes(str(out)) == []
+    assert find_run_processes(str(out)) == []

@@ -16,7 +16,17 @@ import textwrap
 
 import pytest
 
-from rov_depth_control import sil, topics
+from rov_depth_control import cdr, topics
+from rov_depth_control.core import schedule
+from rov_depth_control.sil.case import CaseRun
+from rov_depth_control.sil.checks import grid_check, lockstep_shortfall, stalled_nodes
+from rov_depth_control.sil.config import prepare, write_params_file
+from rov_depth_control.sil.dds import (child_env, OWN_PROFILE_NAME, PROFILE_ENV,
+                                       use_fastdds_profile)
+from rov_depth_control.sil.errors import SilError
+from rov_depth_control.sil.executables import find_executable
+from rov_depth_control.sil.graph import NODES, PUBLISHES, STOP_ORDER
+from rov_depth_control.sil.processes import find_run_processes, Supervisor, wait_until
 
 VENV_BIN = Path(sys.executable).parent
 ROV_DEPTH = VENV_BIN / 'rov-depth'
@@ -53,7 +63,7 @@ def dummy(tmp_path):
 
 
 def ready(child, timeout=10.0):
-    return sil.wait_until(lambda: 'ready' in child.log_path.read_text(), timeout)
+    return wait_until(lambda: 'ready' in child.log_path.read_text(), timeout)
 
 
 def pid_gone(pid):
@@ -69,7 +79,7 @@ def pid_gone(pid):
 
 
 def test_stop_order_and_sigint(tmp_path, dummy):
-    sup = sil.Supervisor(tmp_path / 'logs', os.environ)
+    sup = Supervisor(tmp_path / 'logs', os.environ)
     with sup:
         for name in ('recorder', 'plant', 'estimator', 'controller', 'trajectory'):
             assert ready(sup.start(name, dummy('normal')))
@@ -79,13 +89,13 @@ def test_stop_order_and_sigint(tmp_path, dummy):
     assert all(c.signals == ['SIGINT'] for c in sup.children.values())
     # Stopped one after the other in STOP_ORDER, the recorder last.
     order = sorted(ends, key=ends.get)
-    assert order == list(sil.STOP_ORDER) + ['recorder']
+    assert order == list(STOP_ORDER) + ['recorder']
     assert 'got SIGINT' in (tmp_path / 'logs' / 'recorder.log').read_text()
     assert sup.escalations() == {}
 
 
 def test_escalation_to_sigterm_and_sigkill(tmp_path, dummy):
-    sup = sil.Supervisor(tmp_path / 'logs', os.environ, stop_timeout=0.5, kill_timeout=0.5)
+    sup = Supervisor(tmp_path / 'logs', os.environ, stop_timeout=0.5, kill_timeout=0.5)
     with sup:
         stubborn = sup.start('plant', dummy('stubborn'))
         deaf = sup.start('controller', dummy('deaf'))
@@ -97,12 +107,12 @@ def test_escalation_to_sigterm_and_sigkill(tmp_path, dummy):
 
 
 def test_unexpected_exit_names_node_and_last_line(tmp_path, dummy):
-    with sil.Supervisor(tmp_path / 'logs', os.environ) as sup:
+    with Supervisor(tmp_path / 'logs', os.environ) as sup:
         ok = sup.start('recorder', dummy('normal'))
         bad = sup.start('estimator', dummy('crash'))
         assert ready(ok)
-        assert sil.wait_until(lambda: bad.poll() is not None, 10.0)
-        with pytest.raises(sil.SilError) as err:
+        assert wait_until(lambda: bad.poll() is not None, 10.0)
+        with pytest.raises(SilError) as err:
             sup.check()
     msg = str(err.value)
     assert '\n' not in msg
@@ -115,10 +125,10 @@ def test_a_killed_orchestrator_leaves_no_orphan(tmp_path, dummy):
     script = tmp_path / 'orchestrator.py'
     script.write_text(textwrap.dedent(f"""\
         import os, signal
-        from rov_depth_control import sil
-        sup = sil.Supervisor({str(tmp_path / 'logs')!r}, os.environ)
+        from rov_depth_control.sil.processes import Supervisor, wait_until
+        sup = Supervisor({str(tmp_path / 'logs')!r}, os.environ)
         child = sup.start('plant', {dummy('stubborn')!r})
-        assert sil.wait_until(lambda: 'ready' in child.log_path.read_text(), 10)
+        assert wait_until(lambda: 'ready' in child.log_path.read_text(), 10)
         print(child.pid, flush=True)
         signal.pause()  # until the test kills this process
     """))
@@ -128,7 +138,7 @@ def test_a_killed_orchestrator_leaves_no_orphan(tmp_path, dummy):
         assert not pid_gone(pid)
         orch.kill()
         orch.wait(5)
-        assert sil.wait_until(lambda: pid_gone(pid), 10.0), 'child outlived the orchestrator'
+        assert wait_until(lambda: pid_gone(pid), 10.0), 'child outlived the orchestrator'
         assert 'got SIGTERM' in (tmp_path / 'logs' / 'plant.log').read_text()
     finally:
         orch.kill()
@@ -136,47 +146,47 @@ def test_a_killed_orchestrator_leaves_no_orphan(tmp_path, dummy):
 
 
 def test_find_executable_is_this_packages_node():
-    for name in sil.NODES:
-        exe = sil.find_executable(name)
+    for name in NODES:
+        exe = find_executable(name)
         assert os.access(exe, os.X_OK)
         assert b'rov_depth_control.nodes.' + name.encode() in exe.read_bytes()
-    with pytest.raises(sil.SilError, match="'no_such_node' .* not found"):
-        sil.find_executable('no_such_node')
+    with pytest.raises(SilError, match="'no_such_node' .* not found"):
+        find_executable('no_such_node')
 
 
 def test_stalled_node_diagnosis():
-    t_p, t_c = sil.schedule.period_ns(500.0), sil.schedule.period_ns(200.0)
+    t_p, t_c = schedule.period_ns(500.0), schedule.period_ns(200.0)
     # Plant at sample 10 (t = 20 ms); the thrust of tick 4 (its step 10 -> 11) is out,
     # so are the estimate and ref 5 that follow from it: the plant did not step.
     # (The trajectory runs LOCKSTEP_REFERENCE_AHEAD = 10 ticks ahead of the thrusts.)
-    assert sil.schedule.LOCKSTEP_REFERENCE_AHEAD == 10
+    assert schedule.LOCKSTEP_REFERENCE_AHEAD == 10
     last = {'plant': 10, 'controller': 4, 'estimator': 4, 'trajectory': 15}
-    assert sil.stalled_nodes(last, t_p, t_c) == ['plant']
+    assert stalled_nodes(last, t_p, t_c) == ['plant']
     # Sample 10 for tick 4, ref 4 and estimate 3 are there; the plant waits at
     # sample 11 for tick 4: the controller.
     last = {'plant': 11, 'controller': 3, 'estimator': 4, 'trajectory': 14}
-    assert sil.stalled_nodes(last, t_p, t_c) == ['controller']
+    assert stalled_nodes(last, t_p, t_c) == ['controller']
     # Sample 0 and ref 0 are there, no estimate for tick 0: the others wait for it.
     last = {'plant': 3, 'controller': 0, 'estimator': None, 'trajectory': 11}
-    assert sil.stalled_nodes(last, t_p, t_c) == ['estimator']
+    assert stalled_nodes(last, t_p, t_c) == ['estimator']
     # The estimator needs no thrust: sample 5 and ref 2 make its tick 2.
     last = {'plant': 5, 'controller': 1, 'estimator': 1, 'trajectory': 12}
-    assert sil.stalled_nodes(last, t_p, t_c) == ['estimator', 'controller']
+    assert stalled_nodes(last, t_p, t_c) == ['estimator', 'controller']
     # Ref 2 is due (since the start: refs 0 .. 10 need no thrust).
     last = {'plant': 5, 'controller': 1, 'estimator': 1, 'trajectory': 1}
-    assert sil.stalled_nodes(last, t_p, t_c) == ['trajectory']
+    assert stalled_nodes(last, t_p, t_c) == ['trajectory']
     # Nothing at all: the plant (sample 0) and the trajectory (ref 0) owe the first step.
-    assert sil.stalled_nodes(dict.fromkeys(last), t_p, t_c) == ['plant', 'trajectory']
+    assert stalled_nodes(dict.fromkeys(last), t_p, t_c) == ['plant', 'trajectory']
 
 
 def test_grid_check_finds_gaps_and_duplicates():
     t = [i * 2_000_000 for i in range(100)]
-    assert sil.grid_check(t, 2_000_000) == {'count': 100, 'span_samples': 100, 'missing': 0,
-                                            'duplicates': 0, 'off_grid': 0}
+    assert grid_check(t, 2_000_000) == {'count': 100, 'span_samples': 100, 'missing': 0,
+                                        'duplicates': 0, 'off_grid': 0}
     gappy = t[:40] + t[43:]
-    assert sil.grid_check(gappy, 2_000_000)['missing'] == 3
+    assert grid_check(gappy, 2_000_000)['missing'] == 3
     two_graphs = sorted(t + [x + 700_000 for x in t])  # a second plant, offset clock
-    g = sil.grid_check(two_graphs, 2_000_000)
+    g = grid_check(two_graphs, 2_000_000)
     assert g['off_grid'] > 0 and g['count'] == 200
 
 
@@ -188,14 +198,14 @@ def test_probe_parses_what_rclpy_serializes(topic, frame):
     from rov_depth_control.nodes.messages import make_msg
     msg = make_msg(topic, 12 * 10**9 + 345, -0.125)
     msg.header.frame_id = frame
-    assert sil.cdr.decode(serialize_message(msg)) == (12 * 10**9 + 345, -0.125)
+    assert cdr.decode(serialize_message(msg)) == (12 * 10**9 + 345, -0.125)
 
 
 def test_probe_parses_status_strings():
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
     for text in ('', 'ok', 'fallback: estimate stale; hold: reference stale'):
-        assert sil.cdr.decode_string(serialize_message(String(data=text))) == text
+        assert cdr.decode_string(serialize_message(String(data=text))) == text
 
 
 # ---------------------------------------------------------------- rov-depth sil, real nodes
@@ -294,7 +304,7 @@ def test_sil_two_cases_real_time(tmp_path):
         al = align(series)
         early, late = np.abs(al.z_err[al.t < 0.1]), np.abs(al.z_err[(al.t > 3) & (al.t < 4)])
         assert np.sqrt(np.mean(late ** 2)) < 0.5 * np.sqrt(np.mean(early ** 2))
-    assert sil.find_run_processes(str(out)) == []
+    assert find_run_processes(str(out)) == []
 
 
 @pytest.mark.parametrize('make_args, expect', [
@@ -314,7 +324,7 @@ def test_bad_input_one_line_exit_2_nothing_started(tmp_path, make_args, expect):
     assert len(lines) == 1 and lines[0].startswith('rov-depth sil: error: '), proc.stderr
     assert expect in lines[0]
     assert not out.exists()  # validated before anything was created or started
-    assert sil.find_run_processes(str(out)) == []
+    assert find_run_processes(str(out)) == []
 
 
 def test_unwritable_out_and_existing_bag(tmp_path):
@@ -336,7 +346,7 @@ def test_unwritable_out_and_existing_bag(tmp_path):
 def _wait_for_file(path, proc, timeout, containing=''):
     def there():
         return path.exists() and containing in path.read_text(errors='replace')
-    return sil.wait_until(lambda: there() or proc.poll() is not None, timeout)
+    return wait_until(lambda: there() or proc.poll() is not None, timeout)
 
 
 def _start_low_rate_run(tmp_path, out):
@@ -361,7 +371,7 @@ def test_ctrl_c_stops_every_child_and_leaves_readable_bags(tmp_path):
         assert _wait_for_file(out / 'logs' / 'none' / 'trajectory.log', proc, 60,
                               containing='[trajectory]:')
         assert proc.poll() is None, proc.communicate()
-        children = sil.find_run_processes(str(out))
+        children = find_run_processes(str(out))
         assert len(children) == 5
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
@@ -369,7 +379,7 @@ def test_ctrl_c_stops_every_child_and_leaves_readable_bags(tmp_path):
         proc.kill()
     assert proc.returncode == 130
     assert err.strip().splitlines()[-1] == 'rov-depth sil: interrupted'
-    assert sil.find_run_processes(str(out)) == []
+    assert find_run_processes(str(out)) == []
     assert all(pid_gone(p) for p in children)
     series = read_series(out / 'none')  # finalized by the recorder, no repair needed
     assert len(series[topics.DEPTH].stamp_ns) > 0
@@ -386,7 +396,7 @@ def test_a_node_dying_is_one_line_naming_it(tmp_path):
     proc = _start_low_rate_run(tmp_path, out)
     try:
         assert _wait_for_file(out / 'logs' / 'none' / 'trajectory.log', proc, 60)
-        plant = [p for p in sil.find_run_processes(str(out))
+        plant = [p for p in find_run_processes(str(out))
                  if Path(f'/proc/{p}/cmdline').read_bytes().split(b'\0')[1].endswith(b'/plant')]
         assert len(plant) == 1
         os.kill(plant[0], signal.SIGKILL)
@@ -397,7 +407,7 @@ def test_a_node_dying_is_one_line_naming_it(tmp_path):
     line = err.strip().splitlines()[-1]
     assert line.startswith("rov-depth sil: error: node 'plant' was killed by SIGKILL"), err
     assert line.endswith(f"(logs: {out / 'logs'})")
-    assert sil.find_run_processes(str(out)) == []
+    assert find_run_processes(str(out)) == []
     run = json.loads((out / 'sil_run.json').read_text())
     assert "node 'plant' was killed by SIGKILL" in run['error']
 
@@ -408,10 +418,10 @@ def test_lockstep_stall_is_reported_naming_the_node(tmp_path):
     out = tmp_path / 'out'
     out.mkdir()
     params = write_params(tmp_path / 'low.yaml', LOW_RATE)
-    cfg = sil.prepare(out, ['none'], params, {'duration': 60.0}, lockstep=True, timeout=30.0)
-    sil.write_params_file(cfg.params_file, cfg.scenario)
+    cfg = prepare(out, ['none'], params, {'duration': 60.0}, lockstep=True, timeout=30.0)
+    write_params_file(cfg.params_file, cfg.scenario)
     with domain_coordinator.domain_id() as dom:
-        with sil.CaseRun(cfg, 'none', dom) as cr:
+        with CaseRun(cfg, 'none', dom) as cr:
             cr.start_graph()
             cr.start_trajectory()
             depth = cr.probe.watches[topics.DEPTH]
@@ -420,7 +430,7 @@ def test_lockstep_stall_is_reported_naming_the_node(tmp_path):
             cr.cfg.timeout = 3.0  # the no-progress timeout
             os.kill(controller.pid, signal.SIGSTOP)
             try:
-                with pytest.raises(sil.SilError) as err:
+                with pytest.raises(SilError) as err:
                     cr.run_lockstep()
             finally:
                 os.kill(controller.pid, signal.SIGCONT)
@@ -435,48 +445,48 @@ def test_lockstep_stall_is_reported_naming_the_node(tmp_path):
     node, plant, ctl, est, traj = named.groups()
     counts = {'plant': int(plant), 'controller': int(ctl), 'estimator': int(est),
               'trajectory': int(traj)}
-    t_p, t_c = sil.schedule.period_ns(LOW_RATE['plant_rate']), \
-        sil.schedule.period_ns(LOW_RATE['control_rate'])
-    waits_for = {'plant': sil.schedule.tick_for_step(counts['plant'], t_p, t_c),
-                 'trajectory': counts['trajectory'] - sil.schedule.LOCKSTEP_REFERENCE_AHEAD}
+    t_p, t_c = schedule.period_ns(LOW_RATE['plant_rate']), \
+        schedule.period_ns(LOW_RATE['control_rate'])
+    waits_for = {'plant': schedule.tick_for_step(counts['plant'], t_p, t_c),
+                 'trajectory': counts['trajectory'] - schedule.LOCKSTEP_REFERENCE_AHEAD}
     assert node == 'controller' or (node in waits_for
                                     and waits_for[node] == counts['controller']), msg
     assert '\n' not in msg
-    assert sil.find_run_processes(str(out)) == []
+    assert find_run_processes(str(out)) == []
 
 
 def test_lockstep_shortfall_names_each_incomplete_topic(tmp_path):
-    cfg = sil.prepare(tmp_path, ['none'], None, {'duration': 0.1}, lockstep=True)
+    cfg = prepare(tmp_path, ['none'], None, {'duration': 0.1}, lockstep=True)
     # 0.1 s: 20 control ticks; the last tick (95 ms) uses plant sample 47.
     assert (cfg.n_ticks, cfg.n_samples) == (20, 48)
     complete = dict.fromkeys(topics.TOPICS, 20)
-    complete.update(dict.fromkeys(sil.PUBLISHES['plant'], 48))
-    assert sil.lockstep_shortfall(cfg, complete) == []
+    complete.update(dict.fromkeys(PUBLISHES['plant'], 48))
+    assert lockstep_shortfall(cfg, complete) == []
     short = dict(complete, **{topics.REF_DEPTH: 7})
     del short[topics.DISTURBANCE]
-    assert sil.lockstep_shortfall(cfg, short) == [
+    assert lockstep_shortfall(cfg, short) == [
         f'{topics.DISTURBANCE} 0 of 48 messages', f'{topics.REF_DEPTH} 7 of 20 messages']
 
 
 def test_fastdds_profile_is_written_unless_the_user_has_one(tmp_path, monkeypatch):
     # A private copy of the environment: nothing set here outlives the test.
     monkeypatch.setattr(os, 'environ', {k: v for k, v in os.environ.items()
-                                        if k not in sil.PROFILE_ENV})
-    path = sil.use_fastdds_profile(tmp_path / 'logs')
-    assert path == str((tmp_path / 'logs' / sil.OWN_PROFILE_NAME).absolute())
+                                        if k not in PROFILE_ENV})
+    path = use_fastdds_profile(tmp_path / 'logs')
+    assert path == str((tmp_path / 'logs' / OWN_PROFILE_NAME).absolute())
     assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == path
     text = Path(path).read_text()
     assert '<heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec>' in text
     # Loopback UDP only: no builtin (shared-memory) transport, every locator on 127.0.0.1.
     assert '<useBuiltinTransports>false</useBuiltinTransports>' in text
     assert '<type>UDPv4</type>' in text and 'SHM' not in text.split('-->')[-1]
-    env = sil.child_env(7, 'm')
+    env = child_env(7, 'm')
     assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == path
     # LOCALHOST would make rmw_fastrtps add shared memory; the profile keeps discovery local.
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
     # The user's own file wins, unchanged, under either variable name, with LOCALHOST.
     del os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']
     os.environ['FASTDDS_DEFAULT_PROFILES_FILE'] = '/their/own.xml'
-    assert sil.use_fastdds_profile(tmp_path / 'other') == '/their/own.xml'
+    assert use_fastdds_profile(tmp_path / 'other') == '/their/own.xml'
     assert not (tmp_path / 'other').exists()
-    assert sil.child_env(7, 'm')['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert child_env(7, 'm')['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'

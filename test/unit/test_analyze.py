@@ -106,7 +106,7 @@ def _string_cdr(text):
     return bytes(ts.serialize_cdr(msg, 'std_msgs/msg/String'))
 
 
-def _write_bag(path, series, statuses=(), custom=None, flush_at_ns=None):
+def _write_bag(path, series, statuses=(), custom=None, flush_at_ns=None, plant_statuses=()):
     """
     Write a bag as the recorder writes it (log time = stamp), in time order.
 
@@ -118,6 +118,7 @@ def _write_bag(path, series, statuses=(), custom=None, flush_at_ns=None):
     msgs = [(int(t), topic, cdr.encode(topic, int(t), float(v)))
             for topic, s in series.items() for t, v in zip(s.stamp_ns, s.value)]
     msgs += [(t, topics.CONTROLLER_STATUS, _string_cdr(text)) for t, text in statuses]
+    msgs += [(t, topics.PLANT_STATUS, _string_cdr(text)) for t, text in plant_statuses]
     msgs.sort(key=lambda m: m[0])
     flushed = None
     with BagWriter(path, flush_interval=None, fsync=False) as bag:
@@ -125,6 +126,8 @@ def _write_bag(path, series, statuses=(), custom=None, flush_at_ns=None):
             bag.add_topic(topic, topics.GRAPH_TOPICS[topic][0])
         if statuses:
             bag.add_topic(topics.CONTROLLER_STATUS, topics.CONTROLLER_STATUS_TYPE)
+        if plant_statuses:
+            bag.add_topic(topics.PLANT_STATUS, topics.PLANT_STATUS_TYPE)
         for key, value in (custom or {}).items():
             bag.set_custom_data(key, value)
         for t, topic, data in msgs:
@@ -163,7 +166,7 @@ def test_random_bytes_are_not_mcap_for_both_verbs(tmp_path, sim_bags):
 
 def test_a_bag_repaired_after_a_crash_is_partial(tmp_path, sim3):
     # The layout of `rov-depth sil`: out/<case> and out/logs/scenario.yaml.
-    from rov_depth_control.sil import write_params_file
+    from rov_depth_control.sil.config import write_params_file
     out = tmp_path / 'run'
     write_params_file(out / 'logs' / 'scenario.yaml', {'duration': 3.0})
     bag = out / 'none'
@@ -248,6 +251,32 @@ def test_controller_mode_episodes_are_reported(tmp_path, sim3):
     assert '| safe: no reference | -0.500 | 0.510 |' in md
     assert md in r.stdout
     assert doc['case_status'] == {'perceptron': 'ok'}
+
+
+@pytest.mark.parametrize('t0_ns, where', [
+    (T0, 'the first reference sample'),
+    (T0 - 3_000_000, '-3.0 ms from the first reference sample'),
+])
+def test_the_world_start_is_reported_from_the_plant_status(tmp_path, sim3, t0_ns, where):
+    s = 1_000_000_000
+    running = (f'running: t = 0 at stamp {t0_ns // s}.{t0_ns % s:09d} s (first reference), '
+               'held 2.125 s')
+    bag = tmp_path / 'pid'
+    _write_bag(bag, _shifted(sim3), plant_statuses=[(T0 - 2 * s, 'holding'),
+                                                    (T0 + s // 100, running)])
+    r = rov_depth('analyze', bag, '--out', tmp_path / 'o', '--duration', '3')
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / 'o' / 'table1.json').read_text())
+    world = doc['bags']['pid']['world_start']
+    assert (world['t0_ns'], world['held_s']) == (t0_ns, 2.125)
+    assert world['offset_s'] == pytest.approx((t0_ns - T0) / s, abs=1e-12)
+    assert (f'- world start: t = 0 at stamp {t0_ns // s}.{t0_ns % s:09d} s ({where}), '
+            'held 2.125 s before') in r.stdout
+    # A bag without the simulated plant's status (a real vehicle) says so.
+    other = tmp_path / 'vehicle'
+    _write_bag(other, _shifted(sim3))
+    r = rov_depth('analyze', other, '--out', tmp_path / 'o2', '--duration', '3')
+    assert r.returncode == 0 and '- world start: not recorded' in r.stdout
 
 
 def test_status_reader_and_episodes(tmp_path, sim3):

@@ -74,7 +74,7 @@ def test_table_marks_every_cell_of_a_degraded_case():
 
 
 def test_sil_states_each_cases_largest_gap_and_latest_tick():
-    from rov_depth_control.sil import deadline_summary
+    from rov_depth_control.sil.checks import deadline_summary
     run_doc = {'cases': {'none': {'status': 'ok', 'deadlines': {
         'streams': {'/rov/depth': {'gap_s': 0.002, 'at_s': 0.0, 'periods': 1.0},
                     '/rov/thrust': {'gap_s': 0.0123, 'at_s': 3.25, 'periods': 2.46}},

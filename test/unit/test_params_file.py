@@ -8,8 +8,8 @@ section for no node of the graph, is refused with one line.
 """
 
 import pytest
-from rov_depth_control import sil
 from rov_depth_control.core import params
+from rov_depth_control.sil.config import write_params_file
 import yaml
 
 FILE = """
@@ -64,7 +64,7 @@ def test_a_node_section_is_matched_by_the_node_name(key):
 
 def test_the_run_params_file_gives_each_node_its_own(tmp_path):
     scenario, nodes = params.split_params_file(_write(tmp_path, FILE))
-    out = sil.write_params_file(tmp_path / 'run.yaml', {'mass': 60.0}, nodes)
+    out = write_params_file(tmp_path / 'run.yaml', {'mass': 60.0}, nodes)
     doc = yaml.safe_load(out.read_text())
     assert doc == {'/**': {'ros__parameters': {'mass': 60.0, 'cpu_slice': 0.0002}},
                    'controller': {'ros__parameters': {'state_timeout': 0.2}},
