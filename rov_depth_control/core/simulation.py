@@ -56,7 +56,7 @@ class Grid:
     def __init__(self, values: Mapping[str, Any]):
         self.t_p, self.t_c = period_ns(values['plant_rate']), period_ns(values['control_rate'])
         self.dt = self.t_p / NS
-        self.n_ticks = int(round(values['duration'] * NS)) // self.t_c
+        self.n_ticks = schedule.n_ticks(values['duration'], self.t_c)
         self.n_samples = schedule.sample_for_tick(self.n_ticks - 1, self.t_p, self.t_c) + 1
 
 

@@ -84,7 +84,7 @@ class SilConfig:
 
     @property
     def n_ticks(self) -> int:
-        return int(round(self.scenario['duration'] * schedule.NS)) // self.t_c
+        return schedule.n_ticks(self.scenario['duration'], self.t_c)
 
     @property
     def n_samples(self) -> int:

@@ -14,11 +14,12 @@ import sys
 
 import numpy as np
 
-from rov_depth_control import sil, topics
+from rov_depth_control import topics
 from rov_depth_control.analysis.series import from_simulation, Series
 from rov_depth_control.analysis.table1 import table1_cell
 from rov_depth_control.bag import read_series
 from rov_depth_control.core import params, schedule, simulation
+from rov_depth_control.sil.processes import find_run_processes
 
 ROV_DEPTH = Path(sys.executable).parent / 'rov-depth'
 DURATION = 3.0
@@ -50,7 +51,7 @@ def test_two_runs_at_once_stay_apart(tmp_path):
         scenario = params.load_scenario(None, {'seed': seed, 'duration': DURATION})
         t_p = schedule.period_ns(scenario['plant_rate'])
         t_c = schedule.period_ns(scenario['control_rate'])
-        n_ticks = int(round(DURATION * schedule.NS)) // t_c
+        n_ticks = schedule.n_ticks(DURATION, t_c)
         n_samples = schedule.sample_for_tick(n_ticks - 1, t_p, t_c) + 1
 
         # Counts of one graph: each publisher sent exactly what one lockstep run
@@ -86,5 +87,5 @@ def test_two_runs_at_once_stay_apart(tmp_path):
         for key in ('u_mse', 'z_err_mse'):
             assert table['cases'][case][key] == expected[key] == whole[key], (name, key)
         assert table['scenario']['seed'] == seed
-        assert sil.find_run_processes(str(out)) == []
+        assert find_run_processes(str(out)) == []
     assert len(domains) == 2
