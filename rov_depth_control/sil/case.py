@@ -47,7 +47,7 @@ class CaseRun:
         self.bag_dir = cfg.out / case
         self.log_dir = cfg.out / 'logs' / case
         self.progress = progress or Progress(open(os.devnull, 'w'))
-        self.fastdds_profile = use_fastdds_profile(cfg.out / 'logs')
+        use_fastdds_profile(cfg.out / 'logs')
         self.env = child_env(domain_id, marker or str(cfg.out.absolute()))
         self.extra_params = extra_params or {}
         self.sup = Supervisor(self.log_dir, self.env)
