@@ -53,6 +53,8 @@ def run(args) -> int:
             series = read_series(bag)
             info = read_info(bag)
             statuses = read_statuses(bag) if topics.CONTROLLER_STATUS in info.counts else None
+            plant_statuses = (read_statuses(bag, topics.PLANT_STATUS)
+                              if topics.PLANT_STATUS in info.counts else None)
         except BagError as exc:
             raise UsageError(str(exc)) from None
         duration, source = analyze_bags.scenario_duration(bag, info, args.duration)
@@ -66,8 +68,10 @@ def run(args) -> int:
             modes = analyze_bags.mode_episodes(statuses, cov['start_ns'],
                                                cov['start_ns'] + int(round(span * 1e9)))
         gaps = analyze_bags.stream_gaps(series, cov, duration)
+        world = (None if plant_statuses is None
+                 else analyze_bags.world_start(plant_statuses, cov['start_ns']))
         bags[label] = {'bag': str(bag), 'duration_from': source, 'coverage': cov,
-                       'controller_modes': modes, 'stream_gaps': gaps,
+                       'controller_modes': modes, 'stream_gaps': gaps, 'world_start': world,
                        'late': deadlines.verdict(gaps, {}, cov['start_ns'] or 0)}
     out = writable_dir(args.out)
     # Partial cases are marked in the table itself, not only in their section.

@@ -10,6 +10,9 @@ What ``rov-depth analyze`` says about each bag besides Table 1.
   stopped node) is *partial*, never a silent Table 1.
 * The controller's modes from /rov/controller/status: every episode that is
   not ``ok``, relative to the scenario start.
+* The world's start from /rov/plant/status (the simulated plant's): the
+  stamp of its t = 0, against the first reference sample, and how long the
+  vehicle was held before it.
 
 Everything here is computed from the ``{topic: Series}`` contract and the
 status messages; :func:`markdown_sections` renders it for table1.md.
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+import re
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
@@ -201,6 +205,56 @@ def mode_episodes(statuses: Sequence[Tuple[int, str]], start_ns: int, end_ns: in
     return out
 
 
+# The plant's status once its world runs (nodes/plant.py): the exact stamp of t = 0.
+_RUNNING = re.compile(r'running: t = 0 at stamp (\d+)\.(\d{9}) s .*held ([0-9.]+) s')
+
+
+def world_start(statuses: Sequence[Tuple[int, str]], start_ns: Optional[int]
+                ) -> Dict[str, Any]:
+    """
+    The simulated plant's start of its world, from its status messages.
+
+    Parameters
+    ----------
+    statuses : sequence of (int, str)
+        (receive time [ns], text) of each /rov/plant/status message, in order.
+    start_ns : int or None
+        The first reference sample's stamp (the scenario's t = 0).
+
+    Returns
+    -------
+    dict
+        ``t0_ns`` (the world's t = 0, None if it never started), ``held_s``
+        (how long the vehicle was held before it) and ``offset_s`` (t0 minus
+        the first reference stamp [s]; 0 when the world started with the reference).
+
+    """
+    for _, text in statuses:
+        m = _RUNNING.match(text)
+        if m:
+            t0 = int(m.group(1)) * NS + int(m.group(2))
+            return {'t0_ns': t0, 'held_s': float(m.group(3)),
+                    'offset_s': None if start_ns is None else (t0 - start_ns) / NS}
+    return {'t0_ns': None, 'held_s': None, 'offset_s': None}
+
+
+def _world_line(world: Optional[Mapping[str, Any]]) -> str:
+    if world is None:
+        return (f'- world start: not recorded ({topics.PLANT_STATUS} is not in the bag: '
+                'a real vehicle, or no simulated plant)')
+    if world['t0_ns'] is None:
+        return '- world start: **the simulated plant never started its world** (holding)'
+    stamp = f"{world['t0_ns'] // NS}.{world['t0_ns'] % NS:09d}"
+    if world['offset_s'] == 0:
+        where = 'the first reference sample'
+    elif world['offset_s'] is None:
+        where = 'no reference recorded'
+    else:
+        where = f"{world['offset_s'] * 1e3:+.1f} ms from the first reference sample"
+    return (f"- world start: t = 0 at stamp {stamp} s ({where}), "
+            f"held {world['held_s']:.3f} s before")
+
+
 def markdown_sections(result: Mapping[str, Any]) -> str:
     """One short section per case: its bag, the window it covers and the controller's modes."""
     bags = result.get('bags') or {}
@@ -230,6 +284,7 @@ def markdown_sections(result: Mapping[str, Any]) -> str:
                          f'budget {deadlines.BUDGET_S * 1e3:g} ms'
                          + ('' if not doc.get('late') else ': **' + '; '.join(doc['late'])
                             + '**'))
+        lines.append(_world_line(doc.get('world_start')))
         modes = doc['controller_modes']
         if modes is None:
             lines.append(f'- controller modes: not recorded ({topics.CONTROLLER_STATUS} '
