@@ -212,7 +212,7 @@ _RUNNING = re.compile(r'running: t = 0 at stamp (\d+)\.(\d{9}) s .*held ([0-9.]+
 def world_start(statuses: Sequence[Tuple[int, str]], start_ns: Optional[int]
                 ) -> Dict[str, Any]:
     """
-    The simulated plant's start of its world, from its status messages.
+    Return the simulated plant's start of its world, from its status messages.
 
     Parameters
     ----------
@@ -251,7 +251,7 @@ def _world_line(world: Optional[Mapping[str, Any]]) -> str:
         where = 'no reference recorded'
     else:
         where = f"{world['offset_s'] * 1e3:+.1f} ms from the first reference sample"
-    return (f"- world start: t = 0 at stamp {stamp} s ({where}), "
+    return (f'- world start: t = 0 at stamp {stamp} s ({where}), '
             f"held {world['held_s']:.3f} s before")
 
 

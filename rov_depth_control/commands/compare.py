@@ -64,7 +64,7 @@ def add_arguments(parser) -> None:
                         help="start from each scenario's initial state (default: on the "
                              'reference, so no controller is scored on an initial step)')
     parser.add_argument('--sweep', action='store_true',
-                        help="each controller over its main gains: Pareto fronts of steady "
+                        help='each controller over its main gains: Pareto fronts of steady '
                              'error against thrust chatter and energy (sweep.md, sweep_*.png)')
     parser.add_argument('--delay-margin', action='store_true',
                         help='the smallest measurement_delay at which each loop fails, by '

@@ -102,7 +102,7 @@ def _paired_table(summary: Mapping[str, Any], m: str) -> List[str]:
     lines = [f"## Paired differences against '{ref}': {m} [{unit}]", '',
              f'controller - {ref} on the same seeds: mean [95% CI] (relative difference of '
              'the means); **bold**: the CI excludes 0 (a difference larger than the noise); '
-             f"= : equal in practice (a depth difference below {_mm(summary)}).", '']
+             f'= : equal in practice (a depth difference below {_mm(summary)}).', '']
     lines += _header('scenario', others)
     for s in summary['scenarios']:
         row = []
@@ -146,8 +146,7 @@ def _ranking_table(summary: Mapping[str, Any]) -> List[str]:
 
 def markdown(summary: Mapping[str, Any]) -> str:
     """
-    Return compare.md: a table per metric, robustness over the seeds, paired differences, the
-    rankings.
+    Return compare.md: per metric a table and robustness, paired differences, the rankings.
 
     Parameters
     ----------
