@@ -81,7 +81,7 @@ class ArduSub:
         self.last_error = None
 
     def targets(self, z, z_dot, ref):
-        """Return the limited (z_dot_t [m/s], z_ddot_t [m/s^2]) of the position and velocity loops."""
+        """Return the limited targets z_dot_t [m/s], z_ddot_t [m/s^2] of the P loops."""
         ops = self.ops
         wanted = ref.z_dot + self.kp * (ref.z - z)
         z_dot_t = ops.clip(wanted, -self.speed_up, self.speed_dn)

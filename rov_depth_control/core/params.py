@@ -89,7 +89,7 @@ _SPECS = (
     ParamSpec('depth_sensor_noise', 'float', 'std of the pressure-sensor depth noise [m]',
               0.0, 100.0),
     ParamSpec('depth_sensor_resolution', 'float',
-              'quantization step of the measured depth (a sensor\'s integer output; '
+              "quantization step of the measured depth (a sensor's integer output; "
               '0: none) [m]', 0.0, 100.0),
     ParamSpec('accelerometer_noise', 'float',
               'std of the white noise the IMU adds to the measured z_ddot, per plant sample '
@@ -130,7 +130,7 @@ _SPECS = (
     # Baseline laws (core/law.py).
     ParamSpec('law', 'str', 'control law of the controller node', choices=LAWS),
     ParamSpec('pid_bandwidth', 'float',
-              'pid: the error\'s three poles at -pid_bandwidth (K_D = 3 m w, K_P = 3 m w^2, '
+              "pid: the error's three poles at -pid_bandwidth (K_D = 3 m w, K_P = 3 m w^2, "
               'K_I = m w^3; equal tuning: lambda) [rad/s]', 0.0, 1e4, True),
     ParamSpec('smc_gain', 'float', 'sliding_mode: switching gain K [N]', 0.0, 1e6),
     ParamSpec('smc_boundary', 'float',

@@ -50,7 +50,7 @@ def delay_samples(values: Mapping[str, Any]) -> int:
 
 
 def quantize(z, resolution: float):
-    """Return z rounded to the nearest multiple of ``resolution`` [m] (half up); floats or arrays."""
+    """Return z rounded to the nearest multiple of ``resolution`` [m], half up (floats, arrays)."""
     x = z / resolution + 0.5
     return (math.floor(x) if isinstance(x, float) else np.floor(x)) * resolution
 
