@@ -13,9 +13,9 @@ the matrix.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 from typing import Any, Dict, List, Sequence, Tuple
 
 from ..cli import UsageError
@@ -121,7 +121,7 @@ def margins_markdown(table: Dict[str, Dict[str, Any]], names: Sequence[str],
                      meta: Dict[str, Any]) -> str:
     """Return margins.md: the delay margin [ms] of every cell."""
     lines = ['# Delay margin [ms]', '',
-             f"The smallest measurement_delay at which the loop goes unstable or its steady "
+             'The smallest measurement_delay at which the loop goes unstable or its steady '
              f"RMS error exceeds {1e3 * meta['error_bound']:g} mm on one of "
              f"{meta['n_seeds']} seeds (bisection on whole plant periods); "
              f"> {1e3 * meta['max_delay']:g}: no failure up to there.", '',

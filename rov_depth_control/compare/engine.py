@@ -53,7 +53,9 @@ def scenario_values(scenario: str, overrides: Tuple[Tuple[str, Any], ...] = ()
 
 def start_on_reference(values: Mapping[str, Any]) -> Dict[str, Any]:
     """
-    Return ``values`` with the vehicle starting on the reference: z(0) = z_d(0), z_dot(0) = z_dot_d(0).
+    Return ``values`` with the vehicle starting on the reference.
+
+    z(0) = z_d(0) and z_dot(0) = z_dot_d(0).
 
     A comparison measures how a controller holds and follows a depth; an
     initial error only measures each law's answer to a step nobody flies
@@ -79,7 +81,7 @@ def disturbance_steps(values: Mapping[str, Any]) -> Tuple[float, ...]:
 
 
 class _Intervals:
-    """Per interval [t_i, t_i+1) of some event times: the last tick time |e| was beyond a tolerance."""
+    """Per interval [t_i, t_i+1) of event times: the last tick |e| was beyond a tolerance."""
 
     def __init__(self, events: Sequence[float], batch: int, tolerance: float):
         self.events, self.tolerance, self.batch = tuple(events), tolerance, batch

@@ -67,7 +67,7 @@ def gains_text(p: Point) -> str:
 
 
 def markdown(points: Sequence[Point], meta: Mapping[str, Any]) -> str:
-    """Return sweep.md: per scenario and effort, every controller's front; * marks the overall front."""
+    """Return sweep.md: per scenario and effort, every controller's front (*: the overall one)."""
     lines = ['# Gain sweep: Pareto fronts of steady tracking error against effort', '',
              f"{meta['n_seeds']} seeds per point; mean over the seeds. {ERROR} [mm] against "
              'thrust_chatter [N] (RMS change of u per control tick) and thrust_energy '

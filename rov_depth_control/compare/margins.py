@@ -23,7 +23,7 @@ ERROR_BOUND = 0.02
 
 
 def failed(metrics: Mapping[str, np.ndarray], bound: float = ERROR_BOUND) -> bool:
-    """Whether a chunk's loop failed on some seed: unstable (non-finite) or error beyond ``bound``."""
+    """Return whether a loop failed on some seed: unstable (non-finite) or beyond ``bound``."""
     err = np.asarray(metrics['steady_rms_error'], dtype=float)
     thrust = np.asarray(metrics['peak_abs_thrust'], dtype=float)
     return bool(not np.all(np.isfinite(err)) or not np.all(np.isfinite(thrust))
@@ -71,5 +71,5 @@ def bisect(fails: Callable[[Dict[Hashable, int]], Dict[Hashable, bool]],
 
 
 def rounds(low: int, high: int) -> int:
-    """Return the most evaluations :func:`bisect` makes per key: the ends, then log2 of the range."""
+    """Return the most evaluations :func:`bisect` makes per key: the ends, then log2(range)."""
     return 2 + (math.ceil(math.log2(high - low)) if high - low > 1 else 0)

@@ -94,7 +94,7 @@ def tasks(scenarios: Sequence[str], controllers: Sequence[str], seeds: Sequence[
 
 
 def run_point(task: ChunkTask) -> Tuple[ChunkTask, ChunkResult]:
-    """Run one point's chunk (module level: the executors pickle it); a diverging loop is allowed."""
+    """Run one point's chunk (module level: executors pickle it); a loop may diverge."""
     with np.errstate(all='ignore'):  # a gain beyond the stable range overflows: inf, not noise
         return task, engine.run_chunk(task)
 

@@ -37,7 +37,7 @@ def spread_name(name: str) -> str:
 
 
 def spreads(values: Mapping[str, Any]) -> Dict[str, float]:
-    """Return {name: spread} of the parameters ``values`` spreads (spread > 0)."""
+    """Return {name: spread} of every parameter with a spread above 0 in ``values``."""
     out = {}
     for name in VARIED:
         s = float(values.get(spread_name(name), 0.0))

@@ -21,7 +21,7 @@ from rov_depth_control.analysis.series import from_simulation
 from rov_depth_control.analysis.table1 import table1_cell
 from rov_depth_control.compare import engine
 from rov_depth_control.compare.tasks import ChunkTask, METRICS
-from rov_depth_control.core import controllers, simulation
+from rov_depth_control.core import simulation
 
 ROV_DEPTH = Path(sys.executable).with_name('rov-depth')
 # Past SETTLE_WINDOW (peak_abs_error has samples) and past the payload's pickup (10 s).

@@ -1,4 +1,4 @@
-"""Per-seed vehicles (core/variations.py): a pure function of the seed, the same for every controller."""
+"""Per-seed vehicles (core/variations.py): a function of the seed, alike for every controller."""
 
 import numpy as np
 from numpy.testing import assert_allclose
