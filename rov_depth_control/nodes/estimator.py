@@ -45,8 +45,8 @@ from .qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from .records import StampedRecords
 from .. import topics
 from ..core import schedule, training
-from ..core.schedule import NS
 from ..core.estimators import make_estimator
+from ..core.schedule import NS
 from ..core.trajectory import Reference
 
 ESTIMATOR_PARAMS = ('estimator', 'learning_rate', 'train_threshold', 'train_max_iterations',

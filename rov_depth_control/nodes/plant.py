@@ -62,8 +62,9 @@ SCENARIO = ('mass', 'drag_coefficient', 'plant_mass_scale', 'plant_drag_scale',
 READ_ONLY = ('noise_std', 'plant_rate', 'initial_depth', 'initial_velocity', 'seed',
              'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta',
              'accelerometer_noise', 'accelerometer_bias', 'measurement_delay',
-             'depth_sensor_resolution', 'control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
-             'subscriber_wait_timeout', 'clock_period', 'cpu_slice', 'hold_until_reference')
+             'depth_sensor_resolution', 'control_rate', 'duration', 'lockstep', 'stall_warning',
+             'wait_for_subscribers', 'subscriber_wait_timeout', 'clock_period', 'cpu_slice',
+             'hold_until_reference')
 THRUST_TIMEOUT = node_param(
     'thrust_timeout', 'float',
     'real-time: zero thrust once the command in effect is older than this (by its stamp) [s]',
@@ -179,7 +180,7 @@ class PlantNode(Node):
             self.commands.put(t_ns, 'u', u)
 
     def _command_at(self, t_ns: int) -> float:
-        """The latest valid command stamped at or before ``t_ns``; zero if too old."""
+        """Return the latest valid command stamped at or before ``t_ns``; zero if too old."""
         latest = self.commands.latest(at_or_before=t_ns)
         if latest is None:
             return 0.0  # no command yet: the world starts unactuated
@@ -197,7 +198,7 @@ class PlantNode(Node):
         return latest[1][0]
 
     def _due(self, scheduled_ns: int) -> int:
-        """The latest sample whose time has come; time lost beyond catching up is skipped."""
+        """Return the latest sample whose time has come, skipping time lost beyond catching up."""
         due = (scheduled_ns - self.t0_ns) // self.t_p
         if due - self.j > self._max_catch_up:
             lost = (due - self.j - 1) * self.t_p
@@ -265,12 +266,12 @@ class PlantNode(Node):
         self._pubs[topics.THRUST_APPLIED].publish(encode(topics.THRUST_APPLIED, t_ns, applied))
 
     def _reading(self):
-        """What the sensors report of the state now, and the true d (reads the sensors)."""
+        """Read the sensors: what they report of the state now, and the true d."""
         p = self.plant
         return self.sensor.read(p.steps, p.z, p.z_dot, p.z_ddot) + (p.disturbance,)
 
     def _true_sample(self):
-        """The state now, exactly: what the held vehicle publishes (no sensor is read)."""
+        """Return the state now, exactly: what the held vehicle publishes (no sensor read)."""
         p = self.plant
         return p.z, p.z_dot, p.z_ddot, p.disturbance
 
