@@ -60,6 +60,9 @@ class ArduSub:
 
     name = 'ardusub'
     needs_acceleration = True  # the acceleration loop closes on the IMU's z_ddot
+    PARAMETERS = ('mass', 'control_rate', 'thrust_limit', 'psc_posz_p', 'psc_velz_p',
+                  'psc_accz_p', 'psc_accz_i', 'psc_accz_d', 'psc_accz_imax', 'pilot_speed_up',
+                  'pilot_speed_dn', 'pilot_accel_z')
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.mass = float(values['mass'])

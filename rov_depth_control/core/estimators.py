@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import operator
-from typing import Any, Callable, Dict, List, Mapping, NamedTuple
+from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Tuple
 
 import numpy as np
 
@@ -58,6 +58,7 @@ class Estimator:
 
     kind = 'abstract'
     n_weights = 0
+    OWN_PARAMETERS = ('weight_limit',)  # scenario names this class reads; its bases add theirs
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.batch = batch
@@ -129,6 +130,8 @@ class _NormalizedInnerLoop(Estimator):
     with the table's thresholds, so no ``log`` or ``pow`` is involved.
     """
 
+    OWN_PARAMETERS = ('learning_rate', 'train_threshold', 'train_max_iterations')
+
     def __init__(self, values, batch=None):
         self.eta = float(values['learning_rate'])
         self.threshold = float(values['train_threshold'])
@@ -174,6 +177,8 @@ class Perceptron(_NormalizedInnerLoop):
 class _Rbf:
     """Gaussian RBF layer of Eq. 11 on sigma: phi_i = exp(-(sigma - c_i)^2 / (2 gamma^2))."""
 
+    OWN_PARAMETERS = ('rbf_centers', 'rbf_width')
+
     def _init_rbf(self, values):
         self.centers = [float(c) for c in values['rbf_centers']]
         self.width = float(values['rbf_width'])
@@ -212,6 +217,8 @@ class RbfPseudoinverse(_Rbf, Estimator):
     """
 
     kind = 'rbf_pinv'
+
+    OWN_PARAMETERS = ('pinv_regularization', 'pinv_window')
 
     def __init__(self, values, batch=None):
         self._init_rbf(values)
@@ -290,6 +297,8 @@ class ExactModel(Estimator):
 
     kind = 'exact_model'
 
+    OWN_PARAMETERS = ('drag_coefficient', 'plant_drag_scale')
+
     def __init__(self, values, batch=None):
         self.drag = float(values['drag_coefficient']) * float(values['plant_drag_scale'])
         super().__init__(values, batch)
@@ -332,6 +341,8 @@ class DisturbanceObserver(Estimator):
 
     kind = 'disturbance_observer'
     n_weights = 1
+
+    OWN_PARAMETERS = ('control_rate', 'observer_cutoff')
 
     def __init__(self, values, batch=None):
         tc = 1.0 / float(values['control_rate'])
@@ -394,6 +405,16 @@ ESTIMATORS: Dict[str, Callable[..., Estimator]] = {
     'disturbance_observer': DisturbanceObserver,
     'indi': Indi,
 }
+
+
+def parameters(kind: str) -> Tuple[str, ...]:
+    """Return the scenario names the estimator ``kind`` reads (its classes' OWN_PARAMETERS)."""
+    mro = reversed(ESTIMATORS[kind].__mro__)
+    return tuple(dict.fromkeys(n for c in mro for n in vars(c).get('OWN_PARAMETERS', ())))
+
+
+# Every scenario name an estimator reads, in a stable order.
+PARAMETERS = tuple(dict.fromkeys(n for kind in ESTIMATORS for n in parameters(kind)))
 
 
 def make_estimator(kind: str, values: Mapping[str, Any], batch=None) -> Estimator:

@@ -83,6 +83,7 @@ class FeedbackLinearization:
 
     name = 'feedback_linearization'
     needs_acceleration = False
+    PARAMETERS = ('mass', 'lambda')
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.params = LawParams.from_values(values)
@@ -111,6 +112,7 @@ class Pid:
 
     name = 'pid'
     needs_acceleration = False
+    PARAMETERS = ('mass', 'pid_bandwidth', 'control_rate', 'thrust_limit')
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         m, w = float(values['mass']), float(values['pid_bandwidth'])
@@ -155,6 +157,7 @@ class SlidingMode:
 
     name = 'sliding_mode'
     needs_acceleration = False
+    PARAMETERS = ('mass', 'drag_coefficient', 'lambda', 'smc_gain', 'smc_boundary')
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.mass, self.drag = float(values['mass']), float(values['drag_coefficient'])
@@ -175,6 +178,8 @@ class SlidingMode:
 
 
 LAWS = {cls.name: cls for cls in (FeedbackLinearization, Pid, SlidingMode, ArduSub)}
+# Every scenario name a law reads (each law's PARAMETERS), in a stable order.
+PARAMETERS = tuple(dict.fromkeys(n for cls in LAWS.values() for n in cls.PARAMETERS))
 
 
 def make_law(values: Mapping[str, Any], batch=None):

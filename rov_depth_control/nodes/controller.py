@@ -2,11 +2,14 @@
 Controller node: the feedback-linearization law of Eq. 4 (or a baseline law) on topics.
 
 ==========  ===================================================================
-subscribes  /rov/depth, /rov/velocity (the state), /rov/reference/depth, velocity,
-            acceleration (the reference), /rov/disturbance_estimate (d_hat)
+subscribes  /rov/depth, /rov/velocity (the state; and /rov/acceleration for a law
+            that closes a loop on it: ardusub), /rov/reference/depth,
+            velocity, acceleration (the reference), /rov/disturbance_estimate
+            (d_hat)
 computes    u = m (z_ddot_d - 2 lam e_dot - lam^2 e) + d_hat (core.law; the
-            ``law`` parameter picks a baseline instead: pid, sliding_mode), in
-            the mode core.modes.decide gives for the inputs at hand
+            ``law`` parameter, read at start, picks a baseline instead: pid,
+            sliding_mode, ardusub), in the mode core.modes.decide gives for
+            the inputs at hand
 publishes   /rov/thrust stamped with the tick; /rov/controller/status
             (latched, on change)
 parameters  SCENARIO (core/params.py) and the node's own below
@@ -33,21 +36,19 @@ from std_msgs.msg import String
 
 from .drivers import Lockstep, RealTime, StartGate
 from .lifecycle import run
-from .messages import encode, msg_type
+from .messages import msg_type
 from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
                      SUBSCRIBER_WAIT_TIMEOUT)
 from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
 from .. import timing_log, topics
+from ..cdr import encode
 from ..core import law, modes, schedule
 from ..core.schedule import NS
 
-LAW_PARAMS = ('law', 'mass', 'drag_coefficient', 'lambda', 'thrust_limit',
-              'pid_velocity_bandwidth', 'smc_gain', 'smc_boundary')
-SCENARIO = LAW_PARAMS + ('control_rate', 'plant_rate', 'duration')
-READ_ONLY = ('control_rate', 'plant_rate', 'duration', 'lockstep', 'stall_warning',
-             'wait_for_subscribers', 'subscriber_wait_timeout', 'cpu_slice')
+LAW_PARAMS = ('law',) + law.PARAMETERS  # a change restarts the law (``law`` is read-only)
+SCENARIO = tuple(dict.fromkeys(LAW_PARAMS + ('control_rate', 'plant_rate', 'duration')))
 STATE_TIMEOUT = node_param(
     'state_timeout', 'float',
     'watchdog: with no finite state sample newer than this, command zero thrust [s]',
@@ -74,7 +75,7 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
-        self.params = NodeParameters(self, SCENARIO, EXTRA, READ_ONLY, self._on_params)
+        self.params = NodeParameters(self, SCENARIO, EXTRA, self._on_params)
         v = self.params.values
         self.law = law.make_law(v)
         self.t_p = schedule.period_ns(v['plant_rate'])
@@ -83,7 +84,9 @@ class ControllerNode(Node):
         self.timing = declare_timing_log(self)  # rov-depth bench only; None: off
         self.used = (-1, -1)  # stamps of the state and the d_hat the tick used (-1: none)
 
-        self.states = StampedRecords(('z', 'z_dot'), topics=topics.STATE_TOPICS)
+        # The state a tick uses: (z, z_dot), and z_ddot for a law that closes a loop on it.
+        fields = ('z', 'z_dot', 'z_ddot') if self.law.needs_acceleration else ('z', 'z_dot')
+        self.states = StampedRecords(fields, topics=topics.SAMPLE_TOPICS[:len(fields)])
         self.refs = StampedRecords(('z', 'z_dot', 'z_ddot'), topics=topics.REFERENCE_TOPICS)
         self.estimates = StampedRecords(('d_hat',), topics=(topics.DISTURBANCE_ESTIMATE,))
         self.nonfinite_states = 0

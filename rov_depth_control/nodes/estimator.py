@@ -3,9 +3,10 @@ Estimator node: the online disturbance estimate d_hat of Algs. 1-3 on topics.
 
 ==========  ===================================================================
 subscribes  /rov/depth, /rov/velocity, /rov/acceleration (the plant sample),
-            /rov/reference/depth, velocity, acceleration, /rov/thrust_applied
-            (the thrust over each plant step, after saturation); /rov/thrust
-            in real time (the tick)
+            /rov/reference/depth, velocity, acceleration, the thrust over each
+            plant step (``estimator_thrust``: /rov/thrust_applied, after the
+            thrusters; or /rov/thrust, commanded); /rov/thrust in real time
+            (the tick)
 computes    once per control tick, on the sample core/schedule.py prescribes:
             train on (state, sigma, f = u - m z_ddot) (core.training), then
             d_hat (core.estimators)
@@ -14,17 +15,19 @@ parameters  the estimator's hyperparameters, SCENARIO (core/params.py), the
             node's own below; service ``~/reset`` (std_srvs/Trigger)
 ==========  ===================================================================
 
-u in f is the thrust the plant applied over the step that produced sample j:
-/rov/thrust_applied stamped exactly t_j - Tp. Without that message the sample
-is not learned from (no guess at u); lockstep waits for it. Real time: the
+u in f is the thrust over the step that produced sample j (core/training.py):
+``applied``, /rov/thrust_applied stamped exactly t_j - Tp (only a vehicle that
+measures its thrust has it); or ``commanded``, the /rov/thrust in effect over
+that step (lockstep: of tick ``command_tick_for_sample``). Without that
+message the sample is not learned from (no guess at u); lockstep waits for
+it. Real time: the
 tick is each thrust command u_k (stamp t_k), on the newest inputs at or before
 t_k, none older than ``state_timeout``; lockstep: tick k as soon as its sample,
 reference and applied thrust are in (tick k needs no u_k: they are all out
 before it, so d_hat_k is computed while the controller works).
 
 The kind (``estimator`` = none | perceptron | rbf_gd | rbf_pinv | exact_model |
-disturbance_observer) comes from
-core.estimators.make_estimator; changing it (or any hyperparameter) at run
+disturbance_observer | indi) comes from core.estimators.make_estimator; changing it (or any hyperparameter) at run
 time, or calling ``~/reset``, restarts from the initial weights. No other
 node depends on the kind.
 """
@@ -39,21 +42,19 @@ from std_srvs.srv import Trigger
 
 from .drivers import Lockstep, Triggered
 from .lifecycle import run
-from .messages import encode, msg_type
+from .messages import msg_type
 from .params import LOCKSTEP, node_param, NodeParameters, STALL_WARNING
 from .qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from .records import StampedRecords
 from .. import topics
-from ..core import schedule, training
-from ..core.estimators import make_estimator
+from ..cdr import encode
+from ..core import estimators, schedule, training
 from ..core.schedule import NS
 from ..core.trajectory import Reference
 
-ESTIMATOR_PARAMS = ('estimator', 'learning_rate', 'train_threshold', 'train_max_iterations',
-                    'rbf_centers', 'rbf_width', 'pinv_regularization', 'pinv_window',
-                    'weight_limit', 'observer_cutoff', 'drag_coefficient', 'plant_drag_scale')
-SCENARIO = ESTIMATOR_PARAMS + ('mass', 'lambda', 'plant_rate', 'control_rate', 'duration')
-READ_ONLY = ('plant_rate', 'control_rate', 'duration', 'lockstep', 'stall_warning')
+ESTIMATOR_PARAMS = ('estimator',) + estimators.PARAMETERS  # a change restarts the estimator
+SCENARIO = tuple(dict.fromkeys(ESTIMATOR_PARAMS + (
+    'estimator_thrust', 'mass', 'lambda', 'plant_rate', 'control_rate', 'duration')))
 TARGET_LIMIT = node_param(
     'target_limit', 'float',
     'sanity bound: a training target |f| = |u - m z_ddot| above this is not learned from [N]',
@@ -74,12 +75,12 @@ class EstimatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('estimator', **kwargs)
-        self.params = NodeParameters(self, SCENARIO, EXTRA, READ_ONLY, self._on_params)
+        self.params = NodeParameters(self, SCENARIO, EXTRA, self._on_params)
         v = self.params.values
         self.t_p = schedule.period_ns(v['plant_rate'])
         self.t_c = schedule.period_ns(v['control_rate'])
         self.lockstep = v['lockstep']
-        self.est = make_estimator(v['estimator'], v)
+        self.est = estimators.make_estimator(v['estimator'], v)
         self.d_hat = 0.0             # last finite estimate (the initial weights give 0)
         self.last_sample_ns = None   # the sample last learned from
         self.steps = 0               # samples trained on
@@ -91,13 +92,17 @@ class EstimatorNode(Node):
 
         self.samples = StampedRecords(('z', 'z_dot', 'z_ddot'), topics=topics.SAMPLE_TOPICS)
         self.refs = StampedRecords(('z', 'z_dot', 'z_ddot'), topics=topics.REFERENCE_TOPICS)
-        self.applied = StampedRecords(('u',), topics=(topics.THRUST_APPLIED,))  # by step start
+        # The u of each target: applied (by step start) or commanded (by tick).
+        self.uses_applied = training.uses_applied_thrust(v)
+        self.thrusts = StampedRecords(('u',), topics=(
+            topics.THRUST_APPLIED if self.uses_applied else topics.THRUST,))
         self._pub = self.create_publisher(
             msg_type(topics.DISTURBANCE_ESTIMATE), topics.DISTURBANCE_ESTIMATE,
             LOCKSTEP_LATCHED_QOS if self.lockstep else STREAM_QOS)
         inputs = [(topic, partial(_store, records, field))
-                  for records in (self.samples, self.refs, self.applied)
-                  for field, topic in records.topics.items()]
+                  for records in (self.samples, self.refs, self.thrusts)
+                  for field, topic in records.topics.items()
+                  if self.lockstep or topic != topics.THRUST]  # real time: /rov/thrust ticks
         if self.lockstep:
             self.driver = Lockstep(self, inputs, schedule.n_ticks(v['duration'], self.t_c),
                                    self._lockstep_inputs, self._lockstep_tick,
@@ -117,6 +122,8 @@ class EstimatorNode(Node):
             self.get_logger().warning(f'non-finite thrust ignored ({self.nonfinite_thrusts} '
                                       'since start)', throttle_duration_sec=1.0)
             return
+        if not self.uses_applied:
+            self.thrusts.put(t_k, 'u', u_k)
         sample = self.samples.latest(at_or_before=t_k)
         ref = self.refs.latest(at_or_before=t_k)
         if sample is None or ref is None or \
@@ -138,12 +145,12 @@ class EstimatorNode(Node):
         t_k = k * self.t_c
         t_j = schedule.sample_for_tick(k, self.t_p, self.t_c) * self.t_p
         sample, ref = self.samples.get(t_j), self.refs.get(t_k)
-        behind = training.has_step_behind(t_j, self.t_p)  # sample 0 has no applied thrust
-        if sample is None or ref is None or (behind and self.applied.get(t_j - self.t_p) is None):
-            # In the order they usually come: refs (ahead), the applied thrust
-            # (published with the step), then the sample's depth, velocity, accel.
+        behind = training.has_step_behind(t_j, self.t_p)  # sample 0 has no thrust behind it
+        if sample is None or ref is None or (behind and self._thrust_for(t_j) is None):
+            # In the order they usually come: refs (ahead), the thrust (published
+            # with the step or before it), then the sample's depth, velocity, accel.
             return (self.refs.lacking(t_k)
-                    + (self.applied.lacking(t_j - self.t_p) if behind else [])
+                    + (self.thrusts.lacking(self._thrust_stamp(t_j)) if behind else [])
                     + self.samples.lacking(t_j))
         return t_k, t_j, sample, ref
 
@@ -152,19 +159,20 @@ class EstimatorNode(Node):
         self._publish(t_k, self.estimate(t_j, sample, ref))
         self.samples.prune(t_j)
         self.refs.prune(t_k)
-        self.applied.prune(t_j - self.t_p)
+        if training.has_step_behind(t_j, self.t_p):
+            self.thrusts.prune(self._thrust_stamp(t_j))
 
     def estimate(self, t_j: int, sample, ref) -> float:
         """Train on plant sample ``t_j`` (Algs. 1-3), return d_hat (NaN if rejected)."""
         if not training.has_step_behind(t_j, self.t_p):
             return self.d_hat  # sample 0: no step behind it, nothing to learn
-        applied = self.applied.get(t_j - self.t_p)
+        applied = self._thrust_for(t_j)
         if applied is None:
             # The thrust that produced this acceleration is unknown (lost or late).
             self.unpaired += 1
             self.get_logger().warning(
-                f'no /rov/thrust_applied for the step before sample {t_j} ns: not learned '
-                f'from ({self.unpaired} so far)', throttle_duration_sec=1.0)
+                f'no {self.thrusts.topics["u"]} for the step before sample {t_j} ns: not '
+                f'learned from ({self.unpaired} so far)', throttle_duration_sec=1.0)
             return self.d_hat
         p = self.params
         inp = training.sample(*sample, Reference(*ref), applied[0], p['mass'], p['lambda'])
@@ -182,11 +190,25 @@ class EstimatorNode(Node):
             self.d_hat = d_hat
         return d_hat
 
+    def _thrust_stamp(self, t_j: int) -> int:
+        """Return the stamp of the thrust over the step ending at sample ``t_j`` (lockstep)."""
+        if self.uses_applied:
+            return t_j - self.t_p  # /rov/thrust_applied: stamped with its step's start
+        return training.command_tick_for_sample(t_j, self.t_p, self.t_c) * self.t_c
+
+    def _thrust_for(self, t_j: int):
+        """Return (u,) over the step ending at sample ``t_j``, or None if not received."""
+        if self.uses_applied or self.lockstep:
+            return self.thrusts.get(self._thrust_stamp(t_j))
+        # Real time: the command in effect, as the plant holds it (latest at the step's start).
+        latest = self.thrusts.latest(at_or_before=t_j - self.t_p)
+        return None if latest is None else latest[1]
+
     def _publish(self, t_k: int, d_hat: float) -> None:
         self._pub.publish(encode(topics.DISTURBANCE_ESTIMATE, t_k, d_hat))
 
     def _restart(self, why: str) -> None:
-        self.est = make_estimator(self.params['estimator'], self.params.values)
+        self.est = estimators.make_estimator(self.params['estimator'], self.params.values)
         self.d_hat = 0.0
         self.last_sample_ns = None
         self.get_logger().info(f'estimator {self.est.kind}: initial weights ({why})')

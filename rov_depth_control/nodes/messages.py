@@ -13,7 +13,6 @@ from typing import Tuple
 
 from builtin_interfaces.msg import Time
 
-from ..cdr import encode, encode_clock  # noqa: F401 (the node files' imports)
 from ..core.schedule import NS
 from ..topics import frame_id, GRAPH_TOPICS, message_class
 

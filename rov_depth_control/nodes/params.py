@@ -62,6 +62,17 @@ def _validate(spec: ParamSpec, value: Any) -> Any:
     return value
 
 
+# Read-only in every node that declares them: they fix the schedule (rates, duration,
+# lockstep, start-up), the noise streams and the sensors' queues (seed, noise, sensors,
+# initial state), or what a node subscribes to (law, estimator_thrust).
+READ_ONLY = frozenset({
+    'plant_rate', 'control_rate', 'duration', 'lockstep', 'stall_warning',
+    'wait_for_subscribers', 'subscriber_wait_timeout', 'cpu_slice', 'clock_period',
+    'hold_until_reference', 'noise_std', 'initial_depth', 'initial_velocity', 'seed',
+    'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta', 'accelerometer_noise',
+    'accelerometer_bias', 'measurement_delay', 'depth_sensor_resolution', 'law',
+    'estimator_thrust'})
+
 _DEFAULTS: Optional[Dict[str, Any]] = None
 
 
@@ -82,7 +93,6 @@ class NodeParameters:
     node : rclpy.node.Node
     scenario : names of core/params.py SPECS the node uses (defaults from config/default.yaml)
     extra : (ParamSpec, default) pairs of node-specific parameters
-    read_only : names that cannot change once the node runs (rates, schedule, seed ...)
     on_change : called with {name: value} after an accepted runtime change
 
     Raises
@@ -95,7 +105,6 @@ class NodeParameters:
 
     def __init__(self, node, scenario: Iterable[str],
                  extra: Iterable[Tuple[ParamSpec, Any]] = (),
-                 read_only: Iterable[str] = (),
                  on_change: Optional[Callable[[Dict[str, Any]], None]] = None):
         self._node = node
         defaults = scenario_defaults()
@@ -103,11 +112,10 @@ class NodeParameters:
         wanted: List[Tuple[ParamSpec, Any]] = [(core_params.SPECS[n], defaults[n])
                                                for n in scenario]
         wanted += list(extra)
-        read_only = set(read_only)
         self.values: Dict[str, Any] = {}
         for spec, default in wanted:
             self.specs[spec.name] = spec
-            self.values[spec.name] = self._declare(spec, default, spec.name in read_only)
+            self.values[spec.name] = self._declare(spec, default, spec.name in READ_ONLY)
         if 'plant_rate' in self.values and 'control_rate' in self.values:
             core_params.check_consistency(self.values)
         self._on_change = on_change

@@ -38,13 +38,14 @@ from std_msgs.msg import String
 
 from .drivers import Lockstep, RealTime, StartGate
 from .lifecycle import run
-from .messages import CLOCK, encode, encode_clock, msg_type
+from .messages import CLOCK, msg_type
 from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
                      SUBSCRIBER_WAIT_TIMEOUT)
 from .qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
 from .. import timing_log, topics
+from ..cdr import encode, encode_clock
 from ..core import schedule
 from ..core.plant import Plant, PlantParams
 from ..core.schedule import NS
@@ -57,14 +58,6 @@ SCENARIO = ('mass', 'drag_coefficient', 'plant_mass_scale', 'plant_drag_scale',
             'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta', 'control_rate',
             'duration', 'thruster_deadband', 'thruster_rate_limit', 'accelerometer_noise',
             'accelerometer_bias', 'measurement_delay', 'depth_sensor_resolution')
-# Physical constants may change while running (e.g. a step in external_force);
-# rates, initial state, seed, noise and the sensor fix the schedule and the noise.
-READ_ONLY = ('noise_std', 'plant_rate', 'initial_depth', 'initial_velocity', 'seed',
-             'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta',
-             'accelerometer_noise', 'accelerometer_bias', 'measurement_delay',
-             'depth_sensor_resolution', 'control_rate', 'duration', 'lockstep', 'stall_warning',
-             'wait_for_subscribers', 'subscriber_wait_timeout', 'clock_period', 'cpu_slice',
-             'hold_until_reference')
 THRUST_TIMEOUT = node_param(
     'thrust_timeout', 'float',
     'real-time: zero thrust once the command in effect is older than this (by its stamp) [s]',
@@ -94,7 +87,7 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
-        self.params = NodeParameters(self, SCENARIO, EXTRA, READ_ONLY, self._on_params)
+        self.params = NodeParameters(self, SCENARIO, EXTRA, self._on_params)
         v = self.params.values
         self.t_p = schedule.period_ns(v['plant_rate'])
         self.t_c = schedule.period_ns(v['control_rate'])
@@ -257,8 +250,9 @@ class PlantNode(Node):
 
     def _step(self, t_ns: int, u: float) -> None:
         """Integrate the step starting at ``t_ns`` with command ``u``; publish what was applied."""
+        saturated = self.plant.saturated_steps
         applied = self.plant.step(u)
-        if applied != u:
+        if self.plant.saturated_steps != saturated:  # beyond the limit (not the lag, dead zone)
             self.get_logger().warning(
                 f'thrust {u:.1f} N beyond thrust_limit {self.plant.params.thrust_limit:g} N: '
                 f'saturated ({self.plant.saturated_steps} steps so far)',

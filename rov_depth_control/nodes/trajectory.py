@@ -25,19 +25,18 @@ from rclpy.node import Node
 
 from .drivers import Lockstep, RealTime, StartGate
 from .lifecycle import run
-from .messages import encode, msg_type
+from .messages import msg_type
 from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
                      SUBSCRIBER_WAIT_TIMEOUT)
 from .qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from .. import topics
+from ..cdr import encode
 from ..core import schedule
 from ..core.schedule import LOCKSTEP_REFERENCE_AHEAD, NS
 from ..core.trajectory import reference, TrajectoryParams
 
 SCENARIO = ('trajectory', 'trajectory_amplitude', 'trajectory_period', 'setpoint_times',
             'setpoint_depths', 'reference_bandwidth', 'control_rate', 'duration')
-READ_ONLY = ('control_rate', 'duration', 'lockstep', 'stall_warning', 'wait_for_subscribers',
-             'subscriber_wait_timeout', 'cpu_slice')
 WAIT_FOR_SUBSCRIBERS = node_param(
     'wait_for_subscribers', 'int',
     'start t = 0 (lockstep: publish ref(t_0)) only once each reference topic has this '
@@ -51,7 +50,7 @@ class TrajectoryNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('trajectory', **kwargs)
-        self.params = NodeParameters(self, SCENARIO, EXTRA, READ_ONLY, self._on_params)
+        self.params = NodeParameters(self, SCENARIO, EXTRA, self._on_params)
         v = self.params.values
         self.traj = TrajectoryParams.from_values(v)
         self.t_c = schedule.period_ns(v['control_rate'])

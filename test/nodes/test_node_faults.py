@@ -248,7 +248,7 @@ def _feed(g, probe, est, t_ns, state, ref, u, applied=True):
     assert g.spin_until(lambda: est.driver.inputs.drain() >= 0
                         and est.samples.get(t_ns) is not None
                         and est.refs.get(t_ns) is not None
-                        and (not applied or est.applied.get(t_ns - est.t_p) is not None), 2.0)
+                        and (not applied or est.thrusts.get(t_ns - est.t_p) is not None), 2.0)
     n = probe.count(topics.DISTURBANCE_ESTIMATE)
     probe.publish(topics.THRUST, t_ns, u)
     assert g.spin_until(lambda: probe.count(topics.DISTURBANCE_ESTIMATE) > n, 2.0)
