@@ -27,8 +27,9 @@ reference and applied thrust are in (tick k needs no u_k: they are all out
 before it, so d_hat_k is computed while the controller works).
 
 The kind (``estimator`` = none | perceptron | rbf_gd | rbf_pinv | exact_model |
-disturbance_observer | indi) comes from core.estimators.make_estimator; changing it (or any hyperparameter) at run
-time, or calling ``~/reset``, restarts from the initial weights. No other
+disturbance_observer | indi) comes from core.estimators.make_estimator;
+changing it (or any hyperparameter) at run time, or calling ``~/reset``,
+restarts from the initial weights. No other
 node depends on the kind.
 """
 

@@ -1,4 +1,4 @@
-"""Each law and estimator reads exactly the scenario names it declares (the nodes declare those)."""
+"""Each law and estimator reads exactly the scenario names it declares, which the nodes declare."""
 
 from __future__ import annotations
 
