@@ -8,7 +8,8 @@ of the sample (the plant's or the control tick's), not of publication.
 from __future__ import annotations
 
 import importlib
-from typing import Dict
+import re
+from typing import Dict, Optional, Tuple
 
 # frame_id of positions and the reference: a world frame, z down.
 WORLD_FRAME = 'world_ned'
@@ -60,6 +61,24 @@ PLANT_STATUS = '/rov/plant/status'
 PLANT_STATUS_TYPE = 'std_msgs/msg/String'
 PLANT_STATUS_HOLDING = 'holding'
 PLANT_STATUS_RUNNING = 'running'
+
+
+def plant_running_status(t0_ns: int, why: str, held_s: float) -> str:
+    """Return the plant's status once its world runs: the exact stamp of t = 0, the hold."""
+    return (f'{PLANT_STATUS_RUNNING}: t = 0 at stamp {t0_ns // 1_000_000_000}.'
+            f'{t0_ns % 1_000_000_000:09d} s ({why}), held {held_s:.3f} s')
+
+
+_RUNNING = re.compile(PLANT_STATUS_RUNNING
+                      + r': t = 0 at stamp (\d+)\.(\d{9}) s \(.*\), held ([0-9.]+) s$')
+
+
+def parse_plant_running_status(text: str) -> Optional[Tuple[int, float]]:
+    """(t0 [ns], held [s]) of a :func:`plant_running_status` text; None for another text."""
+    m = _RUNNING.match(text)
+    return None if m is None else (int(m.group(1)) * 1_000_000_000 + int(m.group(2)),
+                                   float(m.group(3)))
+
 
 # What the analysis needs to compute Table 1 and Figure 3 from a bag.
 REQUIRED_FOR_TABLE1 = (DEPTH, REF_DEPTH, THRUST)

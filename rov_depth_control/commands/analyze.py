@@ -17,6 +17,7 @@ from .common import writable_dir
 from .. import deadlines, topics
 from ..analysis.report import markdown, write_report
 from ..analysis.table1 import MissingData, window
+from ..analysis.world import world_start
 from ..bag import BagError
 from ..bag.reader import read_info, read_series, read_statuses
 from ..cli import UsageError
@@ -69,7 +70,7 @@ def run(args) -> int:
                                                cov['start_ns'] + int(round(span * 1e9)))
         gaps = analyze_bags.stream_gaps(series, cov, duration)
         world = (None if plant_statuses is None
-                 else analyze_bags.world_start(plant_statuses, cov['start_ns']))
+                 else world_start(plant_statuses, cov['start_ns']))
         bags[label] = {'bag': str(bag), 'duration_from': source, 'coverage': cov,
                        'controller_modes': modes, 'stream_gaps': gaps, 'world_start': world,
                        'late': deadlines.verdict(gaps, {}, cov['start_ns'] or 0)}

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-import re
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
@@ -30,6 +29,7 @@ import numpy as np
 from .. import deadlines, topics
 from ..analysis.series import by_stamp, Series
 from ..analysis.table1 import CASE_TITLES
+from ..analysis.world import world_text
 from ..bag.reader import BagInfo, read_scenario
 from ..core.params import ParameterError, read_params_file
 
@@ -205,54 +205,12 @@ def mode_episodes(statuses: Sequence[Tuple[int, str]], start_ns: int, end_ns: in
     return out
 
 
-# The plant's status once its world runs (nodes/plant.py): the exact stamp of t = 0.
-_RUNNING = re.compile(r'running: t = 0 at stamp (\d+)\.(\d{9}) s .*held ([0-9.]+) s')
-
-
-def world_start(statuses: Sequence[Tuple[int, str]], start_ns: Optional[int]
-                ) -> Dict[str, Any]:
-    """
-    Return the simulated plant's start of its world, from its status messages.
-
-    Parameters
-    ----------
-    statuses : sequence of (int, str)
-        (receive time [ns], text) of each /rov/plant/status message, in order.
-    start_ns : int or None
-        The first reference sample's stamp (the scenario's t = 0).
-
-    Returns
-    -------
-    dict
-        ``t0_ns`` (the world's t = 0, None if it never started), ``held_s``
-        (how long the vehicle was held before it) and ``offset_s`` (t0 minus
-        the first reference stamp [s]; 0 when the world started with the reference).
-
-    """
-    for _, text in statuses:
-        m = _RUNNING.match(text)
-        if m:
-            t0 = int(m.group(1)) * NS + int(m.group(2))
-            return {'t0_ns': t0, 'held_s': float(m.group(3)),
-                    'offset_s': None if start_ns is None else (t0 - start_ns) / NS}
-    return {'t0_ns': None, 'held_s': None, 'offset_s': None}
-
-
 def _world_line(world: Optional[Mapping[str, Any]]) -> str:
     if world is None:
         return (f'- world start: not recorded ({topics.PLANT_STATUS} is not in the bag: '
                 'a real vehicle, or no simulated plant)')
-    if world['t0_ns'] is None:
-        return '- world start: **the simulated plant never started its world** (holding)'
-    stamp = f"{world['t0_ns'] // NS}.{world['t0_ns'] % NS:09d}"
-    if world['offset_s'] == 0:
-        where = 'the first reference sample'
-    elif world['offset_s'] is None:
-        where = 'no reference recorded'
-    else:
-        where = f"{world['offset_s'] * 1e3:+.1f} ms from the first reference sample"
-    return (f'- world start: t = 0 at stamp {stamp} s ({where}), '
-            f"held {world['held_s']:.3f} s before")
+    text = world_text(world)
+    return f'- world start: {"**" + text + "**" if world["t0_ns"] is None else text}'
 
 
 def markdown_sections(result: Mapping[str, Any]) -> str:

@@ -244,9 +244,7 @@ class PlantNode(Node):
         if self.hold_since_ns is not None:
             self.commands.prune(t0_ns)  # a command sent while held is not the experiment's
         held = 0.0 if self.hold_since_ns is None else max(0, t0_ns - self.hold_since_ns) / NS
-        stamp = f'{t0_ns // NS}.{t0_ns % NS:09d}'  # exact: a float has no ns at this size
-        self._status(f'{topics.PLANT_STATUS_RUNNING}: t = 0 at stamp {stamp} s ({why}), '
-                     f'held {held:.3f} s')
+        self._status(topics.plant_running_status(t0_ns, why, held))
 
     def _step(self, t_ns: int, u: float) -> None:
         """Integrate the step starting at ``t_ns`` with command ``u``; publish what was applied."""

@@ -66,13 +66,16 @@ def _report_deadlines(cfg: SilConfig, run_doc: Dict[str, Any], progress: Progres
     """Real time: the rate warnings, and a deadline line per case on stderr and in table1.md."""
     run_doc.setdefault('warnings', []).extend(realtime_warnings(cfg, run_doc))
     summary = deadline_summary(run_doc)
-    for line in summary:
+    world = world_lines(run_doc)
+    for line in summary + world:
         progress.line(line)
     with open(cfg.out / 'table1.md', 'a') as md:
         md.write('\nDeadlines (budget '
                  f'{deadlines.BUDGET_S * 1e3:g} ms; the largest stamp gap of any '
                  'analysed stream in the window, the latest tick of any loop):\n\n'
-                 + ''.join(f'- {line}\n' for line in summary))
+                 + ''.join(f'- {line}\n' for line in summary)
+                 + '\nThe world (the plant holds the vehicle at its initial state until the '
+                 "reference's t = 0):\n\n" + ''.join(f'- {line}\n' for line in world))
 
 
 def _report_status(run_doc: Dict[str, Any], progress: Progress) -> None:
@@ -170,6 +173,8 @@ def _finish_case(cfg: SilConfig, case: str, run_doc: Dict[str, Any],
     Returns the series of its experiment's window.
     """
     from ..bag import BagError, read_info, read_series
+    from ..bag.reader import read_statuses
+    from ..analysis.world import world_start
 
     bag = cfg.out / case
     try:
@@ -177,6 +182,7 @@ def _finish_case(cfg: SilConfig, case: str, run_doc: Dict[str, Any],
         info = read_info(bag)
         seqs = bag_sequences(bag)
         reported = recorder_report(info.custom_data)
+        plant_statuses = read_statuses(bag, topics.PLANT_STATUS)
     except (BagError, OSError, ValueError) as exc:
         raise SilError(f"bag of case '{case}' ({bag}) unreadable: {exc}") from None
     ref = full.get(topics.REF_DEPTH)
@@ -199,11 +205,23 @@ def _finish_case(cfg: SilConfig, case: str, run_doc: Dict[str, Any],
     if warnings:
         run_doc.setdefault('warnings', []).extend(warnings)
     rec['window_start_ns'] = start
+    rec['world_start'] = world = world_start(plant_statuses, start)
     if not cfg.lockstep:
         rec['deadlines'] = deadline_check(cfg, case, full, start)
-        late = rec['deadlines']['late']
+        late = list(rec['deadlines']['late'])
+        if world['offset_s'] != 0:  # the world and the reference must share t = 0
+            late.append('the world did not start with the reference' if world['t0_ns'] is None
+                        else f"the world started {world['offset_s'] * 1e3:+.1f} ms from the "
+                             'first reference sample')
         rec['status'] = 'degraded: ' + '; '.join(late) if late else 'ok'
     return window
+
+
+def world_lines(run_doc: Mapping[str, Any]) -> List[str]:
+    """One line per case: the world's t = 0 and how long the plant held the vehicle."""
+    from ..analysis.world import world_text
+    return [f"sil {case}: world {world_text(rec['world_start'])}"
+            for case, rec in run_doc['cases'].items() if rec.get('world_start')]
 
 
 def finish(cfg: SilConfig, run_doc: Dict[str, Any],

@@ -5,6 +5,7 @@ import inspect
 
 import pytest
 
+from rov_depth_control.analysis import world
 from rov_depth_control.core import controllers, estimators, law, simulation
 
 # module -> the objects whose docstrings must carry an Examples section
@@ -13,6 +14,7 @@ DOCUMENTED = {
     estimators: [estimators.make_estimator],
     simulation: [simulation.simulate],
     controllers: [controllers],
+    world: [world.world_start],
 }
 
 
