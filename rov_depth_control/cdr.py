@@ -82,7 +82,7 @@ class StampedCodec:
 
     def __init__(self, topic: str):
         self.topic = topic
-        self.n_doubles = 3 if topics.GRAPH_TOPICS[topic][0].endswith('/PointStamped') else 6
+        self.n_doubles = 3 if topics.STAMPED_TOPICS[topic][0].endswith('/PointStamped') else 6
         frame = topics.frame_id(topic).encode() + b'\0'
         # CDR aligns relative to the payload, after the 4-byte encapsulation header.
         payload = 12 + len(frame)

@@ -49,13 +49,17 @@ REFERENCE_TOPICS = (REF_DEPTH, REF_VELOCITY, REF_ACCELERATION)
 # the thrust the plant applied over the step starting at the stamp (after saturation)
 THRUST_APPLIED = '/rov/thrust_applied'
 THRUST_APPLIED_TYPE = ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z')
+# the experiment's start, latched: stamped with the reference's t = 0 (point.z = z_d(0));
+# the simulated plant starts its world there (a node that joins late still learns it)
+REFERENCE_START = '/rov/reference/start'
+REFERENCE_START_TYPE = ('geometry_msgs/msg/PointStamped', 'point.z')
 # the controller's mode, std_msgs/String, latched, published on change
 CONTROLLER_STATUS = '/rov/controller/status'
 CONTROLLER_STATUS_TYPE = 'std_msgs/msg/String'
 # The mode of a controller with nothing to report (any other text is an episode worth naming).
 STATUS_OK = 'ok'
 # the simulated plant's world, std_msgs/String, latched: 'holding' (the vehicle held at
-# its initial state, the world's clock not started) until the reference's t = 0, then
+# its initial state, the world's clock not started) until /rov/reference/start, then
 # 'running: ...' naming the start instant and how long the world was held
 PLANT_STATUS = '/rov/plant/status'
 PLANT_STATUS_TYPE = 'std_msgs/msg/String'
@@ -85,18 +89,20 @@ REQUIRED_FOR_TABLE1 = (DEPTH, REF_DEPTH, THRUST)
 
 # Every stamped topic of the graph: the analysed ones and /rov/thrust_applied.
 GRAPH_TOPICS = dict(TOPICS, **{THRUST_APPLIED: THRUST_APPLIED_TYPE})
+# Every topic whose message is a stamped float: the graph's, and the experiment's start.
+STAMPED_TOPICS = dict(GRAPH_TOPICS, **{REFERENCE_START: REFERENCE_START_TYPE})
 
 # Every topic of the graph -> ROS type: what the recorder records by default, as
 # `ros2 bag record --all` of the running graph would.
-RECORDED_TOPICS = dict({t: typ for t, (typ, _) in GRAPH_TOPICS.items()},
+RECORDED_TOPICS = dict({t: typ for t, (typ, _) in STAMPED_TOPICS.items()},
                        **{CONTROLLER_STATUS: CONTROLLER_STATUS_TYPE,
                           PLANT_STATUS: PLANT_STATUS_TYPE})
 # Published transient local: a subscription must be too, to get the state already latched.
-LATCHED_TOPICS = (CONTROLLER_STATUS, PLANT_STATUS)
+LATCHED_TOPICS = (CONTROLLER_STATUS, PLANT_STATUS, REFERENCE_START)
 
 # Positions and the whole reference are in the world frame; velocities,
 # accelerations and forces of the vehicle in its body frame.
-_WORLD_TOPICS = (DEPTH, REF_DEPTH, REF_VELOCITY, REF_ACCELERATION)
+_WORLD_TOPICS = (DEPTH, REFERENCE_START) + REFERENCE_TOPICS
 
 
 def frame_id(topic: str) -> str:

@@ -87,14 +87,21 @@ def run_margins(args, scenarios: Sequence[str], names: Sequence[str],
               / schedule.NS for s in scenarios}
     high = {s: int(round(MAX_DELAY / period[s])) for s in scenarios}
 
+    bound: Dict[Tuple[str, str], float] = {}  # from each cell's run without delay
+
     def fails(batch: Dict[Tuple[str, str], int]) -> Dict[Tuple[str, str], bool]:
         if not batch:
             return {}
         tasks = [ChunkTask(s, c, seeds, False,
                            overrides + (('measurement_delay', n * period[s]),), start)
                  for (s, c), n in batch.items()]
-        return {(t.scenario, t.controller): margins.failed(r.metrics)
-                for t, r in _run(tasks, args)}
+        out = {}
+        for t, r in _run(tasks, args):
+            key = (t.scenario, t.controller)
+            if batch[key] == 0:
+                bound[key] = margins.bound_for(r.metrics)
+            out[key] = margins.failed(r.metrics, bound[key])
+        return out
 
     print(f'compare --delay-margin: {len(scenarios)} scenarios x {len(names)} controllers, '
           f'{n_seeds} seeds, delays 0-{MAX_DELAY:g} s', file=sys.stderr)
@@ -106,9 +113,11 @@ def run_margins(args, scenarios: Sequence[str], names: Sequence[str],
     labels = report.scenario_labels(scenarios)
     table = {labels[s]: {c: (None if found[(s, c)] is None else found[(s, c)] * period[s])
                          for c in names} for s in scenarios}
+    bounds = {labels[s]: {c: bound[(s, c)] for c in names} for s in scenarios}
     meta = dict(meta, n_seeds=n_seeds, wall_s=wall, error_bound=margins.ERROR_BOUND,
-                max_delay=MAX_DELAY)
-    _write_json(out / 'margins.json', {'meta': meta, 'delay_margin_s': table})
+                growth=margins.GROWTH, max_delay=MAX_DELAY)
+    _write_json(out / 'margins.json', {'meta': meta, 'delay_margin_s': table,
+                                       'error_bound_m': bounds})
     md = margins_markdown(table, names, meta)
     (out / 'margins.md').write_text(md)
     print(md, end='')
@@ -122,9 +131,10 @@ def margins_markdown(table: Dict[str, Dict[str, Any]], names: Sequence[str],
     """Return margins.md: the delay margin [ms] of every cell."""
     lines = ['# Delay margin [ms]', '',
              'The smallest measurement_delay at which the loop goes unstable or its steady '
-             f"RMS error exceeds {1e3 * meta['error_bound']:g} mm on one of "
-             f"{meta['n_seeds']} seeds (bisection on whole plant periods); "
-             f"> {1e3 * meta['max_delay']:g}: no failure up to there.", '',
+             f"RMS error exceeds {meta['growth']:g}x its error without delay (at least "
+             f"{1e3 * meta['error_bound']:g} mm) on one of {meta['n_seeds']} seeds "
+             f"(bisection on whole plant periods); > {1e3 * meta['max_delay']:g}: no failure "
+             'up to there; 0: unstable without delay.', '',
              '| scenario | ' + ' | '.join(names) + ' |', '|---' * (len(names) + 1) + '|']
     for s, row in table.items():
         cells = [f"> {1e3 * meta['max_delay']:g}" if row[c] is None else f'{1e3 * row[c]:g}'

@@ -2,7 +2,10 @@
 The delay margin: the smallest measurement delay at which a loop fails, by bisection.
 
 A loop fails when it goes unstable (a non-finite error or thrust) or when its
-steady tracking error on some seed exceeds a stated bound. The delay is
+steady RMS error on some seed exceeds a stated bound: twice what the same
+loop keeps without delay, and at least ERROR_BOUND (a loop whose error the
+delay doubles is one the delay governs; the floor keeps a loop that holds
+within a fraction of a millimetre from failing on noise). The delay is
 whole plant periods (the sensors' delay line, core/sensors.py), so the
 bisection runs on integers and ends exactly: the margin is the first delay
 that fails, given that failing is monotone in the delay (a longer delay
@@ -17,9 +20,17 @@ from typing import Callable, Dict, Hashable, Iterable, Mapping, Optional
 
 import numpy as np
 
-# A loop whose steady RMS error exceeds this on a seed has failed [m]: the
-# settling tolerance of the comparison, the accuracy a pilot expects of a hold.
+# The least bound on the steady RMS error [m]: the settling tolerance of the
+# comparison, the accuracy a pilot expects of a depth hold.
 ERROR_BOUND = 0.02
+GROWTH = 2.0  # the bound is at least this times the loop's error without delay
+
+
+def bound_for(metrics_without_delay: Mapping[str, np.ndarray]) -> float:
+    """Return a loop's error bound [m] from its chunk without delay (its worst seed)."""
+    err = np.asarray(metrics_without_delay['steady_rms_error'], dtype=float)
+    worst = float(np.max(err)) if np.all(np.isfinite(err)) else math.inf
+    return max(ERROR_BOUND, GROWTH * worst)
 
 
 def failed(metrics: Mapping[str, np.ndarray], bound: float = ERROR_BOUND) -> bool:

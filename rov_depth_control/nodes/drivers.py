@@ -27,7 +27,8 @@ from .loops import DrainedInputs, InputLoop, PeriodicLoop
 from .qos import CONTROL_QOS, LOCKSTEP_LATCHED_QOS
 from ..core.schedule import NS
 
-Inputs = Iterable[Tuple[str, Callable]]  # (topic, handler(t_ns, value[, received_ns]))
+# (topic, handler(t_ns, value[, received_ns])[, qos]): real time takes a QoS per input
+Inputs = Iterable[Tuple]
 
 
 class StartGate:

@@ -73,13 +73,15 @@ class DrainedInputs:
         self._qos = qos
         self._group = DrainedGroup()
         self._subs: List[Tuple[Any, Callable[[int, float, int], None]]] = []
-        for topic, handler in inputs:  # (topic, handler) pairs, as add() takes them
-            self.add(topic, handler)
+        for args in inputs:  # (topic, handler[, qos]), as add() takes them
+            self.add(*args)
 
-    def add(self, topic: str, handler: Callable[[int, float, int], None]) -> None:
+    def add(self, topic: str, handler: Callable[[int, float, int], None], qos=None) -> None:
+        """Subscribe ``topic`` (with ``qos``, the loop's by default) for ``handler``."""
         # No QoS event handlers: in this group they would never run.
         sub = self._node.create_subscription(
-            msg_type(topic), topic, _never_dispatched, self._qos, callback_group=self._group,
+            msg_type(topic), topic, _never_dispatched, qos or self._qos,
+            callback_group=self._group,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False), raw=True)
         self._subs.append((sub, handler))
 

@@ -2,7 +2,7 @@
 The graph's messages and the core's numbers: stamps, message classes, stamped values.
 
 Every stream of the graph is a stamped message carrying one float in a field
-named by :data:`rov_depth_control.topics.GRAPH_TOPICS`; the nodes send and
+named by :data:`rov_depth_control.topics.STAMPED_TOPICS`; the nodes send and
 take them as CDR bytes (:mod:`rov_depth_control.cdr`), the classes below serve
 the tests and tools that want rclpy messages.
 """
@@ -14,7 +14,7 @@ from typing import Tuple
 from builtin_interfaces.msg import Time
 
 from ..core.schedule import NS
-from ..topics import frame_id, GRAPH_TOPICS, message_class
+from ..topics import frame_id, message_class, STAMPED_TOPICS
 
 # The simulated time of the lockstep graph (rosgraph_msgs/Clock, the ROS convention's name).
 CLOCK = '/clock'
@@ -33,7 +33,7 @@ def ns_to_stamp(t_ns: int) -> Time:
 
 def msg_type(topic: str) -> type:
     """Return the message class of a topic of the graph."""
-    return message_class(GRAPH_TOPICS[topic][0])
+    return message_class(STAMPED_TOPICS[topic][0])
 
 
 def make_msg(topic: str, t_ns: int, value: float):
@@ -41,7 +41,7 @@ def make_msg(topic: str, t_ns: int, value: float):
     msg = msg_type(topic)()
     msg.header.stamp = ns_to_stamp(t_ns)
     msg.header.frame_id = frame_id(topic)
-    *path, leaf = GRAPH_TOPICS[topic][1].split('.')
+    *path, leaf = STAMPED_TOPICS[topic][1].split('.')
     obj = msg
     for part in path:
         obj = getattr(obj, part)
@@ -52,6 +52,6 @@ def make_msg(topic: str, t_ns: int, value: float):
 def read_msg(topic: str, msg) -> Tuple[int, float]:
     """(stamp [ns], value) of a message of ``topic``."""
     obj = msg
-    for part in GRAPH_TOPICS[topic][1].split('.'):
+    for part in STAMPED_TOPICS[topic][1].split('.'):
         obj = getattr(obj, part)
     return stamp_to_ns(msg.header.stamp), float(obj)

@@ -3,8 +3,8 @@ Plant node: the ROV heave dynamics of Eq. 2 (core Plant, RK4) on topics.
 
 ==========  ===================================================================
 subscribes  /rov/thrust: the command u, stamped with its control tick;
-            /rov/reference/depth (real time): its first stamp is the world's
-            t = 0
+            /rov/reference/start (real time, latched): its stamp is the
+            world's t = 0
 computes    one plant period of Eq. 2 per step (core.plant.Plant.step, with
             the thrust saturated at ``thrust_limit`` and the thrusters' lag),
             and what the vehicle's sensors report (core.sensors)
@@ -18,8 +18,8 @@ parameters  SCENARIO (core/params.py) and the node's own below
 The world (F_ext(t), the noise streams, the sensors) starts with the
 experiment: in real time the plant holds the vehicle at its initial state,
 as on a launch crane, and publishes that state exactly (status ``holding``)
-until the first reference arrives; sample 0 of the world is then stamped
-with the reference's t = 0 (status ``running: ...``, naming the instant and
+until the trajectory's /rov/reference/start; sample 0 of the world is then
+stamped with the reference's t = 0 (status ``running: ...``, naming the instant and
 how long the world was held), so a real-time run meets the world at the
 phase the in-process run does. Lockstep starts at t = 0 at once.
 Non-finite thrust is never integrated: the last valid command stays in
@@ -73,8 +73,8 @@ CLOCK_PERIOD = node_param(
     0.0, 3600.0, True)
 HOLD_UNTIL_REFERENCE = node_param(
     'hold_until_reference', 'bool',
-    "real-time: hold the vehicle at its initial state until the first reference's stamp, "
-    "the world's t = 0 (false: the world starts with the node)")
+    'real-time: hold the vehicle at its initial state until /rov/reference/start, whose '
+    "stamp is the world's t = 0 (false: the world starts with the node)")
 EXTRA = [(LOCKSTEP, False), (THRUST_TIMEOUT, 0.5), (STALL_WARNING, 2.0), (CPU_SLICE, 1e-4),
          (WAIT_FOR_SUBSCRIBERS, 0), (SUBSCRIBER_WAIT_TIMEOUT, 5.0), (CLOCK_PERIOD, 0.02),
          (HOLD_UNTIL_REFERENCE, True)]
@@ -127,10 +127,10 @@ class PlantNode(Node):
             self.get_logger().info(f'lockstep: {n_samples} samples at {v["plant_rate"]:g} Hz')
         else:
             inputs = [(topics.THRUST, self._on_thrust)]
-            if v['hold_until_reference']:
-                inputs.append((topics.REF_DEPTH, self._on_reference))
+            if v['hold_until_reference']:  # latched: a plant that joins late learns t = 0 too
+                inputs.append((topics.REFERENCE_START, self._on_reference_start, STATUS_QOS))
             self._max_catch_up = max(1, int(MAX_CATCH_UP * NS) // self.t_p)
-            gate = StartGate(self, [self._pubs[t] for t in SAMPLE_TOPICS],
+            gate = StartGate(self, list(self._pubs.values()),
                              v['wait_for_subscribers'], v['subscriber_wait_timeout'])
             self.driver = RealTime(self, self.t_p, inputs, self._tick, gate, v['cpu_slice'])
             if v['hold_until_reference']:
@@ -162,9 +162,9 @@ class PlantNode(Node):
         if self.timing is not None:  # callback time, samples published, newest stamp
             self.timing.write(timing_log.TIMER, now, published, self.t0_ns + self.j * self.t_p)
 
-    def _on_reference(self, t_ns: int, _z_d: float, _received_ns: int = 0) -> None:
+    def _on_reference_start(self, t_ns: int, _z_d: float, _received_ns: int = 0) -> None:
         if self.t0_ns is None:
-            self._start_world(t_ns, 'first reference')
+            self._start_world(t_ns, 'reference start')
 
     def _on_thrust(self, t_ns: int, u: float, received_ns: int = 0) -> None:
         if self.timing is not None:

@@ -5,7 +5,8 @@ Trajectory node: the desired depth z_d = A (1 - cos(2 pi t / T)) and its derivat
 subscribes  /rov/thrust in lockstep only (how far ahead it may publish)
 computes    z_d, z_dot_d, z_ddot_d at t (core.trajectory.reference), the
             reference of the paper's "Numerical results" section
-publishes   /rov/reference/depth, /rov/reference/velocity, /rov/reference/acceleration
+publishes   /rov/reference/depth, /rov/reference/velocity, /rov/reference/acceleration;
+            /rov/reference/start (latched) at t = 0, stamped with it
 parameters  SCENARIO (core/params.py) and the node's own below
 ==========  ===================================================================
 
@@ -28,7 +29,7 @@ from .lifecycle import run
 from .messages import msg_type
 from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
                      SUBSCRIBER_WAIT_TIMEOUT)
-from .qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
+from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 from .. import topics
 from ..cdr import encode
 from ..core import schedule
@@ -60,6 +61,8 @@ class TrajectoryNode(Node):
         self._pubs = {t: self.create_publisher(
             msg_type(t), t, LOCKSTEP_LATCHED_QOS if self.lockstep else STREAM_QOS)
             for t in topics.REFERENCE_TOPICS}
+        self._start_pub = self.create_publisher(
+            msg_type(topics.REFERENCE_START), topics.REFERENCE_START, STATUS_QOS)
         if self.lockstep:  # the loop cannot run without its subscribers: no timeout
             gate = StartGate(self, self._pubs.values(), v['wait_for_subscribers'])
             self.driver = Lockstep(self, [(topics.THRUST, self._on_thrust)],
@@ -77,9 +80,15 @@ class TrajectoryNode(Node):
         """Real time: the reference now, stamped now; the first one is t = 0."""
         now = self.get_clock().now().nanoseconds
         if self.t0_ns is None:
-            self.t0_ns = now
-            self.get_logger().info(f't = 0 at stamp {now / NS:.9f} s')
+            self._start(now)
         self._publish(now, (now - self.t0_ns) / NS)
+
+    def _start(self, t0_ns: int) -> None:
+        """Publish the experiment's start, t = 0 at ``t0_ns`` (latched: late joiners get it)."""
+        self.t0_ns = t0_ns
+        z_d0 = reference(0.0, self.traj)[0]
+        self._start_pub.publish(encode(topics.REFERENCE_START, t0_ns, z_d0))
+        self.get_logger().info(f't = 0 at stamp {t0_ns // NS}.{t0_ns % NS:09d} s')
 
     def _on_thrust(self, t_ns: int, _u: float) -> None:
         k, rem = divmod(t_ns, self.t_c)
@@ -94,6 +103,8 @@ class TrajectoryNode(Node):
         return None if k <= self._thrust_k + 1 + LOCKSTEP_REFERENCE_AHEAD else [topics.THRUST]
 
     def _lockstep_tick(self, k: int, _inputs) -> None:
+        if k == 0:
+            self._start(0)
         t_k = k * self.t_c
         self._publish(t_k, t_k / NS)  # the same float t as core.simulation
 

@@ -178,13 +178,15 @@ class CaseRun:
         """
         Return what the recorder's bag lacks yet of what flows before t = 0 (real time).
 
-        The recorder's side of each match: its bag holds the plant's samples and,
-        once the controller runs, its (zero) commands. A publisher's wait for
-        subscribers sees only its own side, which discovery can tell seconds
-        earlier; a bag that began later would lack the first seconds of that
-        topic. Not in lockstep: there the plant publishes sample 0 once and waits.
+        The recorder's side of each match: its bag holds the plant's samples (the
+        held vehicle's) and, once the controller runs, its (zero) commands. A
+        publisher's wait for subscribers sees only its own side, which discovery
+        can tell seconds earlier; a bag that began later would lack the first
+        seconds of that topic. /rov/thrust_applied flows only once the world
+        runs (after t = 0): a bag lacking its first messages is warned of at the
+        end. Not in lockstep: there the plant publishes sample 0 once and waits.
         """
-        wanted = [topics.DEPTH, topics.THRUST_APPLIED] + (
+        wanted = [topics.DEPTH] + (
             [topics.THRUST] if 'controller' in names else [])
         now = time.monotonic()
         if now - self._last_bag_scan > 0.2:  # a scan reads the bag: not at every poll

@@ -7,6 +7,7 @@ Sample grids and sequence numbers of the bags, deadlines (real time), which node
 
 from __future__ import annotations
 
+import math
 import signal
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
@@ -162,6 +163,42 @@ def realtime_warnings(cfg: SilConfig, run_doc: Mapping[str, Any]) -> List[str]:
             out.append(f'sil {case}: warning: not real time ({", ".join(slow)}; CPU shares in '
                        'sil_run.json): Table 1 differs from `rov-depth simulate`; --lockstep '
                        'is exact')
+    return out
+
+
+# A wave's force shifted by a timing error dt is wrong by up to A 2 pi dt / T: at the
+# deadline budget that is a tenth of A for T = 2 pi budget / 0.1 (3.1 s at 50 ms).
+WAVE_PHASE_TOLERANCE = 0.1
+
+
+def timing_warnings(scenario: Mapping[str, Any]) -> List[str]:
+    """
+    Return a line per event of the scenario that real-time timing cannot reproduce.
+
+    The world starts with the reference (the plant holds until t = 0), but a
+    command reaches the plant up to the deadline budget late: an event within
+    that budget of t = 0, or a wave so fast that the budget shifts its phase
+    by more than WAVE_PHASE_TOLERANCE of its amplitude, may give another Table 1
+    than ``rov-depth simulate``; lockstep is exact.
+    """
+    budget = deadlines.BUDGET_S
+    out = []
+    events = [('payload_pickup_time', scenario.get('payload_pickup_time')),
+              ('payload_drop_time', scenario.get('payload_drop_time'))] \
+        if scenario.get('payload_force') else []
+    if scenario.get('trajectory') == 'steps':
+        events += [('setpoint_times', t) for t in scenario.get('setpoint_times', ())]
+    for name, t in events:
+        if t is not None and 0.0 < t < budget:
+            out.append(f'warning: {name} {t:g} s falls within the real-time start-up '
+                       f'({budget * 1e3:g} ms deadline budget after t = 0): real-time cells '
+                       'may differ from `rov-depth simulate`; --lockstep is exact')
+    period = scenario.get('wave_period')
+    if scenario.get('wave_force_amplitude') and period and \
+            2 * math.pi * budget / period > WAVE_PHASE_TOLERANCE:
+        out.append(f'warning: wave_period {period:g} s is short against real-time timing: a '
+                   f'{budget * 1e3:g} ms lateness shifts the wave force by up to '
+                   f'{2 * math.pi * budget / period:.0%} of its amplitude; --lockstep is exact')
     return out
 
 

@@ -19,7 +19,7 @@ PUBLISHES = {
     'plant': (*topics.SAMPLE_TOPICS, topics.DISTURBANCE, topics.PLANT_STATUS),
     'controller': (topics.THRUST,),
     'estimator': (topics.DISTURBANCE_ESTIMATE,),
-    'trajectory': topics.REFERENCE_TOPICS,
+    'trajectory': topics.REFERENCE_TOPICS + (topics.REFERENCE_START,),
 }
 # Real-time nodes that write a deadline record (the estimator: d_hat before the next tick).
 LOOP_NODES = ('plant', 'controller', 'trajectory', 'estimator')

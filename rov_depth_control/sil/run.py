@@ -15,7 +15,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional
 from .bags import bag_sequences, recorder_report, trim
 from .case import CaseRun
 from .checks import (deadline_check, deadline_summary, grid_check, lockstep_shortfall,
-                     realtime_warnings, sequence_check, stop_warnings)
+                     realtime_warnings, sequence_check, stop_warnings, timing_warnings)
 from .config import SilConfig, write_params_file
 from .dds import use_fastdds_profile
 from .errors import SilError
@@ -103,6 +103,10 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
     domain_id_source = domain_id_source or domain_coordinator.domain_id
     write_params_file(cfg.params_file, cfg.scenario, cfg.node_values)
     run_doc = _new_run_doc(cfg)
+    if not cfg.lockstep:
+        run_doc['warnings'] = [f'sil: {line}' for line in timing_warnings(cfg.scenario)]
+        for line in run_doc['warnings']:
+            progress.line(line)
     observed: Dict[str, Dict[str, TopicWatch]] = {}
     try:
         for case in cfg.cases:

@@ -149,6 +149,9 @@ def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
         status.publish(String(data='safe: no reference'))
         plant_status = talker.create_publisher(String, topics.PLANT_STATUS, STATUS_QOS)
         plant_status.publish(String(data=topics.PLANT_STATUS_HOLDING))
+        start = talker.create_publisher(msg_type(topics.REFERENCE_START),
+                                        topics.REFERENCE_START, STATUS_QOS)
+        start.publish(make_msg(topics.REFERENCE_START, t0, 0.0))
         rec = g.add(Recorder, bag_path=str(bag_dir), duration=12.5, seed=3)
         assert list(rec.types) == list(topics.RECORDED_TOPICS)
         assert rec._subs[topics.CONTROLLER_STATUS].qos_profile.durability == \
@@ -163,7 +166,8 @@ def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
             applied.publish(make_msg(topics.THRUST_APPLIED, t0 + k, 0.5 * k))
         status.publish(String(data='ok'))
         want = dict({t: n for t in topics.GRAPH_TOPICS},
-                    **{topics.CONTROLLER_STATUS: 2, topics.PLANT_STATUS: 1})
+                    **{topics.CONTROLLER_STATUS: 2, topics.PLANT_STATUS: 1,
+                       topics.REFERENCE_START: 1})
         assert g.spin_until(lambda: rec.bag.counts == want, 15), rec.bag.counts
         g.remove(rec)
     info = read_info(bag_dir)

@@ -259,7 +259,7 @@ def test_controller_mode_episodes_are_reported(tmp_path, sim3):
 ])
 def test_the_world_start_is_reported_from_the_plant_status(tmp_path, sim3, t0_ns, where):
     s = 1_000_000_000
-    running = (f'running: t = 0 at stamp {t0_ns // s}.{t0_ns % s:09d} s (first reference), '
+    running = (f'running: t = 0 at stamp {t0_ns // s}.{t0_ns % s:09d} s (reference start), '
                'held 2.125 s')
     bag = tmp_path / 'pid'
     _write_bag(bag, _shifted(sim3), plant_statuses=[(T0 - 2 * s, 'holding'),
