@@ -141,12 +141,14 @@ def test_delay_margin_is_the_first_delay_that_fails(tmp_path):
     period = 1.0 / engine.scenario_values('paper')['plant_rate']
     n = round(margin / period)
 
-    def fails(k):
+    def metrics(k):
         task = ChunkTask('paper', 'indi', (1,), False,
                          (('duration', SHORT), ('measurement_delay', k * period)))
-        return margins.failed(sweep.run_point(task)[1].metrics)
+        return sweep.run_point(task)[1].metrics
 
-    assert fails(n) and not fails(n - 1)
+    bound = margins.bound_for(metrics(0))
+    assert bound == max(margins.ERROR_BOUND, margins.GROWTH * metrics(0)['steady_rms_error'][0])
+    assert margins.failed(metrics(n), bound) and not margins.failed(metrics(n - 1), bound)
     assert '| paper |' in (tmp_path / 'margins.md').read_text()
 
 
