@@ -46,7 +46,7 @@ from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
 from .. import timing_log, topics
 from ..cdr import encode, encode_clock
-from ..core import schedule
+from ..core import schedule, variations
 from ..core.plant import Plant, PlantParams
 from ..core.schedule import NS
 from ..core.sensors import DepthSensor
@@ -57,7 +57,8 @@ SCENARIO = ('mass', 'drag_coefficient', 'plant_mass_scale', 'plant_drag_scale',
             'plant_rate', 'initial_depth', 'initial_velocity', 'thrust_limit', 'seed',
             'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta', 'control_rate',
             'duration', 'thruster_deadband', 'thruster_rate_limit', 'accelerometer_noise',
-            'accelerometer_bias', 'measurement_delay', 'depth_sensor_resolution')
+            'accelerometer_bias', 'measurement_delay', 'depth_sensor_resolution') + tuple(
+                variations.spread_name(n) for n in variations.VARIED)
 THRUST_TIMEOUT = node_param(
     'thrust_timeout', 'float',
     'real-time: zero thrust once the command in effect is older than this (by its stamp) [s]',
@@ -92,7 +93,7 @@ class PlantNode(Node):
         self.t_p = schedule.period_ns(v['plant_rate'])
         self.t_c = schedule.period_ns(v['control_rate'])
         # dt from the integer period, exactly as core.simulation does.
-        self.plant = Plant(PlantParams.from_values(v), v['initial_depth'],
+        self.plant = Plant(self._vehicle(), v['initial_depth'],
                            v['initial_velocity'], self.t_p / NS, v['seed'])
         self.sensor = DepthSensor(v, v['seed'])  # what the vehicle reports of its state
         self.timing = declare_timing_log(self)  # rov-depth bench only; None: off
@@ -279,8 +280,13 @@ class PlantNode(Node):
         self._status_pub.publish(String(data=text))
         self.get_logger().info(f'world {text}')
 
+    def _vehicle(self) -> PlantParams:
+        """The true plant: the scenario's, or the seed's own vehicle where it is spread."""
+        v = self.params.values
+        return PlantParams.from_values(variations.vehicle(v, v['seed']))
+
     def _on_params(self, changed) -> None:
-        self.plant.params = PlantParams.from_values(self.params.values)
+        self.plant.params = self._vehicle()
 
     def destroy_node(self):
         if self.timing is not None:

@@ -5,7 +5,8 @@ In lockstep the five nodes compute exactly what the in-process simulation
 computes (core/schedule.py), whatever the law, the estimator and the world:
 each pair below exercises what its scenario adds (a plant that is not the
 model, a payload, setpoint steps, waves, a pressure sensor and its filter,
-buoyancy, thruster limits and lag) through parameters of the plant, the
+buoyancy, thruster limits and lag, a BlueROV2-class vehicle's sensing and
+thrusters, a seed's own vehicle of a spread fleet) through parameters of the plant, the
 trajectory, the controller and the estimator node. Every recorded message is
 compared with the in-process run's, bit for bit, and so is Table 1.
 """
@@ -42,6 +43,8 @@ PAIRS = {
     'rbf_gd': 'positive_buoyancy',
     'rbf_pinv': 'thrusters',
     'none': 'paper',
+    'indi': 'realistic',
+    'ardusub': 'uncertain_vehicle',
 }
 # The test's changes to a scenario's own values. The scenarios last 40 s and put
 # their events at 10-28 s (a payload, setpoint steps) or make them slow (an 8 s
@@ -114,7 +117,7 @@ def in_process(values):
     return series
 
 
-@pytest.mark.timeout(420)  # above the runs' own deadlines: 4 rounds of RUN_TIMEOUT
+@pytest.mark.timeout(540)  # above the runs' own deadlines: 5 rounds of RUN_TIMEOUT
 def test_every_controller_in_its_scenario_is_bit_exact(tmp_path):
     jobs, files = {}, {}
     for controller, scenario in PAIRS.items():
