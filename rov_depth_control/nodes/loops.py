@@ -262,7 +262,9 @@ class PeriodicLoop:
 
     A tick later than a whole period is not repeated: ``on_tick`` gets the
     latest scheduled time and catches up itself (the plant integrates the
-    steps that fell due).
+    steps that fell due). :meth:`align` moves the grid to another phase (the
+    plant's, to its world's t = 0, so that each sample is published by the
+    tick scheduled at its stamp).
     """
 
     HOUSEKEEPING_PERIOD = 0.1   # [s] wall
@@ -279,6 +281,11 @@ class PeriodicLoop:
         self._group = GatedGroup()
         self._timer = node.create_timer(self.period_ns / NS, self._on_timer,
                                         callback_group=self._group)
+        self._align_ns: Optional[int] = None
+
+    def align(self, t_ns: int) -> None:
+        """From the next tick on, tick on the grid ``t_ns + n period`` (own loop only)."""
+        self._align_ns = int(t_ns)
 
     def _on_timer(self) -> None:
         now = time.time_ns()
@@ -319,6 +326,9 @@ class PeriodicLoop:
                 due += late * period
                 self._on_tick(due)
                 due += period
+                if self._align_ns is not None:  # the first grid point not before the next
+                    due = self._align_ns - (self._align_ns - due) // period * period
+                    self._align_ns = None
                 now = time.time_ns()
             if now >= housekeeping_ns and due - now > self.HOUSEKEEPING_SLACK * NS:
                 housekeep(executor, self._group)

@@ -244,6 +244,8 @@ class PlantNode(Node):
         self._sample0_due = True
         if self.hold_since_ns is not None:
             self.commands.prune(t0_ns)  # a command sent while held is not the experiment's
+        if not self.params['lockstep']:
+            self.loop.align(t0_ns)  # each sample published by the tick scheduled at its stamp
         held = 0.0 if self.hold_since_ns is None else max(0, t0_ns - self.hold_since_ns) / NS
         self._status(topics.plant_running_status(t0_ns, why, held))
 
