@@ -23,7 +23,7 @@ import numpy as np
 
 from rov_depth_control.bench.meters import cpu_model
 from rov_depth_control.core import estimators, law, params, simulation
-from rov_depth_control.core.estimators import EstimatorInput
+from rov_depth_control.core.estimator_base import EstimatorInput
 
 
 def machine() -> dict:

@@ -65,8 +65,12 @@ def scenario_files(spec):
 
 
 def sil_run(d: Path, extra, ref, i: int, scenario: str):
-    """One ``rov-depth sil`` run into ``d``: its exit, wall time and each case's status and
-    relative differences from ``ref`` (simulate's cells)."""
+    """
+    Run ``rov-depth sil`` once into ``d``.
+
+    Returns its exit, wall time and each case's status and relative
+    differences from ``ref`` (simulate's cells).
+    """
     t0 = time.monotonic()
     code = run([str(BIN / 'rov-depth'), 'sil', '--accept-degraded', '--out', str(d), *extra])
     rec = {'scenario': scenario, 'run': i, 'exit': code,

@@ -31,7 +31,8 @@ from ..analysis.series import by_stamp, Series
 from ..analysis.table1 import CASE_TITLES
 from ..analysis.world import world_text
 from ..bag.reader import BagInfo, read_scenario
-from ..core.params import ParameterError, read_params_file
+from ..core.params import ParameterError
+from ..core.params_file import read_params_file
 
 NS = 1_000_000_000
 # The params file `rov-depth sil` gives every node, relative to a case's bag.

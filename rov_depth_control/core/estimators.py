@@ -19,12 +19,13 @@ Both use only correctly rounded operations (``exp`` from :mod:`.fpmath`, no
 from __future__ import annotations
 
 import math
-import operator
-from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Tuple
 
 import numpy as np
 
-from . import elementwise, fpmath
+from . import fpmath
+from .estimator_base import dot, Estimator, NoEstimator
+from .observers import DisturbanceObserver, ExactModel, Indi
 
 # Smallest diagonal added to the normal equations of Alg. 3 (see RbfPseudoinverse).
 _RIDGE = 1e-9
@@ -32,88 +33,6 @@ _RIDGE = 1e-9
 # Below this squared feature norm no neuron is active and a sample carries no
 # information about the weights; normalizing by it would blow the step up.
 _MIN_FEATURE_NORM2 = 1e-9
-
-
-class EstimatorInput(NamedTuple):
-    """z [m], z_dot [m/s], sigma [m/s], target f [N]; floats or arrays of shape (B,)."""
-
-    z: Any
-    z_dot: Any
-    sigma: Any
-    target: Any
-
-
-class Estimator:
-    """
-    Interface: ``step(inp) -> d_hat``, ``reset()``, ``weights`` (n columns).
-
-    Parameters
-    ----------
-    values : mapping
-        Scenario parameters (see :mod:`.params`).
-    batch : int or None
-        None for one vehicle on floats, B for B vehicles on arrays.
-
-    """
-
-    kind = 'abstract'
-    n_weights = 0
-    OWN_PARAMETERS = ('weight_limit',)  # scenario names this class reads; its bases add theirs
-
-    def __init__(self, values: Mapping[str, Any], batch=None):
-        self.batch = batch
-        self.ops = elementwise.ops_for(batch)
-        self.weight_limit = float(values['weight_limit'])
-        self.reset()
-
-    def reset(self) -> None:
-        """Back to the initial weights: zero, i.e. no disturbance assumed."""
-        self.weights: List[Any] = [self.ops.zeros(self.batch) for _ in range(self.n_weights)]
-        self.rejected = 0
-
-    def features(self, inp: EstimatorInput) -> List[Any]:
-        """Return the network's inputs as n columns."""
-        raise NotImplementedError
-
-    def train(self, phi: List[Any], target, ok) -> None:
-        """Learn from features ``phi`` and ``target`` where ``ok`` (inputs finite)."""
-        raise NotImplementedError
-
-    def step(self, inp: EstimatorInput):
-        """Train on this sample, then return d_hat [N] (NaN where the input is not finite)."""
-        ops = self.ops
-        phi = self.features(inp)
-        # One test for all inputs: a sum is finite iff every term is (or it overflowed,
-        # which is as absurd an input).
-        ok = ops.isfinite(sum(phi, inp.z + inp.z_dot + inp.sigma + inp.target))
-        bad = ops.count(~ok if self.batch is not None else not ok)
-        target = inp.target
-        if bad:
-            # Non-finite inputs are not learned from (a NaN would poison every weight).
-            self.rejected += bad
-            if self.batch is None:
-                return math.nan
-            phi = [np.where(ok, p, 0.0) for p in phi]
-            target = np.where(ok, target, 0.0)
-        self.train(phi, target, ok)
-        lim = self.weight_limit
-        # Bounded weights: a diverging update cannot grow without limit.
-        self.weights = ops.clip_all(self.weights, lim)
-        d_hat = _dot(self.weights, phi)
-        return d_hat if not bad else np.where(ok, d_hat, np.nan)
-
-
-def _dot(a: List[Any], b: List[Any]):
-    return sum(map(operator.mul, a, b))
-
-
-class NoEstimator(Estimator):
-    """Conventional FL: d_hat = 0."""
-
-    kind = 'none'
-
-    def step(self, inp):
-        return self.ops.zeros(self.batch)
 
 
 class _NormalizedInnerLoop(Estimator):
@@ -154,8 +73,8 @@ class _NormalizedInnerLoop(Estimator):
 
     def train(self, phi, target, ok):
         ops = self.ops
-        norm2 = _dot(phi, phi)
-        r0 = target - _dot(self.weights, phi)
+        norm2 = dot(phi, phi)
+        r0 = target - dot(self.weights, phi)
         n = self.iterations_needed(r0)
         active = ok & (norm2 > _MIN_FEATURE_NORM2)
         n = ops.where(active, n, 0.0)
@@ -286,77 +205,6 @@ class RbfPseudoinverse(_Rbf, Estimator):
             return (np.linalg.pinv(np.nan_to_num(lhs)) @ rhs[..., None])[..., 0]
 
 
-class ExactModel(Estimator):
-    """
-    An oracle, not an estimator: d_hat = c z_dot|z_dot| with the plant's true c.
-
-    The drag term of Eq. 3 exactly (F_ext not included: nothing models it), so
-    FL with it is the best any estimator of the drag can do; with no noise and
-    no F_ext only the initial transient's error remains.
-    """
-
-    kind = 'exact_model'
-
-    OWN_PARAMETERS = ('drag_coefficient', 'plant_drag_scale')
-
-    def __init__(self, values, batch=None):
-        self.drag = float(values['drag_coefficient']) * float(values['plant_drag_scale'])
-        super().__init__(values, batch)
-
-    def step(self, inp):
-        """Return c z_dot|z_dot| [N] (NaN where z_dot is not finite)."""
-        return self.drag * inp.z_dot * abs(inp.z_dot)
-
-
-class Indi(Estimator):
-    """
-    Incremental nonlinear dynamic inversion's estimate: d_hat = f = u - m z_ddot of the sample.
-
-    Nothing is learned: the force the model m z_ddot = u did not explain at
-    the latest sample is the estimate for the next tick (Sieberling, Chu and
-    Mulder 2010; Smeur, Chu and de Croon 2016), i.e. a disturbance observer
-    of unit gain (:class:`DisturbanceObserver` with a = 1). The perceptron and
-    the gradient-descent RBF network fit the latest sample to the threshold,
-    so their d_hat is within sqrt(2 threshold) of this one at every sample.
-    """
-
-    kind = 'indi'
-
-    def step(self, inp):
-        """Return the target f [N] (NaN where an input is not finite)."""
-        ok = self.ops.isfinite(inp.z + inp.z_dot + inp.sigma + inp.target)
-        if self.batch is None:
-            return inp.target if ok else math.nan
-        return np.where(ok, inp.target, np.nan)
-
-
-class DisturbanceObserver(Estimator):
-    """
-    The textbook disturbance observer: d_hat = low-pass filtered f = u - m z_ddot.
-
-    A first-order filter per control tick, d_hat <- d_hat + a (f - d_hat) with
-    a = 1 - e^(-2 pi f_c Tc) (the filter's exact discretization at cut-off f_c):
-    a constant disturbance is matched exactly in steady state.
-    """
-
-    kind = 'disturbance_observer'
-    n_weights = 1
-
-    OWN_PARAMETERS = ('control_rate', 'observer_cutoff')
-
-    def __init__(self, values, batch=None):
-        tc = 1.0 / float(values['control_rate'])
-        self.gain = 1.0 - fpmath.exp(-2.0 * math.pi * float(values['observer_cutoff']) * tc)
-        super().__init__(values, batch)
-
-    def features(self, inp):
-        return [self.ops.ones(self.batch)]
-
-    def train(self, phi, target, ok):
-        w = self.weights[0]
-        self.weights = [self.ops.where(ok, w + self.gain * (target - w), w)]
-
-
 def cholesky_solve(ops, a, b) -> List[Any]:
     """
     Return x with a x = b for a symmetric positive definite a, by Cholesky (a = L L^T).
@@ -445,6 +293,7 @@ def make_estimator(kind: str, values: Mapping[str, Any], batch=None) -> Estimato
     inner loop stops once the residual r satisfies r^2 / 2 <= train_threshold.
 
     >>> import math
+    >>> from rov_depth_control.core.estimator_base import EstimatorInput
     >>> from rov_depth_control.core.params import load_scenario
     >>> values = load_scenario()
     >>> est = make_estimator('perceptron', values)

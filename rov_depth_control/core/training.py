@@ -20,7 +20,7 @@ import math
 from typing import Tuple
 
 from . import law, schedule
-from .estimators import EstimatorInput
+from .estimator_base import EstimatorInput
 
 ESTIMATOR_THRUSTS = ('applied', 'commanded')
 

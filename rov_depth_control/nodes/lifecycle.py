@@ -16,8 +16,8 @@ from typing import Any, Callable, List, Optional, Sequence, Tuple, Type
 
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-from ..core import params as core_params
 from ..core.params import ParameterError
+from ..core.params_file import read_params_document
 
 # What a refused parameter raises: ours (NodeParameters), or rclpy's for a node that
 # declares its parameters itself (the recorder).
@@ -43,7 +43,7 @@ def check_params_file(path: str) -> None:
 
     Only the structure is checked here; the values are checked when declared.
     """
-    core_params.read_params_document(path)
+    read_params_document(path)
 
 
 def _error(name: str, what: Any) -> None:

@@ -283,7 +283,7 @@ class PlantNode(Node):
         self.get_logger().info(f'world {text}')
 
     def _vehicle(self) -> PlantParams:
-        """The true plant: the scenario's, or the seed's own vehicle where it is spread."""
+        """Return the true plant: the scenario's, or the seed's own vehicle where it is spread."""
         v = self.params.values
         return PlantParams.from_values(variations.vehicle(v, v['seed']))
 

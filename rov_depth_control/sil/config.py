@@ -20,6 +20,7 @@ from .graph import NODES
 from ..core import controllers
 from ..core import params as core_params
 from ..core import schedule
+from ..core.params_file import split_params_file
 
 DEFAULT_TIMEOUT = 30.0
 
@@ -101,7 +102,7 @@ def prepare(out: Path, cases: Sequence[str], params_file: Optional[Path] = None,
     ``out`` (a run never overwrites a recording).
     """
     scenario = core_params.load_scenario(params_file, overrides)
-    node_values = core_params.split_params_file(params_file)[1] if params_file else {}
+    node_values = split_params_file(params_file)[1] if params_file else {}
     if not timeout > 0 or not math.isfinite(timeout):
         raise SilError(f'--timeout must be a positive number of seconds, not {timeout:g}')
     for case in cases:

@@ -11,7 +11,8 @@ import pytest
 from rclpy.parameter import Parameter
 from rov_depth_control import topics
 from rov_depth_control.core import law
-from rov_depth_control.core.estimators import EstimatorInput, make_estimator
+from rov_depth_control.core.estimator_base import EstimatorInput
+from rov_depth_control.core.estimators import make_estimator
 from rov_depth_control.core.trajectory import Reference
 from rov_depth_control.nodes.controller import ControllerNode
 from rov_depth_control.nodes.estimator import EstimatorNode

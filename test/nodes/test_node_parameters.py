@@ -9,7 +9,7 @@ compared with the table and the scenario's names.
 
 from node_harness import graph
 import pytest
-from rov_depth_control.core import params
+from rov_depth_control.core import params, params_file
 from rov_depth_control.nodes.controller import ControllerNode
 from rov_depth_control.nodes.estimator import EstimatorNode
 from rov_depth_control.nodes.plant import PlantNode
@@ -35,7 +35,7 @@ def _declared(name, tmp_path, lockstep):
 def test_each_node_declares_its_table_entry_and_scenario_names(name, tmp_path):
     declared = _declared(name, tmp_path, False) | _declared(name, tmp_path, True)
     own = declared - set(params.SPECS)
-    assert own == params.NODE_PARAMETERS[name]
+    assert own == params_file.NODE_PARAMETERS[name]
 
 
 def test_the_run_params_file_reaches_each_node(tmp_path):
@@ -48,7 +48,7 @@ def test_the_run_params_file_reaches_each_node(tmp_path):
     user = tmp_path / 'user.yaml'
     user.write_text('/**:\n  ros__parameters:\n    cpu_slice: 0.0002\n'
                     '/controller:\n  ros__parameters:\n    state_timeout: 0.2\n')
-    scenario, own = params.split_params_file(user)
+    scenario, own = params_file.split_params_file(user)
     run = write_params_file(tmp_path / 'run.yaml', params.load_scenario(user), own)
     with domain_coordinator.domain_id() as domain:
         ctx = rclpy.Context()

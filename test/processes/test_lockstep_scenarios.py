@@ -24,7 +24,7 @@ from rov_depth_control import topics
 from rov_depth_control.analysis.series import from_simulation, Series
 from rov_depth_control.analysis.table1 import table1_cell
 from rov_depth_control.bag import read_series
-from rov_depth_control.core import controllers, params, schedule, simulation
+from rov_depth_control.core import controllers, params, params_file, schedule, simulation
 from rov_depth_control.sil.processes import find_run_processes
 import yaml
 
@@ -60,7 +60,7 @@ SHORTER = {
 
 def write_params_file(path, scenario):
     """Write scenario ``scenario``'s values with the test's changes as a ROS 2 params file."""
-    values = params.read_params_file(params.scenario_file(scenario))
+    values = params_file.read_params_file(params.scenario_file(scenario))
     values.update(SHORTER.get(scenario, {}), duration=DURATION)
     path.write_text(yaml.safe_dump({'/**': {'ros__parameters': values}}, sort_keys=False))
     return path

@@ -7,6 +7,7 @@ from numpy.testing import assert_allclose
 import pytest
 
 from rov_depth_control.core import estimators as E
+from rov_depth_control.core.estimator_base import EstimatorInput
 
 
 def feed(est, n, d_of, dt=0.005):
@@ -17,7 +18,7 @@ def feed(est, n, d_of, dt=0.005):
         z, z_dot = 0.5 * (1 - math.cos(0.314 * t)), 0.157 * math.sin(0.314 * t)
         sigma = 0.3 * math.sin(0.5 * t)
         f = d_of(t, z, z_dot)
-        out.append(est.step(E.EstimatorInput(z, z_dot, sigma, f)))
+        out.append(est.step(EstimatorInput(z, z_dot, sigma, f)))
         want.append(f)
     return np.array(out), np.array(want)
 
@@ -54,7 +55,7 @@ def test_perceptron_learns_an_affine_disturbance_exactly(scenario):
     est = E.make_estimator('perceptron', dict(scenario, train_threshold=1e-20))
     rng = np.random.default_rng(5)
     for z, z_dot in rng.uniform(-1, 1, (2000, 2)):
-        est.step(E.EstimatorInput(z, z_dot, 0.0, 3 + 4 * z - 5 * z_dot))
+        est.step(EstimatorInput(z, z_dot, 0.0, 3 + 4 * z - 5 * z_dot))
     assert_allclose(est.weights, [3.0, 4.0, -5.0], atol=1e-6)
 
 
@@ -65,7 +66,7 @@ def test_pseudoinverse_solves_the_regularized_normal_equations(scenario):
     rng = np.random.default_rng(0)
     sig, f = rng.uniform(-0.8, 0.8, 40), rng.normal(0, 3, 40)
     for s_, f_ in zip(sig, f):
-        est.step(E.EstimatorInput(0.0, 0.0, s_, f_))
+        est.step(EstimatorInput(0.0, 0.0, s_, f_))
     c = np.array(v['rbf_centers'])
     k = -0.5 / v['rbf_width'] ** 2
     G = np.exp(k * (sig[-15:, None] - c) ** 2)
@@ -96,7 +97,7 @@ def test_closed_form_equals_the_explicit_inner_loop(scenario, eta, cap):
         w0 = rng.normal(0, 2, 3)
         est.weights = list(w0)
         z, z_dot, f = rng.normal(0, 1), rng.normal(0, 0.3), rng.normal(0, 10)
-        est.step(E.EstimatorInput(z, z_dot, 0.0, f))
+        est.step(EstimatorInput(z, z_dot, 0.0, f))
         w_ref, n_ref = _explicit_inner_loop(w0, np.array([1.0, z, z_dot]), f, eta,
                                             v['train_threshold'], cap)
         assert est.last_iterations == n_ref
@@ -109,9 +110,9 @@ def test_non_finite_input_is_not_learned_from(scenario, kind):
     feed(est, 100, drag)
     before = list(est.weights)
     for bad in (math.nan, math.inf, -math.inf):
-        d_hat = est.step(E.EstimatorInput(0.1, bad, bad, 1.0))
+        d_hat = est.step(EstimatorInput(0.1, bad, bad, 1.0))
         assert math.isnan(d_hat)
-        assert math.isnan(est.step(E.EstimatorInput(0.1, 0.1, 0.1, bad)))
+        assert math.isnan(est.step(EstimatorInput(0.1, 0.1, 0.1, bad)))
     assert est.weights == before and est.rejected == 6
 
 
@@ -120,7 +121,7 @@ def test_weights_stay_bounded_on_absurd_targets(scenario, kind):
     est = E.make_estimator(kind, dict(scenario, weight_limit=100.0))
     rng = np.random.default_rng(1)
     for _ in range(300):
-        est.step(E.EstimatorInput(0.0, 0.1, rng.uniform(-1, 1), rng.normal(0, 1e12)))
+        est.step(EstimatorInput(0.0, 0.1, rng.uniform(-1, 1), rng.normal(0, 1e12)))
     assert np.all(np.abs(est.weights) <= 100.0)
 
 
@@ -129,7 +130,7 @@ def test_pseudoinverse_survives_rank_deficient_G(scenario):
     # matrix is singular. The estimate must stay finite (minimum-norm fallback).
     for phi in (0.0, scenario['pinv_regularization']):
         est = E.make_estimator('rbf_pinv', dict(scenario, pinv_regularization=phi))
-        outs = [est.step(E.EstimatorInput(0.0, 0.0, 0.2, 4.0)) for _ in range(50)]
+        outs = [est.step(EstimatorInput(0.0, 0.0, 0.2, 4.0)) for _ in range(50)]
         assert np.all(np.isfinite(outs))
         assert_allclose(outs[-1], 4.0, rtol=1e-3)
 
@@ -154,9 +155,9 @@ def test_batch_equals_single_runs_bit_for_bit(scenario, kind):
     batch = E.make_estimator(kind, scenario, batch=3)
     singles = [E.make_estimator(kind, scenario) for _ in range(3)]
     for row in inputs:
-        out = batch.step(E.EstimatorInput(*row.T))
+        out = batch.step(EstimatorInput(*row.T))
         for b, est in enumerate(singles):
-            assert out[b] == est.step(E.EstimatorInput(*row[b]))
+            assert out[b] == est.step(EstimatorInput(*row[b]))
 
 
 def test_cholesky_solve_is_a_solve_and_the_same_bits_for_a_batch():

@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 from rov_depth_control.core import simulation
-from rov_depth_control.core.estimators import EstimatorInput, make_estimator
+from rov_depth_control.core.estimator_base import EstimatorInput
+from rov_depth_control.core.estimators import make_estimator
 from rov_depth_control.core.params import load_scenario, scenario_file
 
 

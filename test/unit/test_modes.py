@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rov_depth_control.core import law, modes, simulation
-from rov_depth_control.core.estimators import NoEstimator
+from rov_depth_control.core.estimator_base import NoEstimator
 from rov_depth_control.core.trajectory import Reference
 
 NS = 10**9

@@ -8,7 +8,7 @@ section for no node of the graph, is refused with one line.
 """
 
 import pytest
-from rov_depth_control.core import params
+from rov_depth_control.core import params, params_file
 from rov_depth_control.sil.config import write_params_file
 import yaml
 
@@ -34,7 +34,7 @@ def _write(tmp_path, text):
 
 
 def test_scenario_and_node_parameters_are_split(tmp_path):
-    scenario, nodes = params.split_params_file(_write(tmp_path, FILE))
+    scenario, nodes = params_file.split_params_file(_write(tmp_path, FILE))
     assert scenario == {'mass': 60.0, 'lambda': 2.0}
     assert nodes == {'/**': {'cpu_slice': 0.0002}, 'controller': {'state_timeout': 0.2},
                      'estimator': {'target_limit': 500.0}}
@@ -52,18 +52,18 @@ def test_scenario_and_node_parameters_are_split(tmp_path):
 ])
 def test_a_name_no_node_declares_is_refused_naming_where(tmp_path, text, message):
     with pytest.raises(params.ParameterError) as err:
-        params.split_params_file(_write(tmp_path, text))
+        params_file.split_params_file(_write(tmp_path, text))
     assert message in str(err.value) and '\n' not in str(err.value)
 
 
 @pytest.mark.parametrize('key', ['controller', '/controller', '/rov/controller',
                                  '/**/controller'])
 def test_a_node_section_is_matched_by_the_node_name(key):
-    assert params.section_node(key) == 'controller'
+    assert params_file.section_node(key) == 'controller'
 
 
 def test_the_run_params_file_gives_each_node_its_own(tmp_path):
-    scenario, nodes = params.split_params_file(_write(tmp_path, FILE))
+    scenario, nodes = params_file.split_params_file(_write(tmp_path, FILE))
     out = write_params_file(tmp_path / 'run.yaml', {'mass': 60.0}, nodes)
     doc = yaml.safe_load(out.read_text())
     assert doc == {'/**': {'ros__parameters': {'mass': 60.0, 'cpu_slice': 0.0002}},

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rov_depth_control.core import law, training
-from rov_depth_control.core.estimators import EstimatorInput
+from rov_depth_control.core.estimator_base import EstimatorInput
 from rov_depth_control.core.schedule import period_ns
 from rov_depth_control.core.trajectory import Reference
 

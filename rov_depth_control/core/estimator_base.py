@@ -1,0 +1,104 @@
+"""
+The estimators' interface (Algs. 1-3): what each sees per control step, and the base class.
+
+Every estimator sees, once per control step, an :class:`EstimatorInput`:
+the latest state, the sliding variable sigma = e_dot + lam e and the training
+target f = u - m z_ddot (Algs. 1-3, "f <- u - m z_ddot"), the force the model
+of Eq. 4 did not explain. It first trains on (features, f), then returns
+d_hat = w . features for the next control step. Floats (one vehicle) or
+arrays of shape (B,) (a batch), the same code; the kinds and their registry
+are :mod:`.estimators`'.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from typing import Any, List, Mapping, NamedTuple
+
+import numpy as np
+
+from . import elementwise
+
+
+class EstimatorInput(NamedTuple):
+    """z [m], z_dot [m/s], sigma [m/s], target f [N]; floats or arrays of shape (B,)."""
+
+    z: Any
+    z_dot: Any
+    sigma: Any
+    target: Any
+
+
+class Estimator:
+    """
+    Interface: ``step(inp) -> d_hat``, ``reset()``, ``weights`` (n columns).
+
+    Parameters
+    ----------
+    values : mapping
+        Scenario parameters (see :mod:`.params`).
+    batch : int or None
+        None for one vehicle on floats, B for B vehicles on arrays.
+
+    """
+
+    kind = 'abstract'
+    n_weights = 0
+    OWN_PARAMETERS = ('weight_limit',)  # scenario names this class reads; its bases add theirs
+
+    def __init__(self, values: Mapping[str, Any], batch=None):
+        self.batch = batch
+        self.ops = elementwise.ops_for(batch)
+        self.weight_limit = float(values['weight_limit'])
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial weights: zero, i.e. no disturbance assumed."""
+        self.weights: List[Any] = [self.ops.zeros(self.batch) for _ in range(self.n_weights)]
+        self.rejected = 0
+
+    def features(self, inp: EstimatorInput) -> List[Any]:
+        """Return the network's inputs as n columns."""
+        raise NotImplementedError
+
+    def train(self, phi: List[Any], target, ok) -> None:
+        """Learn from features ``phi`` and ``target`` where ``ok`` (inputs finite)."""
+        raise NotImplementedError
+
+    def step(self, inp: EstimatorInput):
+        """Train on this sample, then return d_hat [N] (NaN where the input is not finite)."""
+        ops = self.ops
+        phi = self.features(inp)
+        # One test for all inputs: a sum is finite iff every term is (or it overflowed,
+        # which is as absurd an input).
+        ok = ops.isfinite(sum(phi, inp.z + inp.z_dot + inp.sigma + inp.target))
+        bad = ops.count(~ok if self.batch is not None else not ok)
+        target = inp.target
+        if bad:
+            # Non-finite inputs are not learned from (a NaN would poison every weight).
+            self.rejected += bad
+            if self.batch is None:
+                return math.nan
+            phi = [np.where(ok, p, 0.0) for p in phi]
+            target = np.where(ok, target, 0.0)
+        self.train(phi, target, ok)
+        lim = self.weight_limit
+        # Bounded weights: a diverging update cannot grow without limit.
+        self.weights = ops.clip_all(self.weights, lim)
+        d_hat = dot(self.weights, phi)
+        return d_hat if not bad else np.where(ok, d_hat, np.nan)
+
+
+def dot(a: List[Any], b: List[Any]):
+    """Return the sum of the products of two lists of columns (a feature layer's output)."""
+    return sum(map(operator.mul, a, b))
+
+
+class NoEstimator(Estimator):
+    """Conventional FL: d_hat = 0."""
+
+    kind = 'none'
+
+    def step(self, inp):
+        return self.ops.zeros(self.batch)
