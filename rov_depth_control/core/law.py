@@ -195,7 +195,7 @@ def make_law(values: Mapping[str, Any], batch=None):
 
     Returns
     -------
-    FeedbackLinearization, CascadedPid or SlidingMode
+    FeedbackLinearization, Pid, SlidingMode or ArduSub
 
     Raises
     ------
