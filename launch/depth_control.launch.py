@@ -25,7 +25,7 @@ from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, GroupAction, SetEnvironmentVariable
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from rov_depth_control.sil.dds import loopback_environment
 
@@ -41,10 +41,10 @@ def generate_launch_description():
                               description='ROS 2 params file of the scenario (/** section)'),
         DeclareLaunchArgument('estimator', default_value='perceptron',
                               description='disturbance estimator: none, perceptron, rbf_gd, '
-                                          'rbf_pinv, exact_model, disturbance_observer'),
+                                          'rbf_pinv, exact_model, disturbance_observer, indi'),
         DeclareLaunchArgument('law', default_value='feedback_linearization',
                               description='control law: feedback_linearization, pid, '
-                                          'sliding_mode'),
+                                          'sliding_mode, ardusub'),
         DeclareLaunchArgument('bag_path', default_value='rov_depth_bag',
                               description="directory of the recorder's MCAP bag (must not exist)"),
         DeclareLaunchArgument('use_plant', default_value='true',
@@ -58,7 +58,11 @@ def generate_launch_description():
     # The estimator kind and the law are part of the scenario: every node gets the same.
     scenario = [params_file, {'estimator': LaunchConfiguration('estimator'),
                               'law': LaunchConfiguration('law')}]
-    own = {'recorder': [{'bag_path': LaunchConfiguration('bag_path')}]}
+    # t = 0 once the controller, the estimator and the recorder hear the reference and
+    # the simulated plant hears the experiment's start (latched): the world starts with it.
+    start = PythonExpression(["2 if '", LaunchConfiguration('use_plant'), "' == 'true' else 1"])
+    own = {'recorder': [{'bag_path': LaunchConfiguration('bag_path')}],
+           'trajectory': [{'wait_for_subscribers': 3, 'wait_for_start_subscribers': start}]}
     nodes = [
         Node(package=PACKAGE, executable=name, name=name, output='screen',
              parameters=scenario + own.get(name, []),

@@ -35,29 +35,32 @@ class StartGate:
     """
     Holds a node's first output until each of ``publishers`` has ``wanted`` subscriptions.
 
-    A volatile subscriber (the recorder) misses what was published before it
+    ``wanted`` is one count for every publisher, or a sequence of one count per
+    publisher. A volatile subscriber (the recorder) misses what was published
+    before it matched, and a latched message reaches a subscriber only once
     matched. With ``timeout_s`` (real time), the gate opens anyway after that
     long, with a warning: a missing recorder must not keep a vehicle idle;
     without (lockstep), it waits: the loop cannot run without its subscribers.
     """
 
-    def __init__(self, node, publishers: Sequence[Any], wanted: int,
+    def __init__(self, node, publishers: Sequence[Any], wanted,
                  timeout_s: Optional[float] = None):
         self._node = node
         self._publishers = list(publishers)
-        self._wanted = wanted
+        counts = [wanted] * len(self._publishers) if isinstance(wanted, int) else list(wanted)
+        self._wanted = [(p, n) for p, n in zip(self._publishers, counts) if n > 0]
         self._timeout_s = timeout_s
         self._created_ns = _steady_ns()
         self._logged = False
-        self.is_open = wanted <= 0
+        self.is_open = not self._wanted
 
     def closed(self) -> bool:
         """Whether to hold the output still; logs the wait once, and its end."""
         if self.is_open:
             return False
         log = self._node.get_logger()
-        missing = [p.topic_name for p in self._publishers
-                   if p.get_subscription_count() < self._wanted]
+        missing = [f'{p.topic_name} ({n})' for p, n in self._wanted
+                   if p.get_subscription_count() < n]
         if not missing:
             self.is_open = True
             if self._logged:
@@ -65,13 +68,13 @@ class StartGate:
             return False
         if self._timeout_s is not None and \
                 (_steady_ns() - self._created_ns) / NS > self._timeout_s:
-            log.warning(f'starting without {self._wanted} subscriber(s) on '
-                        f'{", ".join(missing)} after {self._timeout_s:g} s')
+            log.warning(f'starting without the subscribers of {", ".join(missing)} after '
+                        f'{self._timeout_s:g} s')
             self.is_open = True
             return False
         if not self._logged:
             self._logged = True
-            log.info(f'waiting for {self._wanted} subscriber(s) on {", ".join(missing)}')
+            log.info(f'waiting for the subscribers of {", ".join(missing)}')
         return True
 
 

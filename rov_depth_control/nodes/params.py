@@ -67,7 +67,8 @@ def _validate(spec: ParamSpec, value: Any) -> Any:
 # initial state), or what a node subscribes to (law, estimator_thrust).
 READ_ONLY = frozenset({
     'plant_rate', 'control_rate', 'duration', 'lockstep', 'stall_warning',
-    'wait_for_subscribers', 'subscriber_wait_timeout', 'cpu_slice', 'clock_period',
+    'wait_for_subscribers', 'subscriber_wait_timeout', 'wait_for_start_subscribers',
+    'cpu_slice', 'clock_period',
     'hold_until_reference', 'noise_std', 'initial_depth', 'initial_velocity', 'seed',
     'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta', 'accelerometer_noise',
     'accelerometer_bias', 'measurement_delay', 'depth_sensor_resolution', 'law',

@@ -163,9 +163,10 @@ class PlantNode(Node):
         if self.timing is not None:  # callback time, samples published, newest stamp
             self.timing.write(timing_log.TIMER, now, published, self.t0_ns + self.j * self.t_p)
 
-    def _on_reference_start(self, t_ns: int, _z_d: float, _received_ns: int = 0) -> None:
+    def _on_reference_start(self, t_ns: int, _z_d: float, received_ns: int = 0) -> None:
         if self.t0_ns is None:
-            self._start_world(t_ns, 'reference start')
+            late = max(0, (received_ns or time.time_ns()) - t_ns) / 1e6
+            self._start_world(t_ns, f'reference start, received {late:.1f} ms after it')
 
     def _on_thrust(self, t_ns: int, u: float, received_ns: int = 0) -> None:
         if self.timing is not None:

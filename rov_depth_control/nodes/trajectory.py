@@ -42,8 +42,13 @@ WAIT_FOR_SUBSCRIBERS = node_param(
     'wait_for_subscribers', 'int',
     'start t = 0 (lockstep: publish ref(t_0)) only once each reference topic has this '
     'many matched subscriptions (0: start at once)', 0, 1000)
+WAIT_FOR_START_SUBSCRIBERS = node_param(
+    'wait_for_start_subscribers', 'int',
+    'real-time: start t = 0 only once /rov/reference/start has this many matched '
+    "subscriptions (the simulated plant's, the recorder's), so that its latched t = 0 "
+    'reaches them at once (0: do not wait)', 0, 1000)
 EXTRA = [(LOCKSTEP, False), (STALL_WARNING, 2.0), (CPU_SLICE, 1e-4), (WAIT_FOR_SUBSCRIBERS, 0),
-         (SUBSCRIBER_WAIT_TIMEOUT, 5.0)]
+         (SUBSCRIBER_WAIT_TIMEOUT, 5.0), (WAIT_FOR_START_SUBSCRIBERS, 0)]
 
 
 class TrajectoryNode(Node):
@@ -71,8 +76,9 @@ class TrajectoryNode(Node):
                                    v['stall_warning'], gate, what='reference')
             self.driver.advance()
         else:
-            gate = StartGate(self, self._pubs.values(), v['wait_for_subscribers'],
-                             v['subscriber_wait_timeout'])
+            gate = StartGate(self, [*self._pubs.values(), self._start_pub],
+                             [v['wait_for_subscribers']] * len(self._pubs)
+                             + [v['wait_for_start_subscribers']], v['subscriber_wait_timeout'])
             self.driver = RealTime(self, self.t_c, [], self._tick, gate, v['cpu_slice'])
         self.loop = self.driver.loop
 

@@ -87,6 +87,9 @@ class CaseRun:
             # t = 0 only once controller, estimator and recorder hear every reference
             # topic (a sample sent before they match would be lost to them).
             over['wait_for_subscribers'] = 3
+            if not self.cfg.lockstep:
+                # ... and the plant and the recorder hear t = 0 (latched) when it is sent.
+                over['wait_for_start_subscribers'] = 2
         over.update(self.extra_params.get(name, {}))
         return over
 

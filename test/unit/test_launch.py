@@ -62,11 +62,11 @@ def _stub_modules():
     """Return modules named like launch's, launch_ros's and ament_index_python's."""
     classes = {name: type(name, (_Recorded,), {}) for name in (
         'LaunchDescription', 'DeclareLaunchArgument', 'GroupAction', 'SetEnvironmentVariable',
-        'IfCondition', 'LaunchConfiguration', 'Node')}
+        'IfCondition', 'LaunchConfiguration', 'PythonExpression', 'Node')}
     where = {'launch': ['LaunchDescription'],
              'launch.actions': ['DeclareLaunchArgument', 'GroupAction', 'SetEnvironmentVariable'],
              'launch.conditions': ['IfCondition'],
-             'launch.substitutions': ['LaunchConfiguration'],
+             'launch.substitutions': ['LaunchConfiguration', 'PythonExpression'],
              'launch_ros': [], 'launch_ros.actions': ['Node']}
     modules = {}
     for module_name, names in where.items():
