@@ -149,6 +149,8 @@ class PlantNode(Node):
                 self._publish(scheduled_ns, self._true_sample())
                 self.hold_since_ns = self.hold_since_ns or scheduled_ns
                 self.held_ns = scheduled_ns
+                if self.timing is not None:
+                    self.timing.write(timing_log.TIMER, now, 1, scheduled_ns)
                 return
             self._start_world(scheduled_ns, 'node start')
         if self._sample0_due:

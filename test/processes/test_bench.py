@@ -79,12 +79,18 @@ def test_bench_smoke(tmp_path):
     plant_log = read_log(timing / 'plant.bin')
     # Each sample is stamped with its time on the plant's grid and published once,
     # however late the callbacks (one publishes every sample that fell due): the
-    # stamps its log says it published are distinct points of one grid, and the bag's
-    # sequence numbers of the window count exactly those.
+    # stamps its log says it published are distinct, those of the world (from its
+    # t = 0, the first reference stamp) points of one grid, the held vehicle's before
+    # them; and the bag's sequence numbers of the window count exactly those.
     t_p = 2_000_000
     stamps = np.sort(np.concatenate([newest - t_p * np.arange(steps) for _, steps, newest
                                      in rows(plant_log, TIMER).tolist()]))
-    assert np.all(np.diff(stamps) > 0) and np.all((stamps - stamps[0]) % t_p == 0)
+    assert np.all(np.diff(stamps) > 0)
+    world = (stamps >= start) & ((stamps - start) % t_p == 0)
+    first = int(np.argmax(world))
+    # A held sample may be stamped within one period after t = 0 (the start reached the
+    # plant after its tick); the world's samples up to it are then not published.
+    assert world[first:].all() and np.all(stamps[:first] < start + t_p)
     in_window = int(((stamps >= start) & (stamps < end)).sum())
     assert round(rates['/rov/depth']['published'] * g['window_s']) == in_window, rates
     # That is every grid point of the window unless the plant fell more than 0.1 s
