@@ -67,10 +67,15 @@ PLANT_STATUS_HOLDING = 'holding'
 PLANT_STATUS_RUNNING = 'running'
 
 
+def stamp_text(t_ns: int) -> str:
+    """Return a stamp [ns] as exact seconds, 'S.NNNNNNNNN' (a float has no ns at this size)."""
+    return f'{t_ns // 1_000_000_000}.{t_ns % 1_000_000_000:09d}'
+
+
 def plant_running_status(t0_ns: int, why: str, held_s: float) -> str:
     """Return the plant's status once its world runs: the exact stamp of t = 0, the hold."""
-    return (f'{PLANT_STATUS_RUNNING}: t = 0 at stamp {t0_ns // 1_000_000_000}.'
-            f'{t0_ns % 1_000_000_000:09d} s ({why}), held {held_s:.3f} s')
+    return (f'{PLANT_STATUS_RUNNING}: t = 0 at stamp {stamp_text(t0_ns)} s ({why}), '
+            f'held {held_s:.3f} s')
 
 
 _RUNNING = re.compile(PLANT_STATUS_RUNNING

@@ -11,8 +11,7 @@ from __future__ import annotations
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 from .. import topics
-
-NS = 1_000_000_000
+from ..core.schedule import NS
 
 
 def world_start(statuses: Sequence[Tuple[int, str]], start_ns: Optional[int]
@@ -61,5 +60,5 @@ def world_text(world: Dict[str, Any]) -> str:
         where = 'no reference recorded'
     else:
         where = f"{world['offset_s'] * 1e3:+.1f} ms from the first reference sample"
-    return (f't = 0 at stamp {t0 // NS}.{t0 % NS:09d} s ({where}), '
+    return (f't = 0 at stamp {topics.stamp_text(t0)} s ({where}), '
             f"held {world['held_s']:.3f} s before")

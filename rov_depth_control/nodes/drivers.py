@@ -46,9 +46,9 @@ class StartGate:
     def __init__(self, node, publishers: Sequence[Any], wanted,
                  timeout_s: Optional[float] = None):
         self._node = node
-        self._publishers = list(publishers)
-        counts = [wanted] * len(self._publishers) if isinstance(wanted, int) else list(wanted)
-        self._wanted = [(p, n) for p, n in zip(self._publishers, counts) if n > 0]
+        publishers = list(publishers)
+        counts = [wanted] * len(publishers) if isinstance(wanted, int) else list(wanted)
+        self._wanted = [(p, n) for p, n in zip(publishers, counts) if n > 0]
         self._timeout_s = timeout_s
         self._created_ns = _steady_ns()
         self._logged = False

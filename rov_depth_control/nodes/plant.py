@@ -103,8 +103,7 @@ class PlantNode(Node):
         self.t0_ns = None     # the world's t = 0 (None: not started, holding)
         self.hold_since_ns = None  # stamps of the first and the last held sample
         self.held_ns = None
-        self._sample0_due = False
-        self.late_ticks = 0   # real-time ticks that had steps to catch up
+        self._sample0_due = False  # real time: sample 0 of the world not published yet
         self._timed_out = False
 
         lockstep = v['lockstep']
@@ -123,7 +122,6 @@ class PlantNode(Node):
                                    self._n_steps, self._lockstep_ready, self._lockstep_step,
                                    v['stall_warning'], what='plant step')
             self._start_world(0, 'lockstep')
-            self._sample0_due = False
             self._lockstep_sample(0)
             self.get_logger().info(f'lockstep: {n_samples} samples at {v["plant_rate"]:g} Hz')
         else:
@@ -142,7 +140,8 @@ class PlantNode(Node):
 
     def _tick(self, scheduled_ns: int) -> None:
         """Hold, or integrate every step due by ``scheduled_ns`` (a late tick catches up)."""
-        now = self.get_clock().now().nanoseconds
+        # Callback time for rov-depth bench's log only (no clock read per tick otherwise).
+        now = self.get_clock().now().nanoseconds if self.timing is not None else 0
         published = 0
         if self.t0_ns is None:
             if self.params['hold_until_reference']:  # the initial state, on the node's grid
@@ -205,8 +204,6 @@ class PlantNode(Node):
             self.loop.record.skip(self.t0_ns + self.j * self.t_p, lost)
             self.t0_ns += lost
             due = self.j + 1
-        if due - self.j > 1:
-            self.late_ticks += 1
         return due
 
     # -- lockstep: step j -> j+1 once the thrust of tick_for_step(j) is in -------------
@@ -244,11 +241,11 @@ class PlantNode(Node):
     def _start_world(self, t0_ns: int, why: str) -> None:
         """Start the world's clock: sample 0 is stamped ``t0_ns``, the world's t = 0."""
         self.t0_ns = t0_ns
-        self._sample0_due = True
+        if not self.params['lockstep']:
+            self._sample0_due = True  # published by the next tick, which catches up from t0
+            self.loop.align(t0_ns)  # each sample published by the tick scheduled at its stamp
         if self.hold_since_ns is not None:
             self.commands.prune(t0_ns)  # a command sent while held is not the experiment's
-        if not self.params['lockstep']:
-            self.loop.align(t0_ns)  # each sample published by the tick scheduled at its stamp
         held = 0.0 if self.hold_since_ns is None else max(0, t0_ns - self.hold_since_ns) / NS
         self._status(topics.plant_running_status(t0_ns, why, held))
 

@@ -94,7 +94,7 @@ class TrajectoryNode(Node):
         self.t0_ns = t0_ns
         z_d0 = reference(0.0, self.traj)[0]
         self._start_pub.publish(encode(topics.REFERENCE_START, t0_ns, z_d0))
-        self.get_logger().info(f't = 0 at stamp {t0_ns // NS}.{t0_ns % NS:09d} s')
+        self.get_logger().info(f't = 0 at stamp {topics.stamp_text(t0_ns)} s')
 
     def _on_thrust(self, t_ns: int, _u: float) -> None:
         k, rem = divmod(t_ns, self.t_c)
