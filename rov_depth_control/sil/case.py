@@ -244,13 +244,17 @@ class CaseRun:
                                        "'lockstep' parameter")
 
     def start_trajectory(self) -> None:
-        """Start t = 0 of the experiment; return once the first reference sample is seen."""
+        """Start t = 0 of the experiment; return once its start and a reference are seen."""
         self.start_node('trajectory')
         self.times['trajectory_start'] = time.monotonic()
         ref = self.probe.watches[topics.REF_DEPTH]
-        self.probe.wait_for(lambda: ref.count > 0, self.cfg.timeout,
-                            f'first {topics.REF_DEPTH} sample', self.sup)
-        self.t0_ns = ref.first_ns
+        start = self.probe.watches[topics.REFERENCE_START]
+        self.probe.wait_for(lambda: ref.count > 0 and start.count > 0, self.cfg.timeout,
+                            f'{topics.REFERENCE_START} and a {topics.REF_DEPTH} sample',
+                            self.sup)
+        # The latched start, not the first reference the probe saw: a best-effort
+        # subscription that matched after t = 0 misses the first samples.
+        self.t0_ns = start.first_ns
 
     # -- the run
 

@@ -70,7 +70,9 @@ class GraphProbe:
     a third of a core at these rates on a 2-core machine; this costs ~3 %).
     They are reliable with a deep queue and, with ``latched`` (lockstep,
     whose publishers are transient-local), also receive what was published
-    before they matched.
+    before they matched. The experiment's start (/rov/reference/start) is
+    always watched, latched like its publisher: a probe that matched after t = 0
+    still learns it, where the first reference sample it saw may be a later one.
     """
 
     def __init__(self, domain_id: int,
@@ -86,7 +88,7 @@ class GraphProbe:
         from rclpy.context import Context
         from rclpy.signals import SignalHandlerOptions
 
-        from ..nodes.qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
+        from ..nodes.qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 
         self.domain_id = domain_id
         self.context = Context()
@@ -101,13 +103,15 @@ class GraphProbe:
         qos = LOCKSTEP_LATCHED_QOS if latched else STREAM_QOS
         for topic in watch:
             self.add_watch(topic, qos)
+        self.add_watch(topics.REFERENCE_START, STATUS_QOS)
         for topic in status_topics:
             self.add_status(topic)
 
     def add_watch(self, topic: str, qos=None) -> TopicWatch:
         """Watch a stamped topic: its stamps, values and sequence numbers."""
         from ..nodes.qos import STREAM_QOS
-        type_name = topics.TOPICS[topic][0] if topic in topics.TOPICS else _OTHER_TOPIC_TYPE
+        known = topics.STAMPED_TOPICS
+        type_name = known[topic][0] if topic in known else _OTHER_TOPIC_TYPE
         w = self.watches[topic] = TopicWatch()
         sub = self.node.create_subscription(topics.message_class(type_name), topic,
                                             _never_called, qos or STREAM_QOS, raw=True)
