@@ -132,7 +132,7 @@ class RbfPseudoinverse(_Rbf, Estimator):
 
     w = (G^T G + phi G_c)^-1 G^T f over the last ``pinv_window`` samples, with
     G_c[i, j] = phi(c_i, c_j) (Haykin's regularization network). A step costs
-    one (n x N) (N x n+1) product and an n x n solve.
+    the N outer products of the window's rows, their sum and an n x n solve.
     """
 
     kind = 'rbf_pinv'
@@ -158,7 +158,7 @@ class RbfPseudoinverse(_Rbf, Estimator):
         # it); empty rows are zero and add nothing to the normal equations.
         lead = () if self.batch is None else (self.batch,)
         self._rows = np.zeros(lead + (self.window, n + 1))
-        self._g_t = np.swapaxes(self._rows[..., :n], -1, -2)  # G^T, a view
+        self._products = np.empty(lead + (self.window, n, n + 1))  # per slot, row_i row_j
         self._normal = np.empty(lead + (n, n + 1))  # [G^T G | G^T f]
         self._lhs = np.empty(lead + (n, n))
         self._count = 0
@@ -176,8 +176,13 @@ class RbfPseudoinverse(_Rbf, Estimator):
         else:
             self._rows[:, slot, :n] = np.stack(phi, -1)
             self._rows[:, slot, n] = target
-        # Recomputed from the window each step: exact, no drift of running sums.
-        normal = np.matmul(self._g_t, self._rows, out=self._normal)
+        # Recomputed from the window each step (exact, no drift of running sums), as a
+        # sum over the slots in slot order: a defined order of correctly rounded
+        # operations (a BLAS product sums in a CPU-dependent one), which the
+        # compiled engine (compare/compiled.py) repeats bit for bit.
+        rows, g = self._rows, self._rows[..., :n]
+        normal = np.multiply(g[..., :, :, None], rows[..., :, None, :], out=self._products)
+        normal = normal.sum(axis=-3, out=self._normal)
         lhs = np.add(normal[..., :n], self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
         if self.batch is None:
             w = cholesky_solve(self.ops, lhs.tolist(), normal[:, n].tolist())

@@ -79,10 +79,11 @@ class PlantParams:
 def external_force(t: float, params: PlantParams) -> float:
     """Return F_ext(t) [N] at time ``t`` [s]: constant + payload step + sinusoid."""
     f = params.external_force
+    # f = f + ..., not f += ...: a spread force is the params' own array, never to be changed.
     if params.payload_force and params.payload_pickup_time <= t < params.payload_drop_time:
-        f += params.payload_force
+        f = f + params.payload_force
     if params.wave_force_amplitude:
-        f += params.wave_force_amplitude * math.sin(2.0 * math.pi * t / params.wave_period)
+        f = f + params.wave_force_amplitude * math.sin(2.0 * math.pi * t / params.wave_period)
     return f
 
 
@@ -113,10 +114,18 @@ def update(t: float, x: Tuple[Any, Any], u, params: PlantParams, dt: float, w=0.
     at the end of the step, with the force of the step.
 
     """
-    z, v = x
-    # Eq. 2 inlined: this is the innermost loop of every simulation.
-    c_m = params.drag_coefficient / params.mass
     b = (u + external_force(t, params)) / params.mass + w
+    return rk4(x[0], x[1], b, params.drag_coefficient / params.mass, dt)
+
+
+def rk4(z, v, b, c_m, dt: float):
+    """
+    One RK4 step of z_ddot = b - c_m v|v| over ``dt`` [s]: (z, z_dot, z_ddot) at its end.
+
+    Eq. 2 divided by m, with b = (u + F_ext)/m + w held over the step and
+    c_m = c/m. Arithmetic operators only: floats, arrays, and the compiled
+    engine (compare/compiled.py) compiles this very function.
+    """
     k1 = b - c_m * v * abs(v)
     v2 = v + 0.5 * dt * k1
     k2 = b - c_m * v2 * abs(v2)

@@ -114,3 +114,18 @@ def test_a_chunk_flies_the_seeds_vehicles_however_chunked(tmp_path):
 def test_a_spread_beyond_the_range_is_refused(spread, expect):
     with pytest.raises(params.ParameterError, match=expect):
         params.load_scenario(None, spread)
+
+
+@pytest.mark.parametrize('scenario', ['waves', 'payload'])
+def test_a_spread_force_with_a_timed_force_flies_each_seed_as_its_single_run(scenario):
+    # F_ext(t) = the seed's constant force + the scenario's payload or waves: the batch
+    # must not add the timed part into the seeds' array of constants (it did, in place).
+    values = params.load_scenario(params.scenario_file(scenario),
+                                  {'external_force_spread': 2.0, 'duration': 2.0})
+    if scenario == 'payload':
+        values = dict(values, payload_pickup_time=0.5)
+    seeds = np.array([3, 4])
+    batch = simulation.simulate(values, 'none', seeds=seeds)
+    for i, s in enumerate(seeds):
+        single = simulation.simulate(dict(values, seed=int(s)), 'none')
+        assert np.array_equal(batch.z[:, i], single.z)

@@ -1,0 +1,571 @@
+"""
+The comparison's closed loop compiled: :func:`run_chunk` as engine.run_chunk, 10-40x faster.
+
+The loop of :func:`~rov_depth_control.core.simulation.closed_loop` with the
+metrics of :class:`~.engine.MetricsObserver`, written as one numba kernel over
+a chunk's seeds. It repeats the core's operations in the core's order (no
+fused multiply-add: numba emits none without fastmath), so a chunk gives the
+numpy engine's numbers bit for bit; test_compare_compiled checks every
+scenario and controller. What the core computes once per run or per instant
+(the reference, F_ext's timed part, gains, tables, each seed's vehicle and
+initial state, the final metrics) still comes from the core and the observer:
+the kernel only holds what is per seed and per step.
+
+The noise is the core's own: each stream of each seed drawn by numpy's
+generator (plant.NoiseSource's seeding) in blocks of control ticks, so a
+seed's numbers do not depend on the chunk, the block or the worker. A task
+may fly several controllers (``ChunkTask.controllers``): they then share one
+draw of every stream, as they share the world.
+
+Compiled code is cached on disk (numba's cache) under a directory named by
+a hash of this file and the core's sources, so a change of either never
+loads a stale kernel; the first use on a machine compiles (about 10 s).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from pathlib import Path
+import time
+from typing import Any, Dict, List, Mapping, Tuple
+
+import numpy as np
+
+from . import engine
+from .tasks import ChunkResult, ChunkTask
+from ..core import (controllers, estimators, law, plant, schedule, sensors, training,
+                    trajectory, variations)
+from ..core.simulation import Grid, NS
+
+# Control ticks per kernel call: each stream's block is then ~1 MB per 100 seeds.
+BLOCK_TICKS = 500
+
+_LAWS = {'feedback_linearization': 0, 'pid': 1, 'sliding_mode': 2, 'ardusub': 3}
+_ESTIMATORS = {'none': 0, 'perceptron': 1, 'rbf_gd': 2, 'rbf_pinv': 3, 'exact_model': 4,
+               'disturbance_observer': 5, 'indi': 6}
+# The kernel's per-seed state, one row each of a (len(_STATE), B) array.
+_STATE = ('z', 'z_dot', 'z_ddot', 'thrust', 'u_applied', 'u_cmd', 'cmd_k2', 'cmd_k1',
+          'd_hat', 'rep_z', 'rep_z_dot', 'rep_z_ddot', 'f_x', 'f_v', 'f_a', 'f_started',
+          'law_integral', 'law_last_error', 'u_last')
+_S = {n: i for i, n in enumerate(_STATE)}
+# Running metrics (MetricsObserver's arrays), one row each.
+_SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', 'sum_du2',
+         'sum_power', 'saturated')
+
+
+def _cache_dir() -> str:
+    """A numba cache directory per version of the kernel and the core it repeats."""
+    here = Path(__file__).resolve()
+    digest = hashlib.sha256()
+    for path in sorted([here, *(here.parent.parent / 'core').glob('*.py')]):
+        digest.update(path.read_bytes())
+    base = Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache'))
+    return str(base / 'rov_depth_control' / 'numba' / digest.hexdigest()[:16])
+
+
+os.environ.setdefault('NUMBA_CACHE_DIR', _cache_dir())
+import numba  # noqa: E402  (after NUMBA_CACHE_DIR: numba reads it on import)
+
+_jit = numba.njit(cache=True, nogil=True, error_model='numpy')
+NS_F = float(NS)
+_exp = _jit(__import__('rov_depth_control.core.fpmath', fromlist=['exp']).exp)
+_rk4 = _jit(plant.rk4)
+_quantize = _jit(sensors.quantize)
+
+
+@_jit
+def _max(a, b):
+    """np.maximum: NaN if either is."""
+    if a != a or b != b:
+        return math.nan
+    return a if a > b else b
+
+
+@_jit
+def _clip(x, lo, hi):
+    """np.clip: NaN stays NaN."""
+    return lo if x < lo else (hi if x > hi else x)
+
+
+@_jit
+def _thrusters(u, thrust, fp):
+    """Plant.step's thrusters on one seed: dead zone, saturation, lag and rate limit."""
+    deadband, limit, gain, max_step = fp[0], fp[1], fp[2], fp[3]
+    if deadband != 0.0:
+        x = abs(u) - deadband
+        if x < 0.0:
+            x = 0.0
+        u = -x if u < 0.0 else x
+    u = _clip(u, -limit, limit)
+    if gain != 1.0 or max_step != 0.0:
+        step = u - thrust if gain == 1.0 else gain * (u - thrust)
+        if max_step != 0.0 and abs(step) > max_step:
+            u = thrust + _clip(step, -max_step, max_step)
+        elif gain != 1.0:
+            u = thrust + step
+    return u
+
+
+@_jit
+def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, weights, rows,
+            sums, last_out, peaks, noise_p, noise_a, noise_s, off, centers, q_pow, r_limits,
+            reg, trace):
+    """Fly ticks k0 .. k1-1 of every seed from plant sample j; return the new j (or -1)."""
+    law_id, est_id, t_p, t_c, every, delay = ip[0], ip[1], ip[2], ip[3], ip[4], ip[5]
+    applied, n_w, window, has_bias, has_accel, resolution_on = (ip[6], ip[7], ip[8], ip[9],
+                                                                ip[10], ip[11])
+    payload_on, wave_on, count, trace_on, n_settle, n_recover = (ip[12], ip[13], ip[14],
+                                                                 ip[15], ip[16], ip[17])
+    dt, m, lam, limit = fp[0], fp[1], fp[2], fp[3]
+    bias, resolution, g_g, g_h, g_k, g_t = fp[8], fp[9], fp[10], fp[11], fp[12], fp[13]
+    payload, c0, c1, c2, c3, c4 = fp[14], fp[15], fp[16], fp[17], fp[18], fp[19]
+    c5, c6, c7, c8, c9, c10, c11 = fp[20], fp[21], fp[22], fp[23], fp[24], fp[25], fp[26]
+    w_limit, est_a, est_b, r_stop, rbf_k = fp[27], fp[28], fp[29], fp[30], fp[31]
+    settle_tol, recover_tol = fp[32], fp[33]
+    mass, drag, ext = lanes[0], lanes[1], lanes[2]
+    n_lanes = state.shape[1]
+    phi = np.empty(n_w)
+    low = np.empty((n_w, n_w))
+    sol = np.empty(n_w)
+    normal = np.empty((n_w, n_w + 1))
+    S = state
+    for k in range(k0, k1):
+        tk = k * t_c
+        while (j + 1) * t_p <= tk:
+            src = (j * t_p) // t_c - k + 2  # ZOH: the command of tick k-2 (0) or k-1 (1)
+            t = j * dt
+            for b in range(n_lanes):
+                u_cmd = S[6 + src, b]
+                u = _thrusters(u_cmd, S[3, b], fp[4:8])
+                S[3, b] = u
+                S[4, b] = u
+                S[5, b] = u_cmd
+                f = ext[b]
+                if payload_on and timed[0, j] != 0.0:
+                    f = f + payload
+                if wave_on:
+                    f = f + timed[1, j]
+                bb = (u + f) / mass[b] + noise_p[b, j - off[0]]
+                S[0, b], S[1, b], S[2, b] = _rk4(S[0, b], S[1, b], bb, drag[b] / mass[b], dt)
+            j += 1
+            _read(j, S, ring, fp, ip, noise_a, noise_s, off)
+        # Control tick k: the law on what the sensors report (core/law.py).
+        rz, rzd, rzdd = ticks[0, k], ticks[1, k], ticks[2, k]
+        for b in range(n_lanes):
+            z, z_dot = S[9, b], S[10, b]
+            e, e_dot = z - rz, z_dot - rzd
+            if law_id == 0:  # Eq. 4
+                u = m * (rzdd - 2.0 * lam * e_dot - lam * lam * e) + S[8, b]
+            elif law_id == 1:  # PID: c0 kd, c1 kp, c2 ki, c3 dt
+                pd = m * rzdd - c0 * e_dot - c1 * e
+                integral = S[16, b] + c2 * c3 * e
+                u = pd - integral
+                if abs(u) > limit and e * u < 0.0:
+                    u = pd - S[16, b]
+                else:
+                    S[16, b] = integral
+            elif law_id == 2:  # sliding mode: c0 drag, c1 gain, c2 boundary
+                s = e_dot + lam * e
+                switching = c1 * _clip(s / c2, -1.0, 1.0)
+                u = m * (rzdd - lam * e_dot) + c0 * z_dot * abs(z_dot) - switching
+            else:  # ArduSub: c0 kp, c1 kv, c2 kpa, c3 kia, c4 kda, c5 imax, c6 up, c7 dn,
+                # c8 accel_max, c9 dt, c10 accel_limit; c11 > 0: a previous error exists
+                wanted = rzd + c0 * (rz - z)
+                z_dot_t = _clip(wanted, -c6, c7)
+                ff = rzdd if z_dot_t == wanted else 0.0
+                z_ddot_t = _clip(ff + c1 * (z_dot_t - z_dot), -c8, c8)
+                a_e = z_ddot_t - S[11, b]
+                integral = _clip(S[16, b] + c3 * c9 * a_e, -c5, c5)
+                pd = c2 * a_e
+                if c4 != 0.0 and k > 0:
+                    pd = pd + c4 * (a_e - S[17, b]) / c9
+                S[17, b] = a_e
+                a = pd + integral
+                if abs(a) > c10 and a_e * a > 0.0:
+                    u = m * (pd + S[16, b])
+                else:
+                    S[16, b] = integral
+                    u = m * a
+            command = u
+            # The estimator on sample j (Algs. 1-3), once a step is behind it.
+            if j >= 1:
+                sigma = e_dot + lam * e
+                target = (S[4, b] if applied else S[5, b]) - m * S[11, b]
+                d_hat, solved = _estimate(est_id, z, z_dot, sigma, target, b, weights, rows,
+                                          count, window, n_w, phi, low, sol, normal, centers,
+                                          q_pow, r_limits, reg, w_limit, est_a, est_b, r_stop,
+                                          rbf_k)
+                if not solved:
+                    return -1  # a non-finite solve: the numpy engine's fallback is needed
+                S[8, b] = d_hat if math.isfinite(d_hat) else 0.0  # modes.estimates_in_use
+            S[6, b] = S[7, b]
+            S[7, b] = command
+            _metrics(k, b, command, S[0, b] - rz, S, sums, last_out, peaks, tick_flags,
+                     limit, settle_tol, recover_tol, n_settle, n_recover, t_c / NS_F)
+        if j >= 1 and est_id == 3:
+            count += 1
+        if trace_on:
+            t = j * dt
+            f = ext[0]
+            if payload_on and timed[0, j] != 0.0:
+                f = f + payload
+            if wave_on:
+                f = f + timed[1, j]
+            v = S[1, 0]
+            trace[0, k] = S[0, 0]
+            trace[1, k] = S[7, 0]
+            trace[2, k] = drag[0] * v * abs(v) - f
+            trace[3, k] = S[8, 0]
+    ip[14] = count
+    return j
+
+
+@_jit
+def _read(j, S, ring, fp, ip, noise_a, noise_s, off):
+    """DepthSensor.read of sample j into the reported rows (core/sensors.py)."""
+    every, delay, has_bias, has_accel, resolution_on = ip[4], ip[5], ip[9], ip[10], ip[11]
+    bias, resolution, g_g, g_h, g_k, g_t = fp[8], fp[9], fp[10], fp[11], fp[12], fp[13]
+    for b in range(S.shape[1]):
+        z, z_dot, z_ddot = S[0, b], S[1, b], S[2, b]
+        if has_bias:
+            z_ddot = z_ddot + bias
+        if has_accel:
+            z_ddot = z_ddot + noise_a[b, j - off[1]]
+        if every == 0:
+            mz, mv = (_quantize(z, resolution) if resolution_on else z), z_dot
+        else:
+            if j % every == 0:
+                y = z + noise_s[b, j // every - off[2]]
+                if resolution_on:
+                    y = _quantize(y, resolution)
+                if S[15, b] == 0.0:
+                    S[12, b], S[13, b], S[14, b], S[15, b] = y, 0.0, 0.0, 1.0
+                else:
+                    x, v, a, t = S[12, b], S[13, b], S[14, b], g_t
+                    xp = x + t * v + 0.5 * t * t * a
+                    vp = v + t * a
+                    r = y - xp
+                    S[12, b] = xp + g_g * r
+                    S[13, b] = vp + g_h / t * r
+                    S[14, b] = a + 2.0 * g_k / (t * t) * r
+            mz, mv = S[12, b], S[13, b]
+        if delay == 0:
+            S[9, b], S[10, b], S[11, b] = mz, mv, z_ddot
+        else:
+            slot = j % (delay + 1)
+            ring[b, slot, 0], ring[b, slot, 1], ring[b, slot, 2] = mz, mv, z_ddot
+            old = max(0, j - delay) % (delay + 1)
+            S[9, b], S[10, b], S[11, b] = ring[b, old, 0], ring[b, old, 1], ring[b, old, 2]
+
+
+@_jit
+def _estimate(est_id, z, z_dot, sigma, target, b, weights, rows, count, window, n_w, phi,
+              low, sol, normal, centers, q_pow, r_limits, reg, w_limit, est_a, est_b, r_stop,
+              rbf_k):
+    """One estimator step of one seed (core/estimators.py, the batch path); d_hat or NaN."""
+    if est_id == 0:
+        return 0.0, True
+    if est_id == 4:  # the exact drag model; est_a: c
+        return est_a * z_dot * abs(z_dot), True
+    start = z + z_dot + sigma + target
+    if est_id == 6:  # INDI
+        return (target if math.isfinite(start) else math.nan), True
+    if est_id == 1:
+        phi[0], phi[1], phi[2] = 1.0, z, z_dot
+    elif est_id == 5:
+        phi[0] = 1.0
+    else:
+        for i in range(n_w):
+            d = sigma - centers[i]
+            phi[i] = _exp(rbf_k * d * d)
+    total = start
+    for i in range(n_w):
+        total = total + phi[i]
+    ok = math.isfinite(total)
+    if not ok:  # trained on as a zero sample: nothing changes (the batch path's masking)
+        for i in range(n_w):
+            phi[i] = 0.0
+        target = 0.0
+    if est_id == 5:  # the disturbance observer; est_a: its gain
+        w = weights[b, 0]
+        if ok:
+            weights[b, 0] = w + est_a * (target - w)
+    elif est_id == 3:
+        if not _pinv_train(b, target, weights, rows, count, window, n_w, phi, low, sol,
+                           normal, reg):
+            return math.nan, False
+    else:  # the normalized inner loop of Algs. 1-2 in closed form; est_a: eta (unused)
+        norm2 = 0.0
+        fit = 0.0
+        for i in range(n_w):
+            norm2 = norm2 + phi[i] * phi[i]
+            fit = fit + weights[b, i] * phi[i]
+        r0 = target - fit
+        a = abs(r0)
+        n = 0
+        if a > r_stop:
+            n = np.searchsorted(r_limits, a)
+        if not (ok and norm2 > est_b):
+            n = 0
+        gain = (1.0 - q_pow[n]) * r0 / (norm2 if norm2 > est_b else est_b)
+        for i in range(n_w):
+            weights[b, i] = weights[b, i] + gain * phi[i]
+    d_hat = 0.0
+    for i in range(n_w):
+        weights[b, i] = _clip(weights[b, i], -w_limit, w_limit)
+        d_hat = d_hat + weights[b, i] * phi[i]
+    return (d_hat if ok else math.nan), True
+
+
+@_jit
+def _pinv_train(b, target, weights, rows, count, window, n_w, phi, low, sol, normal, reg):
+    """Alg. 3 on one seed: the window's normal equations (slot order), a Cholesky solve; ok?"""
+    slot = count % window
+    for i in range(n_w):
+        rows[b, slot, i] = phi[i]
+    rows[b, slot, n_w] = target
+    for i in range(n_w):
+        for c in range(n_w + 1):
+            s = rows[b, 0, i] * rows[b, 0, c]
+            for q in range(1, window):
+                s = s + rows[b, q, i] * rows[b, q, c]
+            normal[i, c] = s
+    for jj in range(n_w):  # estimators.cholesky_solve, entry by entry
+        s = normal[jj, jj] + reg[jj, jj]
+        for q in range(jj):
+            s = s - low[jj, q] * low[jj, q]
+        d = math.sqrt(s) if s > 0.0 else math.nan
+        low[jj, jj] = d
+        for i in range(jj + 1, n_w):
+            s = normal[i, jj] + reg[i, jj]
+            for q in range(jj):
+                s = s - low[i, q] * low[jj, q]
+            low[i, jj] = s / d
+    for i in range(n_w):
+        s = normal[i, n_w]
+        for q in range(i):
+            s = s - low[i, q] * sol[q]
+        sol[i] = s / low[i, i]
+    finite = True
+    for i in range(n_w - 1, -1, -1):
+        s = sol[i]
+        for q in range(i + 1, n_w):
+            s = s - low[q, i] * sol[q]
+        sol[i] = s / low[i, i]
+        finite = finite and math.isfinite(sol[i])
+    if finite:
+        for i in range(n_w):
+            weights[b, i] = sol[i]
+    return finite
+
+
+@_jit
+def _metrics(k, b, u, e, S, sums, last_out, peaks, tick_flags, limit, settle_tol, recover_tol,
+             n_settle, n_recover, t_c_s):
+    """MetricsObserver.tick for one seed: running sums, extremes, the last tick out."""
+    t = k * t_c_s
+    e2 = e * e
+    abs_e = abs(e)
+    abs_u = abs(u)
+    sums[0, b] = sums[0, b] + e2
+    sums[4, b] = sums[4, b] + abs_e
+    sums[1, b] = sums[1, b] + u * u
+    sums[3, b] = _max(sums[3, b], abs_u)
+    if abs_u > limit:
+        sums[8, b] = sums[8, b] + 1.0
+    applied = abs_u if abs_u < limit or abs_u != abs_u else limit
+    sums[7, b] = sums[7, b] + applied * math.sqrt(applied)
+    if k > 0:
+        du = u - S[18, b]
+        sums[6, b] = sums[6, b] + du * du
+    S[18, b] = u
+    i = tick_flags[0, k]
+    if abs_e > settle_tol:
+        last_out[i, b] = t
+    if tick_flags[1, k]:
+        sums[2, b] = _max(sums[2, b], abs_e)
+        sums[5, b] = sums[5, b] + e2
+    i = tick_flags[2, k]
+    if i >= 0:
+        if abs_e > recover_tol:
+            last_out[n_settle + i, b] = t
+        if tick_flags[3, k]:
+            peaks[i, b] = _max(peaks[i, b], abs_e)
+
+
+class _Streams:
+    """The noise streams of a chunk's seeds, drawn on demand as plant.NoiseSource draws them."""
+
+    def __init__(self, seeds: np.ndarray, std: float, stream: int):
+        self.std = float(std)
+        self.gens = [np.random.default_rng(int(s) if stream == 0 else (int(s), stream))
+                     for s in seeds] if self.std else []
+        self.next = 0  # index of the first sample not drawn yet
+        self.block = np.zeros((len(seeds), 0))
+        self.offset = 0
+
+    def upto(self, end: int) -> None:
+        """Hold the samples [next, end) (the block the kernel reads), drawn in order."""
+        n = max(0, end - self.next)
+        if not self.gens:
+            self.offset = self.next = end
+            return
+        buf = np.empty((len(self.gens), n))
+        for g, row in zip(self.gens, buf):
+            g.standard_normal(out=row)
+        buf *= self.std
+        self.block, self.offset, self.next = buf, self.next, self.next + n
+
+
+def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, np.ndarray, Dict]:
+    """The kernel's integer and float parameters, from the core's own objects."""
+    grid = Grid(values)
+    pp = plant.PlantParams.from_values(values)
+    sensor = sensors.DepthSensor(values, np.arange(batch))
+    est = estimators.make_estimator(values['estimator'], values, batch)
+    control = law.make_law(values, batch)
+    n_w = est.n_weights
+    fp = np.zeros(34)
+    fp[0:4] = grid.dt, values['mass'], values['lambda'], values['thrust_limit']
+    fp[4:8] = (pp.thruster_deadband, pp.thrust_limit, plant.thruster_gain(pp, grid.dt),
+               pp.thruster_rate_limit * grid.dt)
+    fp[8:10] = sensor.bias, sensor.resolution
+    if not sensor.exact:
+        fp[10:14] = sensor.g, sensor.h, sensor.k, sensor.period
+    fp[14] = pp.payload_force
+    gains = {
+        'feedback_linearization': lambda c: (),
+        'pid': lambda c: (c.kd, c.kp, c.ki, c.dt),
+        'sliding_mode': lambda c: (c.drag, c.gain, c.boundary),
+        'ardusub': lambda c: (c.kp, c.kv, c.kpa, c.kia, c.kda, c.imax, c.speed_up,
+                              c.speed_dn, c.accel_max, c.dt, c.accel_limit),
+    }[control.name](control)
+    fp[15:15 + len(gains)] = gains
+    fp[27] = est.weight_limit
+    fp[28] = {'exact_model': getattr(est, 'drag', 0.0),
+              'disturbance_observer': getattr(est, 'gain', 0.0)}.get(est.kind, 0.0)
+    fp[29] = estimators._MIN_FEATURE_NORM2
+    fp[30] = getattr(est, '_r_stop', 0.0)
+    fp[31] = getattr(est, '_k', 0.0)
+    fp[32:34] = engine.SETTLE_TOLERANCE, engine.RECOVERY_TOLERANCE
+    ip = np.zeros(19, dtype=np.int64)
+    ip[0:9] = (_LAWS[control.name], _ESTIMATORS[est.kind], grid.t_p, grid.t_c,
+               0 if sensor.exact else sensor.every, sensor.delay,
+               training.uses_applied_thrust(values), n_w, getattr(est, 'window', 1))
+    ip[9:14] = (sensor.bias != 0.0, sensor._accel_noise is not None, sensor.resolution != 0.0,
+                pp.payload_force != 0.0, pp.wave_force_amplitude != 0.0)
+    tables = {
+        'centers': np.asarray(getattr(est, 'centers', ()), dtype=float).reshape(-1),
+        'q_pow': np.asarray(getattr(est, '_q_pow', [1.0]), dtype=float),
+        'r_limits': np.asarray(getattr(est, '_r_limits', [0.0]), dtype=float),
+        'reg': np.asarray(getattr(est, '_reg_g_c', np.zeros((n_w, n_w))), dtype=float),
+    }
+    return ip, fp, tables
+
+
+def supported(values: Mapping[str, Any]) -> bool:
+    """Whether the kernel flies this scenario's law and estimator."""
+    return values['law'] in _LAWS and values['estimator'] in _ESTIMATORS
+
+
+def run_chunk(task: ChunkTask) -> ChunkResult:
+    """Fly the seeds of ``task``: engine.run_chunk's result, from the compiled loop."""
+    t0 = time.perf_counter()
+    values = engine.chunk_values(task)
+    seeds = np.asarray(task.seeds, dtype=np.int64)
+    if not supported(values):
+        return engine.run_chunk(task)
+    metrics, trace, steps = fly(values, seeds, task.trace)
+    if metrics is None:  # a solve needed the numpy engine's fallback
+        return engine.run_chunk(task)
+    return ChunkResult(task.scenario, task.controller, seeds, metrics, trace, steps,
+                       time.perf_counter() - t0)
+
+
+def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
+    """(metrics, trace, plant steps) of ``values`` on ``seeds``; metrics None: refused."""
+    B = len(seeds)
+    grid = Grid(values)
+    obs = engine.MetricsObserver(values, B, keep_trace)
+    ip, fp, tables = _packed(values, B)
+    world = variations.vehicle(values, seeds)
+    pp = plant.PlantParams.from_values(world)
+    pl = plant.Plant(pp, values['initial_depth'], values['initial_velocity'], grid.dt, seeds)
+    lanes = np.stack([np.broadcast_to(np.asarray(x, dtype=float), (B,))
+                      for x in (pp.mass, pp.drag_coefficient, pp.external_force)])
+    n_ticks, n_samples = grid.n_ticks, grid.n_samples
+    tp_ = trajectory.TrajectoryParams.from_values(values)
+    ticks = np.array([trajectory.reference(k * grid.t_c / NS, tp_) for k in range(n_ticks)]).T
+    ticks = np.ascontiguousarray(ticks)
+    t_c_s = grid.t_c / NS
+    flags = np.zeros((4, n_ticks), dtype=np.int64)
+    for k in range(n_ticks):
+        t = k * t_c_s
+        i = obs.settling.index(t)
+        flags[0, k], flags[1, k] = i, t >= obs.events[i] + engine.SETTLE_WINDOW
+        r = obs.recovery.index(t)
+        flags[2, k] = r
+        flags[3, k] = r >= 0 and t < obs.recovery.events[r] + engine.SETTLE_WINDOW
+    obs.settled_ticks = int(flags[1].sum())
+    obs.recovery.ticks_in_window = [int(((flags[2] == i) & (flags[3] == 1)).sum())
+                                    for i in range(len(obs.recovery.events))]
+    timed = np.zeros((2, n_samples))
+    for j in range(n_samples):
+        t = j * grid.dt
+        timed[0, j] = pp.payload_force and pp.payload_pickup_time <= t < pp.payload_drop_time
+        if pp.wave_force_amplitude:
+            timed[1, j] = pp.wave_force_amplitude * math.sin(2.0 * math.pi * t / pp.wave_period)
+    state = np.zeros((len(_STATE), B))
+    state[0], state[1], state[2] = pl.z, pl.z_dot, pl.z_ddot
+    n_w, window = int(ip[7]), int(ip[8])
+    delay = int(ip[5])
+    ring = np.zeros((B, delay + 1, 3))
+    weights = np.zeros((B, n_w))
+    rows = np.zeros((B, window, n_w + 1)) if ip[1] == _ESTIMATORS['rbf_pinv'] else \
+        np.zeros((B, 1, 1))
+    sums = np.zeros((len(_SUMS), B))
+    n_settle, n_recover = len(obs.events), len(obs.recovery.events)
+    ip[15:18] = keep_trace, n_settle, n_recover
+    last_out = np.full((n_settle + n_recover, B), -math.inf)
+    peaks = np.zeros((max(n_recover, 1), B))
+    trace = np.zeros((4, n_ticks if keep_trace else 0))
+    streams = [_Streams(seeds, pp.noise_std, 0),
+               _Streams(seeds, float(values['accelerometer_noise']),
+                        sensors._ACCELEROMETER_STREAM),
+               _Streams(seeds, float(values['depth_sensor_noise']) if ip[4] else 0.0,
+                        sensors._PRESSURE_STREAM)]
+    every = int(ip[4])
+    off = np.zeros(3, dtype=np.int64)
+
+    def draw(last_step: int, last_sample: int):
+        streams[0].upto(last_step)
+        streams[1].upto(last_sample + 1)
+        streams[2].upto(last_sample // every + 1 if every else 0)
+        off[:] = [s.offset for s in streams]
+
+    draw(0, 0)  # sample 0's reading
+    _read(0, state, ring, fp, ip, streams[1].block, streams[2].block, off)
+    j = 0
+    for k0 in range(0, n_ticks, BLOCK_TICKS):
+        k1 = min(n_ticks, k0 + BLOCK_TICKS)
+        j_end = schedule.sample_for_tick(k1 - 1, grid.t_p, grid.t_c)
+        draw(j_end, j_end)
+        j = _kernel(k0, k1, j, ip, fp, lanes, ticks, flags, timed, state, ring, weights, rows,
+                    sums, last_out, peaks, streams[0].block, streams[1].block,
+                    streams[2].block, off, tables['centers'], tables['q_pow'],
+                    tables['r_limits'], tables['reg'], trace)
+        if j < 0:
+            return None, None, 0
+    for name, row in zip(_SUMS, sums):
+        setattr(obs, name, row)
+    obs.settling.last_out = list(last_out[:n_settle])
+    obs.recovery.last_out = list(last_out[n_settle:])
+    obs.recovery.peak = list(peaks[:n_recover])
+    out_trace = None
+    if keep_trace:
+        t = np.arange(n_ticks) * t_c_s
+        out_trace = {'t': t, 'z': trace[0], 'z_d': ticks[0].copy(), 'u': trace[1],
+                     'd': trace[2], 'd_hat': trace[3]}
+    return obs.metrics(float(values['thrust_limit'])), out_trace, B * n_samples
