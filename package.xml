@@ -17,6 +17,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <!-- rov-depth compare: progress bar; Dask only with a scheduler address -->
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -17,20 +17,21 @@ import platform
 import resource
 import sys
 import time
-from typing import List
+from typing import Dict, List
 
 import numpy as np
 
 from . import compare_studies as studies
 from .common import controller_list, writable_dir
 from ..cli import UsageError
-from ..compare import engine, executors, report, summary as cmp
+from ..compare import compiled, engine, executors, report, summary as cmp
 from ..compare.tasks import ChunkTask
 from ..core import controllers, params
-from ..core.simulation import simulate
 
 
 MATRIX_SEEDS = 1000
+# Seeds of the chunk both engines fly for the closing line's comparison.
+BASELINE_SEEDS = 100
 
 
 def add_arguments(parser) -> None:
@@ -103,13 +104,23 @@ def make_tasks(scenarios, names, seeds: np.ndarray, chunk: int, overrides=(),
     return sorted(tasks, key=lambda t: t.controller != 'rbf_pinv')
 
 
-def _baseline_steps_per_s(n_seeds: int) -> float:
-    """Plant steps per second of ``rov-depth simulate --seeds``' batched path, here and now."""
-    values = params.load_scenario(params.scenario_file('paper'), {'duration': 4.0})
-    seeds = np.arange(n_seeds)
-    t0 = time.perf_counter()
-    res = simulate(values, 'none', seeds=seeds)
-    return res.z.size / (time.perf_counter() - t0)
+def _baseline_steps_per_s(n_seeds: int) -> Dict[str, float]:
+    """
+    Plant steps per second in this process, here and now, of one chunk (paper, rbf_pinv, 4 s).
+
+    The numpy engine (engine.run_chunk: core.simulation.closed_loop on arrays,
+    which ``rov-depth simulate --seeds`` flies too) and the compiled one
+    (compiled.run_chunk, what the matrix ran), on the same chunk.
+    """
+    task = ChunkTask('paper', 'rbf_pinv', tuple(range(1, n_seeds + 1)), False,
+                     (('duration', 4.0),))
+    compiled.run_chunk(task._replace(seeds=(1,)))  # compiled (or loaded) before the clock
+    out = {}
+    for name, fn in (('numpy', engine.run_chunk), ('compiled', compiled.run_chunk)):
+        t0 = time.perf_counter()
+        steps = fn(task).steps
+        out[name] = steps / (time.perf_counter() - t0)
+    return out
 
 
 def run(args) -> int:
@@ -155,7 +166,7 @@ def run(args) -> int:
     from tqdm import tqdm
     t0 = time.perf_counter()
     with tqdm(total=len(tasks), unit='chunk', file=sys.stderr, mininterval=1.0) as bar:
-        results = list(executors.run_tasks(engine.run_chunk, tasks, args.scheduler,
+        results = list(executors.run_tasks(compiled.run_chunk, tasks, args.scheduler,
                                            args.workers, lambda _r: bar.update()))
     wall = time.perf_counter() - t0
     # The matrix's memory, before the baseline below and the figures add theirs.
@@ -167,7 +178,7 @@ def run(args) -> int:
     summary = cmp.compare_summary(cells, [labels[s] for s in scenarios], names, args.reference,
                                   args.threshold)
     steps = sum(r.steps for r in results)
-    baseline = _baseline_steps_per_s(min(args.chunk, args.seeds))
+    baseline = _baseline_steps_per_s(min(args.chunk, args.seeds, BASELINE_SEEDS))
     meta = {
         'command': ' '.join(sys.argv), 'date': _now(),
         'machine': {'cpu': _cpu(), 'python': platform.python_version(),
@@ -175,7 +186,7 @@ def run(args) -> int:
         'executor': where, 'seeds': [int(seeds[0]), int(seeds[-1])], 'chunk': args.chunk,
         'wall_s': wall, 'plant_steps': steps, 'plant_steps_per_s': steps / wall,
         'chunk_steps_per_s_per_worker': steps / sum(r.wall_s for r in results),
-        'baseline_simulate_steps_per_s': baseline,
+        'baseline_chunk_steps_per_s': baseline,
         'peak_rss_mib': rss,
         'scenario_files': {labels[s]: str(params.scenario_file(s)) for s in scenarios},
     }
@@ -183,8 +194,10 @@ def run(args) -> int:
     report.write_compare(out, cells, summary, limits, meta)
     print(report.markdown(summary), end='')
     print(f'compare: {steps / 1e6:.0f} M plant steps in {wall:.1f} s: {steps / wall / 1e6:.1f} M '
-          f'steps/s ({steps / wall / baseline:.1f} x the batched simulate path in one process, '
-          f'{baseline / 1e6:.2f} M steps/s); peak memory {_memory_text(rss)}; '
+          'steps/s; one chunk in one process: the compiled engine '
+          f"{baseline['compiled'] / 1e6:.1f} M steps/s, the numpy engine "
+          f"{baseline['numpy'] / 1e6:.2f} M steps/s ("
+          f"{baseline['compiled'] / baseline['numpy']:.0f} x); peak memory {_memory_text(rss)}; "
           f'wrote {out}/compare.json, compare.md, compare_heatmap.png, scenario_*.png',
           file=sys.stderr)
     return 0

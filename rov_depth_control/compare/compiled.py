@@ -29,14 +29,14 @@ import math
 import os
 from pathlib import Path
 import time
-from typing import Any, Dict, List, Mapping, Tuple
+from typing import Any, Dict, Mapping, Tuple
 
 import numpy as np
 
 from . import engine
 from .tasks import ChunkResult, ChunkTask
-from ..core import (controllers, estimators, law, plant, schedule, sensors, training,
-                    trajectory, variations)
+from ..core import (estimators, fpmath, law, plant, schedule, sensors, training, trajectory,
+                    variations)
 from ..core.simulation import Grid, NS
 
 # Control ticks per kernel call: each stream's block is then ~1 MB per 100 seeds.
@@ -46,7 +46,7 @@ _LAWS = {'feedback_linearization': 0, 'pid': 1, 'sliding_mode': 2, 'ardusub': 3}
 _ESTIMATORS = {'none': 0, 'perceptron': 1, 'rbf_gd': 2, 'rbf_pinv': 3, 'exact_model': 4,
                'disturbance_observer': 5, 'indi': 6}
 # The kernel's per-seed state, one row each of a (len(_STATE), B) array.
-_STATE = ('z', 'z_dot', 'z_ddot', 'thrust', 'u_applied', 'u_cmd', 'cmd_k2', 'cmd_k1',
+_STATE = ('z', 'z_dot', 'z_ddot', 'unused', 'thrust', 'u_cmd', 'cmd_k2', 'cmd_k1',
           'd_hat', 'rep_z', 'rep_z_dot', 'rep_z_ddot', 'f_x', 'f_v', 'f_a', 'f_started',
           'law_integral', 'law_last_error', 'u_last')
 _S = {n: i for i, n in enumerate(_STATE)}
@@ -56,7 +56,7 @@ _SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', 
 
 
 def _cache_dir() -> str:
-    """A numba cache directory per version of the kernel and the core it repeats."""
+    """Return a numba cache directory per version of the kernel and the core it repeats."""
     here = Path(__file__).resolve()
     digest = hashlib.sha256()
     for path in sorted([here, *(here.parent.parent / 'core').glob('*.py')]):
@@ -66,16 +66,19 @@ def _cache_dir() -> str:
 
 
 os.environ.setdefault('NUMBA_CACHE_DIR', _cache_dir())
-import numba  # noqa: E402  (after NUMBA_CACHE_DIR: numba reads it on import)
+import numba  # noqa: E402, I100, I202  (after NUMBA_CACHE_DIR: numba reads it on import)
 
 _jit = numba.njit(cache=True, nogil=True, error_model='numpy')
+# Per-seed helpers are inlined into the kernel (a call would pass arrays with their
+# reference counts, several times per seed and step).
+_inline = numba.njit(cache=True, nogil=True, error_model='numpy', inline='always')
 NS_F = float(NS)
-_exp = _jit(__import__('rov_depth_control.core.fpmath', fromlist=['exp']).exp)
-_rk4 = _jit(plant.rk4)
-_quantize = _jit(sensors.quantize)
+_exp = _inline(fpmath.exp)
+_rk4 = _inline(plant.rk4)
+_quantize = _inline(sensors.quantize)
 
 
-@_jit
+@_inline
 def _max(a, b):
     """np.maximum: NaN if either is."""
     if a != a or b != b:
@@ -83,16 +86,15 @@ def _max(a, b):
     return a if a > b else b
 
 
-@_jit
+@_inline
 def _clip(x, lo, hi):
     """np.clip: NaN stays NaN."""
     return lo if x < lo else (hi if x > hi else x)
 
 
-@_jit
-def _thrusters(u, thrust, fp):
+@_inline
+def _thrusters(u, thrust, deadband, limit, gain, max_step):
     """Plant.step's thrusters on one seed: dead zone, saturation, lag and rate limit."""
-    deadband, limit, gain, max_step = fp[0], fp[1], fp[2], fp[3]
     if deadband != 0.0:
         x = abs(u) - deadband
         if x < 0.0:
@@ -113,15 +115,13 @@ def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, wei
             sums, last_out, peaks, noise_p, noise_a, noise_s, off, centers, q_pow, r_limits,
             reg, trace):
     """Fly ticks k0 .. k1-1 of every seed from plant sample j; return the new j (or -1)."""
-    law_id, est_id, t_p, t_c, every, delay = ip[0], ip[1], ip[2], ip[3], ip[4], ip[5]
-    applied, n_w, window, has_bias, has_accel, resolution_on = (ip[6], ip[7], ip[8], ip[9],
-                                                                ip[10], ip[11])
-    payload_on, wave_on, count, trace_on, n_settle, n_recover = (ip[12], ip[13], ip[14],
-                                                                 ip[15], ip[16], ip[17])
+    law_id, est_id, t_p, t_c = ip[0], ip[1], ip[2], ip[3]
+    applied, n_w, window, payload_on, wave_on = ip[6], ip[7], ip[8], ip[12], ip[13]
+    count, trace_on, n_settle = ip[14], ip[15], ip[16]
     dt, m, lam, limit = fp[0], fp[1], fp[2], fp[3]
-    bias, resolution, g_g, g_h, g_k, g_t = fp[8], fp[9], fp[10], fp[11], fp[12], fp[13]
+    deadband, limit_p, gain_p, max_step = fp[4], fp[5], fp[6], fp[7]
     payload, c0, c1, c2, c3, c4 = fp[14], fp[15], fp[16], fp[17], fp[18], fp[19]
-    c5, c6, c7, c8, c9, c10, c11 = fp[20], fp[21], fp[22], fp[23], fp[24], fp[25], fp[26]
+    c5, c6, c7, c8, c9, c10 = fp[20], fp[21], fp[22], fp[23], fp[24], fp[25]
     w_limit, est_a, est_b, r_stop, rbf_k = fp[27], fp[28], fp[29], fp[30], fp[31]
     settle_tol, recover_tol = fp[32], fp[33]
     mass, drag, ext = lanes[0], lanes[1], lanes[2]
@@ -131,24 +131,29 @@ def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, wei
     sol = np.empty(n_w)
     normal = np.empty((n_w, n_w + 1))
     S = state
+    z_, v_, a_, thrust, u_cmd_row = S[0], S[1], S[2], S[4], S[5]
+    c_m = drag / mass  # update()'s c/m, the same quotient every step
     for k in range(k0, k1):
         tk = k * t_c
         while (j + 1) * t_p <= tk:
-            src = (j * t_p) // t_c - k + 2  # ZOH: the command of tick k-2 (0) or k-1 (1)
-            t = j * dt
+            # ZOH: the command of tick k-2 (row 6) or k-1 (row 7)
+            cmd = S[6 + (j * t_p) // t_c - k + 2]
+            f_t = 0.0  # F_ext's timed part at t_j, added as external_force adds it
+            if payload_on and timed[0, j] != 0.0:
+                f_t = payload
+            w = noise_p[j - off[0]]
+            wave = timed[1, j]
             for b in range(n_lanes):
-                u_cmd = S[6 + src, b]
-                u = _thrusters(u_cmd, S[3, b], fp[4:8])
-                S[3, b] = u
-                S[4, b] = u
-                S[5, b] = u_cmd
+                u_cmd = cmd[b]
+                u = _thrusters(u_cmd, thrust[b], deadband, limit_p, gain_p, max_step)
+                thrust[b] = u
+                u_cmd_row[b] = u_cmd
                 f = ext[b]
-                if payload_on and timed[0, j] != 0.0:
-                    f = f + payload
+                if f_t != 0.0:
+                    f = f + f_t
                 if wave_on:
-                    f = f + timed[1, j]
-                bb = (u + f) / mass[b] + noise_p[b, j - off[0]]
-                S[0, b], S[1, b], S[2, b] = _rk4(S[0, b], S[1, b], bb, drag[b] / mass[b], dt)
+                    f = f + wave
+                z_[b], v_[b], a_[b] = _rk4(z_[b], v_[b], (u + f) / mass[b] + w[b], c_m[b], dt)
             j += 1
             _read(j, S, ring, fp, ip, noise_a, noise_s, off)
         # Control tick k: the law on what the sensors report (core/law.py).
@@ -171,7 +176,7 @@ def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, wei
                 switching = c1 * _clip(s / c2, -1.0, 1.0)
                 u = m * (rzdd - lam * e_dot) + c0 * z_dot * abs(z_dot) - switching
             else:  # ArduSub: c0 kp, c1 kv, c2 kpa, c3 kia, c4 kda, c5 imax, c6 up, c7 dn,
-                # c8 accel_max, c9 dt, c10 accel_limit; c11 > 0: a previous error exists
+                # c8 accel_max, c9 dt, c10 accel_limit
                 wanted = rzd + c0 * (rz - z)
                 z_dot_t = _clip(wanted, -c6, c7)
                 ff = rzdd if z_dot_t == wanted else 0.0
@@ -202,12 +207,11 @@ def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, wei
                 S[8, b] = d_hat if math.isfinite(d_hat) else 0.0  # modes.estimates_in_use
             S[6, b] = S[7, b]
             S[7, b] = command
-            _metrics(k, b, command, S[0, b] - rz, S, sums, last_out, peaks, tick_flags,
-                     limit, settle_tol, recover_tol, n_settle, n_recover, t_c / NS_F)
+        _metrics(k, S[7], S[0], rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
+                 recover_tol, n_settle, t_c / NS_F, S[18])
         if j >= 1 and est_id == 3:
             count += 1
-        if trace_on:
-            t = j * dt
+        if trace_on:  # seed 0's true d = c z_dot|z_dot| - F_ext(t_j) (plant.disturbance)
             f = ext[0]
             if payload_on and timed[0, j] != 0.0:
                 f = f + payload
@@ -232,12 +236,12 @@ def _read(j, S, ring, fp, ip, noise_a, noise_s, off):
         if has_bias:
             z_ddot = z_ddot + bias
         if has_accel:
-            z_ddot = z_ddot + noise_a[b, j - off[1]]
+            z_ddot = z_ddot + noise_a[j - off[1], b]
         if every == 0:
             mz, mv = (_quantize(z, resolution) if resolution_on else z), z_dot
         else:
             if j % every == 0:
-                y = z + noise_s[b, j // every - off[2]]
+                y = z + noise_s[j // every - off[2], b]
                 if resolution_on:
                     y = _quantize(y, resolution)
                 if S[15, b] == 0.0:
@@ -260,7 +264,7 @@ def _read(j, S, ring, fp, ip, noise_a, noise_s, off):
             S[9, b], S[10, b], S[11, b] = ring[b, old, 0], ring[b, old, 1], ring[b, old, 2]
 
 
-@_jit
+@_inline
 def _estimate(est_id, z, z_dot, sigma, target, b, weights, rows, count, window, n_w, phi,
               low, sol, normal, centers, q_pow, r_limits, reg, w_limit, est_a, est_b, r_stop,
               rbf_k):
@@ -319,9 +323,9 @@ def _estimate(est_id, z, z_dot, sigma, target, b, weights, rows, count, window, 
     return (d_hat if ok else math.nan), True
 
 
-@_jit
+@_inline
 def _pinv_train(b, target, weights, rows, count, window, n_w, phi, low, sol, normal, reg):
-    """Alg. 3 on one seed: the window's normal equations (slot order), a Cholesky solve; ok?"""
+    """Alg. 3 on one seed: normal equations in slot order, a Cholesky solve; False: not finite."""
     slot = count % window
     for i in range(n_w):
         rows[b, slot, i] = phi[i]
@@ -361,38 +365,45 @@ def _pinv_train(b, target, weights, rows, count, window, n_w, phi, low, sol, nor
     return finite
 
 
-@_jit
-def _metrics(k, b, u, e, S, sums, last_out, peaks, tick_flags, limit, settle_tol, recover_tol,
-             n_settle, n_recover, t_c_s):
-    """MetricsObserver.tick for one seed: running sums, extremes, the last tick out."""
+@_inline
+def _metrics(k, commands, z, rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
+             recover_tol, n_settle, t_c_s, u_last):
+    """MetricsObserver.tick over the seeds: running sums, extremes, the last tick out."""
     t = k * t_c_s
-    e2 = e * e
-    abs_e = abs(e)
-    abs_u = abs(u)
-    sums[0, b] = sums[0, b] + e2
-    sums[4, b] = sums[4, b] + abs_e
-    sums[1, b] = sums[1, b] + u * u
-    sums[3, b] = _max(sums[3, b], abs_u)
-    if abs_u > limit:
-        sums[8, b] = sums[8, b] + 1.0
-    applied = abs_u if abs_u < limit or abs_u != abs_u else limit
-    sums[7, b] = sums[7, b] + applied * math.sqrt(applied)
-    if k > 0:
-        du = u - S[18, b]
-        sums[6, b] = sums[6, b] + du * du
-    S[18, b] = u
-    i = tick_flags[0, k]
-    if abs_e > settle_tol:
-        last_out[i, b] = t
-    if tick_flags[1, k]:
-        sums[2, b] = _max(sums[2, b], abs_e)
-        sums[5, b] = sums[5, b] + e2
-    i = tick_flags[2, k]
-    if i >= 0:
-        if abs_e > recover_tol:
-            last_out[n_settle + i, b] = t
-        if tick_flags[3, k]:
-            peaks[i, b] = _max(peaks[i, b], abs_e)
+    sum_e2, sum_u2, peak_e, peak_u, sum_abs_e = sums[0], sums[1], sums[2], sums[3], sums[4]
+    sum_settled_e2, sum_du2, sum_power, saturated = sums[5], sums[6], sums[7], sums[8]
+    i_settle, settled, i_recover, in_window = (tick_flags[0, k], tick_flags[1, k],
+                                               tick_flags[2, k], tick_flags[3, k])
+    settle_out = last_out[i_settle]
+    recover_out = last_out[n_settle + max(i_recover, 0)]
+    peak_r = peaks[max(i_recover, 0)]
+    for b in range(commands.shape[0]):
+        u = commands[b]
+        e = z[b] - rz
+        e2 = e * e
+        abs_e = abs(e)
+        abs_u = abs(u)
+        sum_e2[b] = sum_e2[b] + e2
+        sum_abs_e[b] = sum_abs_e[b] + abs_e
+        sum_u2[b] = sum_u2[b] + u * u
+        peak_u[b] = _max(peak_u[b], abs_u)
+        saturated[b] = saturated[b] + (1.0 if abs_u > limit else 0.0)
+        applied = abs_u if abs_u < limit or abs_u != abs_u else limit
+        sum_power[b] = sum_power[b] + applied * math.sqrt(applied)
+        if k > 0:
+            du = u - u_last[b]
+            sum_du2[b] = sum_du2[b] + du * du
+        u_last[b] = u
+        if abs_e > settle_tol:
+            settle_out[b] = t
+        if settled:
+            peak_e[b] = _max(peak_e[b], abs_e)
+            sum_settled_e2[b] = sum_settled_e2[b] + e2
+        if i_recover >= 0:
+            if abs_e > recover_tol:
+                recover_out[b] = t
+            if in_window:
+                peak_r[b] = _max(peak_r[b], abs_e)
 
 
 class _Streams:
@@ -403,7 +414,7 @@ class _Streams:
         self.gens = [np.random.default_rng(int(s) if stream == 0 else (int(s), stream))
                      for s in seeds] if self.std else []
         self.next = 0  # index of the first sample not drawn yet
-        self.block = np.zeros((len(seeds), 0))
+        self.block = np.zeros((0, len(seeds)))
         self.offset = 0
 
     def upto(self, end: int) -> None:
@@ -416,11 +427,12 @@ class _Streams:
         for g, row in zip(self.gens, buf):
             g.standard_normal(out=row)
         buf *= self.std
-        self.block, self.offset, self.next = buf, self.next, self.next + n
+        # (samples, seeds): a step reads one contiguous row.
+        self.block, self.offset, self.next = np.ascontiguousarray(buf.T), self.next, self.next + n
 
 
 def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, np.ndarray, Dict]:
-    """The kernel's integer and float parameters, from the core's own objects."""
+    """Return the kernel's integer and float parameters, from the core's own objects."""
     grid = Grid(values)
     pp = plant.PlantParams.from_values(values)
     sensor = sensors.DepthSensor(values, np.arange(batch))

@@ -18,7 +18,7 @@ from typing import Any, Dict, List, Mapping, NamedTuple, Sequence, Tuple
 
 import numpy as np
 
-from . import engine
+from . import compiled, engine
 from .tasks import ChunkResult, ChunkTask
 from ..core import tuning
 
@@ -96,7 +96,7 @@ def tasks(scenarios: Sequence[str], controllers: Sequence[str], seeds: Sequence[
 def run_point(task: ChunkTask) -> Tuple[ChunkTask, ChunkResult]:
     """Run one point's chunk (module level: executors pickle it); a loop may diverge."""
     with np.errstate(all='ignore'):  # a gain beyond the stable range overflows: inf, not noise
-        return task, engine.run_chunk(task)
+        return task, compiled.run_chunk(task)
 
 
 def point(task: ChunkTask, result: ChunkResult, n_overrides: int) -> Point:

@@ -21,7 +21,7 @@ import distributed
 import numpy as np
 import pytest
 
-from rov_depth_control.compare import engine, executors
+from rov_depth_control.compare import compiled, executors
 from rov_depth_control.compare.executors import describe, run_tasks, SchedulerError
 from rov_depth_control.compare.tasks import ChunkTask
 
@@ -88,10 +88,10 @@ def test_the_matrix_on_dask_is_the_local_matrix(cluster, tmp_path):
     tasks = [ChunkTask(s, c, seeds, seeds[0] == 1, (('duration', 3.0),))
              for s in ('paper', 'waves') for c in ('rbf_pinv', 'pid') for seeds in ((1, 2), (3,))]
     remote = {(r.scenario, r.controller, tuple(r.seeds)): r for r in run_tasks(
-        engine.run_chunk, tasks, scheduler=cluster.scheduler_address)}
+        compiled.run_chunk, tasks, scheduler=cluster.scheduler_address)}
     assert len(remote) == len(tasks)
     for task in tasks:
-        here = engine.run_chunk(task)
+        here = compiled.run_chunk(task)
         there = remote[(task.scenario, task.controller, task.seeds)]
         for m in here.metrics:
             assert np.array_equal(here.metrics[m], there.metrics[m], equal_nan=True), (task, m)

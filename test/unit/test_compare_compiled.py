@@ -1,0 +1,75 @@
+"""
+The compiled engine (compare/compiled.py) against the numpy engine and the single run.
+
+Bit for bit, no tolerance: the kernel performs the core's operations in the
+core's order (correctly rounded IEEE-754 operations, no fused multiply-add,
+exp from core.fpmath), so any difference is a defect of the kernel, on any CPU.
+"""
+
+import numpy as np
+import pytest
+
+from rov_depth_control.compare import compiled, engine
+from rov_depth_control.compare.tasks import ChunkTask
+from rov_depth_control.core import controllers, params
+from rov_depth_control.core.simulation import simulate
+
+SEEDS = (1, 2, 3)
+
+
+def _duration(scenario: str) -> float:
+    # Long enough for every event the metrics score: the payload's pickup (10 s)
+    # and the pilot's setpoint steps; 3 s elsewhere.
+    values = params.load_scenario(params.scenario_file(scenario))
+    events = [t for t in (values['payload_pickup_time'],) if values['payload_force']]
+    if values['trajectory'] == 'steps':
+        events += [t for t in values['setpoint_times'] if t > 0.0][:1]
+    return max([3.0] + [t + 1.5 for t in events])
+
+
+@pytest.mark.parametrize('scenario', params.scenario_names())
+def test_compiled_chunks_equal_the_numpy_engine_in_every_cell(scenario):
+    duration = _duration(scenario)
+    for c in controllers.CONTROLLERS:
+        task = ChunkTask(scenario, c, SEEDS, True, (('duration', duration),))
+        a, b = engine.run_chunk(task), compiled.run_chunk(task)
+        assert a.steps == b.steps
+        for m in a.metrics:
+            assert np.array_equal(a.metrics[m], b.metrics[m], equal_nan=True), (c, m)
+        for f in a.trace:
+            assert np.array_equal(a.trace[f], b.trace[f]), (c, f)
+
+
+@pytest.mark.parametrize('scenario', ['paper', 'realistic', 'uncertain_vehicle'])
+@pytest.mark.parametrize('controller', list(controllers.CONTROLLERS))
+def test_compiled_trace_is_the_single_run_of_its_first_seed(scenario, controller):
+    # The single run on floats is the path of rov-depth simulate and of the nodes.
+    task = ChunkTask(scenario, controller, (5, 6), True, (('duration', 2.0),))
+    values = dict(engine.chunk_values(task), seed=5)
+    res = simulate(values)
+    trace = compiled.run_chunk(task).trace
+    assert np.array_equal(trace['u'], res.u)
+    assert np.array_equal(trace['d_hat'], res.d_hat)
+    assert np.array_equal(trace['z_d'], res.z_d)
+
+
+def test_a_chunk_is_the_same_whatever_its_other_seeds_and_blocks(monkeypatch):
+    task = ChunkTask('realistic', 'rbf_pinv', (7, 8, 9), False, (('duration', 3.0),))
+    whole = compiled.run_chunk(task)
+    monkeypatch.setattr(compiled, 'BLOCK_TICKS', 37)
+    parts = [compiled.run_chunk(task._replace(seeds=(s,))) for s in task.seeds]
+    for m in whole.metrics:
+        joined = np.concatenate([p.metrics[m] for p in parts])
+        assert np.array_equal(whole.metrics[m], joined, equal_nan=True), m
+
+
+def test_a_failed_solve_falls_back_to_the_numpy_engine(monkeypatch):
+    # A non-finite Cholesky solution needs the numpy engine's minimum-norm fallback.
+    task = ChunkTask('paper', 'rbf_pinv', (1, 2), False, (('duration', 0.5),))
+    monkeypatch.setattr(compiled, 'fly', lambda *a: (None, None, 0))
+    calls = []
+    run = engine.run_chunk
+    monkeypatch.setattr(engine, 'run_chunk', lambda t: calls.append(t) or run(t))
+    out = compiled.run_chunk(task)
+    assert calls == [task]
+    assert np.array_equal(out.metrics['u_mse'], run(task).metrics['u_mse'])
