@@ -76,11 +76,14 @@ def _spin(node) -> None:
         loop.spin(executor)
 
 
-def _destroy(node) -> bool:
-    """Finish the node's loop, destroy the node; whether it failed (``node.failed``)."""
-    # A second Ctrl-C must not interrupt the finalizing (a bag, a loop's report).
+def _ignore_signals() -> None:
+    """Ignore SIGINT and SIGTERM: a second Ctrl-C must not interrupt the finalizing."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+
+
+def _destroy(node) -> bool:
+    """Finish the node's loop, destroy the node; whether it failed (``node.failed``)."""
     finish = getattr(getattr(node, 'loop', None), 'finish', None)
     if finish is not None:
         finish()
@@ -150,6 +153,12 @@ def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
         if rclpy.ok() and not interrupted:
             raise
     finally:
+        # rclpy's handler shuts the context down at once, so a loop may end by itself
+        # before the signal's Python handler runs: its KeyboardInterrupt comes here.
+        try:
+            _ignore_signals()
+        except KeyboardInterrupt:
+            _ignore_signals()
         if node is not None and _destroy(node):
             code = code or 1
         rclpy.try_shutdown()
