@@ -17,21 +17,22 @@ from rov_depth_control.core.simulation import simulate
 SEEDS = (1, 2, 3)
 
 
-def _duration(scenario: str) -> float:
-    # Long enough for every event the metrics score: the payload's pickup (10 s)
-    # and the pilot's setpoint steps; 3 s elsewhere.
+def _overrides(scenario: str):
+    # 3 s, with every event the metrics score inside it: the payload's pickup and
+    # drop, the pilot's setpoint steps.
     values = params.load_scenario(params.scenario_file(scenario))
-    events = [t for t in (values['payload_pickup_time'],) if values['payload_force']]
+    out = [('duration', 3.0)]
+    if values['payload_force']:
+        out += [('payload_pickup_time', 1.0), ('payload_drop_time', 2.0)]
     if values['trajectory'] == 'steps':
-        events += [t for t in values['setpoint_times'] if t > 0.0][:1]
-    return max([3.0] + [t + 1.5 for t in events])
+        out += [('setpoint_times', (0.0, 1.0, 2.0))]
+    return tuple(out)
 
 
 @pytest.mark.parametrize('scenario', params.scenario_names())
 def test_compiled_chunks_equal_the_numpy_engine_in_every_cell(scenario):
-    duration = _duration(scenario)
     for c in controllers.CONTROLLERS:
-        task = ChunkTask(scenario, c, SEEDS, True, (('duration', duration),))
+        task = ChunkTask(scenario, c, SEEDS, True, _overrides(scenario))
         a, b = engine.run_chunk(task), compiled.run_chunk(task)
         assert a.steps == b.steps
         for m in a.metrics:
