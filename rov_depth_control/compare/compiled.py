@@ -48,7 +48,7 @@ _ESTIMATORS = {'none': 0, 'perceptron': 1, 'rbf_gd': 2, 'rbf_pinv': 3, 'exact_mo
 # The kernel's per-seed state, one row each of a (len(_STATE), B) array.
 _STATE = ('z', 'z_dot', 'z_ddot', 'unused', 'thrust', 'u_cmd', 'cmd_k2', 'cmd_k1',
           'd_hat', 'rep_z', 'rep_z_dot', 'rep_z_ddot', 'f_x', 'f_v', 'f_a', 'f_started',
-          'law_integral', 'law_last_error', 'u_last')
+          'law_integral', 'law_last_error', 'u_last', 'command')
 _S = {n: i for i, n in enumerate(_STATE)}
 # Running metrics (MetricsObserver's arrays), one row each.
 _SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', 'sum_du2',
@@ -131,7 +131,6 @@ def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, wei
     sol = np.empty(n_w)
     normal = np.empty((n_w, n_w + 1))
     S = state
-    z_, v_, a_, thrust, u_cmd_row = S[0], S[1], S[2], S[4], S[5]
     c_m = drag / mass  # update()'s c/m, the same quotient every step
     for k in range(k0, k1):
         tk = k * t_c
@@ -141,72 +140,22 @@ def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, wei
             f_t = 0.0  # F_ext's timed part at t_j, added as external_force adds it
             if payload_on and timed[0, j] != 0.0:
                 f_t = payload
-            w = noise_p[j - off[0]]
-            wave = timed[1, j]
-            for b in range(n_lanes):
-                u_cmd = cmd[b]
-                u = _thrusters(u_cmd, thrust[b], deadband, limit_p, gain_p, max_step)
-                thrust[b] = u
-                u_cmd_row[b] = u_cmd
-                f = ext[b]
-                if f_t != 0.0:
-                    f = f + f_t
-                if wave_on:
-                    f = f + wave
-                z_[b], v_[b], a_[b] = _rk4(z_[b], v_[b], (u + f) / mass[b] + w[b], c_m[b], dt)
+            _plant(S, cmd, noise_p[j - off[0]], ext, f_t, wave_on, timed[1, j], mass, c_m, dt,
+                   deadband, limit_p, gain_p, max_step)
             j += 1
             _read(j, S, ring, fp, ip, noise_a, noise_s, off)
-        # Control tick k: the law on what the sensors report (core/law.py).
+        # Control tick k: the law on what the sensors report (core/law.py), then the
+        # estimator on sample j (Algs. 1-3) once a step is behind it; a seed's command
+        # uses the d_hat of the tick before, so all laws may run before all estimators.
         rz, rzd, rzdd = ticks[0, k], ticks[1, k], ticks[2, k]
-        for b in range(n_lanes):
-            z, z_dot = S[9, b], S[10, b]
-            e, e_dot = z - rz, z_dot - rzd
-            if law_id == 0:  # Eq. 4
-                u = m * (rzdd - 2.0 * lam * e_dot - lam * lam * e) + S[8, b]
-            elif law_id == 1:  # PID: c0 kd, c1 kp, c2 ki, c3 dt
-                pd = m * rzdd - c0 * e_dot - c1 * e
-                integral = S[16, b] + c2 * c3 * e
-                u = pd - integral
-                if abs(u) > limit and e * u < 0.0:
-                    u = pd - S[16, b]
-                else:
-                    S[16, b] = integral
-            elif law_id == 2:  # sliding mode: c0 drag, c1 gain, c2 boundary
-                s = e_dot + lam * e
-                switching = c1 * _clip(s / c2, -1.0, 1.0)
-                u = m * (rzdd - lam * e_dot) + c0 * z_dot * abs(z_dot) - switching
-            else:  # ArduSub: c0 kp, c1 kv, c2 kpa, c3 kia, c4 kda, c5 imax, c6 up, c7 dn,
-                # c8 accel_max, c9 dt, c10 accel_limit
-                wanted = rzd + c0 * (rz - z)
-                z_dot_t = _clip(wanted, -c6, c7)
-                ff = rzdd if z_dot_t == wanted else 0.0
-                z_ddot_t = _clip(ff + c1 * (z_dot_t - z_dot), -c8, c8)
-                a_e = z_ddot_t - S[11, b]
-                integral = _clip(S[16, b] + c3 * c9 * a_e, -c5, c5)
-                pd = c2 * a_e
-                if c4 != 0.0 and k > 0:
-                    pd = pd + c4 * (a_e - S[17, b]) / c9
-                S[17, b] = a_e
-                a = pd + integral
-                if abs(a) > c10 and a_e * a > 0.0:
-                    u = m * (pd + S[16, b])
-                else:
-                    S[16, b] = integral
-                    u = m * a
-            command = u
-            # The estimator on sample j (Algs. 1-3), once a step is behind it.
-            if j >= 1:
-                sigma = e_dot + lam * e
-                target = (S[4, b] if applied else S[5, b]) - m * S[11, b]
-                d_hat, solved = _estimate(est_id, z, z_dot, sigma, target, b, weights, rows,
-                                          count, window, n_w, phi, low, sol, normal, centers,
-                                          q_pow, r_limits, reg, w_limit, est_a, est_b, r_stop,
-                                          rbf_k)
-                if not solved:
-                    return -1  # a non-finite solve: the numpy engine's fallback is needed
-                S[8, b] = d_hat if math.isfinite(d_hat) else 0.0  # modes.estimates_in_use
-            S[6, b] = S[7, b]
-            S[7, b] = command
+        _law(law_id, k, S, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7, c8,
+             c9, c10)
+        if j >= 1 and not _estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count,
+                                    window, n_w, phi, low, sol, normal, centers, q_pow,
+                                    r_limits, reg, w_limit, est_a, est_b, r_stop, rbf_k):
+            return -1  # a non-finite solve: the numpy engine's fallback is needed
+        S[6, :] = S[7]
+        S[7, :] = S[19]
         _metrics(k, S[7], S[0], rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
                  recover_tol, n_settle, t_c / NS_F, S[18])
         if j >= 1 and est_id == 3:
@@ -227,10 +176,80 @@ def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, wei
 
 
 @_jit
+def _law(law_id, k, S, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7, c8, c9,
+         c10):
+    """The law of every seed at tick k into the command row (core/law.py, ardusub.py)."""
+    z_row, zd_row, zdd_row, d_hat, out = S[9], S[10], S[11], S[8], S[19]
+    integral_row, last_row = S[16], S[17]
+    for b in range(S.shape[1]):
+        z, z_dot = z_row[b], zd_row[b]
+        e, e_dot = z - rz, z_dot - rzd
+        if law_id == 0:  # Eq. 4
+            u = m * (rzdd - 2.0 * lam * e_dot - lam * lam * e) + d_hat[b]
+        elif law_id == 1:  # PID: c0 kd, c1 kp, c2 ki, c3 dt
+            pd = m * rzdd - c0 * e_dot - c1 * e
+            integral = integral_row[b] + c2 * c3 * e
+            u = pd - integral
+            if abs(u) > limit and e * u < 0.0:
+                u = pd - integral_row[b]
+            else:
+                integral_row[b] = integral
+        elif law_id == 2:  # sliding mode: c0 drag, c1 gain, c2 boundary
+            s = e_dot + lam * e
+            switching = c1 * _clip(s / c2, -1.0, 1.0)
+            u = m * (rzdd - lam * e_dot) + c0 * z_dot * abs(z_dot) - switching
+        else:  # ArduSub: c0 kp, c1 kv, c2 kpa, c3 kia, c4 kda, c5 imax, c6 up, c7 dn,
+            # c8 accel_max, c9 dt, c10 accel_limit
+            wanted = rzd + c0 * (rz - z)
+            z_dot_t = _clip(wanted, -c6, c7)
+            ff = rzdd if z_dot_t == wanted else 0.0
+            z_ddot_t = _clip(ff + c1 * (z_dot_t - z_dot), -c8, c8)
+            a_e = z_ddot_t - zdd_row[b]
+            integral = _clip(integral_row[b] + c3 * c9 * a_e, -c5, c5)
+            pd = c2 * a_e
+            if c4 != 0.0 and k > 0:
+                pd = pd + c4 * (a_e - last_row[b]) / c9
+            last_row[b] = a_e
+            a = pd + integral
+            if abs(a) > c10 and a_e * a > 0.0:
+                u = m * (pd + integral_row[b])
+            else:
+                integral_row[b] = integral
+                u = m * a
+        out[b] = u
+
+
+@_jit
+def _plant(S, cmd, w, ext, f_t, wave_on, wave, mass, c_m, dt, deadband, limit, gain, max_step):
+    """Plant.step of every seed: the thrusters, then update()'s RK4 with F_ext and the noise."""
+    z_, v_, a_, thrust, u_cmd_row = S[0], S[1], S[2], S[4], S[5]
+    ideal = deadband == 0.0 and gain == 1.0 and max_step == 0.0
+    for b in range(S.shape[1]):
+        u_cmd = cmd[b]
+        if ideal:  # saturation only: a loop without branches
+            u = _clip(u_cmd, -limit, limit)
+        else:
+            u = _thrusters(u_cmd, thrust[b], deadband, limit, gain, max_step)
+        thrust[b] = u
+        u_cmd_row[b] = u_cmd
+        f = ext[b]
+        if f_t != 0.0:
+            f = f + f_t
+        if wave_on:
+            f = f + wave
+        z_[b], v_[b], a_[b] = _rk4(z_[b], v_[b], (u + f) / mass[b] + w[b], c_m[b], dt)
+
+
+@_jit
 def _read(j, S, ring, fp, ip, noise_a, noise_s, off):
     """DepthSensor.read of sample j into the reported rows (core/sensors.py)."""
     every, delay, has_bias, has_accel, resolution_on = ip[4], ip[5], ip[9], ip[10], ip[11]
     bias, resolution, g_g, g_h, g_k, g_t = fp[8], fp[9], fp[10], fp[11], fp[12], fp[13]
+    if every == 0 and delay == 0 and not (has_bias or has_accel or resolution_on):
+        S[9, :] = S[0]  # the paper's sensors: the state itself
+        S[10, :] = S[1]
+        S[11, :] = S[2]
+        return
     for b in range(S.shape[1]):
         z, z_dot, z_ddot = S[0, b], S[1, b], S[2, b]
         if has_bias:
@@ -264,63 +283,78 @@ def _read(j, S, ring, fp, ip, noise_a, noise_s, off):
             S[9, b], S[10, b], S[11, b] = ring[b, old, 0], ring[b, old, 1], ring[b, old, 2]
 
 
-@_inline
-def _estimate(est_id, z, z_dot, sigma, target, b, weights, rows, count, window, n_w, phi,
+@_jit
+def _estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count, window, n_w, phi,
               low, sol, normal, centers, q_pow, r_limits, reg, w_limit, est_a, est_b, r_stop,
               rbf_k):
-    """One estimator step of one seed (core/estimators.py, the batch path); d_hat or NaN."""
-    if est_id == 0:
-        return 0.0, True
-    if est_id == 4:  # the exact drag model; est_a: c
-        return est_a * z_dot * abs(z_dot), True
-    start = z + z_dot + sigma + target
-    if est_id == 6:  # INDI
-        return (target if math.isfinite(start) else math.nan), True
-    if est_id == 1:
-        phi[0], phi[1], phi[2] = 1.0, z, z_dot
-    elif est_id == 5:
-        phi[0] = 1.0
-    else:
-        for i in range(n_w):
-            d = sigma - centers[i]
-            phi[i] = _exp(rbf_k * d * d)
-    total = start
-    for i in range(n_w):
-        total = total + phi[i]
-    ok = math.isfinite(total)
-    if not ok:  # trained on as a zero sample: nothing changes (the batch path's masking)
-        for i in range(n_w):
-            phi[i] = 0.0
-        target = 0.0
-    if est_id == 5:  # the disturbance observer; est_a: its gain
-        w = weights[b, 0]
-        if ok:
-            weights[b, 0] = w + est_a * (target - w)
-    elif est_id == 3:
-        if not _pinv_train(b, target, weights, rows, count, window, n_w, phi, low, sol,
-                           normal, reg):
-            return math.nan, False
-    else:  # the normalized inner loop of Algs. 1-2 in closed form; est_a: eta (unused)
-        norm2 = 0.0
-        fit = 0.0
-        for i in range(n_w):
-            norm2 = norm2 + phi[i] * phi[i]
-            fit = fit + weights[b, i] * phi[i]
-        r0 = target - fit
-        a = abs(r0)
-        n = 0
-        if a > r_stop:
-            n = np.searchsorted(r_limits, a)
-        if not (ok and norm2 > est_b):
-            n = 0
-        gain = (1.0 - q_pow[n]) * r0 / (norm2 if norm2 > est_b else est_b)
-        for i in range(n_w):
-            weights[b, i] = weights[b, i] + gain * phi[i]
-    d_hat = 0.0
-    for i in range(n_w):
-        weights[b, i] = _clip(weights[b, i], -w_limit, w_limit)
-        d_hat = d_hat + weights[b, i] * phi[i]
-    return (d_hat if ok else math.nan), True
+    """
+    One estimator step of every seed (core/estimators.py, the batch path): d_hat row.
+
+    Returns False where a Cholesky solution is not finite (the numpy engine's
+    fallback is then needed).
+    """
+    z_row, zd_row, zdd_row, d_hat_row = S[9], S[10], S[11], S[8]
+    thrust = S[4] if applied else S[5]  # training.uses_applied_thrust
+    for b in range(S.shape[1]):
+        z, z_dot = z_row[b], zd_row[b]
+        e, e_dot = z - rz, z_dot - rzd
+        sigma = e_dot + lam * e
+        target = thrust[b] - m * zdd_row[b]
+        if est_id == 0:
+            d_hat = 0.0
+        elif est_id == 4:  # the exact drag model; est_a: c
+            d_hat = est_a * z_dot * abs(z_dot)
+        elif est_id == 6:  # INDI
+            d_hat = target if math.isfinite(z + z_dot + sigma + target) else math.nan
+        else:
+            if est_id == 1:
+                phi[0], phi[1], phi[2] = 1.0, z, z_dot
+            elif est_id == 5:
+                phi[0] = 1.0
+            else:
+                for i in range(n_w):
+                    d = sigma - centers[i]
+                    phi[i] = _exp(rbf_k * d * d)
+            total = z + z_dot + sigma + target
+            for i in range(n_w):
+                total = total + phi[i]
+            ok = math.isfinite(total)
+            if not ok:  # trained on as a zero sample: nothing changes (the batch's masking)
+                for i in range(n_w):
+                    phi[i] = 0.0
+                target = 0.0
+            if est_id == 5:  # the disturbance observer; est_a: its gain
+                w = weights[b, 0]
+                if ok:
+                    weights[b, 0] = w + est_a * (target - w)
+            elif est_id == 3:
+                if not _pinv_train(b, target, weights, rows, count, window, n_w, phi, low,
+                                   sol, normal, reg):
+                    return False
+            else:  # the normalized inner loop of Algs. 1-2 in closed form
+                norm2 = 0.0
+                fit = 0.0
+                for i in range(n_w):
+                    norm2 = norm2 + phi[i] * phi[i]
+                    fit = fit + weights[b, i] * phi[i]
+                r0 = target - fit
+                a = abs(r0)
+                n = 0
+                if a > r_stop:
+                    n = np.searchsorted(r_limits, a)
+                if not (ok and norm2 > est_b):
+                    n = 0
+                gain = (1.0 - q_pow[n]) * r0 / (norm2 if norm2 > est_b else est_b)
+                for i in range(n_w):
+                    weights[b, i] = weights[b, i] + gain * phi[i]
+            d_hat = 0.0
+            for i in range(n_w):
+                weights[b, i] = _clip(weights[b, i], -w_limit, w_limit)
+                d_hat = d_hat + weights[b, i] * phi[i]
+            if not ok:
+                d_hat = math.nan
+        d_hat_row[b] = d_hat if math.isfinite(d_hat) else 0.0  # modes.estimates_in_use
+    return True
 
 
 @_inline
@@ -330,12 +364,16 @@ def _pinv_train(b, target, weights, rows, count, window, n_w, phi, low, sol, nor
     for i in range(n_w):
         rows[b, slot, i] = phi[i]
     rows[b, slot, n_w] = target
+    # Each entry's sum in slot order, all entries at once (independent accumulators).
+    r = rows[b]
     for i in range(n_w):
         for c in range(n_w + 1):
-            s = rows[b, 0, i] * rows[b, 0, c]
-            for q in range(1, window):
-                s = s + rows[b, q, i] * rows[b, q, c]
-            normal[i, c] = s
+            normal[i, c] = r[0, i] * r[0, c]
+    for q in range(1, window):
+        for i in range(n_w):
+            g = r[q, i]
+            for c in range(n_w + 1):
+                normal[i, c] = normal[i, c] + g * r[q, c]
     for jj in range(n_w):  # estimators.cholesky_solve, entry by entry
         s = normal[jj, jj] + reg[jj, jj]
         for q in range(jj):
