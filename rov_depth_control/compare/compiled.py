@@ -126,10 +126,10 @@ def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, wei
     settle_tol, recover_tol = fp[32], fp[33]
     mass, drag, ext = lanes[0], lanes[1], lanes[2]
     n_lanes = state.shape[1]
-    phi = np.empty(n_w)
-    low = np.empty((n_w, n_w))
-    sol = np.empty(n_w)
-    normal = np.empty((n_w, n_w + 1))
+    phi = np.empty((n_w, n_lanes))
+    scratch = np.empty((8, n_lanes))
+    normal = np.empty((n_w, n_w + 1, n_lanes) if est_id == 3 else (1, 1, 1))
+    low = np.empty((n_w, n_w, n_lanes) if est_id == 3 else (1, 1, 1))
     S = state
     c_m = drag / mass  # update()'s c/m, the same quotient every step
     for k in range(k0, k1):
@@ -151,7 +151,7 @@ def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, wei
         _law(law_id, k, S, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7, c8,
              c9, c10)
         if j >= 1 and not _estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count,
-                                    window, n_w, phi, low, sol, normal, centers, q_pow,
+                                    window, n_w, phi, scratch, normal, low, centers, q_pow,
                                     r_limits, reg, w_limit, est_a, est_b, r_stop, rbf_k):
             return -1  # a non-finite solve: the numpy engine's fallback is needed
         S[6, :] = S[7]
@@ -285,121 +285,180 @@ def _read(j, S, ring, fp, ip, noise_a, noise_s, off):
 
 @_jit
 def _estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count, window, n_w, phi,
-              low, sol, normal, centers, q_pow, r_limits, reg, w_limit, est_a, est_b, r_stop,
-              rbf_k):
+              scratch, normal, low, centers, q_pow, r_limits, reg, w_limit, est_a, est_b,
+              r_stop, rbf_k):
     """
-    One estimator step of every seed (core/estimators.py, the batch path): d_hat row.
+    One estimator step of every seed (core/estimators.py, the batch path): the d_hat row.
 
-    Returns False where a Cholesky solution is not finite (the numpy engine's
-    fallback is then needed).
+    Loops run over the seeds innermost (weights (n, B), the window (N, n+1, B)), so
+    the seeds' exps and solves interleave. Returns False where a Cholesky solution
+    is not finite (the numpy engine's fallback is then needed).
     """
+    n_lanes = S.shape[1]
     z_row, zd_row, zdd_row, d_hat_row = S[9], S[10], S[11], S[8]
     thrust = S[4] if applied else S[5]  # training.uses_applied_thrust
-    for b in range(S.shape[1]):
+    sigma, target, total, ok, acc = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
+    for b in range(n_lanes):
         z, z_dot = z_row[b], zd_row[b]
         e, e_dot = z - rz, z_dot - rzd
-        sigma = e_dot + lam * e
-        target = thrust[b] - m * zdd_row[b]
+        sg = e_dot + lam * e
+        tg = thrust[b] - m * zdd_row[b]
         if est_id == 0:
             d_hat = 0.0
         elif est_id == 4:  # the exact drag model; est_a: c
             d_hat = est_a * z_dot * abs(z_dot)
         elif est_id == 6:  # INDI
-            d_hat = target if math.isfinite(z + z_dot + sigma + target) else math.nan
+            d_hat = tg if math.isfinite(z + z_dot + sg + tg) else math.nan
         else:
-            if est_id == 1:
-                phi[0], phi[1], phi[2] = 1.0, z, z_dot
-            elif est_id == 5:
-                phi[0] = 1.0
-            else:
-                for i in range(n_w):
-                    d = sigma - centers[i]
-                    phi[i] = _exp(rbf_k * d * d)
-            total = z + z_dot + sigma + target
-            for i in range(n_w):
-                total = total + phi[i]
-            ok = math.isfinite(total)
-            if not ok:  # trained on as a zero sample: nothing changes (the batch's masking)
-                for i in range(n_w):
-                    phi[i] = 0.0
-                target = 0.0
-            if est_id == 5:  # the disturbance observer; est_a: its gain
-                w = weights[b, 0]
-                if ok:
-                    weights[b, 0] = w + est_a * (target - w)
-            elif est_id == 3:
-                if not _pinv_train(b, target, weights, rows, count, window, n_w, phi, low,
-                                   sol, normal, reg):
-                    return False
-            else:  # the normalized inner loop of Algs. 1-2 in closed form
-                norm2 = 0.0
-                fit = 0.0
-                for i in range(n_w):
-                    norm2 = norm2 + phi[i] * phi[i]
-                    fit = fit + weights[b, i] * phi[i]
-                r0 = target - fit
-                a = abs(r0)
-                n = 0
-                if a > r_stop:
-                    n = np.searchsorted(r_limits, a)
-                if not (ok and norm2 > est_b):
-                    n = 0
-                gain = (1.0 - q_pow[n]) * r0 / (norm2 if norm2 > est_b else est_b)
-                for i in range(n_w):
-                    weights[b, i] = weights[b, i] + gain * phi[i]
-            d_hat = 0.0
-            for i in range(n_w):
-                weights[b, i] = _clip(weights[b, i], -w_limit, w_limit)
-                d_hat = d_hat + weights[b, i] * phi[i]
-            if not ok:
-                d_hat = math.nan
+            sigma[b], target[b], total[b] = sg, tg, z + z_dot + sg + tg
+            continue
         d_hat_row[b] = d_hat if math.isfinite(d_hat) else 0.0  # modes.estimates_in_use
+    if est_id == 0 or est_id == 4 or est_id == 6:
+        return True
+    if est_id == 1:  # the perceptron's features (1, z, z_dot)
+        phi[0, :] = 1.0
+        phi[1, :] = z_row
+        phi[2, :] = zd_row
+    elif est_id == 5:
+        phi[0, :] = 1.0
+    else:  # Eq. 11 on sigma
+        for i in range(n_w):
+            c, p = centers[i], phi[i]
+            for b in range(n_lanes):
+                d = sigma[b] - c
+                p[b] = _exp(rbf_k * d * d)
+    for i in range(n_w):
+        p = phi[i]
+        for b in range(n_lanes):
+            total[b] = total[b] + p[b]
+    for b in range(n_lanes):
+        if math.isfinite(total[b]):
+            ok[b] = 1.0
+        else:  # trained on as a zero sample: nothing changes (the batch's masking)
+            ok[b] = 0.0
+            target[b] = 0.0
+            for i in range(n_w):
+                phi[i, b] = 0.0
+    if est_id == 5:  # the disturbance observer; est_a: its gain
+        w = weights[0]
+        for b in range(n_lanes):
+            if ok[b] != 0.0:
+                w[b] = w[b] + est_a * (target[b] - w[b])
+    elif est_id == 3:
+        if not _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc,
+                           reg):
+            return False
+    else:  # the normalized inner loop of Algs. 1-2 in closed form; est_b: the least |x|^2
+        norm2, fit = scratch[5], scratch[6]
+        norm2[:] = 0.0
+        fit[:] = 0.0
+        for i in range(n_w):
+            p, w = phi[i], weights[i]
+            for b in range(n_lanes):
+                norm2[b] = norm2[b] + p[b] * p[b]
+                fit[b] = fit[b] + w[b] * p[b]
+        for b in range(n_lanes):
+            r0 = target[b] - fit[b]
+            a = abs(r0)
+            n = 0
+            if a > r_stop:
+                n = np.searchsorted(r_limits, a)
+            if not (ok[b] != 0.0 and norm2[b] > est_b):
+                n = 0
+            fit[b] = (1.0 - q_pow[n]) * r0 / (norm2[b] if norm2[b] > est_b else est_b)
+        for i in range(n_w):
+            p, w = phi[i], weights[i]
+            for b in range(n_lanes):
+                w[b] = w[b] + fit[b] * p[b]
+    d_hat = scratch[7]
+    d_hat[:] = 0.0
+    for i in range(n_w):
+        p, w = phi[i], weights[i]
+        for b in range(n_lanes):
+            w[b] = _clip(w[b], -w_limit, w_limit)
+            d_hat[b] = d_hat[b] + w[b] * p[b]
+    for b in range(n_lanes):
+        x = d_hat[b] if ok[b] != 0.0 else math.nan
+        d_hat_row[b] = x if math.isfinite(x) else 0.0  # modes.estimates_in_use
     return True
 
 
-@_inline
-def _pinv_train(b, target, weights, rows, count, window, n_w, phi, low, sol, normal, reg):
-    """Alg. 3 on one seed: normal equations in slot order, a Cholesky solve; False: not finite."""
+@_jit
+def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc, reg):
+    """Alg. 3 on every seed: normal equations in slot order, a Cholesky solve; False: NaN."""
+    n_lanes = weights.shape[1]
     slot = count % window
     for i in range(n_w):
-        rows[b, slot, i] = phi[i]
-    rows[b, slot, n_w] = target
-    # Each entry's sum in slot order, all entries at once (independent accumulators).
-    r = rows[b]
+        rows[slot, i, :] = phi[i]
+    rows[slot, n_w, :] = target
+    # Each entry's sum over the slots in slot order, as the core's reduction.
     for i in range(n_w):
         for c in range(n_w + 1):
-            normal[i, c] = r[0, i] * r[0, c]
+            out, g, r = normal[i, c], rows[0, i], rows[0, c]
+            for b in range(n_lanes):
+                out[b] = g[b] * r[b]
     for q in range(1, window):
         for i in range(n_w):
-            g = r[q, i]
+            g = rows[q, i]
             for c in range(n_w + 1):
-                normal[i, c] = normal[i, c] + g * r[q, c]
-    for jj in range(n_w):  # estimators.cholesky_solve, entry by entry
-        s = normal[jj, jj] + reg[jj, jj]
+                out, r = normal[i, c], rows[q, c]
+                for b in range(n_lanes):
+                    out[b] = out[b] + g[b] * r[b]
+    # estimators.cholesky_solve on lhs = normal[:, :n] + reg (Eq. 9), rhs normal[:, n].
+    for jj in range(n_w):
+        d_row = low[jj, jj]
+        src, r = normal[jj, jj], reg[jj, jj]
+        for b in range(n_lanes):
+            acc[b] = src[b] + r
         for q in range(jj):
-            s = s - low[jj, q] * low[jj, q]
-        d = math.sqrt(s) if s > 0.0 else math.nan
-        low[jj, jj] = d
+            lq = low[jj, q]
+            for b in range(n_lanes):
+                acc[b] = acc[b] - lq[b] * lq[b]
+        for b in range(n_lanes):
+            d_row[b] = math.sqrt(acc[b]) if acc[b] > 0.0 else math.nan
         for i in range(jj + 1, n_w):
-            s = normal[i, jj] + reg[i, jj]
+            src, r = normal[i, jj], reg[i, jj]
+            for b in range(n_lanes):
+                acc[b] = src[b] + r
             for q in range(jj):
-                s = s - low[i, q] * low[jj, q]
-            low[i, jj] = s / d
-    for i in range(n_w):
-        s = normal[i, n_w]
+                li, lj = low[i, q], low[jj, q]
+                for b in range(n_lanes):
+                    acc[b] = acc[b] - li[b] * lj[b]
+            out = low[i, jj]
+            for b in range(n_lanes):
+                out[b] = acc[b] / d_row[b]
+    sol = normal[:, 0]  # the first column is no longer needed: the solution (n, B)
+    for i in range(n_w):  # L y = b
+        src = normal[i, n_w]
+        for b in range(n_lanes):
+            acc[b] = src[b]
         for q in range(i):
-            s = s - low[i, q] * sol[q]
-        sol[i] = s / low[i, i]
-    finite = True
-    for i in range(n_w - 1, -1, -1):
-        s = sol[i]
+            li, y = low[i, q], sol[q]
+            for b in range(n_lanes):
+                acc[b] = acc[b] - li[b] * y[b]
+        out, d = sol[i], low[i, i]
+        for b in range(n_lanes):
+            out[b] = acc[b] / d[b]
+    for i in range(n_w - 1, -1, -1):  # L^T x = y
+        y = sol[i]
+        for b in range(n_lanes):
+            acc[b] = y[b]
         for q in range(i + 1, n_w):
-            s = s - low[q, i] * sol[q]
-        sol[i] = s / low[i, i]
-        finite = finite and math.isfinite(sol[i])
-    if finite:
+            lq, x = low[q, i], sol[q]
+            for b in range(n_lanes):
+                acc[b] = acc[b] - lq[b] * x[b]
+        d = low[i, i]
+        for b in range(n_lanes):
+            y[b] = acc[b] / d[b]
+    finite = True
+    for b in range(n_lanes):
+        good = True
         for i in range(n_w):
-            weights[b, i] = sol[i]
+            good = good and math.isfinite(sol[i, b])
+        if good:
+            for i in range(n_w):
+                weights[i, b] = sol[i, b]
+        finite = finite and good
     return finite
 
 
@@ -572,9 +631,9 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     n_w, window = int(ip[7]), int(ip[8])
     delay = int(ip[5])
     ring = np.zeros((B, delay + 1, 3))
-    weights = np.zeros((B, n_w))
-    rows = np.zeros((B, window, n_w + 1)) if ip[1] == _ESTIMATORS['rbf_pinv'] else \
-        np.zeros((B, 1, 1))
+    weights = np.zeros((n_w, B))
+    rows = np.zeros((window, n_w + 1, B)) if ip[1] == _ESTIMATORS['rbf_pinv'] else \
+        np.zeros((1, 1, B))
     sums = np.zeros((len(_SUMS), B))
     n_settle, n_recover = len(obs.events), len(obs.recovery.events)
     ip[15:18] = keep_trace, n_settle, n_recover
