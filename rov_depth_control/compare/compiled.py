@@ -178,7 +178,7 @@ def _kernel(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, wei
 @_jit
 def _law(law_id, k, S, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7, c8, c9,
          c10):
-    """The law of every seed at tick k into the command row (core/law.py, ardusub.py)."""
+    """Write the law's command of every seed at tick k (core/law.py, ardusub.py)."""
     z_row, zd_row, zdd_row, d_hat, out = S[9], S[10], S[11], S[8], S[19]
     integral_row, last_row = S[16], S[17]
     for b in range(S.shape[1]):
