@@ -100,8 +100,10 @@ def make_tasks(scenarios, names, seeds: np.ndarray, chunk: int, overrides=(),
             for i in range(0, len(seeds), chunk):
                 tasks.append(ChunkTask(s, c, tuple(int(x) for x in seeds[i:i + chunk]), i == 0,
                                        overrides, start_on_reference))
-    # The slowest controller first: the workers then finish together.
-    return sorted(tasks, key=lambda t: t.controller != 'rbf_pinv')
+    # A scenario's chunks one after the other, so that a worker reuses their noise
+    # (compiled._Streams); within it the slowest controller first.
+    order = {s: i for i, s in enumerate(scenarios)}
+    return sorted(tasks, key=lambda t: (order[t.scenario], t.controller != 'rbf_pinv'))
 
 
 def _baseline_steps_per_s(n_seeds: int) -> Dict[str, float]:

@@ -504,35 +504,52 @@ def _metrics(k, commands, z, rz, sums, last_out, peaks, tick_flags, limit, settl
 
 
 class _Streams:
-    """The noise streams of a chunk's seeds, drawn on demand as plant.NoiseSource draws them."""
+    """
+    One noise stream of a chunk's seeds, as plant.NoiseSource draws it, handed out in blocks.
 
-    def __init__(self, seeds: np.ndarray, std: float, stream: int):
+    The whole run's draws are made at once and kept, the last per stream id, in
+    this process: the next chunk of the same seeds and stream (another controller
+    of the scenario: compare orders its tasks so) takes them instead of drawing
+    them again. Memory: seeds x samples per stream, bounded by the chunk.
+    """
+
+    _kept: Dict[int, Tuple[Any, np.ndarray]] = {}
+
+    def __init__(self, seeds: np.ndarray, std: float, stream: int, total: int):
         self.std = float(std)
-        self.gens = [np.random.default_rng(int(s) if stream == 0 else (int(s), stream))
-                     for s in seeds] if self.std else []
-        self.next = 0  # index of the first sample not drawn yet
+        self.next = 0  # index of the first sample not handed out yet
         self.block = np.zeros((0, len(seeds)))
         self.offset = 0
+        self.draws = None
+        if not self.std:
+            return
+        key = (tuple(int(s) for s in seeds), self.std, total)
+        kept = self._kept.get(stream)
+        if kept is not None and kept[0] == key:
+            self.draws = kept[1]
+            return
+        self._kept.pop(stream, None)  # free the last one before drawing the next
+        draws = np.empty((len(seeds), total))
+        for s, row in zip(seeds, draws):
+            np.random.default_rng(int(s) if stream == 0 else (int(s), stream)).standard_normal(
+                out=row)
+        draws *= self.std
+        draws = np.ascontiguousarray(draws.T)  # (samples, seeds): a step reads one row
+        self._kept[stream] = (key, draws)
+        self.draws = draws
 
     def upto(self, end: int) -> None:
-        """Hold the samples [next, end) (the block the kernel reads), drawn in order."""
-        n = max(0, end - self.next)
-        if not self.gens:
-            self.offset = self.next = end
-            return
-        buf = np.empty((len(self.gens), n))
-        for g, row in zip(self.gens, buf):
-            g.standard_normal(out=row)
-        buf *= self.std
-        # (samples, seeds): a step reads one contiguous row.
-        self.block, self.offset, self.next = np.ascontiguousarray(buf.T), self.next, self.next + n
+        """Hold the samples [next, end) as the block the kernel reads, (samples, seeds)."""
+        if self.draws is not None:
+            self.block = self.draws[self.next:end]
+        self.offset, self.next = self.next, max(self.next, end)
 
 
 def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, np.ndarray, Dict]:
     """Return the kernel's integer and float parameters, from the core's own objects."""
     grid = Grid(values)
     pp = plant.PlantParams.from_values(values)
-    sensor = sensors.DepthSensor(values, np.arange(batch))
+    sensor = sensors.DepthSensor(values, 0)  # its constants (its noise is _Streams')
     est = estimators.make_estimator(values['estimator'], values, batch)
     control = law.make_law(values, batch)
     n_w = est.n_weights
@@ -601,7 +618,6 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     ip, fp, tables = _packed(values, B)
     world = variations.vehicle(values, seeds)
     pp = plant.PlantParams.from_values(world)
-    pl = plant.Plant(pp, values['initial_depth'], values['initial_velocity'], grid.dt, seeds)
     lanes = np.stack([np.broadcast_to(np.asarray(x, dtype=float), (B,))
                       for x in (pp.mass, pp.drag_coefficient, pp.external_force)])
     n_ticks, n_samples = grid.n_ticks, grid.n_samples
@@ -627,7 +643,9 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
         if pp.wave_force_amplitude:
             timed[1, j] = pp.wave_force_amplitude * math.sin(2.0 * math.pi * t / pp.wave_period)
     state = np.zeros((len(_STATE), B))
-    state[0], state[1], state[2] = pl.z, pl.z_dot, pl.z_ddot
+    # Plant.__init__'s state: at rest on its initial depth and velocity, unactuated.
+    state[0], state[1] = values['initial_depth'], values['initial_velocity']
+    state[2] = plant.acceleration(state[1], 0.0, pp)
     n_w, window = int(ip[7]), int(ip[8])
     delay = int(ip[5])
     ring = np.zeros((B, delay + 1, 3))
@@ -640,12 +658,12 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     last_out = np.full((n_settle + n_recover, B), -math.inf)
     peaks = np.zeros((max(n_recover, 1), B))
     trace = np.zeros((4, n_ticks if keep_trace else 0))
-    streams = [_Streams(seeds, pp.noise_std, 0),
-               _Streams(seeds, float(values['accelerometer_noise']),
-                        sensors._ACCELEROMETER_STREAM),
-               _Streams(seeds, float(values['depth_sensor_noise']) if ip[4] else 0.0,
-                        sensors._PRESSURE_STREAM)]
     every = int(ip[4])
+    streams = [_Streams(seeds, pp.noise_std, 0, n_samples - 1),
+               _Streams(seeds, float(values['accelerometer_noise']),
+                        sensors._ACCELEROMETER_STREAM, n_samples),
+               _Streams(seeds, float(values['depth_sensor_noise']) if every else 0.0,
+                        sensors._PRESSURE_STREAM, (n_samples - 1) // every + 1 if every else 0)]
     off = np.zeros(3, dtype=np.int64)
 
     def draw(last_step: int, last_sample: int):
