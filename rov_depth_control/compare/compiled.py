@@ -1,25 +1,27 @@
 """
-The comparison's closed loop compiled: :func:`run_chunk` as engine.run_chunk, 10-40x faster.
+The comparison's closed loop compiled: :func:`run_chunk`, engine.run_chunk's result, faster.
 
 The loop of :func:`~rov_depth_control.core.simulation.closed_loop` with the
-metrics of :class:`~.engine.MetricsObserver`, written as one numba kernel over
-a chunk's seeds. It repeats the core's operations in the core's order (no
-fused multiply-add: numba emits none without fastmath), so a chunk gives the
-numpy engine's numbers bit for bit; test_compare_compiled checks every
-scenario and controller. What the core computes once per run or per instant
-(the reference, F_ext's timed part, gains, tables, each seed's vehicle and
-initial state, the final metrics) still comes from the core and the observer:
-the kernel only holds what is per seed and per step.
+metrics of :class:`~.engine.MetricsObserver`, as numba kernels over a chunk's
+seeds: per plant step the thrusters and RK4 of every seed, per control tick
+the law, the estimator and the metrics of every seed. It repeats the core's
+operations in the core's order (no fused multiply-add: numba emits none
+without fastmath), so a chunk gives the numpy engine's numbers bit for bit;
+test_compare_compiled checks every scenario and controller. What the core
+computes once per run or per instant (the reference, F_ext's timed part,
+gains, tables, each seed's vehicle and initial state, the final metrics)
+still comes from the core and the observer: the kernels only hold what is
+per seed and per step.
 
 The noise is the core's own: each stream of each seed drawn by numpy's
-generator (plant.NoiseSource's seeding) in blocks of control ticks, so a
-seed's numbers do not depend on the chunk, the block or the worker. A task
-may fly several controllers (``ChunkTask.controllers``): they then share one
-draw of every stream, as they share the world.
+generator (plant.NoiseSource's seeding), so a seed's numbers do not depend
+on the chunk, the block or the worker. A worker keeps the last chunk's draws
+per stream (:class:`_Streams`) for the scenario's next controller.
 
 Compiled code is cached on disk (numba's cache) under a directory named by
 a hash of this file and the core's sources, so a change of either never
-loads a stale kernel; the first use on a machine compiles (about 10 s).
+loads a stale kernel; the first use on a machine compiles (about 8 s), a
+process's first chunk after that loads it (about 0.7 s with numba's import).
 """
 
 from __future__ import annotations
