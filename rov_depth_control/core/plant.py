@@ -196,6 +196,16 @@ def thruster_response(thrust, u, gain: float, max_step: float):
     return u if gain == 1.0 else thrust + step
 
 
+def noise_generator(seed, stream: int = 0):
+    """
+    Return the generator of one noise stream of one seed (numpy's, seeded by both).
+
+    Stream 0 is the plant's (seeded by the seed alone); another stream, a
+    sensor's, is independent of it.
+    """
+    return np.random.default_rng(int(seed) if stream == 0 else (int(seed), stream))
+
+
 class NoiseSource:
     """
     Deterministic white noise: one N(0, std^2) sample per call (a plant step, a reading).
@@ -214,9 +224,7 @@ class NoiseSource:
         import numpy as np
         self._np = np
         self._scalar = np.ndim(seeds) == 0
-        # Stream 0 is the plant's; another stream (a sensor's) is independent of it.
-        self._gens = [np.random.default_rng(int(s) if stream == 0 else (int(s), stream))
-                      for s in np.atleast_1d(seeds)]
+        self._gens = [noise_generator(s, stream) for s in np.atleast_1d(seeds)]
         self._chunk = max(64, min(self.CHUNK, self.BATCH_BUFFER // len(self._gens)))
         self._std = float(std)
         self._buf = None

@@ -1,0 +1,195 @@
+"""
+The compiled engine's estimator kernels: Algs. 1-3 and the baselines, every seed of a chunk.
+
+core/estimators.py and core/observers.py, their batch path, repeated
+operation for operation, with the seeds innermost (weights (n, B), the
+pseudoinverse's window (N, n+1, B)) so that the seeds' exps and solves
+interleave.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .jit import clip, exp, jit
+
+
+@jit
+def estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count, window, n_w, phi,
+             scratch, normal, low, centers, q_pow, r_limits, reg, w_limit, est_a, est_b,
+             r_stop, rbf_k):
+    """
+    One estimator step of every seed (core/estimators.py, the batch path): the d_hat row.
+
+    Loops run over the seeds innermost (weights (n, B), the window (N, n+1, B)), so
+    the seeds' exps and solves interleave. Returns False where a Cholesky solution
+    is not finite (the numpy engine's fallback is then needed).
+    """
+    n_lanes = S.shape[1]
+    z_row, zd_row, zdd_row, d_hat_row = S[9], S[10], S[11], S[8]
+    thrust = S[4] if applied else S[5]  # training.uses_applied_thrust
+    sigma, target, total, ok, acc = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
+    for b in range(n_lanes):
+        z, z_dot = z_row[b], zd_row[b]
+        e, e_dot = z - rz, z_dot - rzd
+        sg = e_dot + lam * e
+        tg = thrust[b] - m * zdd_row[b]
+        if est_id == 0:
+            d_hat = 0.0
+        elif est_id == 4:  # the exact drag model; est_a: c
+            d_hat = est_a * z_dot * abs(z_dot)
+        elif est_id == 6:  # INDI
+            d_hat = tg if math.isfinite(z + z_dot + sg + tg) else math.nan
+        else:
+            sigma[b], target[b], total[b] = sg, tg, z + z_dot + sg + tg
+            continue
+        d_hat_row[b] = d_hat if math.isfinite(d_hat) else 0.0  # modes.estimates_in_use
+    if est_id == 0 or est_id == 4 or est_id == 6:
+        return True
+    if est_id == 1:  # the perceptron's features (1, z, z_dot)
+        phi[0, :] = 1.0
+        phi[1, :] = z_row
+        phi[2, :] = zd_row
+    elif est_id == 5:
+        phi[0, :] = 1.0
+    else:  # Eq. 11 on sigma
+        for i in range(n_w):
+            c, p = centers[i], phi[i]
+            for b in range(n_lanes):
+                d = sigma[b] - c
+                p[b] = exp(rbf_k * d * d)
+    for i in range(n_w):
+        p = phi[i]
+        for b in range(n_lanes):
+            total[b] = total[b] + p[b]
+    for b in range(n_lanes):
+        if math.isfinite(total[b]):
+            ok[b] = 1.0
+        else:  # trained on as a zero sample: nothing changes (the batch's masking)
+            ok[b] = 0.0
+            target[b] = 0.0
+            for i in range(n_w):
+                phi[i, b] = 0.0
+    if est_id == 5:  # the disturbance observer; est_a: its gain
+        w = weights[0]
+        for b in range(n_lanes):
+            if ok[b] != 0.0:
+                w[b] = w[b] + est_a * (target[b] - w[b])
+    elif est_id == 3:
+        if not _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc,
+                           reg):
+            return False
+    else:  # the normalized inner loop of Algs. 1-2 in closed form; est_b: the least |x|^2
+        norm2, fit = scratch[5], scratch[6]
+        norm2[:] = 0.0
+        fit[:] = 0.0
+        for i in range(n_w):
+            p, w = phi[i], weights[i]
+            for b in range(n_lanes):
+                norm2[b] = norm2[b] + p[b] * p[b]
+                fit[b] = fit[b] + w[b] * p[b]
+        for b in range(n_lanes):
+            r0 = target[b] - fit[b]
+            a = abs(r0)
+            n = 0
+            if a > r_stop:
+                n = np.searchsorted(r_limits, a)
+            if not (ok[b] != 0.0 and norm2[b] > est_b):
+                n = 0
+            fit[b] = (1.0 - q_pow[n]) * r0 / (norm2[b] if norm2[b] > est_b else est_b)
+        for i in range(n_w):
+            p, w = phi[i], weights[i]
+            for b in range(n_lanes):
+                w[b] = w[b] + fit[b] * p[b]
+    d_hat = scratch[7]
+    d_hat[:] = 0.0
+    for i in range(n_w):
+        p, w = phi[i], weights[i]
+        for b in range(n_lanes):
+            w[b] = clip(w[b], -w_limit, w_limit)
+            d_hat[b] = d_hat[b] + w[b] * p[b]
+    for b in range(n_lanes):
+        x = d_hat[b] if ok[b] != 0.0 else math.nan
+        d_hat_row[b] = x if math.isfinite(x) else 0.0  # modes.estimates_in_use
+    return True
+
+
+@jit
+def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc, reg):
+    """Alg. 3 on every seed: normal equations in slot order, a Cholesky solve; False: NaN."""
+    n_lanes = weights.shape[1]
+    slot = count % window
+    for i in range(n_w):
+        rows[slot, i, :] = phi[i]
+    rows[slot, n_w, :] = target
+    # Each entry's sum over the slots in slot order, as the core's reduction.
+    for i in range(n_w):
+        for c in range(n_w + 1):
+            out, g, r = normal[i, c], rows[0, i], rows[0, c]
+            for b in range(n_lanes):
+                out[b] = g[b] * r[b]
+    for q in range(1, window):
+        for i in range(n_w):
+            g = rows[q, i]
+            for c in range(n_w + 1):
+                out, r = normal[i, c], rows[q, c]
+                for b in range(n_lanes):
+                    out[b] = out[b] + g[b] * r[b]
+    # estimators.cholesky_solve on lhs = normal[:, :n] + reg (Eq. 9), rhs normal[:, n].
+    for jj in range(n_w):
+        d_row = low[jj, jj]
+        src, r = normal[jj, jj], reg[jj, jj]
+        for b in range(n_lanes):
+            acc[b] = src[b] + r
+        for q in range(jj):
+            lq = low[jj, q]
+            for b in range(n_lanes):
+                acc[b] = acc[b] - lq[b] * lq[b]
+        for b in range(n_lanes):
+            d_row[b] = math.sqrt(acc[b]) if acc[b] > 0.0 else math.nan
+        for i in range(jj + 1, n_w):
+            src, r = normal[i, jj], reg[i, jj]
+            for b in range(n_lanes):
+                acc[b] = src[b] + r
+            for q in range(jj):
+                li, lj = low[i, q], low[jj, q]
+                for b in range(n_lanes):
+                    acc[b] = acc[b] - li[b] * lj[b]
+            out = low[i, jj]
+            for b in range(n_lanes):
+                out[b] = acc[b] / d_row[b]
+    sol = normal[:, 0]  # the first column is no longer needed: the solution (n, B)
+    for i in range(n_w):  # L y = b
+        src = normal[i, n_w]
+        for b in range(n_lanes):
+            acc[b] = src[b]
+        for q in range(i):
+            li, y = low[i, q], sol[q]
+            for b in range(n_lanes):
+                acc[b] = acc[b] - li[b] * y[b]
+        out, d = sol[i], low[i, i]
+        for b in range(n_lanes):
+            out[b] = acc[b] / d[b]
+    for i in range(n_w - 1, -1, -1):  # L^T x = y
+        y = sol[i]
+        for b in range(n_lanes):
+            acc[b] = y[b]
+        for q in range(i + 1, n_w):
+            lq, x = low[q, i], sol[q]
+            for b in range(n_lanes):
+                acc[b] = acc[b] - lq[b] * x[b]
+        d = low[i, i]
+        for b in range(n_lanes):
+            y[b] = acc[b] / d[b]
+    finite = True
+    for b in range(n_lanes):
+        good = True
+        for i in range(n_w):
+            good = good and math.isfinite(sol[i, b])
+        if good:
+            for i in range(n_w):
+                weights[i, b] = sol[i, b]
+        finite = finite and good
+    return finite

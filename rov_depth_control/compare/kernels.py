@@ -1,0 +1,267 @@
+"""
+The compiled engine's numba kernels: the core's closed loop and running metrics per seed.
+
+:mod:`.compiled` packs a chunk's parameters and calls :func:`fly_block` once
+per block of control ticks. The kernels perform the core's operations in the
+core's order (no fused multiply-add: numba emits none without fastmath), so
+they give the numpy engine's bits; rk4, exp and quantize are the core's own
+functions, compiled. Per plant step: the thrusters and RK4 of every seed
+(:func:`_plant`), the sensors (:func:`read`); per control tick: the law
+(:func:`_law`), the estimator (:func:`.kernel_estimators.estimate`), the metrics
+(:func:`_metrics`), each a loop over the seeds.
+
+The estimator kernels are :mod:`.kernel_estimators`'; numba's setup,
+cache and the core's compiled scalar functions :mod:`.jit`'s.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .jit import clip, inline, jit, maximum, NS_F, quantize, rk4
+from .kernel_estimators import estimate
+
+LAWS = {'feedback_linearization': 0, 'pid': 1, 'sliding_mode': 2, 'ardusub': 3}
+ESTIMATORS = {'none': 0, 'perceptron': 1, 'rbf_gd': 2, 'rbf_pinv': 3, 'exact_model': 4,
+              'disturbance_observer': 5, 'indi': 6}
+# The kernels' per-seed state, one row each of a (len(STATE), B) array; the kernels
+# index the rows by these positions.
+STATE = ('z', 'z_dot', 'z_ddot', 'command', 'thrust', 'u_cmd', 'cmd_k2', 'cmd_k1',
+         'd_hat', 'rep_z', 'rep_z_dot', 'rep_z_ddot', 'f_x', 'f_v', 'f_a', 'f_started',
+         'law_integral', 'law_last_error', 'u_last')
+# Running metrics (MetricsObserver's arrays), one row each.
+SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', 'sum_du2',
+        'sum_power', 'saturated')
+
+
+@inline
+def _thrusters(u, thrust, deadband, limit, gain, max_step):
+    """Plant.step's thrusters on one seed: dead zone, saturation, lag and rate limit."""
+    if deadband != 0.0:
+        x = abs(u) - deadband
+        if x < 0.0:
+            x = 0.0
+        u = -x if u < 0.0 else x
+    u = clip(u, -limit, limit)
+    if gain != 1.0 or max_step != 0.0:
+        step = u - thrust if gain == 1.0 else gain * (u - thrust)
+        if max_step != 0.0 and abs(step) > max_step:
+            u = thrust + clip(step, -max_step, max_step)
+        elif gain != 1.0:
+            u = thrust + step
+    return u
+
+
+@inline
+def _external_force(f, payload, wave_on, wave):
+    """plant.external_force of one seed: its constant f, the payload's force, the waves'."""
+    if payload != 0.0:
+        f = f + payload
+    if wave_on:
+        f = f + wave
+    return f
+
+
+@jit
+def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, weights, rows,
+              sums, last_out, peaks, noise_p, noise_a, noise_s, off, centers, q_pow, r_limits,
+              reg, trace):
+    """Fly ticks k0 .. k1-1 of every seed from plant sample j; return the new j (or -1)."""
+    law_id, est_id, t_p, t_c = ip[0], ip[1], ip[2], ip[3]
+    applied, n_w, window, payload_on, wave_on = ip[6], ip[7], ip[8], ip[12], ip[13]
+    count, trace_on, n_settle = ip[14], ip[15], ip[16]
+    dt, m, lam, limit = fp[0], fp[1], fp[2], fp[3]
+    deadband, limit_p, gain_p, max_step = fp[4], fp[5], fp[6], fp[7]
+    payload, c0, c1, c2, c3, c4 = fp[14], fp[15], fp[16], fp[17], fp[18], fp[19]
+    c5, c6, c7, c8, c9, c10 = fp[20], fp[21], fp[22], fp[23], fp[24], fp[25]
+    w_limit, est_a, est_b, r_stop, rbf_k = fp[27], fp[28], fp[29], fp[30], fp[31]
+    settle_tol, recover_tol = fp[32], fp[33]
+    mass, drag, ext = lanes[0], lanes[1], lanes[2]
+    n_lanes = state.shape[1]
+    phi = np.empty((n_w, n_lanes))
+    scratch = np.empty((8, n_lanes))
+    normal = np.empty((n_w, n_w + 1, n_lanes) if est_id == 3 else (1, 1, 1))
+    low = np.empty((n_w, n_w, n_lanes) if est_id == 3 else (1, 1, 1))
+    S = state
+    c_m = drag / mass  # update()'s c/m, the same quotient every step
+    for k in range(k0, k1):
+        tk = k * t_c
+        while (j + 1) * t_p <= tk:
+            # ZOH: the command of tick k-2 (row 6) or k-1 (row 7)
+            cmd = S[6 + (j * t_p) // t_c - k + 2]
+            f_t = 0.0  # F_ext's timed part at t_j, added as external_force adds it
+            if payload_on and timed[0, j] != 0.0:
+                f_t = payload
+            _plant(S, cmd, noise_p[j - off[0]], ext, f_t, wave_on, timed[1, j], mass, c_m, dt,
+                   deadband, limit_p, gain_p, max_step)
+            j += 1
+            read(j, S, ring, fp, ip, noise_a, noise_s, off)
+        # Control tick k: the law on what the sensors report (core/law.py), then the
+        # estimator on sample j (Algs. 1-3) once a step is behind it; a seed's command
+        # uses the d_hat of the tick before, so all laws may run before all estimators.
+        rz, rzd, rzdd = ticks[0, k], ticks[1, k], ticks[2, k]
+        _law(law_id, k, S, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7, c8,
+             c9, c10)
+        if j >= 1 and not estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count,
+                                   window, n_w, phi, scratch, normal, low, centers, q_pow,
+                                   r_limits, reg, w_limit, est_a, est_b, r_stop, rbf_k):
+            return -1  # a non-finite solve: the numpy engine's fallback is needed
+        S[6, :] = S[7]
+        S[7, :] = S[3]
+        _metrics(k, S[7], S[0], rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
+                 recover_tol, n_settle, t_c / NS_F, S[18])
+        if j >= 1 and est_id == 3:
+            count += 1
+        if trace_on:  # seed 0's true d = c z_dot|z_dot| - F_ext(t_j) (plant.disturbance)
+            f = _external_force(ext[0], payload if payload_on and timed[0, j] != 0.0 else 0.0,
+                                wave_on, timed[1, j])
+            v = S[1, 0]
+            trace[0, k] = S[0, 0]
+            trace[1, k] = S[7, 0]
+            trace[2, k] = drag[0] * v * abs(v) - f
+            trace[3, k] = S[8, 0]
+    ip[14] = count
+    return j
+
+
+@jit
+def _law(law_id, k, S, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7, c8, c9,
+         c10):
+    """Write the law's command of every seed at tick k (core/law.py, ardusub.py)."""
+    z_row, zd_row, zdd_row, d_hat, out = S[9], S[10], S[11], S[8], S[3]
+    integral_row, last_row = S[16], S[17]
+    for b in range(S.shape[1]):
+        z, z_dot = z_row[b], zd_row[b]
+        e, e_dot = z - rz, z_dot - rzd
+        if law_id == 0:  # Eq. 4
+            u = m * (rzdd - 2.0 * lam * e_dot - lam * lam * e) + d_hat[b]
+        elif law_id == 1:  # PID: c0 kd, c1 kp, c2 ki, c3 dt
+            pd = m * rzdd - c0 * e_dot - c1 * e
+            integral = integral_row[b] + c2 * c3 * e
+            u = pd - integral
+            if abs(u) > limit and e * u < 0.0:
+                u = pd - integral_row[b]
+            else:
+                integral_row[b] = integral
+        elif law_id == 2:  # sliding mode: c0 drag, c1 gain, c2 boundary
+            s = e_dot + lam * e
+            switching = c1 * clip(s / c2, -1.0, 1.0)
+            u = m * (rzdd - lam * e_dot) + c0 * z_dot * abs(z_dot) - switching
+        else:  # ArduSub: c0 kp, c1 kv, c2 kpa, c3 kia, c4 kda, c5 imax, c6 up, c7 dn,
+            # c8 accel_max, c9 dt, c10 accel_limit
+            wanted = rzd + c0 * (rz - z)
+            z_dot_t = clip(wanted, -c6, c7)
+            ff = rzdd if z_dot_t == wanted else 0.0
+            z_ddot_t = clip(ff + c1 * (z_dot_t - z_dot), -c8, c8)
+            a_e = z_ddot_t - zdd_row[b]
+            integral = clip(integral_row[b] + c3 * c9 * a_e, -c5, c5)
+            pd = c2 * a_e
+            if c4 != 0.0 and k > 0:
+                pd = pd + c4 * (a_e - last_row[b]) / c9
+            last_row[b] = a_e
+            a = pd + integral
+            if abs(a) > c10 and a_e * a > 0.0:
+                u = m * (pd + integral_row[b])
+            else:
+                integral_row[b] = integral
+                u = m * a
+        out[b] = u
+
+
+@jit
+def _plant(S, cmd, w, ext, f_t, wave_on, wave, mass, c_m, dt, deadband, limit, gain, max_step):
+    """Plant.step of every seed: the thrusters, then update()'s RK4 with F_ext and the noise."""
+    z_, v_, a_, thrust, u_cmd_row = S[0], S[1], S[2], S[4], S[5]
+    for b in range(S.shape[1]):
+        u_cmd = cmd[b]
+        u = _thrusters(u_cmd, thrust[b], deadband, limit, gain, max_step)
+        thrust[b] = u
+        u_cmd_row[b] = u_cmd
+        f = _external_force(ext[b], f_t, wave_on, wave)
+        z_[b], v_[b], a_[b] = rk4(z_[b], v_[b], (u + f) / mass[b] + w[b], c_m[b], dt)
+
+
+@jit
+def read(j, S, ring, fp, ip, noise_a, noise_s, off):
+    """DepthSensor.read of sample j into the reported rows (core/sensors.py)."""
+    every, delay, has_bias, has_accel, resolution_on = ip[4], ip[5], ip[9], ip[10], ip[11]
+    bias, resolution, g_g, g_h, g_k, g_t = fp[8], fp[9], fp[10], fp[11], fp[12], fp[13]
+    if every == 0 and delay == 0 and not (has_bias or has_accel or resolution_on):
+        S[9, :] = S[0]  # the paper's sensors: the state itself
+        S[10, :] = S[1]
+        S[11, :] = S[2]
+        return
+    for b in range(S.shape[1]):
+        z, z_dot, z_ddot = S[0, b], S[1, b], S[2, b]
+        if has_bias:
+            z_ddot = z_ddot + bias
+        if has_accel:
+            z_ddot = z_ddot + noise_a[j - off[1], b]
+        if every == 0:
+            mz, mv = (quantize(z, resolution) if resolution_on else z), z_dot
+        else:
+            if j % every == 0:
+                y = z + noise_s[j // every - off[2], b]
+                if resolution_on:
+                    y = quantize(y, resolution)
+                if S[15, b] == 0.0:
+                    S[12, b], S[13, b], S[14, b], S[15, b] = y, 0.0, 0.0, 1.0
+                else:
+                    x, v, a, t = S[12, b], S[13, b], S[14, b], g_t
+                    xp = x + t * v + 0.5 * t * t * a
+                    vp = v + t * a
+                    r = y - xp
+                    S[12, b] = xp + g_g * r
+                    S[13, b] = vp + g_h / t * r
+                    S[14, b] = a + 2.0 * g_k / (t * t) * r
+            mz, mv = S[12, b], S[13, b]
+        if delay == 0:
+            S[9, b], S[10, b], S[11, b] = mz, mv, z_ddot
+        else:
+            slot = j % (delay + 1)
+            ring[b, slot, 0], ring[b, slot, 1], ring[b, slot, 2] = mz, mv, z_ddot
+            old = max(0, j - delay) % (delay + 1)
+            S[9, b], S[10, b], S[11, b] = ring[b, old, 0], ring[b, old, 1], ring[b, old, 2]
+
+
+@inline
+def _metrics(k, commands, z, rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
+             recover_tol, n_settle, t_c_s, u_last):
+    """MetricsObserver.tick over the seeds: running sums, extremes, the last tick out."""
+    t = k * t_c_s
+    sum_e2, sum_u2, peak_e, peak_u, sum_abs_e = sums[0], sums[1], sums[2], sums[3], sums[4]
+    sum_settled_e2, sum_du2, sum_power, saturated = sums[5], sums[6], sums[7], sums[8]
+    i_settle, settled, i_recover, in_window = (tick_flags[0, k], tick_flags[1, k],
+                                               tick_flags[2, k], tick_flags[3, k])
+    settle_out = last_out[i_settle]
+    recover_out = last_out[n_settle + max(i_recover, 0)]
+    peak_r = peaks[max(i_recover, 0)]
+    for b in range(commands.shape[0]):
+        u = commands[b]
+        e = z[b] - rz
+        e2 = e * e
+        abs_e = abs(e)
+        abs_u = abs(u)
+        sum_e2[b] = sum_e2[b] + e2
+        sum_abs_e[b] = sum_abs_e[b] + abs_e
+        sum_u2[b] = sum_u2[b] + u * u
+        peak_u[b] = maximum(peak_u[b], abs_u)
+        saturated[b] = saturated[b] + (1.0 if abs_u > limit else 0.0)
+        applied = abs_u if abs_u < limit or abs_u != abs_u else limit
+        sum_power[b] = sum_power[b] + applied * math.sqrt(applied)
+        if k > 0:
+            du = u - u_last[b]
+            sum_du2[b] = sum_du2[b] + du * du
+        u_last[b] = u
+        if abs_e > settle_tol:
+            settle_out[b] = t
+        if settled:
+            peak_e[b] = maximum(peak_e[b], abs_e)
+            sum_settled_e2[b] = sum_settled_e2[b] + e2
+        if i_recover >= 0:
+            if abs_e > recover_tol:
+                recover_out[b] = t
+            if in_window:
+                peak_r[b] = maximum(peak_r[b], abs_e)
