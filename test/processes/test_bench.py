@@ -14,6 +14,7 @@ it), and that no process of the run is left behind.
 
 import json
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -88,16 +89,24 @@ def test_bench_smoke(tmp_path):
     assert np.all(np.diff(stamps) > 0)
     world = (stamps >= start) & ((stamps - start) % t_p == 0)
     first = int(np.argmax(world))
-    # A held sample may be stamped within one period after t = 0 (the start reached the
-    # plant after its tick); the world's samples up to it are then not published.
-    assert world[first:].all() and np.all(stamps[:first] < start + t_p)
+    assert world[first:].all()
+    # The plant holds (and publishes held samples) until the latched start reaches it,
+    # which it reports ("received X ms after it"): a held sample is stamped after t = 0
+    # only within that lateness (and the tick that took it), and the world's samples
+    # stamped up to the last held one are not published (a topic's stamps never go back).
+    plant_text = (out / 'graph' / 'logs' / doc['config']['estimator'] / 'plant.log').read_text()
+    late_ms = float(re.search(r'reference start, received ([0-9.]+) ms after it',
+                              plant_text).group(1))
+    held_after_t0 = stamps[:first][stamps[:first] >= start]
+    assert np.all(held_after_t0 < start + int(late_ms * 1e6) + t_p), (late_ms, held_after_t0)
+    withheld = (int(stamps[first]) - start) // t_p  # world samples not published
     in_window = int(((stamps >= start) & (stamps < end)).sum())
     assert round(rates['/rov/depth']['published'] * g['window_s']) == in_window, rates
-    # That is every grid point of the window unless the plant fell more than 0.1 s
-    # behind and skipped the lost time (which it logs).
-    plant_text = (out / 'graph' / 'logs' / doc['config']['estimator'] / 'plant.log').read_text()
+    # That is every grid point of the window, less the withheld, plus the held samples
+    # after t = 0, unless the plant fell more than 0.1 s behind and skipped the lost
+    # time (which it logs).
     if 'behind the clock' not in plant_text:
-        assert in_window == round(1000 * g['window_s'] / 2.0)
+        assert in_window == round(1000 * g['window_s'] / 2.0) - withheld + held_after_t0.size
     # One thrust per controller tick that ran (a tick later than a period is skipped, not
     # sent twice): the thrusts of the window, by sequence number, are its ticks.
     assert round(rates['/rov/thrust']['published'] * g['window_s']) == \
