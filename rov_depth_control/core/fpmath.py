@@ -27,6 +27,16 @@ _LN2_LO = 1.90821492927058770002e-10
 _LOW, _HIGH = -708.0, 709.0
 # 1/k! for k = 13 ... 0, the Horner order.
 _COEFFS = tuple(1.0 / math.factorial(k) for k in range(13, -1, -1))
+(_C13, _C12, _C11, _C10, _C9, _C8, _C7, _C6, _C5, _C4, _C3, _C2, _C1, _C0) = _COEFFS
+
+
+def polynomial(r: float) -> float:
+    """e**r for |r| <= ln2 / 2: the Taylor polynomial of degree 13 by Horner's rule."""
+    # Written out: one expression is several times faster in Python than a loop,
+    # and the compiled engine (compare/jit.py) compiles this very function.
+    return ((((((((((((_C13 * r + _C12) * r + _C11) * r + _C10) * r + _C9) * r + _C8) * r
+                  + _C7) * r + _C6) * r + _C5) * r + _C4) * r + _C3) * r + _C2) * r
+            + _C1) * r + _C0
 
 
 def exp(x: float) -> float:
@@ -37,10 +47,7 @@ def exp(x: float) -> float:
         return 0.0 if x < 0.0 else math.inf
     n = math.floor(x * _INV_LN2 + 0.5)
     r = (x - n * _LN2_HI) - n * _LN2_LO
-    p = 0.0
-    for c in _COEFFS:
-        p = p * r + c
-    return math.ldexp(p, n)
+    return math.ldexp(polynomial(r), n)
 
 
 def exp_array(x) -> np.ndarray:
