@@ -188,8 +188,9 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     delay = int(ip[5])
     ring = np.zeros((B, delay + 1, 3))
     weights = np.zeros((n_w, B))
-    rows = np.zeros((window, n_w + 1, B)) if ip[1] == ESTIMATORS['rbf_pinv'] else \
-        np.zeros((1, 1, B))
+    pinv = ip[1] == ESTIMATORS['rbf_pinv']
+    rows = np.zeros((window, n_w + 1, B) if pinv else (1, 1, B))
+    normal = np.zeros((n_w, n_w + 1, B) if pinv else (1, 1, B))  # the window's running sums
     sums = np.zeros((len(SUMS), B))
     n_settle, n_recover = len(obs.events), len(obs.recovery.events)
     ip[15:18] = keep_trace, n_settle, n_recover
@@ -218,7 +219,7 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
         j_end = schedule.sample_for_tick(k1 - 1, grid.t_p, grid.t_c)
         draw(j_end, j_end)
         j = fly_block(k0, k1, j, ip, fp, lanes, ticks, flags, timed, state, ring, weights,
-                      rows, sums, last_out, peaks, streams[0].block, streams[1].block,
+                      rows, normal, sums, last_out, peaks, streams[0].block, streams[1].block,
                       streams[2].block, off, tables['centers'], tables['q_pow'],
                       tables['r_limits'], tables['reg'], trace)
         if j < 0:

@@ -13,11 +13,11 @@ import math
 
 import numpy as np
 
-from .jit import clip, exp, jit
+from .jit import clip, exp, inline, jit
 
 
 @jit
-def estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count, window, n_w, phi,
+def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, window, n_w, phi,
              scratch, normal, low, centers, q_pow, r_limits, reg, w_limit, est_a, est_b,
              r_stop, rbf_k):
     """
@@ -28,7 +28,7 @@ def estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count, window, 
     is not finite (the numpy engine's fallback is then needed).
     """
     n_lanes = S.shape[1]
-    z_row, zd_row, zdd_row, d_hat_row = S[9], S[10], S[11], S[8]
+    z_row, zd_row, zdd_row, d_hat_row = S[rep], S[rep + 1], S[rep + 2], S[8]
     thrust = S[4] if applied else S[5]  # training.uses_applied_thrust
     sigma, target, total, ok, acc = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
     for b in range(n_lanes):
@@ -90,15 +90,16 @@ def estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count, window, 
             for b in range(n_lanes):
                 norm2[b] = norm2[b] + p[b] * p[b]
                 fit[b] = fit[b] + w[b] * p[b]
+        r0, a = fit, acc
         for b in range(n_lanes):
-            r0 = target[b] - fit[b]
-            a = abs(r0)
-            n = 0
-            if a > r_stop:
-                n = np.searchsorted(r_limits, a)
-            if not (ok[b] != 0.0 and norm2[b] > est_b):
-                n = 0
-            fit[b] = (1.0 - q_pow[n]) * r0 / (norm2[b] if norm2[b] > est_b else est_b)
+            r0[b] = target[b] - fit[b]
+            a[b] = abs(r0[b])
+        count = np.empty(n_lanes, dtype=np.int64)
+        _count_below(r_limits, a, count)
+        for b in range(n_lanes):
+            use = a[b] > r_stop and ok[b] != 0.0 and norm2[b] > est_b
+            n = count[b] if use else 0
+            fit[b] = (1.0 - q_pow[n]) * r0[b] / (norm2[b] if norm2[b] > est_b else est_b)
         for i in range(n_w):
             p, w = phi[i], weights[i]
             for b in range(n_lanes):
@@ -118,26 +119,31 @@ def estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count, window, 
 
 @jit
 def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc, reg):
-    """Alg. 3 on every seed: normal equations in slot order, a Cholesky solve; False: NaN."""
+    """Alg. 3 on every seed (RbfPseudoinverse.train's sums, a Cholesky solve); False: NaN."""
     n_lanes = weights.shape[1]
     slot = count % window
-    for i in range(n_w):
-        rows[slot, i, :] = phi[i]
-    rows[slot, n_w, :] = target
-    # Each entry's sum over the slots in slot order, as the core's reduction.
-    for i in range(n_w):
-        for c in range(n_w + 1):
-            out, g, r = normal[i, c], rows[0, i], rows[0, c]
-            for b in range(n_lanes):
-                out[b] = g[b] * r[b]
-    for q in range(1, window):
+    # Only the lower triangle and the right-hand side: all the solve reads.
+    if slot == 0:  # the window wrapped: every entry's sum over the slots in slot order
         for i in range(n_w):
-            g = rows[q, i]
-            for c in range(n_w + 1):
-                out, r = normal[i, c], rows[q, c]
-                for b in range(n_lanes):
-                    out[b] = out[b] + g[b] * r[b]
-    # estimators.cholesky_solve on lhs = normal[:, :n] + reg (Eq. 9), rhs normal[:, n].
+            rows[0, i, :] = phi[i]
+        rows[0, n_w, :] = target
+        for q in range(window):
+            for i in range(n_w):
+                g = rows[q, i]
+                for c in range(i + 1):
+                    _add_products(normal[i, c], g, rows[q, c], q == 0)
+                _add_products(normal[i, n_w], g, rows[q, n_w], q == 0)
+    else:  # the leaving row's products out, the entering row's in
+        for i in range(n_w):
+            old_i, new_i = rows[slot, i], phi[i]
+            for c in range(i + 1):
+                _replace_products(normal[i, c], old_i, rows[slot, c], new_i, phi[c])
+            _replace_products(normal[i, n_w], old_i, rows[slot, n_w], new_i, target)
+        for i in range(n_w):
+            rows[slot, i, :] = phi[i]
+        rows[slot, n_w, :] = target
+    # estimators.cholesky_solve on lhs = normal[:, :n] + reg (Eq. 9), rhs normal[:, n];
+    # low's last column is not L's: it holds the solution.
     for jj in range(n_w):
         d_row = low[jj, jj]
         src, r = normal[jj, jj], reg[jj, jj]
@@ -160,36 +166,76 @@ def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc
             out = low[i, jj]
             for b in range(n_lanes):
                 out[b] = acc[b] / d_row[b]
-    sol = normal[:, 0]  # the first column is no longer needed: the solution (n, B)
     for i in range(n_w):  # L y = b
         src = normal[i, n_w]
         for b in range(n_lanes):
             acc[b] = src[b]
         for q in range(i):
-            li, y = low[i, q], sol[q]
+            li, y = low[i, q], low[q, n_w]
             for b in range(n_lanes):
                 acc[b] = acc[b] - li[b] * y[b]
-        out, d = sol[i], low[i, i]
+        out, d = low[i, n_w], low[i, i]
         for b in range(n_lanes):
             out[b] = acc[b] / d[b]
     for i in range(n_w - 1, -1, -1):  # L^T x = y
-        y = sol[i]
+        y = low[i, n_w]
         for b in range(n_lanes):
             acc[b] = y[b]
         for q in range(i + 1, n_w):
-            lq, x = low[q, i], sol[q]
+            lq, x = low[q, i], low[q, n_w]
             for b in range(n_lanes):
                 acc[b] = acc[b] - lq[b] * x[b]
         d = low[i, i]
         for b in range(n_lanes):
             y[b] = acc[b] / d[b]
+    # Where every entry of a solution is finite, it is the new weights: x * 0.0 is
+    # 0 for a finite x and NaN otherwise (an inf or a NaN), so one sum tells.
+    check = acc
+    check[:] = 0.0
+    for i in range(n_w):
+        x = low[i, n_w]
+        for b in range(n_lanes):
+            check[b] = check[b] + x[b] * 0.0
+    for i in range(n_w):
+        x, w = low[i, n_w], weights[i]
+        for b in range(n_lanes):
+            w[b] = x[b] if check[b] == 0.0 else w[b]
     finite = True
     for b in range(n_lanes):
-        good = True
-        for i in range(n_w):
-            good = good and math.isfinite(sol[i, b])
-        if good:
-            for i in range(n_w):
-                weights[i, b] = sol[i, b]
-        finite = finite and good
+        finite = finite and check[b] == 0.0
     return finite
+
+
+@inline
+def _add_products(out, a, b, first):
+    """Set out to a * b per seed (the first slot), else to out + a * b (numpy's slot order)."""
+    if first:
+        for k in range(out.shape[0]):
+            out[k] = a[k] * b[k]
+    else:
+        for k in range(out.shape[0]):
+            out[k] = out[k] + a[k] * b[k]
+
+
+@inline
+def _replace_products(out, old_a, old_b, new_a, new_b):
+    """Set out to (out - old_a * old_b) + new_a * new_b per seed: a running sum's step."""
+    for k in range(out.shape[0]):
+        out[k] = (out[k] - old_a[k] * old_b[k]) + new_a[k] * new_b[k]
+
+
+@inline
+def _count_below(table, a, out):
+    """Set out[b] to how many entries of the ascending table are < a[b] (np.searchsorted)."""
+    # A binary search whose steps depend on the table's length only: no branch per
+    # seed, so a comparison's outcome costs no misprediction.
+    out[:] = 0
+    size = table.shape[0]
+    while size > 1:
+        half = size // 2
+        for b in range(a.shape[0]):
+            i = out[b] + half
+            out[b] = i if table[i] < a[b] else out[b]
+        size -= half
+    for b in range(a.shape[0]):
+        out[b] = out[b] + (1 if table[out[b]] < a[b] else 0)

@@ -27,7 +27,8 @@ LAWS = {'feedback_linearization': 0, 'pid': 1, 'sliding_mode': 2, 'ardusub': 3}
 ESTIMATORS = {'none': 0, 'perceptron': 1, 'rbf_gd': 2, 'rbf_pinv': 3, 'exact_model': 4,
               'disturbance_observer': 5, 'indi': 6}
 # The kernels' per-seed state, one row each of a (len(STATE), B) array; the kernels
-# index the rows by these positions.
+# index the rows by these positions. With exact sensors the law and the estimator
+# read z, z_dot, z_ddot themselves, not the rep_ rows (_reported).
 STATE = ('z', 'z_dot', 'z_ddot', 'command', 'thrust', 'u_cmd', 'cmd_k2', 'cmd_k1',
          'd_hat', 'rep_z', 'rep_z_dot', 'rep_z_ddot', 'f_x', 'f_v', 'f_a', 'f_started',
          'law_integral', 'law_last_error', 'u_last')
@@ -39,19 +40,16 @@ SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', '
 @inline
 def _thrusters(u, thrust, deadband, limit, gain, max_step):
     """Plant.step's thrusters on one seed: dead zone, saturation, lag and rate limit."""
-    if deadband != 0.0:
-        x = abs(u) - deadband
-        if x < 0.0:
-            x = 0.0
-        u = -x if u < 0.0 else x
-    u = clip(u, -limit, limit)
-    if gain != 1.0 or max_step != 0.0:
-        step = u - thrust if gain == 1.0 else gain * (u - thrust)
-        if max_step != 0.0 and abs(step) > max_step:
-            u = thrust + clip(step, -max_step, max_step)
-        elif gain != 1.0:
-            u = thrust + step
-    return u
+    # Written with selects, no branch per seed, so that the seeds' loop vectorizes.
+    x = abs(u) - deadband
+    x = 0.0 if x < 0.0 else x
+    dead = -x if u < 0.0 else x
+    u = clip(dead if deadband != 0.0 else u, -limit, limit)
+    step = u - thrust if gain == 1.0 else gain * (u - thrust)
+    limited = thrust + clip(step, -max_step, max_step)
+    if max_step != 0.0 and abs(step) > max_step:
+        return limited
+    return thrust + step if gain != 1.0 else u
 
 
 @inline
@@ -66,8 +64,8 @@ def _external_force(f, payload, wave_on, wave):
 
 @jit
 def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, weights, rows,
-              sums, last_out, peaks, noise_p, noise_a, noise_s, off, centers, q_pow, r_limits,
-              reg, trace):
+              normal, sums, last_out, peaks, noise_p, noise_a, noise_s, off, centers, q_pow,
+              r_limits, reg, trace):
     """Fly ticks k0 .. k1-1 of every seed from plant sample j; return the new j (or -1)."""
     law_id, est_id, t_p, t_c = ip[0], ip[1], ip[2], ip[3]
     applied, n_w, window, payload_on, wave_on = ip[6], ip[7], ip[8], ip[12], ip[13]
@@ -82,9 +80,9 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
     n_lanes = state.shape[1]
     phi = np.empty((n_w, n_lanes))
     scratch = np.empty((8, n_lanes))
-    normal = np.empty((n_w, n_w + 1, n_lanes) if est_id == 3 else (1, 1, 1))
-    low = np.empty((n_w, n_w, n_lanes) if est_id == 3 else (1, 1, 1))
+    low = np.empty((n_w, n_w + 1, n_lanes) if est_id == 3 else (1, 1, 1))
     S = state
+    rep = _reported(ip)  # the rows of what the sensors report
     c_m = drag / mass  # update()'s c/m, the same quotient every step
     for k in range(k0, k1):
         tk = k * t_c
@@ -102,9 +100,9 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
         # estimator on sample j (Algs. 1-3) once a step is behind it; a seed's command
         # uses the d_hat of the tick before, so all laws may run before all estimators.
         rz, rzd, rzdd = ticks[0, k], ticks[1, k], ticks[2, k]
-        _law(law_id, k, S, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7, c8,
-             c9, c10)
-        if j >= 1 and not estimate(est_id, S, rz, rzd, m, lam, applied, weights, rows, count,
+        _law(law_id, k, S, rep, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7,
+             c8, c9, c10)
+        if j >= 1 and not estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count,
                                    window, n_w, phi, scratch, normal, low, centers, q_pow,
                                    r_limits, reg, w_limit, est_a, est_b, r_stop, rbf_k):
             return -1  # a non-finite solve: the numpy engine's fallback is needed
@@ -127,10 +125,10 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
 
 
 @jit
-def _law(law_id, k, S, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7, c8, c9,
-         c10):
+def _law(law_id, k, S, rep, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7, c8,
+         c9, c10):
     """Write the law's command of every seed at tick k (core/law.py, ardusub.py)."""
-    z_row, zd_row, zdd_row, d_hat, out = S[9], S[10], S[11], S[8], S[3]
+    z_row, zd_row, zdd_row, d_hat, out = S[rep], S[rep + 1], S[rep + 2], S[8], S[3]
     integral_row, last_row = S[16], S[17]
     for b in range(S.shape[1]):
         z, z_dot = z_row[b], zd_row[b]
@@ -173,14 +171,31 @@ def _law(law_id, k, S, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6,
 @jit
 def _plant(S, cmd, w, ext, f_t, wave_on, wave, mass, c_m, dt, deadband, limit, gain, max_step):
     """Plant.step of every seed: the thrusters, then update()'s RK4 with F_ext and the noise."""
-    z_, v_, a_, thrust, u_cmd_row = S[0], S[1], S[2], S[4], S[5]
-    for b in range(S.shape[1]):
-        u_cmd = cmd[b]
-        u = _thrusters(u_cmd, thrust[b], deadband, limit, gain, max_step)
-        thrust[b] = u
-        u_cmd_row[b] = u_cmd
-        f = _external_force(ext[b], f_t, wave_on, wave)
-        z_[b], v_[b], a_[b] = rk4(z_[b], v_[b], (u + f) / mass[b] + w[b], c_m[b], dt)
+    if deadband == 0.0 and gain == 1.0 and max_step == 0.0:
+        # Saturation only (_thrusters with these parameters): the leaner loop.
+        for b in range(S.shape[1]):
+            _plant_seed(S, b, cmd[b], clip(cmd[b], -limit, limit), w, ext, f_t, wave_on,
+                        wave, mass, c_m, dt)
+    else:
+        for b in range(S.shape[1]):
+            u = _thrusters(cmd[b], S[4, b], deadband, limit, gain, max_step)
+            _plant_seed(S, b, cmd[b], u, w, ext, f_t, wave_on, wave, mass, c_m, dt)
+
+
+@inline
+def _plant_seed(S, b, u_cmd, u, w, ext, f_t, wave_on, wave, mass, c_m, dt):
+    """Seed b's plant step with the thrust u of its command u_cmd."""
+    S[4, b] = u
+    S[5, b] = u_cmd
+    f = _external_force(ext[b], f_t, wave_on, wave)
+    S[0, b], S[1, b], S[2, b] = rk4(S[0, b], S[1, b], (u + f) / mass[b] + w[b], c_m[b], dt)
+
+
+@inline
+def _reported(ip):
+    """Return the first of the state rows the sensors report: 0 (z, z_dot, z_ddot) if exact."""
+    exact = ip[4] == 0 and ip[5] == 0 and not (ip[9] or ip[10] or ip[11])
+    return 0 if exact else 9
 
 
 @jit
@@ -188,11 +203,8 @@ def read(j, S, ring, fp, ip, noise_a, noise_s, off):
     """DepthSensor.read of sample j into the reported rows (core/sensors.py)."""
     every, delay, has_bias, has_accel, resolution_on = ip[4], ip[5], ip[9], ip[10], ip[11]
     bias, resolution, g_g, g_h, g_k, g_t = fp[8], fp[9], fp[10], fp[11], fp[12], fp[13]
-    if every == 0 and delay == 0 and not (has_bias or has_accel or resolution_on):
-        S[9, :] = S[0]  # the paper's sensors: the state itself
-        S[10, :] = S[1]
-        S[11, :] = S[2]
-        return
+    if _reported(ip) == 0:
+        return  # the paper's sensors: the law and the estimator read the state itself
     for b in range(S.shape[1]):
         z, z_dot, z_ddot = S[0, b], S[1, b], S[2, b]
         if has_bias:

@@ -131,8 +131,9 @@ class RbfPseudoinverse(_Rbf, Estimator):
     RBF network of Eq. 6 with regularized least squares, Eqs. 8-10 and Alg. 3.
 
     w = (G^T G + phi G_c)^-1 G^T f over the last ``pinv_window`` samples, with
-    G_c[i, j] = phi(c_i, c_j) (Haykin's regularization network). A step costs
-    the N outer products of the window's rows, their sum and an n x n solve.
+    G_c[i, j] = phi(c_i, c_j) (Haykin's regularization network). A step updates
+    the window's sums by two outer products (the leaving and the entering row;
+    all N of them once per wrap of the window) and solves n x n.
     """
 
     kind = 'rbf_pinv'
@@ -168,21 +169,30 @@ class RbfPseudoinverse(_Rbf, Estimator):
         n = self.n_weights
         slot = self._count % self.window
         self._count += 1
+        rows, g = self._rows, self._rows[..., :n]
+        leaving = rows[..., slot, :].copy()  # the sample that leaves the window
         # A rejected sample (not ok) enters as a zero row: it changes nothing.
         if self.batch is None:
-            row = self._rows[slot]
+            row = rows[slot]
             row[:n] = phi
             row[n] = target
         else:
-            self._rows[:, slot, :n] = np.stack(phi, -1)
-            self._rows[:, slot, n] = target
-        # Recomputed from the window each step (exact, no drift of running sums), as a
-        # sum over the slots in slot order: a defined order of correctly rounded
-        # operations (a BLAS product sums in a CPU-dependent one), which the
-        # compiled engine (compare/compiled.py) repeats bit for bit.
-        rows, g = self._rows, self._rows[..., :n]
-        normal = np.multiply(g[..., :, :, None], rows[..., :, None, :], out=self._products)
-        normal = normal.sum(axis=-3, out=self._normal)
+            rows[:, slot, :n] = np.stack(phi, -1)
+            rows[:, slot, n] = target
+        entering = rows[..., slot, :]
+        if slot == 0:
+            # At each wrap of the window the sums are recomputed from it, in slot order
+            # (a defined order of correctly rounded operations, which the compiled
+            # engine repeats; a BLAS product's order is the CPU's): the running sums'
+            # rounding never outlives one window.
+            normal = np.multiply(g[..., :, :, None], rows[..., :, None, :], out=self._products)
+            normal = normal.sum(axis=-3, out=self._normal)
+        else:
+            # Eq. 10's sums over the window, updated: the leaving row's products out,
+            # the entering row's in.
+            normal = self._normal
+            normal -= leaving[..., :n, None] * leaving[..., None, :]
+            normal += entering[..., :n, None] * entering[..., None, :]
         lhs = np.add(normal[..., :n], self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
         if self.batch is None:
             w = cholesky_solve(self.ops, lhs.tolist(), normal[:, n].tolist())

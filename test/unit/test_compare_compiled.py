@@ -29,16 +29,26 @@ def _overrides(scenario: str):
     return tuple(out)
 
 
+def _flown(task: ChunkTask):
+    """compiled.run_chunk's metrics and trace, from the kernel itself (no fallback)."""
+    values = engine.chunk_values(task)
+    assert compiled.supported(values), task
+    metrics, trace, steps = compiled.fly(values, np.asarray(task.seeds), task.trace)
+    assert metrics is not None, f'{task.controller}: the kernel gave up (the numpy fallback)'
+    return metrics, trace, steps
+
+
 @pytest.mark.parametrize('scenario', params.scenario_names())
 def test_compiled_chunks_equal_the_numpy_engine_in_every_cell(scenario):
     for c in controllers.CONTROLLERS:
         task = ChunkTask(scenario, c, SEEDS, True, _overrides(scenario))
-        a, b = engine.run_chunk(task), compiled.run_chunk(task)
-        assert a.steps == b.steps
+        a = engine.run_chunk(task)
+        metrics, trace, steps = _flown(task)
+        assert a.steps == steps
         for m in a.metrics:
-            assert np.array_equal(a.metrics[m], b.metrics[m], equal_nan=True), (c, m)
+            assert np.array_equal(a.metrics[m], metrics[m], equal_nan=True), (c, m)
         for f in a.trace:
-            assert np.array_equal(a.trace[f], b.trace[f]), (c, f)
+            assert np.array_equal(a.trace[f], trace[f]), (c, f)
 
 
 @pytest.mark.parametrize('scenario', ['paper', 'realistic', 'uncertain_vehicle'])
@@ -48,7 +58,7 @@ def test_compiled_trace_is_the_single_run_of_its_first_seed(scenario, controller
     task = ChunkTask(scenario, controller, (5, 6), True, (('duration', 2.0),))
     values = dict(engine.chunk_values(task), seed=5)
     res = simulate(values)
-    trace = compiled.run_chunk(task).trace
+    trace = _flown(task)[1]
     assert np.array_equal(trace['u'], res.u)
     assert np.array_equal(trace['d_hat'], res.d_hat)
     assert np.array_equal(trace['z_d'], res.z_d)
@@ -56,12 +66,14 @@ def test_compiled_trace_is_the_single_run_of_its_first_seed(scenario, controller
 
 def test_a_chunk_is_the_same_whatever_its_other_seeds_and_blocks(monkeypatch):
     task = ChunkTask('realistic', 'rbf_pinv', (7, 8, 9), False, (('duration', 3.0),))
-    whole = compiled.run_chunk(task)
+    whole = _flown(task)[0]
+    # Blocks of 37 ticks end inside the pseudoinverse's window of 20 (its running
+    # sums carry over from one block to the next).
     monkeypatch.setattr(compiled, 'BLOCK_TICKS', 37)
-    parts = [compiled.run_chunk(task._replace(seeds=(s,))) for s in task.seeds]
-    for m in whole.metrics:
-        joined = np.concatenate([p.metrics[m] for p in parts])
-        assert np.array_equal(whole.metrics[m], joined, equal_nan=True), m
+    parts = [_flown(task._replace(seeds=(s,)))[0] for s in task.seeds]
+    for m in whole:
+        joined = np.concatenate([p[m] for p in parts])
+        assert np.array_equal(whole[m], joined, equal_nan=True), m
 
 
 def test_a_failed_solve_falls_back_to_the_numpy_engine(monkeypatch):
