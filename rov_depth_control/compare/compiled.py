@@ -129,6 +129,53 @@ def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, np.ndarr
     return ip, fp, tables
 
 
+# name -> (key, value) of the last one made in this process (_remembered).
+_LAST: Dict[str, Tuple[Any, Any]] = {}
+
+
+def _remembered(name: str, key, make):
+    """Return make(), or the last one made under ``name`` if it was for an equal key."""
+    # A worker flies a scenario's cells one after another (compare orders them so):
+    # what depends on the scenario and the seeds only is made once for all of them.
+    kept = _LAST.get(name)
+    if kept is not None and kept[0] == key:
+        return kept[1]
+    value = make()
+    _LAST[name] = (key, value)
+    return value
+
+
+def _references(tp_, grid: Grid) -> np.ndarray:
+    """Return z_d, z_dot_d, z_ddot_d at every control tick, (3, n_ticks)."""
+    return np.ascontiguousarray(np.array(
+        [trajectory.reference(k * grid.t_c / NS, tp_) for k in range(grid.n_ticks)]).T)
+
+
+def _tick_flags(obs, grid: Grid) -> np.ndarray:
+    """Return the metrics' per-tick flags: interval, settled, recovery interval, in its window."""
+    t_c_s = grid.t_c / NS
+    flags = np.zeros((4, grid.n_ticks), dtype=np.int64)
+    for k in range(grid.n_ticks):
+        t = k * t_c_s
+        i = obs.settling.index(t)
+        flags[0, k], flags[1, k] = i, t >= obs.events[i] + engine.SETTLE_WINDOW
+        r = obs.recovery.index(t)
+        flags[2, k] = r
+        flags[3, k] = r >= 0 and t < obs.recovery.events[r] + engine.SETTLE_WINDOW
+    return flags
+
+
+def _timed_force(pp, grid: Grid) -> np.ndarray:
+    """Return F_ext's timed parts at every plant sample: the payload (on/off), the waves [N]."""
+    timed = np.zeros((2, grid.n_samples))
+    for j in range(grid.n_samples):
+        t = j * grid.dt
+        timed[0, j] = pp.payload_force and pp.payload_pickup_time <= t < pp.payload_drop_time
+        if pp.wave_force_amplitude:
+            timed[1, j] = pp.wave_force_amplitude * math.sin(2.0 * math.pi * t / pp.wave_period)
+    return timed
+
+
 def supported(values: Mapping[str, Any]) -> bool:
     """Whether the kernel flies this scenario's law and estimator."""
     return values['law'] in LAWS and values['estimator'] in ESTIMATORS
@@ -154,39 +201,30 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     grid = Grid(values)
     obs = engine.MetricsObserver(values, B, keep_trace)
     ip, fp, tables = _packed(values, B)
-    world = variations.vehicle(values, seeds)
+    draws = _remembered('draws', tuple(seeds.tolist()), lambda: variations.unit_draws(seeds))
+    world = variations.vehicle(values, seeds, draws)
     pp = plant.PlantParams.from_values(world)
     lanes = np.stack([np.broadcast_to(np.asarray(x, dtype=float), (B,))
                       for x in (pp.mass, pp.drag_coefficient, pp.external_force)])
     n_ticks, n_samples = grid.n_ticks, grid.n_samples
-    tp_ = trajectory.TrajectoryParams.from_values(values)
-    ticks = np.array([trajectory.reference(k * grid.t_c / NS, tp_) for k in range(n_ticks)]).T
-    ticks = np.ascontiguousarray(ticks)
     t_c_s = grid.t_c / NS
-    flags = np.zeros((4, n_ticks), dtype=np.int64)
-    for k in range(n_ticks):
-        t = k * t_c_s
-        i = obs.settling.index(t)
-        flags[0, k], flags[1, k] = i, t >= obs.events[i] + engine.SETTLE_WINDOW
-        r = obs.recovery.index(t)
-        flags[2, k] = r
-        flags[3, k] = r >= 0 and t < obs.recovery.events[r] + engine.SETTLE_WINDOW
+    tp_ = trajectory.TrajectoryParams.from_values(values)
+    ticks = _remembered('ticks', (tp_, grid.t_c, n_ticks), lambda: _references(tp_, grid))
+    flags = _remembered('flags', (obs.events, obs.recovery.events, grid.t_c, n_ticks),
+                        lambda: _tick_flags(obs, grid))
     obs.settled_ticks = int(flags[1].sum())
     obs.recovery.ticks_in_window = [int(((flags[2] == i) & (flags[3] == 1)).sum())
                                     for i in range(len(obs.recovery.events))]
-    timed = np.zeros((2, n_samples))
-    for j in range(n_samples):
-        t = j * grid.dt
-        timed[0, j] = pp.payload_force and pp.payload_pickup_time <= t < pp.payload_drop_time
-        if pp.wave_force_amplitude:
-            timed[1, j] = pp.wave_force_amplitude * math.sin(2.0 * math.pi * t / pp.wave_period)
+    timed = _remembered('timed', (pp.payload_force, pp.payload_pickup_time, pp.payload_drop_time,
+                                  pp.wave_force_amplitude, pp.wave_period, grid.dt, n_samples),
+                        lambda: _timed_force(pp, grid))
     state = np.zeros((len(STATE), B))
     # Plant.__init__'s state: at rest on its initial depth and velocity, unactuated.
     state[0], state[1] = values['initial_depth'], values['initial_velocity']
     state[2] = plant.acceleration(state[1], 0.0, pp)
     n_w, window = int(ip[7]), int(ip[8])
     delay = int(ip[5])
-    ring = np.zeros((B, delay + 1, 3))
+    ring = np.zeros((delay + 1, 3, B))  # the sensors' delay line: (slot, z/z_dot/z_ddot, seed)
     weights = np.zeros((n_w, B))
     pinv = ip[1] == ESTIMATORS['rbf_pinv']
     rows = np.zeros((window, n_w + 1, B) if pinv else (1, 1, B))

@@ -15,7 +15,7 @@ import math
 import os
 from pathlib import Path
 
-from ..core import fpmath, plant, sensors
+from ..core import fpmath, plant
 from ..core.simulation import NS
 
 # The files whose functions are compiled: a change of any names a new cache.
@@ -45,7 +45,6 @@ inline = numba.njit(cache=True, nogil=True, error_model='numpy', inline='always'
 NS_F = float(NS)
 polynomial = inline(fpmath.polynomial)
 rk4 = inline(plant.rk4)
-quantize = inline(sensors.quantize)
 
 
 @inline
@@ -102,3 +101,9 @@ def exp(x):
     if inside:
         return y
     return x if x != x else (0.0 if x < 0.0 else math.inf)
+
+
+@inline
+def quantize(z, resolution):
+    """sensors.quantize with floor kept as a float (math.floor's int does not vectorize)."""
+    return np.floor(z / resolution + 0.5) * resolution

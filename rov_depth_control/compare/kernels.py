@@ -202,40 +202,49 @@ def _reported(ip):
 def read(j, S, ring, fp, ip, noise_a, noise_s, off):
     """DepthSensor.read of sample j into the reported rows (core/sensors.py)."""
     every, delay, has_bias, has_accel, resolution_on = ip[4], ip[5], ip[9], ip[10], ip[11]
-    bias, resolution, g_g, g_h, g_k, g_t = fp[8], fp[9], fp[10], fp[11], fp[12], fp[13]
+    bias, resolution, g_g, g_h, g_k, t = fp[8], fp[9], fp[10], fp[11], fp[12], fp[13]
     if _reported(ip) == 0:
         return  # the paper's sensors: the law and the estimator read the state itself
-    for b in range(S.shape[1]):
-        z, z_dot, z_ddot = S[0, b], S[1, b], S[2, b]
-        if has_bias:
-            z_ddot = z_ddot + bias
-        if has_accel:
-            z_ddot = z_ddot + noise_a[j - off[1], b]
-        if every == 0:
-            mz, mv = (quantize(z, resolution) if resolution_on else z), z_dot
-        else:
-            if j % every == 0:
-                y = z + noise_s[j // every - off[2], b]
+    # Each step is one branch-free pass over the seeds (selects, not branches), so
+    # that each vectorizes. What is measured now goes to the delay line's slot for
+    # sample j, what is reported comes from the slot of sample j - delay.
+    now = ring[j % (delay + 1)]
+    mz, mv, ma = now[0], now[1], now[2]
+    z_, v_, a_ = S[0], S[1], S[2]
+    if every == 0:
+        for b in range(S.shape[1]):
+            mz[b] = quantize(z_[b], resolution) if resolution_on else z_[b]
+            mv[b] = v_[b]
+    else:
+        f_x, f_v, f_a, started = S[12], S[13], S[14], S[15]
+        if j % every == 0:  # a pressure sample: the g-h-k filter's step
+            noise = noise_s[j // every - off[2]]
+            for b in range(S.shape[1]):
+                y = z_[b] + noise[b]
                 if resolution_on:
                     y = quantize(y, resolution)
-                if S[15, b] == 0.0:
-                    S[12, b], S[13, b], S[14, b], S[15, b] = y, 0.0, 0.0, 1.0
-                else:
-                    x, v, a, t = S[12, b], S[13, b], S[14, b], g_t
-                    xp = x + t * v + 0.5 * t * t * a
-                    vp = v + t * a
-                    r = y - xp
-                    S[12, b] = xp + g_g * r
-                    S[13, b] = vp + g_h / t * r
-                    S[14, b] = a + 2.0 * g_k / (t * t) * r
-            mz, mv = S[12, b], S[13, b]
-        if delay == 0:
-            S[9, b], S[10, b], S[11, b] = mz, mv, z_ddot
-        else:
-            slot = j % (delay + 1)
-            ring[b, slot, 0], ring[b, slot, 1], ring[b, slot, 2] = mz, mv, z_ddot
-            old = max(0, j - delay) % (delay + 1)
-            S[9, b], S[10, b], S[11, b] = ring[b, old, 0], ring[b, old, 1], ring[b, old, 2]
+                x, v, a = f_x[b], f_v[b], f_a[b]
+                xp = x + t * v + 0.5 * t * t * a
+                vp = v + t * a
+                r = y - xp
+                first = started[b] == 0.0
+                f_x[b] = y if first else xp + g_g * r
+                f_v[b] = 0.0 if first else vp + g_h / t * r
+                f_a[b] = 0.0 if first else a + 2.0 * g_k / (t * t) * r
+                started[b] = 1.0
+        for b in range(S.shape[1]):
+            mz[b] = f_x[b]
+            mv[b] = f_v[b]
+    for b in range(S.shape[1]):
+        ma[b] = a_[b] + bias if has_bias else a_[b]
+    if has_accel:
+        noise = noise_a[j - off[1]]
+        for b in range(S.shape[1]):
+            ma[b] = ma[b] + noise[b]
+    old = ring[max(0, j - delay) % (delay + 1)]
+    S[9, :] = old[0]
+    S[10, :] = old[1]
+    S[11, :] = old[2]
 
 
 @inline

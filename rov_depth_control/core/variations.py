@@ -15,7 +15,7 @@ estimators keep the scenario's nominal model (what the designer knows).
 
 from __future__ import annotations
 
-from typing import Any, Dict, Iterator, Mapping, Tuple
+from typing import Any, Dict, Iterator, Mapping, Optional, Tuple
 
 import numpy as np
 
@@ -68,7 +68,8 @@ def unit_draws(seeds) -> np.ndarray:
     return np.stack([one(s) for s in np.asarray(seeds)], axis=1)
 
 
-def vehicle(values: Mapping[str, Any], seeds) -> Mapping[str, Any]:
+def vehicle(values: Mapping[str, Any], seeds, draws: Optional[np.ndarray] = None
+            ) -> Mapping[str, Any]:
     """
     Return ``values`` with every spread parameter drawn for ``seeds``.
 
@@ -78,6 +79,8 @@ def vehicle(values: Mapping[str, Any], seeds) -> Mapping[str, Any]:
         The scenario.
     seeds : int or array of int
         One seed (the drawn values are floats) or a batch (arrays of shape (B,)).
+    draws : array, optional
+        ``unit_draws(seeds)``, if the caller has them already.
 
     Returns
     -------
@@ -88,7 +91,8 @@ def vehicle(values: Mapping[str, Any], seeds) -> Mapping[str, Any]:
     s = spreads(values)
     if not s:
         return values
-    draws = unit_draws(seeds)
+    if draws is None:
+        draws = unit_draws(seeds)
     single = np.ndim(seeds) == 0
     out = dict(values)
     for i, name in enumerate(VARIED):
