@@ -94,11 +94,11 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
         for b in range(n_lanes):
             r0[b] = target[b] - fit[b]
             a[b] = abs(r0[b])
-        count = np.empty(n_lanes, dtype=np.int64)
-        _count_below(r_limits, a, count)
+        iterations = np.empty(n_lanes, dtype=np.int64)
+        _count_below(r_limits, a, iterations)
         for b in range(n_lanes):
             use = a[b] > r_stop and ok[b] != 0.0 and norm2[b] > est_b
-            n = count[b] if use else 0
+            n = iterations[b] if use else 0
             fit[b] = (1.0 - q_pow[n]) * r0[b] / (norm2[b] if norm2[b] > est_b else est_b)
         for i in range(n_w):
             p, w = phi[i], weights[i]
