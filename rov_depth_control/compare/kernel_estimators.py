@@ -31,23 +31,30 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
     z_row, zd_row, zdd_row, d_hat_row = S[rep], S[rep + 1], S[rep + 2], S[8]
     thrust = S[4] if applied else S[5]  # training.uses_applied_thrust
     sigma, target, total, ok, acc = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
+    # d_hat where it is finite, else 0: modes.estimates_in_use. One loop per
+    # estimator, storing selects: each vectorizes.
+    if est_id == 0:
+        d_hat_row[:] = 0.0
+        return True
+    if est_id == 4:  # the exact drag model; est_a: c
+        for b in range(n_lanes):
+            z_dot = zd_row[b]
+            d_hat = est_a * z_dot * abs(z_dot)
+            d_hat_row[b] = d_hat if math.isfinite(d_hat) else 0.0
+        return True
+    if est_id == 6:  # INDI
+        for b in range(n_lanes):
+            z, z_dot = z_row[b], zd_row[b]
+            sg = (z_dot - rzd) + lam * (z - rz)
+            tg = thrust[b] - m * zdd_row[b]
+            d_hat = tg if math.isfinite(z + z_dot + sg + tg) else math.nan
+            d_hat_row[b] = d_hat if math.isfinite(d_hat) else 0.0
+        return True
     for b in range(n_lanes):
         z, z_dot = z_row[b], zd_row[b]
-        e, e_dot = z - rz, z_dot - rzd
-        sg = e_dot + lam * e
+        sg = (z_dot - rzd) + lam * (z - rz)
         tg = thrust[b] - m * zdd_row[b]
-        if est_id == 0:
-            d_hat = 0.0
-        elif est_id == 4:  # the exact drag model; est_a: c
-            d_hat = est_a * z_dot * abs(z_dot)
-        elif est_id == 6:  # INDI
-            d_hat = tg if math.isfinite(z + z_dot + sg + tg) else math.nan
-        else:
-            sigma[b], target[b], total[b] = sg, tg, z + z_dot + sg + tg
-            continue
-        d_hat_row[b] = d_hat if math.isfinite(d_hat) else 0.0  # modes.estimates_in_use
-    if est_id == 0 or est_id == 4 or est_id == 6:
-        return True
+        sigma[b], target[b], total[b] = sg, tg, z + z_dot + sg + tg
     if est_id == 1:  # the perceptron's features (1, z, z_dot)
         phi[0, :] = 1.0
         phi[1, :] = z_row
@@ -64,19 +71,20 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
         p = phi[i]
         for b in range(n_lanes):
             total[b] = total[b] + p[b]
+    # A sample that is not finite is trained on as a zero sample: nothing changes
+    # (the batch's masking).
     for b in range(n_lanes):
-        if math.isfinite(total[b]):
-            ok[b] = 1.0
-        else:  # trained on as a zero sample: nothing changes (the batch's masking)
-            ok[b] = 0.0
-            target[b] = 0.0
-            for i in range(n_w):
-                phi[i, b] = 0.0
+        finite = math.isfinite(total[b])
+        ok[b] = 1.0 if finite else 0.0
+        target[b] = target[b] if finite else 0.0
+    for i in range(n_w):
+        p = phi[i]
+        for b in range(n_lanes):
+            p[b] = p[b] if ok[b] != 0.0 else 0.0
     if est_id == 5:  # the disturbance observer; est_a: its gain
         w = weights[0]
         for b in range(n_lanes):
-            if ok[b] != 0.0:
-                w[b] = w[b] + est_a * (target[b] - w[b])
+            w[b] = w[b] + est_a * (target[b] - w[b]) if ok[b] != 0.0 else w[b]
     elif est_id == 3:
         if not _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc,
                            reg):

@@ -130,42 +130,47 @@ def _law(law_id, k, S, rep, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5
     """Write the law's command of every seed at tick k (core/law.py, ardusub.py)."""
     z_row, zd_row, zdd_row, d_hat, out = S[rep], S[rep + 1], S[rep + 2], S[8], S[3]
     integral_row, last_row = S[16], S[17]
-    for b in range(S.shape[1]):
-        z, z_dot = z_row[b], zd_row[b]
-        e, e_dot = z - rz, z_dot - rzd
-        if law_id == 0:  # Eq. 4
-            u = m * (rzdd - 2.0 * lam * e_dot - lam * lam * e) + d_hat[b]
-        elif law_id == 1:  # PID: c0 kd, c1 kp, c2 ki, c3 dt
+    # One loop per law, each storing selects rather than branching per seed, so that
+    # each vectorizes.
+    n = S.shape[1]
+    if law_id == 0:  # Eq. 4
+        for b in range(n):
+            e, e_dot = z_row[b] - rz, zd_row[b] - rzd
+            out[b] = m * (rzdd - 2.0 * lam * e_dot - lam * lam * e) + d_hat[b]
+    elif law_id == 1:  # PID: c0 kd, c1 kp, c2 ki, c3 dt
+        for b in range(n):
+            e, e_dot = z_row[b] - rz, zd_row[b] - rzd
             pd = m * rzdd - c0 * e_dot - c1 * e
             integral = integral_row[b] + c2 * c3 * e
             u = pd - integral
-            if abs(u) > limit and e * u < 0.0:
-                u = pd - integral_row[b]
-            else:
-                integral_row[b] = integral
-        elif law_id == 2:  # sliding mode: c0 drag, c1 gain, c2 boundary
+            hold = abs(u) > limit and e * u < 0.0  # anti-windup: the integral stays
+            out[b] = pd - integral_row[b] if hold else u
+            integral_row[b] = integral_row[b] if hold else integral
+    elif law_id == 2:  # sliding mode: c0 drag, c1 gain, c2 boundary
+        for b in range(n):
+            z_dot = zd_row[b]
+            e, e_dot = z_row[b] - rz, z_dot - rzd
             s = e_dot + lam * e
             switching = c1 * clip(s / c2, -1.0, 1.0)
-            u = m * (rzdd - lam * e_dot) + c0 * z_dot * abs(z_dot) - switching
-        else:  # ArduSub: c0 kp, c1 kv, c2 kpa, c3 kia, c4 kda, c5 imax, c6 up, c7 dn,
-            # c8 accel_max, c9 dt, c10 accel_limit
-            wanted = rzd + c0 * (rz - z)
+            out[b] = m * (rzdd - lam * e_dot) + c0 * z_dot * abs(z_dot) - switching
+    else:  # ArduSub: c0 kp, c1 kv, c2 kpa, c3 kia, c4 kda, c5 imax, c6 up, c7 dn,
+        # c8 accel_max, c9 dt, c10 accel_limit
+        derivative = c4 != 0.0 and k > 0
+        for b in range(n):
+            wanted = rzd + c0 * (rz - z_row[b])
             z_dot_t = clip(wanted, -c6, c7)
             ff = rzdd if z_dot_t == wanted else 0.0
-            z_ddot_t = clip(ff + c1 * (z_dot_t - z_dot), -c8, c8)
+            z_ddot_t = clip(ff + c1 * (z_dot_t - zd_row[b]), -c8, c8)
             a_e = z_ddot_t - zdd_row[b]
             integral = clip(integral_row[b] + c3 * c9 * a_e, -c5, c5)
             pd = c2 * a_e
-            if c4 != 0.0 and k > 0:
+            if derivative:
                 pd = pd + c4 * (a_e - last_row[b]) / c9
             last_row[b] = a_e
             a = pd + integral
-            if abs(a) > c10 and a_e * a > 0.0:
-                u = m * (pd + integral_row[b])
-            else:
-                integral_row[b] = integral
-                u = m * a
-        out[b] = u
+            hold = abs(a) > c10 and a_e * a > 0.0  # anti-windup: the integral stays
+            out[b] = m * (pd + integral_row[b]) if hold else m * a
+            integral_row[b] = integral_row[b] if hold else integral
 
 
 @jit
@@ -259,30 +264,38 @@ def _metrics(k, commands, z, rz, sums, last_out, peaks, tick_flags, limit, settl
     settle_out = last_out[i_settle]
     recover_out = last_out[n_settle + max(i_recover, 0)]
     peak_r = peaks[max(i_recover, 0)]
-    for b in range(commands.shape[0]):
-        u = commands[b]
+    # One pass per few sums: a loop that writes many arrays is not vectorized (the
+    # compiler's run-time checks that they do not overlap are too many).
+    n = commands.shape[0]
+    for b in range(n):
         e = z[b] - rz
-        e2 = e * e
-        abs_e = abs(e)
-        abs_u = abs(u)
-        sum_e2[b] = sum_e2[b] + e2
-        sum_abs_e[b] = sum_abs_e[b] + abs_e
+        sum_e2[b] = sum_e2[b] + e * e
+        sum_abs_e[b] = sum_abs_e[b] + abs(e)
+    for b in range(n):
+        u = commands[b]
         sum_u2[b] = sum_u2[b] + u * u
-        peak_u[b] = maximum(peak_u[b], abs_u)
+        peak_u[b] = maximum(peak_u[b], abs(u))
+    for b in range(n):
+        abs_u = abs(commands[b])
         saturated[b] = saturated[b] + (1.0 if abs_u > limit else 0.0)
         applied = abs_u if abs_u < limit or abs_u != abs_u else limit
         sum_power[b] = sum_power[b] + applied * math.sqrt(applied)
-        if k > 0:
-            du = u - u_last[b]
+    if k > 0:
+        for b in range(n):
+            du = commands[b] - u_last[b]
             sum_du2[b] = sum_du2[b] + du * du
-        u_last[b] = u
-        if abs_e > settle_tol:
-            settle_out[b] = t
-        if settled:
-            peak_e[b] = maximum(peak_e[b], abs_e)
-            sum_settled_e2[b] = sum_settled_e2[b] + e2
-        if i_recover >= 0:
-            if abs_e > recover_tol:
-                recover_out[b] = t
+    for b in range(n):
+        u_last[b] = commands[b]
+    for b in range(n):
+        settle_out[b] = t if abs(z[b] - rz) > settle_tol else settle_out[b]
+    if settled:
+        for b in range(n):
+            e = z[b] - rz
+            peak_e[b] = maximum(peak_e[b], abs(e))
+            sum_settled_e2[b] = sum_settled_e2[b] + e * e
+    if i_recover >= 0:
+        for b in range(n):
+            abs_e = abs(z[b] - rz)
+            recover_out[b] = t if abs_e > recover_tol else recover_out[b]
             if in_window:
                 peak_r[b] = maximum(peak_r[b], abs_e)
