@@ -264,19 +264,15 @@ def _metrics(k, commands, z, rz, sums, last_out, peaks, tick_flags, limit, settl
     settle_out = last_out[i_settle]
     recover_out = last_out[n_settle + max(i_recover, 0)]
     peak_r = peaks[max(i_recover, 0)]
-    # One pass per few sums: a loop that writes many arrays is not vectorized (the
-    # compiler's run-time checks that they do not overlap are too many).
+    # Passes of a few sums each, with no branch inside: each vectorizes.
     n = commands.shape[0]
     for b in range(n):
-        e = z[b] - rz
+        u, e = commands[b], z[b] - rz
+        abs_u = abs(u)
         sum_e2[b] = sum_e2[b] + e * e
         sum_abs_e[b] = sum_abs_e[b] + abs(e)
-    for b in range(n):
-        u = commands[b]
         sum_u2[b] = sum_u2[b] + u * u
-        peak_u[b] = maximum(peak_u[b], abs(u))
-    for b in range(n):
-        abs_u = abs(commands[b])
+        peak_u[b] = maximum(peak_u[b], abs_u)
         saturated[b] = saturated[b] + (1.0 if abs_u > limit else 0.0)
         applied = abs_u if abs_u < limit or abs_u != abs_u else limit
         sum_power[b] = sum_power[b] + applied * math.sqrt(applied)
@@ -286,7 +282,6 @@ def _metrics(k, commands, z, rz, sums, last_out, peaks, tick_flags, limit, settl
             sum_du2[b] = sum_du2[b] + du * du
     for b in range(n):
         u_last[b] = commands[b]
-    for b in range(n):
         settle_out[b] = t if abs(z[b] - rz) > settle_tol else settle_out[b]
     if settled:
         for b in range(n):
