@@ -32,7 +32,8 @@ from typing import Any, Dict, Mapping, Tuple
 import numpy as np
 
 from . import engine
-from .kernels import ESTIMATORS, fly_block, LAWS, read, STATE, SUMS
+from .kernels import (ESTIMATORS, fly_block, LAWS, read, standard_normals, STATE, SUMS,
+                      transpose_scaled)
 from .tasks import ChunkResult, ChunkTask
 from ..core import (estimators, law, plant, schedule, sensors, training, trajectory,
                     variations)
@@ -40,6 +41,8 @@ from ..core.simulation import Grid, NS
 
 # Control ticks per kernel call: each stream's block is then ~1 MB per 100 seeds.
 BLOCK_TICKS = 500
+# Seeds whose noise is drawn (row by row) before it is laid out by sample: 10 MB for 40 s.
+_DRAW_SEEDS = 64
 
 
 class _Streams:
@@ -68,11 +71,13 @@ class _Streams:
             self.draws = kept[1]
             return
         self._kept.pop(stream, None)  # free the last one before drawing the next
-        draws = np.empty((len(seeds), total))
-        for s, row in zip(seeds, draws):
-            plant.noise_generator(s, stream).standard_normal(out=row)
-        draws *= self.std
-        draws = np.ascontiguousarray(draws.T)  # (samples, seeds): a step reads one row
+        draws = np.empty((total, len(seeds)))  # (samples, seeds): a step reads one row
+        rows = np.empty((min(len(seeds), _DRAW_SEEDS), total))
+        for s0 in range(0, len(seeds), _DRAW_SEEDS):
+            block = seeds[s0:s0 + _DRAW_SEEDS]
+            for s, row in zip(block, rows):
+                standard_normals(plant.noise_generator(s, stream), row)
+            transpose_scaled(rows[:len(block)], self.std, draws, s0)
         self._kept[stream] = (key, draws)
         self.draws = draws
 

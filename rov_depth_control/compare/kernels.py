@@ -294,3 +294,22 @@ def _metrics(k, commands, z, rz, sums, last_out, peaks, tick_flags, limit, settl
             recover_out[b] = t if abs_e > recover_tol else recover_out[b]
             if in_window:
                 peak_r[b] = maximum(peak_r[b], abs_e)
+
+
+@jit
+def standard_normals(generator, out):
+    """Fill out with generator.standard_normal() draws: numpy's very numbers, compiled."""
+    for i in range(out.shape[0]):
+        out[i] = generator.standard_normal()
+
+
+@jit
+def transpose_scaled(rows, std, out, first):
+    """out[j, first + s] = rows[s, j] * std: seeds' rows of draws laid out by sample."""
+    n_seeds, n = rows.shape
+    for j0 in range(0, n, 64):  # 64 samples of every seed at a time: cache lines reused
+        j1 = min(j0 + 64, n)
+        for s in range(n_seeds):
+            row = rows[s]
+            for j in range(j0, j1):
+                out[j, first + s] = row[j] * std
