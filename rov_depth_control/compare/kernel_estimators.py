@@ -235,15 +235,14 @@ def _replace_products(out, old_a, old_b, new_a, new_b):
 @inline
 def _count_below(table, a, out):
     """Set out[b] to how many entries of the ascending table are < a[b] (np.searchsorted)."""
-    # A binary search whose steps depend on the table's length only: no branch per
-    # seed, so a comparison's outcome costs no misprediction.
+    # Entry by entry, every seed at once (a vectorized compare and add), until no
+    # seed is above the entry: as many passes as the largest count needs.
     out[:] = 0
-    size = table.shape[0]
-    while size > 1:
-        half = size // 2
+    for t in range(table.shape[0]):
+        limit, above = table[t], 0
         for b in range(a.shape[0]):
-            i = out[b] + half
-            out[b] = i if table[i] < a[b] else out[b]
-        size -= half
-    for b in range(a.shape[0]):
-        out[b] = out[b] + (1 if table[out[b]] < a[b] else 0)
+            hit = 1 if limit < a[b] else 0
+            out[b] = out[b] + hit
+            above = above + hit
+        if above == 0:
+            break
