@@ -18,12 +18,14 @@ Both use only correctly rounded operations (``exp`` from :mod:`.fpmath`, no
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Callable, Dict, List, Mapping, Tuple
 
 import numpy as np
 
 from . import fpmath
+from .elementwise import ScalarOps
 from .estimator_base import dot, Estimator, NoEstimator
 from .observers import DisturbanceObserver, ExactModel, Indi
 
@@ -220,7 +222,15 @@ def cholesky_solve(ops, a, b) -> List[Any]:
     included), so a batch's solutions are its single vehicles' bit for bit. A
     pivot that is not positive (a not positive definite, or NaN) gives NaN.
     For n = 7 this is 2x faster on a batch than LAPACK's per-matrix solve.
+    Floats go to the same solve written out for n (:func:`_float_solver`).
     """
+    if ops is ScalarOps:
+        return _float_solver(len(b))(a, b)
+    return _cholesky_loop(ops, a, b)
+
+
+def _cholesky_loop(ops, a, b) -> List[Any]:
+    """:func:`cholesky_solve` as loops over the entries, with ``ops``' functions."""
     n = len(b)
     low = [[None] * n for _ in range(n)]
     for j in range(n):
@@ -247,6 +257,44 @@ def cholesky_solve(ops, a, b) -> List[Any]:
             s = s - low[k][i] * x[k]
         x[i] = s / low[i][i]
     return x
+
+
+@functools.lru_cache(maxsize=None)
+def _float_solver(n: int) -> Callable[[List[List[float]], List[float]], List[float]]:
+    """
+    Return :func:`_cholesky_loop` on floats for an n x n system, as straight-line code.
+
+    Every entry is one expression of local names in the loop's order: Python
+    evaluates ``s - p - q`` as ``(s - p) - q``, and ``sqrt(s) if s > 0.0 else
+    nan`` is ``ScalarOps.sqrt_positive``. Without the loops' indexing and calls
+    a 7 x 7 solve takes about a fifth of the loops' time.
+    """
+    def low(i, j):
+        return f'l{i}_{j}'
+
+    def chain(first, terms):
+        return first + ''.join(f' - {p} * {q}' for p, q in terms)
+
+    lines = ['def solve(a, b):']
+    lines += [f'    {", ".join(f"a{i}_{j}" for j in range(n))}, = a[{i}]' for i in range(n)]
+    lines.append(f'    {", ".join(f"b{i}" for i in range(n))}, = b')
+    for j in range(n):  # column j of L: its pivot, then the entries below it
+        diag = chain(f'a{j}_{j}', [(low(j, k), low(j, k)) for k in range(j)])
+        lines.append(f'    s = {diag}')
+        lines.append(f'    {low(j, j)} = sqrt(s) if s > 0.0 else nan')
+        for i in range(j + 1, n):
+            entry = chain(f'a{i}_{j}', [(low(i, k), low(j, k)) for k in range(j)])
+            lines.append(f'    {low(i, j)} = ({entry}) / {low(j, j)}')
+    for i in range(n):  # L y = b
+        lines.append(f'    y{i} = ({chain(f"b{i}", [(low(i, k), f"y{k}") for k in range(i)])})'
+                     f' / {low(i, i)}')
+    for i in reversed(range(n)):  # L^T x = y
+        terms = [(low(k, i), f'x{k}') for k in range(i + 1, n)]
+        lines.append(f'    x{i} = ({chain(f"y{i}", terms)}) / {low(i, i)}')
+    lines.append(f'    return [{", ".join(f"x{i}" for i in range(n))}]')
+    scope = {'sqrt': math.sqrt, 'nan': math.nan}
+    exec(compile('\n'.join(lines), f'<cholesky_solve n={n}>', 'exec'), scope)
+    return scope['solve']
 
 
 ESTIMATORS: Dict[str, Callable[..., Estimator]] = {

@@ -176,3 +176,20 @@ def test_cholesky_solve_is_a_solve_and_the_same_bits_for_a_batch():
         assert single == batch[k].tolist()
     not_pd = -np.eye(3)
     assert all(math.isnan(x) for x in E.cholesky_solve(ScalarOps, not_pd.tolist(), [1.0] * 3))
+
+
+@pytest.mark.parametrize('n', [1, 2, 7, 9])
+def test_the_written_out_float_solve_is_the_loops_bit_for_bit(n):
+    from rov_depth_control.core.elementwise import ScalarOps
+    rng = np.random.default_rng(n)
+    for trial in range(300):
+        g = rng.normal(0, 10.0 ** rng.integers(-4, 4), (n + 3, n))
+        a = g.T @ g + 1e-9 * np.eye(n)
+        if trial % 3 == 1:  # not symmetric, often not positive definite
+            a += rng.normal(0, 1, (n, n))
+        if trial % 5 == 2:
+            a[rng.integers(n), rng.integers(n)] = rng.choice([np.nan, np.inf, 1e308])
+        b = rng.normal(0, 1, n)
+        loops = E._cholesky_loop(ScalarOps, a.tolist(), b.tolist())
+        written_out = E.cholesky_solve(ScalarOps, a.tolist(), b.tolist())
+        assert np.array(written_out).tobytes() == np.array(loops).tobytes()
