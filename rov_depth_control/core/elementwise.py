@@ -32,7 +32,9 @@ class ScalarOps:
 
     @staticmethod
     def clip_all(xs, lim):
-        if max(xs, default=0.0) <= lim and min(xs, default=0.0) >= -lim:
+        # The list itself where every entry is within the limits (the usual case);
+        # a clipped copy has the same values there.
+        if not xs or (max(xs) <= lim and min(xs) >= -lim):
             return xs
         return [-lim if x < -lim else (lim if x > lim else x) for x in xs]
 

@@ -68,24 +68,27 @@ class Estimator:
 
     def step(self, inp: EstimatorInput):
         """Train on this sample, then return d_hat [N] (NaN where the input is not finite)."""
-        ops = self.ops
         phi = self.features(inp)
         # One test for all inputs: a sum is finite iff every term is (or it overflowed,
-        # which is as absurd an input).
-        ok = ops.isfinite(sum(phi, inp.z + inp.z_dot + inp.sigma + inp.target))
-        bad = ops.count(~ok if self.batch is not None else not ok)
+        # which is as absurd an input). Non-finite inputs are not learned from (a NaN
+        # would poison every weight), and bounded weights cannot grow without limit.
+        total = sum(phi, inp.z + inp.z_dot + inp.sigma + inp.target)
+        if self.batch is None:  # one vehicle: the same steps on floats, no masks
+            if not math.isfinite(total):
+                self.rejected += 1
+                return math.nan
+            self.train(phi, inp.target, True)
+            self.weights = w = elementwise.ScalarOps.clip_all(self.weights, self.weight_limit)
+            return dot(w, phi)
+        ok = np.isfinite(total)
+        bad = int(np.count_nonzero(~ok))
         target = inp.target
         if bad:
-            # Non-finite inputs are not learned from (a NaN would poison every weight).
             self.rejected += bad
-            if self.batch is None:
-                return math.nan
             phi = [np.where(ok, p, 0.0) for p in phi]
             target = np.where(ok, target, 0.0)
         self.train(phi, target, ok)
-        lim = self.weight_limit
-        # Bounded weights: a diverging update cannot grow without limit.
-        self.weights = ops.clip_all(self.weights, lim)
+        self.weights = self.ops.clip_all(self.weights, self.weight_limit)
         d_hat = dot(self.weights, phi)
         return d_hat if not bad else np.where(ok, d_hat, np.nan)
 
