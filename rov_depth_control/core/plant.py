@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Any, Mapping, Tuple
+from typing import Any, Iterator, Mapping, Tuple
 
 import numpy as np
 
@@ -85,6 +85,13 @@ def external_force(t: float, params: PlantParams) -> float:
     if params.wave_force_amplitude:
         f = f + params.wave_force_amplitude * math.sin(2.0 * math.pi * t / params.wave_period)
     return f
+
+
+def constant_external_force(params: PlantParams):
+    """Return F_ext [N] where it is the same at every t (no payload, no waves), else None."""
+    if params.payload_force or params.wave_force_amplitude:
+        return None
+    return external_force(0.0, params)
 
 
 def disturbance(z_dot, params: PlantParams, t: float = 0.0):
@@ -233,18 +240,33 @@ class NoiseSource:
     def next(self):  # noqa: A003 (public API: simulation.py and test_plant.py call .next())
         """Return the next noise sample: a float for one seed, an array for a batch."""
         if self._pos == self._chunk:
-            # One row per seed, filled in place (a stacked copy would cost more than
-            # drawing the samples); a step's samples are then column ``pos``.
-            buf = self._np.empty((len(self._gens), self._chunk))
-            for g, row in zip(self._gens, buf):
-                g.standard_normal(out=row)
-            buf *= self._std
-            # One vehicle: plain floats, cheaper to hand out one at a time.
-            self._buf = buf[0].tolist() if self._scalar else buf.T
-            self._pos = 0
+            self._draw()
         sample = self._buf[self._pos]
         self._pos += 1
         return sample
+
+    def samples(self) -> Iterator[Any]:
+        """
+        Yield the samples :meth:`next` would return from here on, at less cost per sample.
+
+        One source serves one of the two: a sample this took is not :meth:`next`'s.
+        """
+        while True:
+            if self._pos == self._chunk:
+                self._draw()
+            rest, self._pos = self._buf[self._pos:], self._chunk
+            yield from rest
+
+    def _draw(self) -> None:
+        # One row per seed, filled in place (a stacked copy would cost more than
+        # drawing the samples); a step's samples are then column ``pos``.
+        buf = self._np.empty((len(self._gens), self._chunk))
+        for g, row in zip(self._gens, buf):
+            g.standard_normal(out=row)
+        buf *= self._std
+        # One vehicle: plain floats, cheaper to hand out one at a time.
+        self._buf = buf[0].tolist() if self._scalar else buf.T
+        self._pos = 0
 
 
 class Plant:
@@ -278,8 +300,9 @@ class Plant:
         self.thrust = 0.0 if single else np.zeros(shape)  # what the thrusters deliver [N]
         self._noise = NoiseSource(seed, params.noise_std)
         self._single = single
-        # (params, thruster_gain, max step per step of them): once per params, not per step
-        self._lag = (None, 1.0, 0.0)
+        self._noise_samples = self._noise.samples()
+        # What step() takes from the params (_derive), once per params, not per step
+        self._derived = (None,)
         self.steps = 0
         self.saturated_steps = 0
 
@@ -300,23 +323,45 @@ class Plant:
 
         The thrusters: dead zone, saturation, then the lag (the exact step
         response of a first-order lag) with the rate limit; each skipped where
-        its parameter is 0.
+        its parameter is 0. Then :func:`update`'s RK4 step.
         """
         p = self.params
-        u = float(u_cmd) if self._single else u_cmd
-        if p.thruster_deadband:
-            u = dead_zone(u, p)
-        u_sat = saturate(u, p)
+        derived = self._derived
+        if derived[0] is not p:  # params may be replaced while running (the node's updates)
+            derived = self._derived = self._derive(p)
+        _, lagged, a, max_step, c_m, force = derived
         if self._single:
-            self.saturated_steps += u_sat != u
+            u = float(u_cmd)
+            if p.thruster_deadband:
+                u = dead_zone(u, p)
+            lim = p.thrust_limit
+            u_sat = -lim if u < -lim else (lim if u > lim else u)  # saturate() of a float
+            if u_sat != u:  # NaN included, as in the arrays' count
+                self.saturated_steps += 1
+        else:
+            u = u_cmd
+            if p.thruster_deadband:
+                u = dead_zone(u, p)
+            u_sat = saturate(u, p)
         u = u_sat
-        if self._lag[0] is not p:  # params may be replaced while running (the node's updates)
-            self._lag = (p, thruster_gain(p, self.dt), p.thruster_rate_limit * self.dt)
-        _, a, max_step = self._lag
-        if a != 1.0 or max_step:
+        if lagged:
             u = thruster_response(self.thrust, u, a, max_step)
         self.thrust = u
-        self.z, self.z_dot, self.z_ddot = update(self.t, (self.z, self.z_dot), u, p, self.dt,
-                                                 self._noise.next())
+        if force is None:
+            force = external_force(self.steps * self.dt, p)
+        # update() with its quotient c/m and a constant F_ext taken once per params
+        b = (u + force) / p.mass + next(self._noise_samples)
+        self.z, self.z_dot, self.z_ddot = rk4(self.z, self.z_dot, b, c_m, self.dt)
         self.steps += 1
         return u
+
+    def _derive(self, p: PlantParams):
+        """
+        Return what :meth:`step` takes from params ``p``, as a tuple.
+
+        (p, whether the thrusters lag or are rate limited, their gain and max
+        step per step, c/m, :func:`constant_external_force`).
+        """
+        a, max_step = thruster_gain(p, self.dt), p.thruster_rate_limit * self.dt
+        return (p, a != 1.0 or bool(max_step), a, max_step, p.drag_coefficient / p.mass,
+                constant_external_force(p))
