@@ -104,4 +104,4 @@ class NoEstimator(Estimator):
     kind = 'none'
 
     def step(self, inp):
-        return self.ops.zeros(self.batch)
+        return 0.0 if self.batch is None else np.zeros(self.batch)

@@ -336,7 +336,7 @@ class Plant:
                 u = dead_zone(u, p)
             lim = p.thrust_limit
             u_sat = -lim if u < -lim else (lim if u > lim else u)  # saturate() of a float
-            if u_sat != u:  # NaN included, as in the arrays' count
+            if u_sat != u:  # a NaN command counts too (NaN != NaN)
                 self.saturated_steps += 1
         else:
             u = u_cmd

@@ -94,6 +94,12 @@ class DepthSensor:
         self._noise = NoiseSource(seed, float(values['depth_sensor_noise']),
                                   stream=_PRESSURE_STREAM)
 
+    @property
+    def reports_true_state(self) -> bool:
+        """Whether :meth:`read` returns the true state as it is (every term's parameter 0)."""
+        return (self.exact and not self.resolution and not self.bias
+                and self._accel_noise is None and not self.delay)
+
     def read(self, j: int, z, z_dot, z_ddot) -> Tuple[Any, Any, Any]:
         """Return what the vehicle reports at plant sample ``j`` of the true (z, z_dot, z_ddot)."""
         measured = self.measure(j, z, z_dot, z_ddot)

@@ -11,12 +11,14 @@ control tick to an observer: :func:`simulate` records the whole time series
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import itertools
 from typing import Any, Dict, Mapping, Optional
 
 import numpy as np
 
 from . import (controllers, law, modes, plant, schedule, sensors, training, trajectory,
                variations)
+from .estimator_base import NoEstimator
 from .estimators import make_estimator
 
 NS = schedule.NS
@@ -90,45 +92,88 @@ def closed_loop(values: Mapping[str, Any], seeds, observer) -> None:
     d_hat = u = u_cmd = zero
     commands = [zero, zero]  # of ticks k-2 and k-1: a step applies one of them (ZOH)
     # Local names: this loop runs 10^4-10^5 times per case.
-    tick_for_step, reference, step, read = (schedule.tick_for_step, trajectory.reference,
-                                            pl.step, sensor.read)
+    reference, step, read = trajectory.reference, pl.step, sensor.read
     has_step_behind, sample = training.has_step_behind, training.sample
+    observe_sample, observe_tick = observer.sample, observer.tick
+    true_state = sensor.reports_true_state  # no call per sample then
     # The law never applies a non-finite estimate (conventional FL instead).
     in_use = modes.estimate_in_use if single else modes.estimates_in_use
-    j = 0
+    trains = not isinstance(est, NoEstimator)  # conventional FL: d_hat is 0 at every tick
+    j = 0  # the latest plant sample
     for k in range(grid.n_ticks):
         tk = k * t_c
-        while (j + 1) * t_p <= tk:
-            # ZOH: the command of the latest tick at or before t_j (k-1 or k-2).
-            u_cmd = commands[tick_for_step(j, t_p, t_c) - k + 2]
+        # The steps to sample tk // t_p, the one tick k uses (schedule.sample_for_tick).
+        for j in range(j + 1, tk // t_p + 1):
+            # ZOH: the command of the latest tick at or before the step's start (k-1 or
+            # k-2): schedule.tick_for_step(j - 1, t_p, t_c), inline.
+            u_cmd = commands[((j - 1) * t_p) // t_c - k + 2]
             u = step(u_cmd)
-            j += 1
-            reported = read(j, pl.z, pl.z_dot, pl.z_ddot)
-            observer.sample(j, pl, reported)
+            reported = ((pl.z, pl.z_dot, pl.z_ddot) if true_state
+                        else read(j, pl.z, pl.z_dot, pl.z_ddot))
+            observe_sample(j, pl, reported)
         ref = reference(tk / NS, tp_)
         z, z_dot, z_ddot = reported
         command = control(z, z_dot, ref, d_hat, z_ddot)
-        if has_step_behind(j * t_p, t_p):  # sample 0: nothing to learn from yet
+        if trains and has_step_behind(j * t_p, t_p):  # sample 0: nothing to learn from yet
             # Algs. 1-3 on sample j; u: the thrust over the step that produced it,
             # applied or commanded (estimator_thrust).
             d_hat = in_use(est.step(sample(z, z_dot, z_ddot, ref, u if applied else u_cmd,
                                            m, lam)))
         commands = [commands[1], command]
-        observer.tick(k, ref, command, d_hat)
+        observe_tick(k, ref, command, d_hat)
 
 
 class _Recorder:
-    """Observer keeping every sample and tick: the whole time series."""
+    """
+    Observer keeping every sample and tick of one vehicle: the whole time series.
 
-    def __init__(self, grid: Grid, batch: Optional[int]):
-        def buf(n, shape=()):
-            # One vehicle: a list of floats (numpy scalars are slower); a batch: one array.
-            return [0.0] * n if batch is None else np.empty((n,) + shape)
+    Samples and ticks are kept as tuples of floats, and the true d is computed
+    once at the end (:meth:`series`) from the plant's true velocities: the
+    same operations as per sample (Plant.disturbance), far fewer calls. The
+    plant's params are those of the whole run (closed_loop never replaces them).
+    """
 
-        lanes = () if batch is None else (batch,)
-        self.samples = {n: buf(grid.n_samples, lanes) for n in ('z', 'z_dot', 'z_ddot', 'd')}
-        self.ticks = {n: buf(grid.n_ticks, lanes) for n in ('u', 'd_hat')}
-        self.ticks.update({n: buf(grid.n_ticks) for n in ('z_d', 'z_dot_d', 'z_ddot_d')})
+    def __init__(self, grid: Grid):
+        self.reported = [None] * grid.n_samples  # (z, z_dot, z_ddot) as reported
+        self.true_z_dot = [0.0] * grid.n_samples
+        self.ticks = [None] * grid.n_ticks  # (z_d, z_dot_d, z_ddot_d, u, d_hat)
+        self.plant = None
+
+    def sample(self, j, pl, reported):
+        self.reported[j] = reported
+        self.true_z_dot[j] = pl.z_dot
+        self.plant = pl
+
+    def tick(self, k, ref, u, d_hat):
+        self.ticks[k] = ref + (u, d_hat)
+
+    def series(self):
+        """Return ({name: samples}, {name: ticks}), each series its own float array."""
+        reported, ticks = _columns(self.reported, 3), _columns(self.ticks, 5)
+        p, dt = self.plant.params, self.plant.dt
+        if plant.constant_external_force(p) is None:  # F_ext(t): per sample
+            d = [plant.disturbance(v, p, j * dt) for j, v in enumerate(self.true_z_dot)]
+        else:  # element-wise: the same correctly rounded operations
+            d = plant.disturbance(np.array(self.true_z_dot, dtype=float), p)
+        s = dict(zip(('z', 'z_dot', 'z_ddot'), reported), d=np.asarray(d, dtype=float))
+        return s, dict(zip(('z_d', 'z_dot_d', 'z_ddot_d', 'u', 'd_hat'), ticks))
+
+
+def _columns(rows, width: int):
+    """Return the columns of ``rows`` (tuples of ``width`` floats) as contiguous arrays."""
+    flat = np.fromiter(itertools.chain.from_iterable(rows), float, len(rows) * width)
+    return [c.copy() for c in flat.reshape(-1, width).T]  # faster than np.array(rows)
+
+
+class _BatchRecorder:
+    """Observer keeping every sample and tick of a batch of vehicles, as arrays."""
+
+    def __init__(self, grid: Grid, batch: int):
+        self.batch = batch
+        self.samples = {n: np.empty((grid.n_samples, batch))
+                        for n in ('z', 'z_dot', 'z_ddot', 'd')}
+        self.ticks = {n: np.empty((grid.n_ticks, batch)) for n in ('u', 'd_hat')}
+        self.ticks.update({n: np.empty(grid.n_ticks) for n in ('z_d', 'z_dot_d', 'z_ddot_d')})
 
     def sample(self, j, pl, reported):
         s = self.samples
@@ -139,6 +184,13 @@ class _Recorder:
         t = self.ticks
         t['z_d'][k], t['z_dot_d'][k], t['z_ddot_d'][k] = ref
         t['u'][k], t['d_hat'][k] = u, d_hat
+
+    def series(self):
+        """Return ({name: samples}, {name: ticks}), every series with the trailing axis B."""
+        t = dict(self.ticks)
+        for n in ('z_d', 'z_dot_d', 'z_ddot_d'):
+            t[n] = np.repeat(t[n][:, None], self.batch, axis=1)
+        return self.samples, t
 
 
 def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
@@ -183,13 +235,9 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
     """
     values = controllers.configure(values, kind) if kind else dict(values)
     grid = Grid(values)
-    rec = _Recorder(grid, None if seeds is None else len(seeds))
+    rec = _Recorder(grid) if seeds is None else _BatchRecorder(grid, len(seeds))
     closed_loop(values, seeds, rec)
-    s, t = ({n: np.asarray(x, dtype=float) for n, x in d.items()}
-            for d in (rec.samples, rec.ticks))
-    if seeds is not None:  # every series of a batch has the trailing axis B
-        for n in ('z_d', 'z_dot_d', 'z_ddot_d'):
-            t[n] = np.repeat(t[n][:, None], len(seeds), axis=1)
+    s, t = rec.series()
     name = controllers.name_of(values)
     return SimulationResult(name, np.arange(grid.n_samples, dtype=np.int64) * grid.t_p,
                             s['z'], s['z_dot'], s['z_ddot'], s['d'],
