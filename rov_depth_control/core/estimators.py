@@ -18,6 +18,7 @@ Both use only correctly rounded operations (``exp`` from :mod:`.fpmath`, no
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 from typing import Any, Callable, Dict, List, Mapping, Tuple
@@ -74,9 +75,19 @@ class _NormalizedInnerLoop(Estimator):
         return ops.where(a > self._r_stop, n, 0) * 1.0
 
     def train(self, phi, target, ok):
-        ops = self.ops
         norm2 = dot(phi, phi)
         r0 = target - dot(self.weights, phi)
+        if self.batch is None:  # one vehicle: the steps below on floats, without ops' calls
+            a = abs(r0)
+            n = 0.0
+            if ok and norm2 > _MIN_FEATURE_NORM2 and a > self._r_stop:
+                n = float(bisect.bisect_left(self._r_limits, a))  # iterations_needed
+            self.last_iterations = n
+            norm2 = norm2 if norm2 > _MIN_FEATURE_NORM2 else _MIN_FEATURE_NORM2
+            gain = (1.0 - self._q_pow[int(n)]) * r0 / norm2
+            self.weights = [w + gain * p for w, p in zip(self.weights, phi)]
+            return
+        ops = self.ops
         n = self.iterations_needed(r0)
         active = ok & (norm2 > _MIN_FEATURE_NORM2)
         n = ops.where(active, n, 0.0)
