@@ -11,7 +11,6 @@ control tick to an observer: :func:`simulate` records the whole time series
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-import itertools
 from typing import Any, Dict, Mapping, Optional
 
 import numpy as np
@@ -127,42 +126,43 @@ class _Recorder:
     """
     Observer keeping every sample and tick of one vehicle: the whole time series.
 
-    Samples and ticks are kept as tuples of floats, and the true d is computed
-    once at the end (:meth:`series`) from the plant's true velocities: the
-    same operations as per sample (Plant.disturbance), far fewer calls. The
-    plant's params are those of the whole run (closed_loop never replaces them).
+    Series are lists of floats (no tuples kept: the cyclic garbage collector
+    would traverse every one), and the true d is computed once at the end
+    (:meth:`series`) from the plant's true velocities: the same operations as
+    per sample (Plant.disturbance), far fewer calls. The plant's params are
+    those of the whole run (closed_loop never replaces them).
     """
 
+    SAMPLES = ('z', 'z_dot', 'z_ddot')  # as reported
+    TICKS = ('z_d', 'z_dot_d', 'z_ddot_d', 'u', 'd_hat')
+
     def __init__(self, grid: Grid):
-        self.reported = [None] * grid.n_samples  # (z, z_dot, z_ddot) as reported
-        self.true_z_dot = [0.0] * grid.n_samples
-        self.ticks = [None] * grid.n_ticks  # (z_d, z_dot_d, z_ddot_d, u, d_hat)
+        self.z, self.z_dot, self.z_ddot, self.true_z_dot = (
+            [0.0] * grid.n_samples for _ in range(4))
+        self.z_d, self.z_dot_d, self.z_ddot_d, self.u, self.d_hat = (
+            [0.0] * grid.n_ticks for _ in range(5))
         self.plant = None
 
     def sample(self, j, pl, reported):
-        self.reported[j] = reported
+        self.z[j], self.z_dot[j], self.z_ddot[j] = reported
         self.true_z_dot[j] = pl.z_dot
         self.plant = pl
 
     def tick(self, k, ref, u, d_hat):
-        self.ticks[k] = ref + (u, d_hat)
+        self.z_d[k], self.z_dot_d[k], self.z_ddot_d[k] = ref
+        self.u[k] = u
+        self.d_hat[k] = d_hat
 
     def series(self):
-        """Return ({name: samples}, {name: ticks}), each series its own float array."""
-        reported, ticks = _columns(self.reported, 3), _columns(self.ticks, 5)
+        """Return ({name: samples}, {name: ticks}), each series a float array."""
         p, dt = self.plant.params, self.plant.dt
         if plant.constant_external_force(p) is None:  # F_ext(t): per sample
             d = [plant.disturbance(v, p, j * dt) for j, v in enumerate(self.true_z_dot)]
         else:  # element-wise: the same correctly rounded operations
             d = plant.disturbance(np.array(self.true_z_dot, dtype=float), p)
-        s = dict(zip(('z', 'z_dot', 'z_ddot'), reported), d=np.asarray(d, dtype=float))
-        return s, dict(zip(('z_d', 'z_dot_d', 'z_ddot_d', 'u', 'd_hat'), ticks))
-
-
-def _columns(rows, width: int):
-    """Return the columns of ``rows`` (tuples of ``width`` floats) as contiguous arrays."""
-    flat = np.fromiter(itertools.chain.from_iterable(rows), float, len(rows) * width)
-    return [c.copy() for c in flat.reshape(-1, width).T]  # faster than np.array(rows)
+        s = {n: np.array(getattr(self, n), dtype=float) for n in self.SAMPLES}
+        s['d'] = np.asarray(d, dtype=float)
+        return s, {n: np.array(getattr(self, n), dtype=float) for n in self.TICKS}
 
 
 class _BatchRecorder:
