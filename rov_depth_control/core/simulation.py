@@ -159,10 +159,15 @@ class _Recorder:
         if plant.constant_external_force(p) is None:  # F_ext(t): per sample
             d = [plant.disturbance(v, p, j * dt) for j, v in enumerate(self.true_z_dot)]
         else:  # element-wise: the same correctly rounded operations
-            d = plant.disturbance(np.array(self.true_z_dot, dtype=float), p)
-        s = {n: np.array(getattr(self, n), dtype=float) for n in self.SAMPLES}
+            d = plant.disturbance(_array(self.true_z_dot), p)
+        s = {n: _array(getattr(self, n)) for n in self.SAMPLES}
         s['d'] = np.asarray(d, dtype=float)
-        return s, {n: np.array(getattr(self, n), dtype=float) for n in self.TICKS}
+        return s, {n: _array(getattr(self, n)) for n in self.TICKS}
+
+
+def _array(floats) -> np.ndarray:
+    """Return a list of floats as an array (fromiter: a third faster than np.array)."""
+    return np.fromiter(floats, float, len(floats))
 
 
 class _BatchRecorder:
