@@ -5,7 +5,8 @@ numba for the compiled engine: its cache, its decorators, the core's scalar func
 caller (a call would pass arrays with their reference counts, several times
 per seed and step). Compiled code is cached on disk (numba's cache) under a
 directory named by a hash of the compiled files and the core's sources, so a
-change of either never loads a stale kernel.
+change of either never loads a stale kernel, and the same sources load it
+wherever they are (another clone, another install): :class:`SourcesLocator`.
 """
 
 from __future__ import annotations
@@ -22,21 +23,53 @@ from ..core.simulation import NS
 _SOURCES = ('jit.py', 'kernels.py', 'kernel_estimators.py')
 
 
-def _cache_dir() -> str:
-    """Return a numba cache directory per version of the kernels and the core they repeat."""
+def _sources_digest() -> str:
+    """Return a hash of the compiled files and the core they repeat: a name per version."""
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for path in sorted([*(here / n for n in _SOURCES), *(here.parent / 'core').glob('*.py')]):
         digest.update(path.read_bytes())
-    base = Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache'))
-    return str(base / 'rov_depth_control' / 'numba' / digest.hexdigest()[:16])
+    return digest.hexdigest()[:16]
 
 
-os.environ.setdefault('NUMBA_CACHE_DIR', _cache_dir())
+_DIGEST = _sources_digest()
+_BASE = Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache'))
+os.environ.setdefault('NUMBA_CACHE_DIR', str(_BASE / 'rov_depth_control' / 'numba'))
+# Ours first, then numba's own locators in numba's order (for any other code).
+os.environ.setdefault('NUMBA_CACHE_LOCATOR_CLASSES', ','.join((
+    f'{__name__}.SourcesLocator', 'UserProvidedCacheLocator', 'InTreeCacheLocator',
+    'UserWideCacheLocator', 'IPythonCacheLocator', 'ZipCacheLocator')))
 from llvmlite import ir  # noqa: E402, I100
-import numba  # noqa: E402, I100, I202  (after NUMBA_CACHE_DIR: numba reads it on import)
+import numba  # noqa: E402, I100, I202  (after NUMBA_* above: numba reads them on import)
+from numba.core import caching, config  # noqa: E402
 from numba.extending import intrinsic  # noqa: E402
 import numpy as np  # noqa: E402
+
+_PACKAGE = Path(__file__).resolve().parents[1]
+
+
+class SourcesLocator(caching.UserProvidedCacheLocator):
+    """
+    numba's cache locator for this package's functions: NUMBA_CACHE_DIR/<sources' hash>.
+
+    numba's own locator names the subdirectory by the source file's absolute
+    directory, so a fresh clone compiles again (about 25 s). Here it is named
+    by the hash of the sources (a kernel inlines the core's functions, whose
+    change numba's per-file check would not see), and numba checks each file's
+    content hash: neither depends on where the package is.
+    """
+
+    def __init__(self, py_func, py_file):
+        super().__init__(py_func, py_file)
+        self._cache_path = os.path.join(config.CACHE_DIR, _DIGEST)
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        """Return the locator of a function of this package, else None (numba's next)."""
+        if _PACKAGE not in Path(py_file).resolve().parents:
+            return None
+        return super().from_function(py_func, py_file)
+
 
 jit = numba.njit(cache=True, nogil=True, error_model='numpy')
 # Per-seed helpers are inlined into the kernel (a call would pass arrays with their

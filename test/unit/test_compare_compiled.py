@@ -86,3 +86,22 @@ def test_a_failed_solve_falls_back_to_the_numpy_engine(monkeypatch):
     out = compiled.run_chunk(task)
     assert calls == [task]
     assert np.array_equal(out.metrics['u_mse'], run(task).metrics['u_mse'])
+
+
+def test_the_kernels_cache_is_named_by_the_sources_not_by_where_they_are(tmp_path):
+    # numba's own locator names the cache by the file's directory: a fresh clone would
+    # compile again. Ours: NUMBA_CACHE_DIR/<hash of the sources>, for this package only.
+    import os
+    from numba.core import config
+    from rov_depth_control.compare import jit, kernels
+    kernels.fly_block  # noqa: B018 (compiled or loaded on first use; the locator is set)
+    expected = os.path.join(config.CACHE_DIR, jit._sources_digest())
+    locator = kernels.fly_block._cache._impl._locator  # numba's (pinned) cache internals
+    assert isinstance(locator, jit.SourcesLocator)
+    assert locator.get_cache_path() == expected
+    elsewhere = tmp_path / 'kernels.py'  # the same function's file in another directory
+    elsewhere.write_text('')
+    assert jit.SourcesLocator(kernels.fly_block.py_func, str(elsewhere)).get_cache_path() == \
+        expected
+    # A file outside the package is left to numba's own locators.
+    assert jit.SourcesLocator.from_function(kernels.fly_block.py_func, str(elsewhere)) is None
