@@ -175,6 +175,12 @@ class RbfPseudoinverse(_Rbf, Estimator):
         self._products = np.empty(lead + (self.window, n, n + 1))  # per slot, row_i row_j
         self._normal = np.empty(lead + (n, n + 1))  # [G^T G | G^T f]
         self._lhs = np.empty(lead + (n, n))
+        # Views made once, not per step: per slot its row as a column and as a row
+        # (their product is the outer one) and its products; the normal equations'
+        # matrix and right-hand side.
+        self._outer = [(self._rows[..., q, :n, None], self._rows[..., q, None, :],
+                        self._products[..., q, :, :]) for q in range(self.window)]
+        self._gram, self._rhs = self._normal[..., :n], self._normal[..., n]
         self._count = 0
         self.solver_failures = 0
 
@@ -183,7 +189,11 @@ class RbfPseudoinverse(_Rbf, Estimator):
         slot = self._count % self.window
         self._count += 1
         rows, g = self._rows, self._rows[..., :n]
-        leaving = rows[..., slot, :].copy()  # the sample that leaves the window
+        normal, (column, row_view, product) = self._normal, self._outer[slot]
+        if slot != 0:
+            # Eq. 10's sums over the window, updated: the leaving row's products out
+            # (kept since it entered), the entering row's in (below).
+            np.subtract(normal, product, out=normal)
         # A rejected sample (not ok) enters as a zero row: it changes nothing.
         if self.batch is None:
             row = rows[slot]
@@ -192,23 +202,18 @@ class RbfPseudoinverse(_Rbf, Estimator):
         else:
             rows[:, slot, :n] = np.stack(phi, -1)
             rows[:, slot, n] = target
-        entering = rows[..., slot, :]
         if slot == 0:
             # At each wrap of the window the sums are recomputed from it, in slot order
             # (a defined order of correctly rounded operations, which the compiled
             # engine repeats; a BLAS product's order is the CPU's): the running sums'
             # rounding never outlives one window.
-            normal = np.multiply(g[..., :, :, None], rows[..., :, None, :], out=self._products)
-            normal = normal.sum(axis=-3, out=self._normal)
+            np.multiply(g[..., :, :, None], rows[..., :, None, :], out=self._products)
+            self._products.sum(axis=-3, out=normal)
         else:
-            # Eq. 10's sums over the window, updated: the leaving row's products out,
-            # the entering row's in.
-            normal = self._normal
-            normal -= leaving[..., :n, None] * leaving[..., None, :]
-            normal += entering[..., :n, None] * entering[..., None, :]
-        lhs = np.add(normal[..., :n], self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
+            np.add(normal, np.multiply(column, row_view, out=product), out=normal)
+        lhs = np.add(self._gram, self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
         if self.batch is None:
-            w = cholesky_solve(self.ops, lhs.tolist(), normal[:, n].tolist())
+            w = cholesky_solve(self.ops, lhs.tolist(), self._rhs.tolist())
             if not math.isfinite(sum(w)):
                 w = self._fallback(lhs).tolist()
             if math.isfinite(sum(w)):
