@@ -95,7 +95,8 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
             _plant(S, cmd, noise_p[j - off[0]], ext, f_t, wave_on, timed[1, j], mass, c_m, dt,
                    deadband, limit_p, gain_p, max_step)
             j += 1
-            read(j, S, ring, fp, ip, noise_a, noise_s, off)
+            if rep != 0:  # exact sensors: nothing to read (_reported)
+                read(j, S, ring, fp, ip, noise_a, noise_s, off)
         # Control tick k: the law on what the sensors report (core/law.py), then the
         # estimator on sample j (Algs. 1-3) once a step is behind it; a seed's command
         # uses the d_hat of the tick before, so all laws may run before all estimators.
