@@ -21,7 +21,7 @@ from __future__ import annotations
 import bisect
 import functools
 import math
-from typing import Any, Callable, Dict, List, Mapping, Tuple
+from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Tuple
 
 import numpy as np
 
@@ -181,6 +181,11 @@ class RbfPseudoinverse(_Rbf, Estimator):
         self._outer = [(self._rows[..., q, :n, None], self._rows[..., q, None, :],
                         self._products[..., q, :, :]) for q in range(self.window)]
         self._gram, self._rhs = self._normal[..., :n], self._normal[..., n]
+        if self.batch is None:  # one vehicle: the same sums on floats (_WindowSums)
+            self._window_sums = _window_sums(n)
+            self._slot_products = [[0.0] * self._window_sums.size for _ in range(self.window)]
+            self._sums = [0.0] * self._window_sums.size
+            self._reg_lower = self._window_sums.lower(self._reg_g_c.tolist())
         self._count = 0
         self.solver_failures = 0
 
@@ -188,6 +193,8 @@ class RbfPseudoinverse(_Rbf, Estimator):
         n = self.n_weights
         slot = self._count % self.window
         self._count += 1
+        if self.batch is None:
+            return self._train_one(slot, phi, target)
         rows, g = self._rows, self._rows[..., :n]
         normal, (column, row_view, product) = self._normal, self._outer[slot]
         if slot != 0:
@@ -195,13 +202,8 @@ class RbfPseudoinverse(_Rbf, Estimator):
             # (kept since it entered), the entering row's in (below).
             np.subtract(normal, product, out=normal)
         # A rejected sample (not ok) enters as a zero row: it changes nothing.
-        if self.batch is None:
-            row = rows[slot]
-            row[:n] = phi
-            row[n] = target
-        else:
-            rows[:, slot, :n] = np.stack(phi, -1)
-            rows[:, slot, n] = target
+        rows[:, slot, :n] = np.stack(phi, -1)
+        rows[:, slot, n] = target
         if slot == 0:
             # At each wrap of the window the sums are recomputed from it, in slot order
             # (a defined order of correctly rounded operations, which the compiled
@@ -212,23 +214,35 @@ class RbfPseudoinverse(_Rbf, Estimator):
         else:
             np.add(normal, np.multiply(column, row_view, out=product), out=normal)
         lhs = np.add(self._gram, self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
-        if self.batch is None:
-            w = cholesky_solve(self.ops, lhs.tolist(), self._rhs.tolist())
-            if not math.isfinite(sum(w)):
-                w = self._fallback(lhs).tolist()
-            if math.isfinite(sum(w)):
-                self.weights = w
-        else:
-            # Columns of the batch's matrices: the same code as one vehicle's lists.
-            w = np.stack(cholesky_solve(self.ops, [[lhs[:, i, j] for j in range(n)]
-                                                   for i in range(n)],
-                                        [normal[:, i, n] for i in range(n)]), -1)
+        # Columns of the batch's matrices: the same code as one vehicle's lists.
+        w = np.stack(cholesky_solve(self.ops, [[lhs[:, i, j] for j in range(n)]
+                                               for i in range(n)],
+                                    [normal[:, i, n] for i in range(n)]), -1)
+        finite = np.isfinite(w).all(axis=-1)
+        if not finite.all():
+            w = np.where(finite[:, None], w, self._fallback(lhs))
             finite = np.isfinite(w).all(axis=-1)
-            if not finite.all():
-                w = np.where(finite[:, None], w, self._fallback(lhs))
-                finite = np.isfinite(w).all(axis=-1)
-            old_w = np.stack(self.weights, -1)
-            self.weights = list(np.where(finite[:, None], w, old_w).T)
+        old_w = np.stack(self.weights, -1)
+        self.weights = list(np.where(finite[:, None], w, old_w).T)
+
+    def _train_one(self, slot, phi, target):
+        """:meth:`train` of one vehicle: the batch's sums and solve, entry by entry on floats."""
+        sums_of = self._window_sums
+        entering = sums_of.products(phi, target)
+        if slot == 0:  # the window wrapped: every entry's sum over the slots in slot order
+            self._slot_products[0] = entering
+            self._sums = np.array(self._slot_products).sum(axis=0).tolist()
+        else:
+            self._sums = sums_of.update(self._sums, self._slot_products[slot], entering)
+            self._slot_products[slot] = entering
+        lhs, rhs = sums_of.system(self._sums, self._reg_lower)  # Eq. 9: G^T G + phi G_c
+        w = cholesky_solve(self.ops, lhs, rhs)
+        if not math.isfinite(sum(w)):
+            normal = self._normal
+            normal[...] = sums_of.full(self._sums)
+            w = self._fallback(np.add(self._gram, self._reg_g_c, out=self._lhs)).tolist()
+        if math.isfinite(sum(w)):
+            self.weights = w
 
     def _fallback(self, lhs):
         """Non-finite solution (overflowing sums): minimum-norm least squares instead."""
@@ -321,6 +335,64 @@ def _float_solver(n: int) -> Callable[[List[List[float]], List[float]], List[flo
     scope = {'sqrt': math.sqrt, 'nan': math.nan}
     exec(compile('\n'.join(lines), f'<cholesky_solve n={n}>', 'exec'), scope)
     return scope['solve']
+
+
+class _WindowSums(NamedTuple):
+    """
+    RbfPseudoinverse's window sums of one vehicle, entry by entry on floats.
+
+    The entries are those the solve reads: the lower triangle of G^T G and
+    G^T f, row by row (``size`` of them). Each function is straight-line code
+    of the batch's operations on those entries (:func:`_window_sums`).
+    """
+
+    size: int
+    products: Callable[[List[float], float], List[float]]  # a row's x_i x_c
+    update: Callable[[List[float], List[float], List[float]], List[float]]  # (s - out) + in
+    system: Callable[[List[float], List[float]], Tuple[List[List[float]], List[float]]]
+    lower: Callable[[List[List[float]]], List[float]]  # a matrix's lower triangle
+    full: Callable[[List[float]], List[List[float]]]  # [G^T G | G^T f], mirrored
+
+
+@functools.lru_cache(maxsize=None)
+def _window_sums(n: int) -> _WindowSums:
+    """Return the :class:`_WindowSums` of n weights, generated once per n."""
+    entries = [(i, c) for i in range(n) for c in [*range(i + 1), n]]
+    index = {e: k for k, e in enumerate(entries)}
+    xs = ', '.join(f'x{i}' for i in range(n))
+    names = ', '.join(f's{k}' for k in range(len(entries)))
+
+    def entry(i, c):  # the sum of entry (i, c) of the symmetric matrix
+        return f's{index[(i, c) if c <= i or c == n else (c, i)]}'
+
+    lower = [(i, j) for i in range(n) for j in range(i + 1)]
+    lines = [
+        'def products(phi, t):',
+        f'    {xs}, = phi',
+        f'    x{n} = t',
+        '    return [' + ', '.join(f'x{i} * x{c}' for i, c in entries) + ']',
+        'def update(sums, leaving, entering):',
+        f'    {names}, = sums',
+        f'    {names.replace("s", "o")}, = leaving',
+        f'    {names.replace("s", "p")}, = entering',
+        '    return [' + ', '.join(f'(s{k} - o{k}) + p{k}' for k in range(len(entries))) + ']',
+        'def system(sums, reg):',
+        f'    {names}, = sums',
+        f'    {", ".join(f"r{i}_{j}" for i, j in lower)}, = reg',
+        *[f'    a{i}_{j} = s{index[(i, j)]} + r{i}_{j}' for i, j in lower],
+        '    return [' + ', '.join(
+            '[' + ', '.join(f'a{max(i, j)}_{min(i, j)}' for j in range(n)) + ']'
+            for i in range(n)) + '], [' + ', '.join(entry(i, n) for i in range(n)) + ']',
+        'def lower(m):',
+        '    return [' + ', '.join(f'm[{i}][{j}]' for i, j in lower) + ']',
+        'def full(sums):',
+        f'    {names}, = sums',
+        '    return [' + ', '.join(
+            '[' + ', '.join(entry(i, c) for c in range(n + 1)) + ']' for i in range(n)) + ']',
+    ]
+    scope: Dict[str, Any] = {}
+    exec(compile('\n'.join(lines), f'<window sums n={n}>', 'exec'), scope)
+    return _WindowSums(len(entries), *(scope[f] for f in _WindowSums._fields[1:]))
 
 
 ESTIMATORS: Dict[str, Callable[..., Estimator]] = {
