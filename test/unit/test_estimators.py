@@ -193,3 +193,25 @@ def test_the_written_out_float_solve_is_the_loops_bit_for_bit(n):
         loops = E._cholesky_loop(ScalarOps, a.tolist(), b.tolist())
         written_out = E.cholesky_solve(ScalarOps, a.tolist(), b.tolist())
         assert np.array(written_out).tobytes() == np.array(loops).tobytes()
+
+
+def test_pseudoinverse_fallback_is_the_same_for_one_vehicle_and_a_batch(scenario):
+    # Finite targets near the largest float (1.5e308) with sigma at a centre (a
+    # feature near 1) overflow the window's sums G^T f (inf, then inf - inf): the
+    # solve is not finite and the minimum-norm fallback answers, on the single
+    # path's float sums as on the batch's arrays.
+    rng = np.random.default_rng(5)
+    batch = E.make_estimator('rbf_pinv', scenario, batch=2)
+    singles = [E.make_estimator('rbf_pinv', scenario) for _ in range(2)]
+    for k in range(60):
+        big = 20 <= k < 25
+        rows = np.column_stack([rng.normal(0, 0.1, 2), rng.normal(0, 0.1, 2),
+                                rng.uniform(-0.05, 0.05, 2),
+                                rng.uniform(0.9, 1.0, 2) * 1.5e308 if big else
+                                rng.normal(0, 1.0, 2)])
+        with np.errstate(all='ignore'):
+            out = batch.step(EstimatorInput(*rows.T))
+            for b, est in enumerate(singles):
+                assert np.array(est.step(EstimatorInput(*rows[b]))).tobytes() == \
+                    out[b].tobytes()
+    assert batch.solver_failures > 0 and all(s.solver_failures > 0 for s in singles)
