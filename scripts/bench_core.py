@@ -7,13 +7,18 @@ estimator alone (``step``: train + predict, the paper's "time" comparison) as
 median and p99 in microseconds, and the speed of a whole in-process run in
 simulated seconds per wall-clock second, with the machine it ran on.
 
-    .venv/bin/python scripts/bench_core.py [--duration 40] [--json out.json]
+    .venv/bin/python scripts/bench_core.py [--duration 40] [--repeat 3] [--json out.json]
+
+``--repeat N`` times each whole run N times and reports the fastest (on a
+shared machine the slower ones measure the neighbours). With PYTHONPATH set
+to another checkout, the same script measures that checkout's core.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import sys
@@ -23,7 +28,10 @@ import numpy as np
 
 from rov_depth_control.bench.meters import cpu_model
 from rov_depth_control.core import estimators, law, params, simulation
-from rov_depth_control.core.estimator_base import EstimatorInput
+try:
+    from rov_depth_control.core.estimator_base import EstimatorInput
+except ImportError:  # a checkout from before estimator_base.py (e.g. 0b1849d)
+    from rov_depth_control.core.estimators import EstimatorInput
 
 
 def machine() -> dict:
@@ -56,19 +64,24 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--duration', type=float, default=40.0)
     ap.add_argument('--steps', type=int, default=20000)
+    ap.add_argument('--repeat', type=int, default=1, help='whole runs per estimator; the fastest')
     ap.add_argument('--json', help='also write the results here')
     args = ap.parse_args()
     values = params.load_scenario(overrides={'duration': args.duration})
     rows = {}
     for kind in estimators.ESTIMATORS:
         us = step_times(kind, values, args.steps)
-        t0 = time.perf_counter()
-        simulation.simulate(values, kind)
-        wall = time.perf_counter() - t0
+        wall = math.inf
+        for _ in range(max(1, args.repeat)):
+            t0 = time.perf_counter()
+            simulation.simulate(values, kind)
+            wall = min(wall, time.perf_counter() - t0)
         rows[kind] = {'step_us_median': float(np.median(us)),
                       'step_us_p99': float(np.percentile(us, 99)),
                       'sim_seconds_per_wall_second': args.duration / wall}
     doc = {'machine': machine(), 'duration_s': args.duration, 'estimators': rows}
+    core = os.path.dirname(os.path.dirname(os.path.abspath(estimators.__file__)))
+    print(f'core: {core}')
     print(f"machine: {doc['machine']['cpu']}, {doc['machine']['cores']} cores, "
           f"Python {doc['machine']['python']}, numpy {doc['machine']['numpy']}")
     print('| estimator | step median [us] | step p99 [us] | sim s / wall s |')
