@@ -9,8 +9,9 @@ simulated seconds per wall-clock second, with the machine it ran on.
 
     .venv/bin/python scripts/bench_core.py [--duration 40] [--repeat 3] [--json out.json]
 
-``--repeat N`` times each whole run N times and reports the fastest (on a
-shared machine the slower ones measure the neighbours). With PYTHONPATH set
+``--repeat N`` measures each estimator's steps and whole run N times and
+reports the fastest of each (the steps: the repetition with the lowest
+median); on a shared machine the slower ones measure the neighbours. With PYTHONPATH set
 to another checkout, the same script measures that checkout's core.
 """
 
@@ -64,13 +65,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--duration', type=float, default=40.0)
     ap.add_argument('--steps', type=int, default=20000)
-    ap.add_argument('--repeat', type=int, default=1, help='whole runs per estimator; the fastest')
+    ap.add_argument('--repeat', type=int, default=1, help='measures per estimator; the fastest')
     ap.add_argument('--json', help='also write the results here')
     args = ap.parse_args()
     values = params.load_scenario(overrides={'duration': args.duration})
     rows = {}
     for kind in estimators.ESTIMATORS:
-        us = step_times(kind, values, args.steps)
+        us = min((step_times(kind, values, args.steps) for _ in range(max(1, args.repeat))),
+                 key=np.median)
         wall = math.inf
         for _ in range(max(1, args.repeat)):
             t0 = time.perf_counter()
