@@ -150,7 +150,7 @@ def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc
         for i in range(n_w):
             rows[slot, i, :] = phi[i]
         rows[slot, n_w, :] = target
-    # estimators.cholesky_solve on lhs = normal[:, :n] + reg (Eq. 9), rhs normal[:, n];
+    # normal_equations.cholesky_solve on lhs = normal[:, :n] + reg (Eq. 9), rhs normal[:, n];
     # low's last column is not L's: it holds the solution.
     for jj in range(n_w):
         d_row = low[jj, jj]

@@ -19,15 +19,14 @@ Both use only correctly rounded operations (``exp`` from :mod:`.fpmath`, no
 from __future__ import annotations
 
 import bisect
-import functools
 import math
-from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Tuple
+from typing import Any, Callable, Dict, Mapping, Tuple
 
 import numpy as np
 
 from . import fpmath
-from .elementwise import ScalarOps
 from .estimator_base import dot, Estimator, NoEstimator
+from .normal_equations import cholesky_solve, window_sums
 from .observers import DisturbanceObserver, ExactModel, Indi
 
 # Smallest diagonal added to the normal equations of Alg. 3 (see RbfPseudoinverse).
@@ -171,18 +170,18 @@ class RbfPseudoinverse(_Rbf, Estimator):
         # Ring buffer of augmented rows [phi(sigma_k), f_k] (Eq. 10's G with f beside
         # it); empty rows are zero and add nothing to the normal equations.
         lead = () if self.batch is None else (self.batch,)
-        self._rows = np.zeros(lead + (self.window, n + 1))
-        self._products = np.empty(lead + (self.window, n, n + 1))  # per slot, row_i row_j
         self._normal = np.empty(lead + (n, n + 1))  # [G^T G | G^T f]
         self._lhs = np.empty(lead + (n, n))
-        # Views made once, not per step: per slot its row as a column and as a row
-        # (their product is the outer one) and its products; the normal equations'
-        # matrix and right-hand side.
-        self._outer = [(self._rows[..., q, :n, None], self._rows[..., q, None, :],
-                        self._products[..., q, :, :]) for q in range(self.window)]
         self._gram, self._rhs = self._normal[..., :n], self._normal[..., n]
-        if self.batch is None:  # one vehicle: the same sums on floats (_WindowSums)
-            self._window_sums = _window_sums(n)
+        if self.batch is not None:
+            self._rows = np.zeros(lead + (self.window, n + 1))
+            self._products = np.empty(lead + (self.window, n, n + 1))  # per slot, row_i row_j
+            # Views made once, not per step: per slot its row as a column and as a row
+            # (their product is the outer one) and its products.
+            self._outer = [(self._rows[:, q, :n, None], self._rows[:, q, None, :],
+                            self._products[:, q, :, :]) for q in range(self.window)]
+        else:  # one vehicle: the same sums on floats (normal_equations.WindowSums)
+            self._window_sums = window_sums(n)
             self._slot_products = [[0.0] * self._window_sums.size for _ in range(self.window)]
             self._sums = [0.0] * self._window_sums.size
             self._reg_lower = self._window_sums.lower(self._reg_g_c.tolist())
@@ -250,149 +249,6 @@ class RbfPseudoinverse(_Rbf, Estimator):
         with np.errstate(all='ignore'):
             rhs = np.nan_to_num(self._normal[..., self.n_weights])
             return (np.linalg.pinv(np.nan_to_num(lhs)) @ rhs[..., None])[..., 0]
-
-
-def cholesky_solve(ops, a, b) -> List[Any]:
-    """
-    Return x with a x = b for a symmetric positive definite a, by Cholesky (a = L L^T).
-
-    ``a`` is n rows of n entries and ``b`` n entries, each a float (one vehicle)
-    or an array of shape (B,) (a batch, one system per element): the same
-    operations in the same order either way, all correctly rounded (``sqrt``
-    included), so a batch's solutions are its single vehicles' bit for bit. A
-    pivot that is not positive (a not positive definite, or NaN) gives NaN.
-    For n = 7 this is 2x faster on a batch than LAPACK's per-matrix solve.
-    Floats go to the same solve written out for n (:func:`_float_solver`).
-    """
-    if ops is ScalarOps:
-        return _float_solver(len(b))(a, b)
-    return _cholesky_loop(ops, a, b)
-
-
-def _cholesky_loop(ops, a, b) -> List[Any]:
-    """:func:`cholesky_solve` as loops over the entries, with ``ops``' functions."""
-    n = len(b)
-    low = [[None] * n for _ in range(n)]
-    for j in range(n):
-        s = a[j][j]
-        for k in range(j):
-            s = s - low[j][k] * low[j][k]
-        d = ops.sqrt_positive(s)
-        low[j][j] = d
-        for i in range(j + 1, n):
-            s = a[i][j]
-            for k in range(j):
-                s = s - low[i][k] * low[j][k]
-            low[i][j] = s / d
-    y = [None] * n
-    for i in range(n):  # L y = b
-        s = b[i]
-        for k in range(i):
-            s = s - low[i][k] * y[k]
-        y[i] = s / low[i][i]
-    x = [None] * n
-    for i in reversed(range(n)):  # L^T x = y
-        s = y[i]
-        for k in range(i + 1, n):
-            s = s - low[k][i] * x[k]
-        x[i] = s / low[i][i]
-    return x
-
-
-@functools.lru_cache(maxsize=None)
-def _float_solver(n: int) -> Callable[[List[List[float]], List[float]], List[float]]:
-    """
-    Return :func:`_cholesky_loop` on floats for an n x n system, as straight-line code.
-
-    Every entry is one expression of local names in the loop's order: Python
-    evaluates ``s - p - q`` as ``(s - p) - q``, and ``sqrt(s) if s > 0.0 else
-    nan`` is ``ScalarOps.sqrt_positive``. Without the loops' indexing and calls
-    a 7 x 7 solve takes about a fifth of the loops' time.
-    """
-    def low(i, j):
-        return f'l{i}_{j}'
-
-    def chain(first, terms):
-        return first + ''.join(f' - {p} * {q}' for p, q in terms)
-
-    lines = ['def solve(a, b):']
-    lines += [f'    {", ".join(f"a{i}_{j}" for j in range(n))}, = a[{i}]' for i in range(n)]
-    lines.append(f'    {", ".join(f"b{i}" for i in range(n))}, = b')
-    for j in range(n):  # column j of L: its pivot, then the entries below it
-        diag = chain(f'a{j}_{j}', [(low(j, k), low(j, k)) for k in range(j)])
-        lines.append(f'    s = {diag}')
-        lines.append(f'    {low(j, j)} = sqrt(s) if s > 0.0 else nan')
-        for i in range(j + 1, n):
-            entry = chain(f'a{i}_{j}', [(low(i, k), low(j, k)) for k in range(j)])
-            lines.append(f'    {low(i, j)} = ({entry}) / {low(j, j)}')
-    for i in range(n):  # L y = b
-        lines.append(f'    y{i} = ({chain(f"b{i}", [(low(i, k), f"y{k}") for k in range(i)])})'
-                     f' / {low(i, i)}')
-    for i in reversed(range(n)):  # L^T x = y
-        terms = [(low(k, i), f'x{k}') for k in range(i + 1, n)]
-        lines.append(f'    x{i} = ({chain(f"y{i}", terms)}) / {low(i, i)}')
-    lines.append(f'    return [{", ".join(f"x{i}" for i in range(n))}]')
-    scope = {'sqrt': math.sqrt, 'nan': math.nan}
-    exec(compile('\n'.join(lines), f'<cholesky_solve n={n}>', 'exec'), scope)
-    return scope['solve']
-
-
-class _WindowSums(NamedTuple):
-    """
-    RbfPseudoinverse's window sums of one vehicle, entry by entry on floats.
-
-    The entries are those the solve reads: the lower triangle of G^T G and
-    G^T f, row by row (``size`` of them). Each function is straight-line code
-    of the batch's operations on those entries (:func:`_window_sums`).
-    """
-
-    size: int
-    products: Callable[[List[float], float], List[float]]  # a row's x_i x_c
-    update: Callable[[List[float], List[float], List[float]], List[float]]  # (s - out) + in
-    system: Callable[[List[float], List[float]], Tuple[List[List[float]], List[float]]]
-    lower: Callable[[List[List[float]]], List[float]]  # a matrix's lower triangle
-    full: Callable[[List[float]], List[List[float]]]  # [G^T G | G^T f], mirrored
-
-
-@functools.lru_cache(maxsize=None)
-def _window_sums(n: int) -> _WindowSums:
-    """Return the :class:`_WindowSums` of n weights, generated once per n."""
-    entries = [(i, c) for i in range(n) for c in [*range(i + 1), n]]
-    index = {e: k for k, e in enumerate(entries)}
-    xs = ', '.join(f'x{i}' for i in range(n))
-    names = ', '.join(f's{k}' for k in range(len(entries)))
-
-    def entry(i, c):  # the sum of entry (i, c) of the symmetric matrix
-        return f's{index[(i, c) if c <= i or c == n else (c, i)]}'
-
-    lower = [(i, j) for i in range(n) for j in range(i + 1)]
-    lines = [
-        'def products(phi, t):',
-        f'    {xs}, = phi',
-        f'    x{n} = t',
-        '    return [' + ', '.join(f'x{i} * x{c}' for i, c in entries) + ']',
-        'def update(sums, leaving, entering):',
-        f'    {names}, = sums',
-        f'    {names.replace("s", "o")}, = leaving',
-        f'    {names.replace("s", "p")}, = entering',
-        '    return [' + ', '.join(f'(s{k} - o{k}) + p{k}' for k in range(len(entries))) + ']',
-        'def system(sums, reg):',
-        f'    {names}, = sums',
-        f'    {", ".join(f"r{i}_{j}" for i, j in lower)}, = reg',
-        *[f'    a{i}_{j} = s{index[(i, j)]} + r{i}_{j}' for i, j in lower],
-        '    return [' + ', '.join(
-            '[' + ', '.join(f'a{max(i, j)}_{min(i, j)}' for j in range(n)) + ']'
-            for i in range(n)) + '], [' + ', '.join(entry(i, n) for i in range(n)) + ']',
-        'def lower(m):',
-        '    return [' + ', '.join(f'm[{i}][{j}]' for i, j in lower) + ']',
-        'def full(sums):',
-        f'    {names}, = sums',
-        '    return [' + ', '.join(
-            '[' + ', '.join(entry(i, c) for c in range(n + 1)) + ']' for i in range(n)) + ']',
-    ]
-    scope: Dict[str, Any] = {}
-    exec(compile('\n'.join(lines), f'<window sums n={n}>', 'exec'), scope)
-    return _WindowSums(len(entries), *(scope[f] for f in _WindowSums._fields[1:]))
 
 
 ESTIMATORS: Dict[str, Callable[..., Estimator]] = {

@@ -6,7 +6,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 import pytest
 
-from rov_depth_control.core import estimators as E
+from rov_depth_control.core import estimators as E, normal_equations
 from rov_depth_control.core.estimator_base import EstimatorInput
 
 
@@ -166,16 +166,16 @@ def test_cholesky_solve_is_a_solve_and_the_same_bits_for_a_batch():
     g = rng.random((50, 20, 7))
     a = g.transpose(0, 2, 1) @ g + 1e-3 * np.eye(7)  # G^T G + a ridge: well conditioned
     b = rng.random((50, 7))
-    batch = np.stack(E.cholesky_solve(ArrayOps, [[a[:, i, j] for j in range(7)]
-                                                 for i in range(7)],
-                                      [b[:, i] for i in range(7)]), -1)
+    solve = normal_equations.cholesky_solve
+    batch = np.stack(solve(ArrayOps, [[a[:, i, j] for j in range(7)] for i in range(7)],
+                           [b[:, i] for i in range(7)]), -1)
     # cond(a) < 250 here: both backward-stable solves agree to about cond * eps.
     np.testing.assert_allclose(batch, np.linalg.solve(a, b[..., None])[..., 0], rtol=1e-9)
     for k in (0, 17, 49):
-        single = E.cholesky_solve(ScalarOps, a[k].tolist(), b[k].tolist())
+        single = solve(ScalarOps, a[k].tolist(), b[k].tolist())
         assert single == batch[k].tolist()
     not_pd = -np.eye(3)
-    assert all(math.isnan(x) for x in E.cholesky_solve(ScalarOps, not_pd.tolist(), [1.0] * 3))
+    assert all(math.isnan(x) for x in solve(ScalarOps, not_pd.tolist(), [1.0] * 3))
 
 
 @pytest.mark.parametrize('n', [1, 2, 7, 9])
@@ -190,8 +190,8 @@ def test_the_written_out_float_solve_is_the_loops_bit_for_bit(n):
         if trial % 5 == 2:
             a[rng.integers(n), rng.integers(n)] = rng.choice([np.nan, np.inf, 1e308])
         b = rng.normal(0, 1, n)
-        loops = E._cholesky_loop(ScalarOps, a.tolist(), b.tolist())
-        written_out = E.cholesky_solve(ScalarOps, a.tolist(), b.tolist())
+        loops = normal_equations._cholesky_loop(ScalarOps, a.tolist(), b.tolist())
+        written_out = normal_equations.cholesky_solve(ScalarOps, a.tolist(), b.tolist())
         assert np.array(written_out).tobytes() == np.array(loops).tobytes()
 
 
