@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from . import lanes
 from .jit import clip, exp, inline, jit
 
 
@@ -130,6 +131,36 @@ def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc
     """Alg. 3 on every seed (RbfPseudoinverse.train's sums, a Cholesky solve); False: NaN."""
     n_lanes = weights.shape[1]
     slot = count % window
+    if n_w <= lanes.MAX_UNKNOWNS:  # in registers, a group of seeds at a time
+        full = n_lanes - n_lanes % lanes.WIDTH
+        for b in range(0, full, lanes.WIDTH):
+            lanes.train_group(n_w, slot, window, rows, phi, target, normal, reg, low, b)
+        for b in range(full, n_lanes):
+            lanes.train_one(n_w, slot, window, rows, phi, target, normal, reg, low, b)
+    else:
+        _window_sums(slot, window, n_w, rows, phi, target, normal)
+        _cholesky_solve(n_w, normal, reg, low, acc)
+    # Where every entry of a solution is finite, it is the new weights: x * 0.0 is
+    # 0 for a finite x and NaN otherwise (an inf or a NaN), so one sum tells.
+    check = acc
+    check[:] = 0.0
+    for i in range(n_w):
+        x = low[i, n_w]
+        for b in range(n_lanes):
+            check[b] = check[b] + x[b] * 0.0
+    for i in range(n_w):
+        x, w = low[i, n_w], weights[i]
+        for b in range(n_lanes):
+            w[b] = x[b] if check[b] == 0.0 else w[b]
+    finite = True
+    for b in range(n_lanes):
+        finite = finite and check[b] == 0.0
+    return finite
+
+
+@inline
+def _window_sums(slot, window, n_w, rows, phi, target, normal):
+    """Store the sample at ``slot`` and update the window's sums (the solve's entries)."""
     # Only the lower triangle and the right-hand side: all the solve reads.
     if slot == 0:  # the window wrapped: every entry's sum over the slots in slot order
         for i in range(n_w):
@@ -150,8 +181,12 @@ def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc
         for i in range(n_w):
             rows[slot, i, :] = phi[i]
         rows[slot, n_w, :] = target
-    # normal_equations.cholesky_solve on lhs = normal[:, :n] + reg (Eq. 9), rhs normal[:, n];
-    # low's last column is not L's: it holds the solution.
+
+
+@inline
+def _cholesky_solve(n_w, normal, reg, low, acc):
+    """normal_equations.cholesky_solve as loops over every seed: low[:, n] = x, low[:, :n] = L."""
+    n_lanes = acc.shape[0]
     for jj in range(n_w):
         d_row = low[jj, jj]
         src, r = normal[jj, jj], reg[jj, jj]
@@ -196,22 +231,6 @@ def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc
         d = low[i, i]
         for b in range(n_lanes):
             y[b] = acc[b] / d[b]
-    # Where every entry of a solution is finite, it is the new weights: x * 0.0 is
-    # 0 for a finite x and NaN otherwise (an inf or a NaN), so one sum tells.
-    check = acc
-    check[:] = 0.0
-    for i in range(n_w):
-        x = low[i, n_w]
-        for b in range(n_lanes):
-            check[b] = check[b] + x[b] * 0.0
-    for i in range(n_w):
-        x, w = low[i, n_w], weights[i]
-        for b in range(n_lanes):
-            w[b] = x[b] if check[b] == 0.0 else w[b]
-    finite = True
-    for b in range(n_lanes):
-        finite = finite and check[b] == 0.0
-    return finite
 
 
 @inline
