@@ -62,6 +62,12 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
         phi[2, :] = zd_row
     elif est_id == 5:
         phi[0, :] = 1.0
+    elif n_w <= lanes.MAX_UNKNOWNS:  # Eq. 11 on sigma, a group of seeds at a time
+        full = n_lanes - n_lanes % lanes.WIDTH
+        for b in range(0, full, lanes.WIDTH):
+            lanes.features_group(n_w, sigma, centers, rbf_k, phi, b)
+        for b in range(full, n_lanes):
+            lanes.features_one(n_w, sigma, centers, rbf_k, phi, b)
     else:  # Eq. 11 on sigma
         for i in range(n_w):
             c, p = centers[i], phi[i]

@@ -24,6 +24,8 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
+from . import jit
+from ..core import fpmath
 from ..core.normal_equations import _cholesky_loop
 
 # Systems of up to this many unknowns are emitted (the paper's RBF network has 7).
@@ -33,24 +35,36 @@ WIDTH = 8
 
 
 class _Vector:
-    """``width`` seeds' values of one quantity, in IR: arithmetic emits the instruction."""
+    """Seeds' values of one quantity, in IR: arithmetic emits the instruction."""
 
     __slots__ = ('builder', 'value')
 
     def __init__(self, builder, value):
         self.builder, self.value = builder, value
 
+    def _lanes(self, other):
+        """Return other's IR value; a float constant is put in every lane."""
+        if isinstance(other, _Vector):
+            return other.value
+        return self.value.type([float(other)] * self.value.type.count)
+
     def __add__(self, other):
-        return _Vector(self.builder, self.builder.fadd(self.value, other.value))
+        return _Vector(self.builder, self.builder.fadd(self.value, self._lanes(other)))
+
+    def __radd__(self, other):
+        return _Vector(self.builder, self.builder.fadd(self._lanes(other), self.value))
 
     def __sub__(self, other):
-        return _Vector(self.builder, self.builder.fsub(self.value, other.value))
+        return _Vector(self.builder, self.builder.fsub(self.value, self._lanes(other)))
 
     def __mul__(self, other):
-        return _Vector(self.builder, self.builder.fmul(self.value, other.value))
+        return _Vector(self.builder, self.builder.fmul(self.value, self._lanes(other)))
+
+    def __rmul__(self, other):
+        return _Vector(self.builder, self.builder.fmul(self._lanes(other), self.value))
 
     def __truediv__(self, other):
-        return _Vector(self.builder, self.builder.fdiv(self.value, other.value))
+        return _Vector(self.builder, self.builder.fdiv(self.value, self._lanes(other)))
 
 
 class _VectorOps:
@@ -100,11 +114,15 @@ class _Group:
         self.builder.store(vector.value, self._pointer(array, list(inds)), align=8)
 
     def splat(self, array, *inds) -> _Vector:
-        """array[inds] (one entry, the same for every seed) in every lane."""
+        """Return array[inds] (one entry, the same for every seed) in every lane."""
         one = self.builder.load(self._pointer(array, list(inds), last=False))
+        return _Vector(self.builder, self.splat_value(one))
+
+    def splat_value(self, one):
+        """Return the IR float ``one`` in every lane."""
         lanes = self.builder.insert_element(self.type(None), one, ir.Constant(ir.IntType(32), 0))
         mask = ir.Constant(ir.VectorType(ir.IntType(32), self.type.count), [0] * self.type.count)
-        return _Vector(self.builder, self.builder.shuffle_vector(lanes, self.type(None), mask))
+        return self.builder.shuffle_vector(lanes, self.type(None), mask)
 
 
 def _entries(n: int):
@@ -151,6 +169,75 @@ def _emit_step(group: _Group, n, slot, window, rows, phi, target, normal, reg, l
         group.store(x[i], low, i, n)
 
 
+def _per_size(builder, n, emit) -> None:
+    """Emit ``emit(size)`` for each size 1 .. MAX_UNKNOWNS, run as the runtime n selects."""
+    end = builder.append_basic_block('done')
+    switch = builder.switch(n, end)
+    for size in range(1, MAX_UNKNOWNS + 1):
+        block = builder.append_basic_block(f'n{size}')
+        switch.add_case(ir.Constant(n.type, size), block)
+        with builder.goto_block(block):
+            emit(size)
+            builder.branch(end)
+    builder.position_at_end(end)
+
+
+def _exp(x: _Vector) -> _Vector:
+    """jit.exp (fpmath.exp's operations) on every lane of x."""
+    builder, ty = x.builder, x.value.type
+    count = ty.count
+    inside = builder.and_(builder.fcmp_ordered('>=', x.value, x._lanes(fpmath._LOW)),
+                          builder.fcmp_ordered('<=', x.value, x._lanes(fpmath._HIGH)))
+    xc = _Vector(builder, builder.select(inside, x.value, ty(None)))
+    floor = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ty, [ty]),
+                                           f'llvm.floor.v{count}f64')
+    n = _Vector(builder, builder.call(floor, [(xc * fpmath._INV_LN2 + 0.5).value]))
+    r = (xc - n * fpmath._LN2_HI) - n * fpmath._LN2_LO
+    bits = ir.VectorType(ir.IntType(64), count)
+    power = builder.bitcast((n + jit._POW2_SHIFT).value, bits)
+    power = builder.shl(builder.sub(power, bits([jit._POW2_BITS] * count)), bits([52] * count))
+    y = fpmath.polynomial(r) * _Vector(builder, builder.bitcast(power, ty))
+    outside = builder.select(builder.fcmp_ordered('<', x.value, ty(None)), ty(None),
+                             x._lanes(float('inf')))
+    outside = builder.select(builder.fcmp_unordered('uno', x.value, x.value), x.value, outside)
+    return _Vector(builder, builder.select(inside, y.value, outside))
+
+
+def _emit_features(group: _Group, n, sigma, centers, k, phi):
+    """Eq. 11's n features exp(k (sigma - c_i)^2) of the group's seeds, into phi[i]."""
+    builder = group.builder
+    s = group.load(sigma)
+    k_lanes = _Vector(builder, group.splat_value(k))
+    for i in range(n):
+        d = s - group.splat(centers, i)
+        group.store(_exp(k_lanes * d * d), phi, i)
+
+
+def _featurizer(width: int):
+    """Return the intrinsic ``features(n, sigma, centers, k, phi, b)``."""
+    @intrinsic
+    def features(typingctx, n, sigma, centers, k, phi, b):
+        """
+        Eq. 11 for seeds b .. b + width - 1: phi[i] = exp(k (sigma - centers[i])^2).
+
+        sigma (B,), centers (n,), k a float, phi (n, B); jit.exp's operations.
+        n up to MAX_UNKNOWNS, else nothing is done.
+        """
+        sig = types.void(n, sigma, centers, k, phi, b)
+
+        def codegen(context, builder, signature, args):
+            n_v, sigma_v, centers_v, k_v, phi_v, b_v = args
+            group = _Group(context, builder, signature.args, args,
+                           ir.VectorType(ir.DoubleType(), width), b_v)
+            _per_size(builder, n_v, lambda size: _emit_features(group, size, sigma_v,
+                                                                centers_v, k_v, phi_v))
+            return context.get_dummy_value()
+
+        return sig, codegen
+
+    return features
+
+
 def _trainer(width: int):
     """Return the intrinsic ``train(n, slot, window, rows, phi, target, normal, reg, low, b)``."""
     @intrinsic
@@ -169,15 +256,8 @@ def _trainer(width: int):
             n_v, slot_v, window_v, *arrays, b_v = args
             group = _Group(context, builder, signature.args, args,
                            ir.VectorType(ir.DoubleType(), width), b_v)
-            end = builder.append_basic_block('trained')
-            switch = builder.switch(n_v, end)
-            for size in range(1, MAX_UNKNOWNS + 1):
-                block = builder.append_basic_block(f'n{size}')
-                switch.add_case(ir.Constant(n_v.type, size), block)
-                with builder.goto_block(block):
-                    _emit_step(group, size, slot_v, window_v, *arrays)
-                    builder.branch(end)
-            builder.position_at_end(end)
+            _per_size(builder, n_v, lambda size: _emit_step(group, size, slot_v, window_v,
+                                                            *arrays))
             return context.get_dummy_value()
 
         return sig, codegen
@@ -187,3 +267,5 @@ def _trainer(width: int):
 
 train_group = _trainer(WIDTH)
 train_one = _trainer(1)
+features_group = _featurizer(WIDTH)
+features_one = _featurizer(1)

@@ -76,14 +76,16 @@ def test_a_chunk_is_the_same_whatever_its_other_seeds_and_blocks(monkeypatch):
         assert np.array_equal(whole[m], joined, equal_nan=True), m
 
 
+@pytest.mark.parametrize('controller', ['rbf_gd', 'rbf_pinv'])
 @pytest.mark.parametrize('centers', [7, 12])
-def test_the_pseudoinverse_in_groups_of_seeds_and_in_loops_equals_the_numpy_engine(centers):
-    # 19 seeds: two groups of lanes.WIDTH = 8 solved in registers and 3 one by one;
-    # 12 centres: more unknowns than lanes.MAX_UNKNOWNS, the kernel's loops. 1.5 s
-    # at 200 Hz is 15 wraps of the window of 20.
+def test_the_rbf_cells_in_groups_of_seeds_and_in_loops_equal_the_numpy_engine(centers,
+                                                                              controller):
+    # 19 seeds: two groups of lanes.WIDTH = 8 in registers (Eq. 11's features, Alg. 3's
+    # step) and 3 one by one; 12 centres: more than lanes.MAX_UNKNOWNS, the kernel's
+    # loops. 1.5 s at 200 Hz is 15 wraps of the pseudoinverse's window of 20.
     from rov_depth_control.compare import lanes
     assert (centers <= lanes.MAX_UNKNOWNS) == (centers == 7)
-    task = ChunkTask('realistic', 'rbf_pinv', tuple(range(1, 20)), True,
+    task = ChunkTask('realistic', controller, tuple(range(1, 20)), True,
                      (('duration', 1.5), ('rbf_centers', tuple(np.linspace(-1.5, 1.5, centers)))))
     a = engine.run_chunk(task)
     metrics, trace, _ = _flown(task)
