@@ -95,10 +95,14 @@ def _local(fn, tasks, workers):
         futures = [pool.submit(fn, task) for task in tasks]
         for future in concurrent.futures.as_completed(futures):
             yield future.result()
-    finally:
-        # On a failure, KeyboardInterrupt or an abandoned iterator: drop the
-        # queued tasks; the running ones (at most `workers`) finish first.
+    except BaseException:
+        # A failure, KeyboardInterrupt or an abandoned iterator: drop the queued
+        # tasks; the running ones (at most `workers`) finish first.
         pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    # Every result is in: the workers exit (freeing their memory) while the caller
+    # goes on, not before it.
+    pool.shutdown(wait=False)
 
 
 def _connect(address: str):
