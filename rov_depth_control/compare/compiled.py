@@ -34,6 +34,7 @@ import numpy as np
 from . import engine
 from .kernels import (ESTIMATORS, fly_block, LAWS, read, standard_normals, STATE, SUMS,
                       transpose_scaled)
+from .lanes import padded
 from .tasks import ChunkResult, ChunkTask
 from ..core import (estimators, law, plant, schedule, sensors, training, trajectory,
                     variations)
@@ -232,8 +233,9 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     ring = np.zeros((delay + 1, 3, B))  # the sensors' delay line: (slot, z/z_dot/z_ddot, seed)
     weights = np.zeros((n_w, B))
     pinv = ip[1] == ESTIMATORS['rbf_pinv']
-    rows = np.zeros((window, n_w + 1, B) if pinv else (1, 1, B))
-    normal = np.zeros((n_w, n_w + 1, B) if pinv else (1, 1, B))  # the window's running sums
+    lanes_p = padded(B)  # whole groups of seeds (lanes.train)
+    rows = np.zeros((window, n_w + 1, lanes_p) if pinv else (1, 1, 1))
+    normal = np.zeros((n_w, n_w + 1, lanes_p) if pinv else (1, 1, 1))  # the window's sums
     sums = np.zeros((len(SUMS), B))
     n_settle, n_recover = len(obs.events), len(obs.recovery.events)
     ip[15:18] = keep_trace, n_settle, n_recover

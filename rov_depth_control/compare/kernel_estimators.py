@@ -58,16 +58,13 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
         sigma[b], target[b], total[b] = sg, tg, z + z_dot + sg + tg
     if est_id == 1:  # the perceptron's features (1, z, z_dot)
         phi[0, :] = 1.0
-        phi[1, :] = z_row
-        phi[2, :] = zd_row
+        phi[1, :n_lanes] = z_row
+        phi[2, :n_lanes] = zd_row
     elif est_id == 5:
         phi[0, :] = 1.0
     elif n_w <= lanes.MAX_UNKNOWNS:  # Eq. 11 on sigma, a group of seeds at a time
-        full = n_lanes - n_lanes % lanes.WIDTH
-        for b in range(0, full, lanes.WIDTH):
-            lanes.features_group(n_w, sigma, centers, rbf_k, phi, b)
-        for b in range(full, n_lanes):
-            lanes.features_one(n_w, sigma, centers, rbf_k, phi, b)
+        for b in range(0, phi.shape[1], lanes.WIDTH):  # the lanes padded (lanes.padded)
+            lanes.features(n_w, sigma, centers, rbf_k, phi, b)
     else:  # Eq. 11 on sigma
         for i in range(n_w):
             c, p = centers[i], phi[i]
@@ -138,11 +135,8 @@ def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc
     n_lanes = weights.shape[1]
     slot = count % window
     if n_w <= lanes.MAX_UNKNOWNS:  # in registers, a group of seeds at a time
-        full = n_lanes - n_lanes % lanes.WIDTH
-        for b in range(0, full, lanes.WIDTH):
-            lanes.train_group(n_w, slot, window, rows, phi, target, normal, reg, low, b)
-        for b in range(full, n_lanes):
-            lanes.train_one(n_w, slot, window, rows, phi, target, normal, reg, low, b)
+        for b in range(0, rows.shape[2], lanes.WIDTH):  # the lanes padded (lanes.padded)
+            lanes.train(n_w, slot, window, rows, phi, target, normal, reg, low, b)
     else:
         _window_sums(slot, window, n_w, rows, phi, target, normal)
         _cholesky_solve(n_w, normal, reg, low, acc)
@@ -265,7 +259,7 @@ def _count_below(table, a, out):
     out[:] = 0
     for t in range(table.shape[0]):
         limit, above = table[t], 0
-        for b in range(a.shape[0]):
+        for b in range(out.shape[0]):
             hit = 1 if limit < a[b] else 0
             out[b] = out[b] + hit
             above = above + hit

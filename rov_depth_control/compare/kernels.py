@@ -22,6 +22,7 @@ import numpy as np
 
 from .jit import clip, inline, jit, maximum, NS_F, quantize, rk4
 from .kernel_estimators import estimate
+from .lanes import padded
 
 LAWS = {'feedback_linearization': 0, 'pid': 1, 'sliding_mode': 2, 'ardusub': 3}
 ESTIMATORS = {'none': 0, 'perceptron': 1, 'rbf_gd': 2, 'rbf_pinv': 3, 'exact_model': 4,
@@ -78,9 +79,10 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
     settle_tol, recover_tol = fp[32], fp[33]
     mass, drag, ext = lanes[0], lanes[1], lanes[2]
     n_lanes = state.shape[1]
-    phi = np.empty((n_w, n_lanes))
-    scratch = np.empty((8, n_lanes))
-    low = np.empty((n_w, n_w + 1, n_lanes) if est_id == 3 else (1, 1, 1))
+    n_pad = padded(n_lanes)  # the estimators' arrays: whole groups of seeds
+    phi = np.zeros((n_w, n_pad))
+    scratch = np.zeros((8, n_pad))
+    low = np.zeros((n_w, n_w + 1, n_pad) if est_id == 3 else (1, 1, 1))
     S = state
     rep = _reported(ip)  # the rows of what the sensors report
     c_m = drag / mass  # update()'s c/m, the same quotient every step

@@ -20,18 +20,21 @@ kernel's loops take larger systems.
 
 from __future__ import annotations
 
-from llvmlite import ir
-from numba.core import cgutils, types
-from numba.extending import intrinsic
-
+# jit first: it sets numba's cache (NUMBA_CACHE_DIR, its locator) before numba is imported.
 from . import jit
+from .jit import inline
 from ..core import fpmath
 from ..core.normal_equations import _cholesky_loop
+from llvmlite import ir  # noqa: I100, I201
+from numba.core import cgutils, types  # noqa: I100
+from numba.extending import intrinsic  # noqa: I100
 
-# Systems of up to this many unknowns are emitted (the paper's RBF network has 7).
-MAX_UNKNOWNS = 10
+# Systems of up to this many unknowns are emitted (the paper's RBF network has 7);
+# each size adds to the kernels' first compile.
+MAX_UNKNOWNS = 8
 # Seeds per group: two AVX2 registers of 4 float64, two independent chains per operation.
 WIDTH = 8
+_VECTOR = ir.VectorType(ir.DoubleType(), WIDTH)
 
 
 class _Vector:
@@ -213,59 +216,52 @@ def _emit_features(group: _Group, n, sigma, centers, k, phi):
         group.store(_exp(k_lanes * d * d), phi, i)
 
 
-def _featurizer(width: int):
-    """Return the intrinsic ``features(n, sigma, centers, k, phi, b)``."""
-    @intrinsic
-    def features(typingctx, n, sigma, centers, k, phi, b):
-        """
-        Eq. 11 for seeds b .. b + width - 1: phi[i] = exp(k (sigma - centers[i])^2).
+@intrinsic
+def features(typingctx, n, sigma, centers, k, phi, b):
+    """
+    Eq. 11 for the seeds b .. b + WIDTH - 1: phi[i] = exp(k (sigma - centers[i])^2).
 
-        sigma (B,), centers (n,), k a float, phi (n, B); jit.exp's operations.
-        n up to MAX_UNKNOWNS, else nothing is done.
-        """
-        sig = types.void(n, sigma, centers, k, phi, b)
+    sigma (B,), centers (n,), k a float, phi (n, B); jit.exp's operations.
+    n up to MAX_UNKNOWNS, else nothing is done. B: :func:`padded`.
+    """
+    sig = types.void(n, sigma, centers, k, phi, b)
 
-        def codegen(context, builder, signature, args):
-            n_v, sigma_v, centers_v, k_v, phi_v, b_v = args
-            group = _Group(context, builder, signature.args, args,
-                           ir.VectorType(ir.DoubleType(), width), b_v)
-            _per_size(builder, n_v, lambda size: _emit_features(group, size, sigma_v,
-                                                                centers_v, k_v, phi_v))
-            return context.get_dummy_value()
+    def codegen(context, builder, signature, args):
+        n_v, sigma_v, centers_v, k_v, phi_v, b_v = args
+        group = _Group(context, builder, signature.args, args, _VECTOR, b_v)
+        _per_size(builder, n_v, lambda size: _emit_features(group, size, sigma_v, centers_v,
+                                                            k_v, phi_v))
+        return context.get_dummy_value()
 
-        return sig, codegen
-
-    return features
+    return sig, codegen
 
 
-def _trainer(width: int):
-    """Return the intrinsic ``train(n, slot, window, rows, phi, target, normal, reg, low, b)``."""
-    @intrinsic
-    def train(typingctx, n, slot, window, rows, phi, target, normal, reg, low, b):
-        """
-        Alg. 3's step for seeds b .. b + width - 1: the window's sums, then their solve.
+@intrinsic
+def train(typingctx, n, slot, window, rows, phi, target, normal, reg, low, b):
+    """
+    Alg. 3's step for the seeds b .. b + WIDTH - 1: the window's sums, then their solve.
 
-        rows (N, n + 1, B): the window; phi (n, B), target (B,): the entering
-        sample, stored at ``slot``; normal (n, n + 1, B): the running sums (the
-        lower triangle and the right-hand side are kept); reg (n, n); the
-        solution goes to low[:, n]. n up to MAX_UNKNOWNS, else nothing is done.
-        """
-        sig = types.void(n, slot, window, rows, phi, target, normal, reg, low, b)
+    rows (N, n + 1, B): the window; phi (n, B), target (B,): the entering
+    sample, stored at ``slot``; normal (n, n + 1, B): the running sums (the
+    lower triangle and the right-hand side are kept); reg (n, n); the
+    solution goes to low[:, n]. n up to MAX_UNKNOWNS, else nothing is done.
+    B: :func:`padded`.
+    """
+    sig = types.void(n, slot, window, rows, phi, target, normal, reg, low, b)
 
-        def codegen(context, builder, signature, args):
-            n_v, slot_v, window_v, *arrays, b_v = args
-            group = _Group(context, builder, signature.args, args,
-                           ir.VectorType(ir.DoubleType(), width), b_v)
-            _per_size(builder, n_v, lambda size: _emit_step(group, size, slot_v, window_v,
-                                                            *arrays))
-            return context.get_dummy_value()
+    def codegen(context, builder, signature, args):
+        n_v, slot_v, window_v, *arrays, b_v = args
+        group = _Group(context, builder, signature.args, args, _VECTOR, b_v)
+        _per_size(builder, n_v, lambda size: _emit_step(group, size, slot_v, window_v,
+                                                        *arrays))
+        return context.get_dummy_value()
 
-        return sig, codegen
-
-    return train
+    return sig, codegen
 
 
-train_group = _trainer(WIDTH)
-train_one = _trainer(1)
-features_group = _featurizer(WIDTH)
-features_one = _featurizer(1)
+@inline
+def padded(n_lanes):
+    """Return n_lanes rounded up to whole groups: the lanes of the arrays the groups use."""
+    # The lanes beyond the seeds' hold finite values (zeros in, their results out),
+    # which nothing reads back.
+    return (n_lanes + WIDTH - 1) // WIDTH * WIDTH
