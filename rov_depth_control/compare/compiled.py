@@ -19,8 +19,8 @@ on the chunk, the block or the worker. A worker keeps the last chunk's draws
 per stream (:class:`_Streams`) for the scenario's next controller.
 
 The kernels are :mod:`.kernels`'; the first use on a machine compiles them
-(about 8 s), a process's first chunk after that loads them from numba's
-cache (about 0.7 s with numba's import).
+(about 35 s), a process's first chunk after that loads them from numba's
+cache (about 0.8 s with numba's import).
 """
 
 from __future__ import annotations
