@@ -57,7 +57,8 @@ def add_arguments(parser) -> None:
     parser.add_argument('--chunk', type=int, default=1000, metavar='N',
                         help='seeds per task; memory is bounded by it (default %(default)s)')
     parser.add_argument('--workers', type=int, metavar='N',
-                        help='local worker processes (default: one per CPU)')
+                        help='local processes running chunks, this one included (default: one per '
+                             'CPU)')
     parser.add_argument('--threshold', type=float, default=cmp.PRACTICAL_THRESHOLD,
                         metavar='M', help='depth differences below this are equal in practice '
                                           "(default %(default)s m, a Bar30's resolution)")
@@ -173,7 +174,7 @@ def run(args) -> int:
     wall = time.perf_counter() - t0
     # The matrix's memory, before the baseline below and the figures add theirs.
     rss = {'this_process': _rss_mib(resource.RUSAGE_SELF),
-           'largest_local_worker': _rss_mib(resource.RUSAGE_CHILDREN)}
+           'largest_chunk_process': max(r.peak_rss_mib for r in results)}
     # Tables and figure files name a scenario by its file's stem, not the path given.
     labels = report.scenario_labels(scenarios)
     cells = {(labels[s], c): cell for (s, c), cell in cmp.assemble(results).items()}
@@ -216,8 +217,8 @@ def _cpu() -> str:
 
 def _memory_text(rss) -> str:
     text = f"{rss['this_process']:.0f} MiB here"
-    if rss['largest_local_worker']:  # 0: no local worker (one task, or a Dask cluster)
-        text += f", {rss['largest_local_worker']:.0f} MiB per worker"
+    if rss['largest_chunk_process']:  # 0: not measured
+        text += f", at most {rss['largest_chunk_process']:.0f} MiB per process running chunks"
     return text
 
 

@@ -26,6 +26,7 @@ cache (about 0.8 s with numba's import).
 from __future__ import annotations
 
 import math
+import resource
 import time
 from typing import Any, Dict, Mapping, Tuple
 
@@ -192,13 +193,16 @@ def run_chunk(task: ChunkTask) -> ChunkResult:
     t0 = time.perf_counter()
     values = engine.chunk_values(task)
     seeds = np.asarray(task.seeds, dtype=np.int64)
-    if not supported(values):
-        return engine.run_chunk(task)
-    metrics, trace, steps = fly(values, seeds, task.trace)
-    if metrics is None:  # a solve needed the numpy engine's fallback
-        return engine.run_chunk(task)
-    return ChunkResult(task.scenario, task.controller, seeds, metrics, trace, steps,
-                       time.perf_counter() - t0)
+    metrics = None
+    if supported(values):
+        metrics, trace, steps = fly(values, seeds, task.trace)
+    if metrics is None:  # not the kernel's, or a solve needed the numpy engine's fallback
+        result = engine.run_chunk(task)
+    else:
+        result = ChunkResult(task.scenario, task.controller, seeds, metrics, trace, steps,
+                             time.perf_counter() - t0)
+    # ru_maxrss is in KiB on Linux.
+    return result._replace(peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
 
 def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):

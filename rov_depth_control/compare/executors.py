@@ -11,9 +11,12 @@ local path does not need it.
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import multiprocessing
 import os
+import queue
+import threading
 from typing import Any, Callable, Iterable, Iterator, Optional
 
 # Seconds to wait for a Dask scheduler before giving up (a tcp connect to a
@@ -38,11 +41,12 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Iterable[Any], scheduler: Optiona
     tasks
         The tasks (plain picklable data, e.g. :class:`~.tasks.ChunkTask`).
     scheduler
-        None: a local pool of ``workers`` processes (default ``os.cpu_count()``;
-        1: in this process, no pool). Otherwise a Dask scheduler address such as
-        ``tcp://127.0.0.1:8786``.
+        None: ``workers`` local processes (default ``os.cpu_count()``): this one
+        and a pool of ``workers - 1`` (1: this process only). Otherwise a Dask
+        scheduler address such as ``tcp://127.0.0.1:8786``.
     workers
-        Local worker processes (ignored with a scheduler: the cluster has its own).
+        Local processes that run tasks, this one included (ignored with a
+        scheduler: the cluster has its own).
     progress
         Called with each result as it completes (e.g. ``lambda r: bar.update()``).
 
@@ -67,7 +71,9 @@ def describe(scheduler: Optional[str] = None, workers: Optional[int] = None) -> 
     """Return one line saying where the tasks run, for the report."""
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        return 'local: in this process' if n == 1 else f'local: {n} worker processes'
+        if n == 1:
+            return 'local: in this process'
+        return f"local: this process and {n - 1} worker process{'es' if n > 2 else ''}"
     with _connect(scheduler) as client:
         info = client.scheduler_info()
     return (f"dask: {scheduler}: {info.get('n_workers', len(info['workers']))} workers, "
@@ -85,19 +91,77 @@ def _local(fn, tasks, workers):
     if workers == 1 or len(tasks) <= 1:  # a pool would only add its start-up
         yield from map(fn, tasks)
         return
-    # spawn, not fork: the parent may have threads (rclpy, matplotlib), and a
-    # forked child inherits their locks held. Children start with sys.executable
-    # and the parent's environment (so the venv's LD_LIBRARY_PATH re-exec hook
-    # is already done) and the parent's sys.path (so fn's module imports there).
+    # This process is one of the workers: it takes the next task, as a thread
+    # feeding the pool's processes does for them, one task per process at a time
+    # (none waits queued behind a running one). So it works while they start
+    # (spawn and imports, ~0.7 s), and the tasks run in their order (compare's
+    # reuse of a scenario's noise within a process depends on it).
+    # spawn, not fork: the parent may have threads (rclpy, matplotlib, the feeder),
+    # and a forked child inherits their locks held. Children start with
+    # sys.executable and the parent's environment (so the venv's LD_LIBRARY_PATH
+    # re-exec hook is already done) and the parent's sys.path (so fn's module
+    # imports there).
+    n_pool = min(workers - 1, len(tasks) - 1)
     pool = concurrent.futures.ProcessPoolExecutor(
-        max_workers=min(workers, len(tasks)), mp_context=multiprocessing.get_context('spawn'))
+        max_workers=n_pool, mp_context=multiprocessing.get_context('spawn'))
+    pending, lock = collections.deque(tasks), threading.Lock()
+    # The pool's futures as they complete, then None (or the feeder's own error).
+    finished: queue.Queue = queue.Queue()
+
+    def take():
+        with lock:
+            return pending.popleft() if pending else None
+
+    def feed():
+        running = set()
+        try:
+            while True:
+                while len(running) < n_pool:
+                    task = take()
+                    if task is None:
+                        break
+                    running.add(pool.submit(fn, task))
+                if not running:
+                    break
+                done, running = concurrent.futures.wait(
+                    running, return_when=concurrent.futures.FIRST_COMPLETED)
+                for future in done:
+                    finished.put(future)
+            finished.put(None)
+        except BaseException as exc:  # e.g. a broken pool: the caller raises it
+            finished.put(exc)
+
+    def results(block: bool):
+        """Yield the pool's results so far (all, if block); return True if the feeder is done."""
+        while block or not finished.empty():
+            item = finished.get()
+            if item is None:
+                return True
+            if isinstance(item, BaseException):
+                raise item
+            yield item.result()
+        return False
+
+    feeder = threading.Thread(target=feed, name='pool feeder', daemon=True)
+    feeder.start()
     try:
-        futures = [pool.submit(fn, task) for task in tasks]
-        for future in concurrent.futures.as_completed(futures):
-            yield future.result()
+        fed_all = False
+        while True:
+            task = take()
+            if task is None:
+                break
+            yield fn(task)
+            fed_all = yield from results(block=False)
+            if fed_all:
+                break
+        if not fed_all:  # every task is taken: the pool's last ones
+            yield from results(block=True)
     except BaseException:
-        # A failure, KeyboardInterrupt or an abandoned iterator: drop the queued
-        # tasks; the running ones (at most `workers`) finish first.
+        # A failure, KeyboardInterrupt or an abandoned iterator: no new tasks; the
+        # running ones (at most one per process) finish first.
+        with lock:
+            pending.clear()
+        feeder.join()
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     # Every result is in: the workers exit (freeing their memory) while the caller

@@ -41,6 +41,9 @@ class ChunkResult(NamedTuple):
     trace: Optional[Dict[str, np.ndarray]]
     steps: int
     wall_s: float
+    # The peak resident memory of the process that ran it, when it ended [MiB]
+    # (0: not measured). Where it ran (this process, a pool's or a cluster's).
+    peak_rss_mib: float = 0.0
 
 
 # name -> (unit, what it is); smaller is better for every one.

@@ -167,6 +167,9 @@ def test_compare_writes_the_matrix_and_is_the_same_however_chunked(tmp_path):
               'scenario_positive_buoyancy.png'):
         assert (tmp_path / 'a' / f).stat().st_size > 0, f
     assert 'steps/s' in r1.stderr and 'peak memory' in r1.stderr
+    # Memory as the chunks' processes measured it (wherever they ran), the largest.
+    assert 'MiB per process running chunks' in r1.stderr
+    assert a['meta']['peak_rss_mib']['largest_chunk_process'] > 10.0  # numpy alone is more
     grid = simulation.Grid(engine.scenario_values('paper', (('duration', 4.0),)))
     assert a['meta']['plant_steps'] == 2 * 3 * 6 * grid.n_samples
 

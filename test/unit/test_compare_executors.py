@@ -10,6 +10,8 @@ chunk function.
 """
 
 import os
+from pathlib import Path
+import time
 
 import numpy as np
 import pytest
@@ -39,8 +41,28 @@ def test_pool_returns_every_result_once():
     todo = tasks(12)
     results = list(run_tasks(fake_chunk, todo, workers=2))
     assert sorted(map(key, results)) == sorted(key(fake_chunk(t)) for t in todo)
-    pids = {r.steps for r in results}
-    assert os.getpid() not in pids and 1 <= len(pids) <= 2
+    assert 1 <= len({r.steps for r in results}) <= 2  # this process and one worker
+
+
+def meet_a_peer(task: ChunkTask) -> ChunkResult:
+    """Stand in for a chunk that returns once another process runs one too."""
+    marks = Path(task.scenario)
+    (marks / str(os.getpid())).touch()
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline:
+        if any(p.name != str(os.getpid()) for p in marks.iterdir()):
+            return fake_chunk(task._replace(scenario='paper'))
+        time.sleep(0.01)
+    raise TimeoutError('no other process ran a task')
+
+
+def test_this_process_and_the_pool_run_tasks_at_the_same_time(tmp_path):
+    # Each task returns only once a task runs in another process: two tasks on
+    # workers=2 finish only if this process and the pool's worker run one each.
+    todo = [ChunkTask(str(tmp_path), 'pid', (1,)), ChunkTask(str(tmp_path), 'pid', (2,))]
+    results = list(run_tasks(meet_a_peer, todo, workers=2))
+    assert {r.steps for r in results} == {os.getpid()} | {int(p.name) for p in tmp_path.iterdir()}
+    assert len({r.steps for r in results}) == 2
 
 
 def test_one_worker_runs_in_this_process():
@@ -66,6 +88,7 @@ def test_no_tasks():
 
 
 def test_describe_local():
-    assert describe(None, 3) == 'local: 3 worker processes'
+    assert describe(None, 3) == 'local: this process and 2 worker processes'
+    assert describe(None, 2) == 'local: this process and 1 worker process'
     assert describe(None, 1) == 'local: in this process'
     assert describe(None, None).startswith('local: ')
