@@ -16,7 +16,9 @@ per seed and per step.
 The noise is the core's own: each stream of each seed drawn by numpy's
 generator (plant.NoiseSource's seeding), so a seed's numbers do not depend
 on the chunk, the block or the worker. A worker keeps the last chunk's draws
-per stream (:class:`_Streams`) for the scenario's next controller.
+per stream (:class:`_Streams`) for the scenario's next controller; the
+processes of a local run draw each stream once between them
+(:mod:`.shared_draws`).
 
 The kernels are :mod:`.kernels`'; the first use on a machine compiles them
 (about 35 s), a process's first chunk after that loads them from numba's
@@ -25,6 +27,7 @@ cache (about 0.8 s with numba's import).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import resource
 import time
@@ -32,7 +35,7 @@ from typing import Any, Dict, Mapping, Tuple
 
 import numpy as np
 
-from . import engine
+from . import engine, shared_draws
 from .kernels import (ESTIMATORS, fly_block, LAWS, read, standard_normals, STATE, SUMS,
                       transpose_scaled)
 from .lanes import padded
@@ -73,21 +76,36 @@ class _Streams:
             self.draws = kept[1]
             return
         self._kept.pop(stream, None)  # free the last one before drawing the next
-        draws = np.empty((total, len(seeds)))  # (samples, seeds): a step reads one row
-        rows = np.empty((min(len(seeds), _DRAW_SEEDS), total))
-        for s0 in range(0, len(seeds), _DRAW_SEEDS):
-            block = seeds[s0:s0 + _DRAW_SEEDS]
-            for s, row in zip(block, rows):
-                standard_normals(plant.noise_generator(s, stream), row)
-            transpose_scaled(rows[:len(block)], self.std, draws, s0)
-        self._kept[stream] = (key, draws)
-        self.draws = draws
+        self.draws = _drawn(seeds, self.std, stream, total)
+        self._kept[stream] = (key, self.draws)
 
     def upto(self, end: int) -> None:
         """Hold the samples [next, end) as the block the kernel reads, (samples, seeds)."""
         if self.draws is not None:
             self.block = self.draws[self.next:end]
         self.offset, self.next = self.next, max(self.next, end)
+
+
+def _drawn(seeds: np.ndarray, std: float, stream: int, total: int) -> np.ndarray:
+    """Return ``total`` draws of the stream per seed, times std: (samples, seeds)."""
+    rows = np.empty((min(len(seeds), _DRAW_SEEDS), total))
+
+    def draw_part(part: int, draws: np.ndarray) -> None:
+        s0 = part * _DRAW_SEEDS
+        block = seeds[s0:s0 + _DRAW_SEEDS]
+        for s, row in zip(block, rows):
+            standard_normals(plant.noise_generator(s, stream), row)
+        transpose_scaled(rows[:len(block)], std, draws, s0)
+
+    shape, n_parts = (total, len(seeds)), -(-len(seeds) // _DRAW_SEEDS)
+    # The run's other processes draw the same stream now or soon: the parts are shared.
+    name = hashlib.sha256(repr((seeds.tolist(), std, stream, total)).encode()).hexdigest()[:32]
+    draws = shared_draws.made(f'noise-{name}', shape, n_parts, draw_part)
+    if draws is None:  # this process alone
+        draws = np.empty(shape)
+        for part in range(n_parts):
+            draw_part(part, draws)
+    return draws
 
 
 def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, np.ndarray, Dict]:

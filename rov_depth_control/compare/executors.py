@@ -6,22 +6,31 @@ in the order they complete, so the caller merges results as they arrive and
 shows progress. ``fn`` must be a module-level function (it is pickled by
 reference: the workers import it, so on a Dask cluster they need this
 package installed). Dask is imported only when a scheduler is given, so the
-local path does not need it.
+local path does not need it. The processes of a local run share a scratch
+directory on tmpfs (:func:`shared_directory`), removed when the run ends.
 """
 
 from __future__ import annotations
 
 import collections
 import concurrent.futures
+import contextlib
 import multiprocessing
 import os
 import queue
+import tempfile
 import threading
 from typing import Any, Callable, Iterable, Iterator, Optional
 
 # Seconds to wait for a Dask scheduler before giving up (a tcp connect to a
 # port nobody listens on is retried until then).
 CONNECT_TIMEOUT_S = 10.0
+
+
+# Where a local run's processes share files: tmpfs, so shared arrays live in memory.
+_SHM = '/dev/shm'
+# This process's run's shared directory (shared_directory), or None.
+_shared: Optional[str] = None
 
 
 class SchedulerError(ValueError):
@@ -80,6 +89,23 @@ def describe(scheduler: Optional[str] = None, workers: Optional[int] = None) -> 
             f"{info.get('total_threads', '?')} threads")
 
 
+def shared_directory() -> Optional[str]:
+    """
+    Return the directory the processes of this local run share, or None.
+
+    It exists while :func:`run_tasks` runs on more than one local process
+    (this one and its pool), on tmpfs; a Dask run, one process, or a machine
+    without /dev/shm have none. Its files go with it when the run ends.
+    """
+    return _shared
+
+
+def _join_run(directory: Optional[str]) -> None:
+    """Set this process's shared directory: the pool's initializer."""
+    global _shared
+    _shared = directory
+
+
 def _reporting(results: Iterator[Any], progress: Optional[Callable[[Any], None]]):
     for result in results:
         if progress is not None:
@@ -102,8 +128,22 @@ def _local(fn, tasks, workers):
     # re-exec hook is already done) and the parent's sys.path (so fn's module
     # imports there).
     n_pool = min(workers - 1, len(tasks) - 1)
+    space = (tempfile.TemporaryDirectory(prefix='rov-depth-run-', dir=_SHM)
+             if os.path.isdir(_SHM) else contextlib.nullcontext())
+    with space as shared:  # None without tmpfs
+        before = _shared
+        _join_run(shared)
+        try:
+            yield from _pooled(fn, tasks, n_pool, shared)
+        finally:
+            _join_run(before)
+
+
+def _pooled(fn, tasks, n_pool, shared):
+    """:func:`_local`'s run on this process and a pool of n_pool processes."""
     pool = concurrent.futures.ProcessPoolExecutor(
-        max_workers=n_pool, mp_context=multiprocessing.get_context('spawn'))
+        max_workers=n_pool, mp_context=multiprocessing.get_context('spawn'),
+        initializer=_join_run, initargs=(shared,))
     pending, lock = collections.deque(tasks), threading.Lock()
     # The pool's futures as they complete, then None (or the feeder's own error).
     finished: queue.Queue = queue.Queue()
