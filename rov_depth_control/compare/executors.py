@@ -18,6 +18,7 @@ import contextlib
 import multiprocessing
 import os
 import queue
+import shutil
 import tempfile
 import threading
 from typing import Any, Callable, Iterable, Iterator, Optional
@@ -29,6 +30,7 @@ CONNECT_TIMEOUT_S = 10.0
 
 # Where a local run's processes share files: tmpfs, so shared arrays live in memory.
 _SHM = '/dev/shm'
+_PREFIX = 'rov-depth-run-'  # then the pid of the run's first process
 # This process's run's shared directory (shared_directory), or None.
 _shared: Optional[str] = None
 
@@ -128,8 +130,11 @@ def _local(fn, tasks, workers):
     # re-exec hook is already done) and the parent's sys.path (so fn's module
     # imports there).
     n_pool = min(workers - 1, len(tasks) - 1)
-    space = (tempfile.TemporaryDirectory(prefix='rov-depth-run-', dir=_SHM)
-             if os.path.isdir(_SHM) else contextlib.nullcontext())
+    if os.path.isdir(_SHM):
+        _remove_orphans(_SHM)
+        space = tempfile.TemporaryDirectory(prefix=f'{_PREFIX}{os.getpid()}-', dir=_SHM)
+    else:
+        space = contextlib.nullcontext()
     with space as shared:  # None without tmpfs
         before = _shared
         _join_run(shared)
@@ -137,6 +142,21 @@ def _local(fn, tasks, workers):
             yield from _pooled(fn, tasks, n_pool, shared)
         finally:
             _join_run(before)
+
+
+def _remove_orphans(parent: str) -> None:
+    """Remove the shared directories of runs whose process is gone (killed: no clean-up)."""
+    # They are tmpfs, memory until the next boot: a killed compare leaves ~340 MB.
+    for entry in os.scandir(parent):
+        if not entry.name.startswith(_PREFIX):
+            continue
+        pid = entry.name[len(_PREFIX):].split('-', 1)[0]
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(entry.path, ignore_errors=True)
+        except (ValueError, PermissionError):  # not ours to judge: another user's run
+            pass
 
 
 def _pooled(fn, tasks, n_pool, shared):

@@ -9,6 +9,8 @@ import errno
 import hashlib
 import os
 from pathlib import Path
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -82,3 +84,16 @@ def test_no_room_for_the_array_means_each_process_makes_its_own(shared, monkeypa
     # The next process sees the failed set-up at once instead of waiting for the file.
     assert shared_draws.made('test-array', SHAPE, PARTS, make_part, wait_s=60.0) is None
     assert not list(shared.glob('*.f64')) and not list(shared.glob('*.tmp'))
+
+
+def test_a_killed_run_s_directory_is_removed_by_the_next_run(tmp_path):
+    gone = subprocess.run([sys.executable, '-c', 'import os; print(os.getpid())'],
+                          capture_output=True, text=True, check=True)
+    orphan = tmp_path / f'rov-depth-run-{gone.stdout.strip()}-x1'
+    live = tmp_path / f'rov-depth-run-{os.getpid()}-x2'
+    other = tmp_path / 'fastrtps_port7000'
+    for d in (orphan, live, other):
+        d.mkdir()
+        (d / 'noise.f64').touch()
+    executors._remove_orphans(str(tmp_path))
+    assert not orphan.exists() and live.exists() and other.exists()
