@@ -253,9 +253,9 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     n_w, window = int(ip[7]), int(ip[8])
     delay = int(ip[5])
     ring = np.zeros((delay + 1, 3, B))  # the sensors' delay line: (slot, z/z_dot/z_ddot, seed)
-    weights = np.zeros((n_w, B))
+    weights = np.zeros((n_w, padded(B)))  # whole groups of seeds (lanes.pinv_step)
     pinv = ip[1] == ESTIMATORS['rbf_pinv']
-    lanes_p = padded(B)  # whole groups of seeds (lanes.train)
+    lanes_p = padded(B)  # whole groups of seeds (lanes.pinv_step)
     rows = np.zeros((window, n_w + 1, lanes_p) if pinv else (1, 1, 1))
     normal = np.zeros((n_w, n_w + 1, lanes_p) if pinv else (1, 1, 1))  # the window's sums
     sums = np.zeros((len(SUMS), B))

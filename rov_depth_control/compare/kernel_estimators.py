@@ -56,15 +56,24 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
         sg = (z_dot - rzd) + lam * (z - rz)
         tg = thrust[b] - m * zdd_row[b]
         sigma[b], target[b], total[b] = sg, tg, z + z_dot + sg + tg
+    if est_id == 3 and n_w <= lanes.MAX_UNKNOWNS:  # the whole step in registers
+        return _pinv_lanes(count, window, n_w, sigma, target, total, centers, rbf_k, rows,
+                           normal, reg, weights, w_limit, acc, scratch[7], d_hat_row)
+    if est_id == 2 and n_w <= lanes.MAX_UNKNOWNS:  # the whole step in registers
+        d_hat = scratch[7]
+        for b in range(0, phi.shape[1], lanes.WIDTH):  # the lanes padded (lanes.padded)
+            lanes.gd_step(n_w, sigma, target, total, centers, rbf_k, weights, r_limits, q_pow,
+                          r_stop, est_b, w_limit, d_hat, b)
+        for b in range(n_lanes):
+            x = d_hat[b]
+            d_hat_row[b] = x if math.isfinite(x) else 0.0  # modes.estimates_in_use
+        return True
     if est_id == 1:  # the perceptron's features (1, z, z_dot)
         phi[0, :] = 1.0
         phi[1, :n_lanes] = z_row
         phi[2, :n_lanes] = zd_row
     elif est_id == 5:
         phi[0, :] = 1.0
-    elif n_w <= lanes.MAX_UNKNOWNS:  # Eq. 11 on sigma, a group of seeds at a time
-        for b in range(0, phi.shape[1], lanes.WIDTH):  # the lanes padded (lanes.padded)
-            lanes.features(n_w, sigma, centers, rbf_k, phi, b)
     else:  # Eq. 11 on sigma
         for i in range(n_w):
             c, p = centers[i], phi[i]
@@ -129,17 +138,30 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
     return True
 
 
+@inline
+def _pinv_lanes(count, window, n_w, sigma, target, total, centers, rbf_k, rows, normal, reg,
+                weights, w_limit, check, d_hat, d_hat_row):
+    """Do the rest of estimate for rbf_pinv, a group of seeds at a time (lanes.pinv_step)."""
+    slot = count % window
+    for b in range(0, rows.shape[2], lanes.WIDTH):  # the lanes padded (lanes.padded)
+        lanes.pinv_step(n_w, slot, window, sigma, target, total, centers, rbf_k, rows, normal,
+                        reg, weights, w_limit, check, d_hat, b)
+    finite = True
+    for b in range(d_hat_row.shape[0]):
+        finite = finite and check[b] == 0.0
+    for b in range(d_hat_row.shape[0]):
+        x = d_hat[b]
+        d_hat_row[b] = x if math.isfinite(x) else 0.0  # modes.estimates_in_use
+    return finite
+
+
 @jit
 def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc, reg):
-    """Alg. 3 on every seed (RbfPseudoinverse.train's sums, a Cholesky solve); False: NaN."""
+    """Alg. 3 on every seed, n > lanes.MAX_UNKNOWNS (the window's sums, a solve); False: NaN."""
     n_lanes = weights.shape[1]
     slot = count % window
-    if n_w <= lanes.MAX_UNKNOWNS:  # in registers, a group of seeds at a time
-        for b in range(0, rows.shape[2], lanes.WIDTH):  # the lanes padded (lanes.padded)
-            lanes.train(n_w, slot, window, rows, phi, target, normal, reg, low, b)
-    else:
-        _window_sums(slot, window, n_w, rows, phi, target, normal)
-        _cholesky_solve(n_w, normal, reg, low, acc)
+    _window_sums(slot, window, n_w, rows, phi, target, normal)
+    _cholesky_solve(n_w, normal, reg, low, acc)
     # Where every entry of a solution is finite, it is the new weights: x * 0.0 is
     # 0 for a finite x and NaN otherwise (an inf or a NaN), so one sum tells.
     check = acc

@@ -22,7 +22,7 @@ import numpy as np
 
 from .jit import clip, inline, jit, maximum, NS_F, quantize, rk4
 from .kernel_estimators import estimate
-from .lanes import padded
+from .lanes import MAX_UNKNOWNS, padded
 
 LAWS = {'feedback_linearization': 0, 'pid': 1, 'sliding_mode': 2, 'ardusub': 3}
 ESTIMATORS = {'none': 0, 'perceptron': 1, 'rbf_gd': 2, 'rbf_pinv': 3, 'exact_model': 4,
@@ -82,7 +82,7 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
     n_pad = padded(n_lanes)  # the estimators' arrays: whole groups of seeds
     phi = np.zeros((n_w, n_pad))
     scratch = np.zeros((8, n_pad))
-    low = np.zeros((n_w, n_w + 1, n_pad) if est_id == 3 else (1, 1, 1))
+    low = np.zeros((n_w, n_w + 1, n_pad) if est_id == 3 and n_w > MAX_UNKNOWNS else (1, 1, 1))
     S = state
     rep = _reported(ip)  # the rows of what the sensors report
     c_m = drag / mass  # update()'s c/m, the same quotient every step

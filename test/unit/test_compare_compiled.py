@@ -80,9 +80,9 @@ def test_a_chunk_is_the_same_whatever_its_other_seeds_and_blocks(monkeypatch):
 @pytest.mark.parametrize('centers', [7, 12])
 def test_the_rbf_cells_in_groups_of_seeds_and_in_loops_equal_the_numpy_engine(centers,
                                                                               controller):
-    # 19 seeds: two groups of lanes.WIDTH = 8 in registers (Eq. 11's features, Alg. 3's
-    # step) and 3 one by one; 12 centres: more than lanes.MAX_UNKNOWNS, the kernel's
-    # loops. 1.5 s at 200 Hz is 15 wraps of the pseudoinverse's window of 20.
+    # 19 seeds: three groups of lanes.WIDTH = 8 in registers (the whole step), the
+    # last padded; 12 centres: more than lanes.MAX_UNKNOWNS, the kernel's loops.
+    # 1.5 s at 200 Hz is 15 wraps of the pseudoinverse's window of 20.
     from rov_depth_control.compare import lanes
     assert (centers <= lanes.MAX_UNKNOWNS) == (centers == 7)
     task = ChunkTask('realistic', controller, tuple(range(1, 20)), True,
@@ -93,6 +93,22 @@ def test_the_rbf_cells_in_groups_of_seeds_and_in_loops_equal_the_numpy_engine(ce
         assert np.array_equal(a.metrics[m], metrics[m], equal_nan=True), m
     assert np.array_equal(a.trace['d_hat'], trace['d_hat'])
     assert np.any(trace['d_hat'] != 0.0)
+
+
+@pytest.mark.filterwarnings('ignore:overflow:RuntimeWarning',
+                            'ignore:invalid value:RuntimeWarning')
+@pytest.mark.parametrize('controller', ['rbf_gd', 'rbf_pinv'])
+def test_samples_that_are_not_finite_are_rejected_as_the_numpy_engine_rejects_them(controller):
+    # A vehicle of 1e-300 kg: z_ddot overflows at once, every sample is rejected
+    # (trained on as a zero sample, d_hat 0) and the metrics are NaN.
+    task = ChunkTask('paper', controller, tuple(range(1, 12)), True,
+                     (('duration', 0.5), ('mass', 1e-300)))
+    a = engine.run_chunk(task)
+    metrics, trace, _ = _flown(task)
+    assert np.isnan(a.metrics['u_mse']).all()
+    for m in a.metrics:
+        assert np.array_equal(a.metrics[m], metrics[m], equal_nan=True), m
+    assert np.array_equal(a.trace['d_hat'], trace['d_hat'])
 
 
 def test_a_failed_solve_falls_back_to_the_numpy_engine(monkeypatch):
