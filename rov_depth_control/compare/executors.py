@@ -33,6 +33,9 @@ _SHM = '/dev/shm'
 _PREFIX = 'rov-depth-run-'  # then the pid of the run's first process
 # This process's run's shared directory (shared_directory), or None.
 _shared: Optional[str] = None
+# Threads shutting pools down while the caller goes on, joined before Python exits.
+_exiting: list = []
+_joins_at_exit = False
 
 
 class SchedulerError(ValueError):
@@ -226,7 +229,27 @@ def _pooled(fn, tasks, n_pool, shared):
         raise
     # Every result is in: the workers exit (freeing their memory) while the caller
     # goes on, not before it.
-    pool.shutdown(wait=False)
+    _exit_later(pool)
+
+
+def _exit_later(pool) -> None:
+    """Let the pool's processes exit while the caller goes on; join them before Python exits."""
+    global _joins_at_exit
+    closer = threading.Thread(target=pool.shutdown, name='pool shutdown')
+    closer.start()
+    _exiting.append(closer)
+    if not _joins_at_exit and hasattr(threading, '_register_atexit'):
+        # Run before concurrent.futures' own exit hook (registered earlier, so called
+        # later). That hook wakes each pool's manager thread and can race the thread
+        # closing its pipe ("Bad file descriptor" at exit, CPython 3.11); with the
+        # pools shut down first, none is left to wake.
+        threading._register_atexit(_join_exiting)
+        _joins_at_exit = True
+
+
+def _join_exiting() -> None:
+    while _exiting:
+        _exiting.pop().join()
 
 
 def _connect(address: str):
