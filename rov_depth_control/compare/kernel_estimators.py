@@ -59,20 +59,24 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
     if est_id == 3 and n_w <= lanes.MAX_UNKNOWNS:  # the whole step in registers
         return _pinv_lanes(count, window, n_w, sigma, target, total, centers, rbf_k, rows,
                            normal, reg, weights, w_limit, acc, scratch[7], d_hat_row)
-    if est_id == 2 and n_w <= lanes.MAX_UNKNOWNS:  # the whole step in registers
-        d_hat = scratch[7]
-        for b in range(0, phi.shape[1], lanes.WIDTH):  # the lanes padded (lanes.padded)
-            lanes.gd_step(n_w, sigma, target, total, centers, rbf_k, weights, r_limits, q_pow,
-                          r_stop, est_b, w_limit, d_hat, b)
-        for b in range(n_lanes):
-            x = d_hat[b]
-            d_hat_row[b] = x if math.isfinite(x) else 0.0  # modes.estimates_in_use
-        return True
     if est_id == 1:  # the perceptron's features (1, z, z_dot)
         phi[0, :] = 1.0
         phi[1, :n_lanes] = z_row
         phi[2, :n_lanes] = zd_row
-    elif est_id == 5:
+    if est_id == 1 or (est_id == 2 and n_w <= lanes.MAX_UNKNOWNS):  # in registers
+        d_hat = scratch[7]
+        for b in range(0, phi.shape[1], lanes.WIDTH):  # the lanes padded (lanes.padded)
+            if est_id == 1:
+                lanes.perceptron_step(phi, target, total, weights, r_limits, q_pow, r_stop,
+                                      est_b, w_limit, d_hat, b)
+            else:
+                lanes.gd_step(n_w, sigma, target, total, centers, rbf_k, weights, r_limits,
+                              q_pow, r_stop, est_b, w_limit, d_hat, b)
+        for b in range(n_lanes):
+            x = d_hat[b]
+            d_hat_row[b] = x if math.isfinite(x) else 0.0  # modes.estimates_in_use
+        return True
+    if est_id == 5:
         phi[0, :] = 1.0
     else:  # Eq. 11 on sigma
         for i in range(n_w):

@@ -215,11 +215,10 @@ def _store_estimate(group: _Group, w, phi, ok, weights, w_limit, d_hat):
     group.store(_Vector(builder, builder.select(ok, estimate.value, nan)), d_hat)
 
 
-def _masked_features(group: _Group, n, sigma, target, total, centers, k):
-    """Return Eq. 11's features, the target and the finite lanes; zeros where not finite."""
+def _masked(group: _Group, phi, target, total):
+    """Return the features, the target and the finite lanes; zeros where not finite."""
     builder = group.builder
     zero = group.type(None)
-    phi = _features(group, n, group.load(sigma), centers, k)
     tot = group.load(total)
     for p in phi:
         tot = tot + p
@@ -229,13 +228,17 @@ def _masked_features(group: _Group, n, sigma, target, total, centers, k):
     return phi, _Vector(builder, builder.select(ok, group.load(target).value, zero)), ok
 
 
-def _emit_gd(group: _Group, n, sigma, target, total, centers, k, weights, r_limits, q_pow,
-             r_stop, least, w_limit, d_hat):
-    """Emit the RBF network's step by gradient descent for the group (estimate, est_id 2)."""
+def _masked_features(group: _Group, n, sigma, target, total, centers, k):
+    """Return Eq. 11's features, the target and the finite lanes (:func:`_masked`)."""
+    return _masked(group, _features(group, n, group.load(sigma), centers, k), target, total)
+
+
+def _emit_gd(group: _Group, phi, tg, ok, weights, r_limits, q_pow, r_stop, least, w_limit,
+             d_hat):
+    """Emit Algs. 1-2's step in closed form on the masked features phi (estimate, est_id 1, 2)."""
     builder = group.builder
     zero = group.type(None)
-    phi, tg, ok = _masked_features(group, n, sigma, target, total, centers, k)
-    w = [group.load(weights, i) for i in range(n)]
+    w = [group.load(weights, i) for i in range(len(phi))]
     norm2, fit = _Vector(builder, zero), _Vector(builder, zero)
     for p, wi in zip(phi, w):
         norm2 = norm2 + p * p
@@ -411,9 +414,35 @@ def gd_step(typingctx, n, sigma, target, total, centers, k, weights, r_limits, q
                      least, w_limit, d_hat, b)
 
     def codegen(context, builder, signature, args):
-        n_v, *arrays, b_v = args
+        n_v, sigma_v, target_v, total_v, centers_v, k_v, *rest, b_v = args
         group = _Group(context, builder, signature.args, args, _VECTOR, b_v)
-        _per_size(builder, n_v, lambda size: _emit_gd(group, size, *arrays))
+
+        def emit(size):
+            masked = _masked_features(group, size, sigma_v, target_v, total_v, centers_v, k_v)
+            _emit_gd(group, *masked, *rest)
+        _per_size(builder, n_v, emit)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def perceptron_step(typingctx, phi, target, total, weights, r_limits, q_pow, r_stop, least,
+                    w_limit, d_hat, b):
+    """
+    Do the perceptron's step (Alg. 1) for the seeds b .. b + WIDTH - 1.
+
+    kernel_estimators.estimate for est_id 1: :func:`gd_step` on the features
+    phi (3, B), the rows (1, z, z_dot), instead of Eq. 11's.
+    """
+    sig = types.void(phi, target, total, weights, r_limits, q_pow, r_stop, least, w_limit,
+                     d_hat, b)
+
+    def codegen(context, builder, signature, args):
+        phi_v, target_v, total_v, *rest, b_v = args
+        group = _Group(context, builder, signature.args, args, _VECTOR, b_v)
+        features = [group.load(phi_v, i) for i in range(3)]
+        _emit_gd(group, *_masked(group, features, target_v, total_v), *rest)
         return context.get_dummy_value()
 
     return sig, codegen

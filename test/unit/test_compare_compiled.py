@@ -97,7 +97,7 @@ def test_the_rbf_cells_in_groups_of_seeds_and_in_loops_equal_the_numpy_engine(ce
 
 @pytest.mark.filterwarnings('ignore:overflow:RuntimeWarning',
                             'ignore:invalid value:RuntimeWarning')
-@pytest.mark.parametrize('controller', ['rbf_gd', 'rbf_pinv'])
+@pytest.mark.parametrize('controller', ['perceptron', 'rbf_gd', 'rbf_pinv'])
 def test_samples_that_are_not_finite_are_rejected_as_the_numpy_engine_rejects_them(controller):
     # A vehicle of 1e-300 kg: z_ddot overflows at once, every sample is rejected
     # (trained on as a zero sample, d_hat 0) and the metrics are NaN.
