@@ -75,7 +75,10 @@ class _Streams:
         if kept is not None and kept[0] == key:
             self.draws = kept[1]
             return
-        self._kept.pop(stream, None)  # free the last one before drawing the next
+        last = self._kept.pop(stream, None)
+        if last is not None:
+            shared_draws.release(_name(*last[0], stream))
+            del last  # freed before the next is drawn
         self.draws = _drawn(seeds, self.std, stream, total)
         self._kept[stream] = (key, self.draws)
 
@@ -84,6 +87,12 @@ class _Streams:
         if self.draws is not None:
             self.block = self.draws[self.next:end]
         self.offset, self.next = self.next, max(self.next, end)
+
+
+def _name(seeds: Tuple[int, ...], std: float, total: int, stream: int) -> str:
+    """Return the shared file's name of a stream's draws (:mod:`.shared_draws`)."""
+    key = repr((seeds, std, total, stream)).encode()
+    return f'noise-{hashlib.sha256(key).hexdigest()[:32]}'
 
 
 def _drawn(seeds: np.ndarray, std: float, stream: int, total: int) -> np.ndarray:
@@ -99,8 +108,8 @@ def _drawn(seeds: np.ndarray, std: float, stream: int, total: int) -> np.ndarray
 
     shape, n_parts = (total, len(seeds)), -(-len(seeds) // _DRAW_SEEDS)
     # The run's other processes draw the same stream now or soon: the parts are shared.
-    name = hashlib.sha256(repr((seeds.tolist(), std, stream, total)).encode()).hexdigest()[:32]
-    draws = shared_draws.made(f'noise-{name}', shape, n_parts, draw_part)
+    draws = shared_draws.made(_name(tuple(int(s) for s in seeds), std, total, stream), shape,
+                              n_parts, draw_part)
     if draws is None:  # this process alone
         draws = np.empty(shape)
         for part in range(n_parts):

@@ -13,6 +13,11 @@ Claims and completion are files created with O_EXCL: atomic on every POSIX
 file system, and each a system call, so a part's data is written before its
 ``done`` file appears. A part claimed and not done after ``wait_s`` (its
 process died) is made by the waiting process instead.
+
+The first process done with an array removes its file (:func:`release`): the
+others keep their mappings, a late one makes its own. So the directory holds
+no more than the processes have mapped, and memory stays bounded by the chunk
+however many chunks a run has.
 """
 
 from __future__ import annotations
@@ -79,10 +84,25 @@ def made(name: str, shape: Tuple[int, int], n_parts: int,
     return array
 
 
+def release(name: str) -> None:
+    """Remove the array ``name`` from the run's directory: this process is done with it."""
+    directory = executors.shared_directory()
+    if directory is None:
+        return
+    base = os.path.join(directory, name)
+    _created(base + '.gone')  # first: a process arriving now makes its own
+    try:
+        os.unlink(base + '.f64')
+    except FileNotFoundError:  # another process was done first, or none made it
+        pass
+
+
 def _mapped(base: str, shape: Tuple[int, int], wait_s: float) -> Optional[np.ndarray]:
     """Map the array's file, which the first process to get here creates; None: no room."""
-    path, full = base + '.f64', base + '.full'
+    path, full, gone = base + '.f64', base + '.full', base + '.gone'
     nbytes = int(np.prod(shape)) * 8
+    if os.path.exists(gone):
+        return None
     if _created(base + '.setup'):
         temporary = base + '.tmp'
         fd = os.open(temporary, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
@@ -99,11 +119,14 @@ def _mapped(base: str, shape: Tuple[int, int], wait_s: float) -> Optional[np.nda
     else:
         deadline = time.monotonic() + wait_s
         while not os.path.exists(path):
-            if os.path.exists(full) or time.monotonic() > deadline:
+            if os.path.exists(full) or os.path.exists(gone) or time.monotonic() > deadline:
                 return None
             time.sleep(_POLL_S)
-    with open(path, 'r+b') as f:
-        memory = mmap.mmap(f.fileno(), nbytes)
+    try:
+        with open(path, 'r+b') as f:
+            memory = mmap.mmap(f.fileno(), nbytes)
+    except FileNotFoundError:  # released between the test and the open
+        return None
     return np.frombuffer(memory, dtype=np.float64).reshape(shape)
 
 

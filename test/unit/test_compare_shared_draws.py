@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -97,3 +98,14 @@ def test_a_killed_run_s_directory_is_removed_by_the_next_run(tmp_path):
         (d / 'noise.f64').touch()
     executors._remove_orphans(str(tmp_path))
     assert not orphan.exists() and live.exists() and other.exists()
+
+
+def test_a_released_array_leaves_the_directory_and_a_late_process_makes_its_own(shared):
+    array = shared_draws.made('test-array', SHAPE, PARTS, make_part)
+    assert (shared / 'test-array.f64').exists()
+    shared_draws.release('test-array')
+    assert not (shared / 'test-array.f64').exists()
+    np.testing.assert_array_equal(array, expected())  # the mapping outlives the file
+    started = time.monotonic()
+    assert shared_draws.made('test-array', SHAPE, PARTS, make_part, wait_s=60.0) is None
+    assert time.monotonic() - started < 1.0  # at once, not after waiting for the file
