@@ -12,6 +12,7 @@ by the chunk, not by N.
 from __future__ import annotations
 
 import datetime
+import os
 from pathlib import Path
 import platform
 import resource
@@ -194,7 +195,7 @@ def run(args) -> int:
         'scenario_files': {labels[s]: str(params.scenario_file(s)) for s in scenarios},
     }
     limits = {labels[s]: engine.scenario_values(s, overrides)['thrust_limit'] for s in scenarios}
-    report.write_compare(out, cells, summary, limits, meta)
+    report.write_compare(out, cells, summary, limits, meta, args.workers or os.cpu_count() or 1)
     print(report.markdown(summary), end='')
     print(f'compare: {steps / 1e6:.0f} M plant steps in {wall:.1f} s: {steps / wall / 1e6:.1f} M '
           'steps/s; one chunk in one process: the compiled engine '

@@ -15,6 +15,7 @@ from typing import Any, Dict, List, Mapping, Sequence
 
 import numpy as np
 
+from . import executors
 from .figures import plot_best_worst, plot_heatmap
 from .summary import Cell, CellData, RANK_METRIC, significant, trace_of
 
@@ -190,8 +191,19 @@ def jsonable(x: Any) -> Any:
     return x
 
 
+def draw_figure(task) -> None:
+    """Draw ('heatmap', summary, path) or ('scenario', cells, summary, name, path, limit)."""
+    kind, *args = task
+    if kind == 'heatmap':
+        plot_heatmap(*args)
+    else:
+        cells, summary, scenario, path, limit = args
+        plot_best_worst(cells, summary, scenario, path, thrust_limit=limit)
+
+
 def write_compare(out: Path, cells: Mapping[Cell, CellData], summary: Mapping[str, Any],
-                  thrust_limits: Mapping[str, float], meta: Mapping[str, Any]) -> None:
+                  thrust_limits: Mapping[str, float], meta: Mapping[str, Any],
+                  workers: int = 1) -> None:
     """
     Write compare.json, compare.md, compare_heatmap.png and scenario_<name>.png.
 
@@ -205,6 +217,8 @@ def write_compare(out: Path, cells: Mapping[Cell, CellData], summary: Mapping[st
         Thruster limit [N] drawn on panel (b); a missing or infinite one is not drawn.
     meta : mapping
         Stored in compare.json under 'meta' (machine, timing, ...).
+    workers : int
+        Local processes drawing the figures, this one included (about 1 s each).
 
     """
     for s in summary['scenarios']:  # refuse before writing anything: no half-written report
@@ -215,7 +229,10 @@ def write_compare(out: Path, cells: Mapping[Cell, CellData], summary: Mapping[st
     doc = jsonable({**summary, 'meta': meta})
     (out / 'compare.json').write_text(json.dumps(doc, indent=2, allow_nan=False) + '\n')
     (out / 'compare.md').write_text(markdown(summary))
-    plot_heatmap(summary, out / 'compare_heatmap.png')
+    figures = [('heatmap', summary, out / 'compare_heatmap.png')]
     for s in summary['scenarios']:
-        plot_best_worst(cells, summary, s, out / f'scenario_{s}.png',
-                        thrust_limit=float(thrust_limits.get(s, math.inf)))
+        shown = {key: cells[key] for key in {(s, summary['best'][s]), (s, summary['worst'][s])}}
+        figures.append(('scenario', shown, summary, s, out / f'scenario_{s}.png',
+                        float(thrust_limits.get(s, math.inf))))
+    for _ in executors.run_tasks(draw_figure, figures, workers=workers):  # any order
+        pass
