@@ -202,9 +202,13 @@ def test_a_stalled_plant_makes_the_case_degraded_exit_3(tmp_path):
     assert status.startswith('degraded: ') and 'plant skipped 0.' in status, status
     # A stopped thread is neither running nor waiting for a CPU: its lateness reads as
     # blocked, the stall's signature the joiner test looks for (it would catch it).
+    # Blocked is a lower bound: what the machine took from that tick (its wait for a
+    # CPU after SIGCONT, the VM's steal meanwhile: measured, up to ~40% of the stop on
+    # a busy host) is not counted, so the bound is 0.3 s less that, less 50 ms.
     plant_rec = json.loads((out / 'sil_run.json').read_text())['cases']['none'][
         'deadlines']['loops_in_window']['plant']
-    assert plant_rec['largest_blocked_ns'] >= 0.25 * deadlines.NS, plant_rec
+    machine_ns = plant_rec['largest_late_cpu_wait_ns'] + plant_rec['largest_late_steal_ns']
+    assert plant_rec['largest_blocked_ns'] >= 0.25 * deadlines.NS - machine_ns, plant_rec
     assert '/rov/depth lost 0.' in status, status
     md = (out / 'table1.md').read_text()
     assert '†' in md and f'† Conventional FL: {status}' in md
