@@ -79,7 +79,7 @@ class _Streams:
         if last is not None:
             shared_draws.release(_name(*last[0], stream))
             del last  # freed before the next is drawn
-        self.draws = _drawn(seeds, self.std, stream, total)
+        self.draws = _drawn(seeds, self.std, stream, total, _name(*key, stream))
         self._kept[stream] = (key, self.draws)
 
     def upto(self, end: int) -> None:
@@ -95,7 +95,7 @@ def _name(seeds: Tuple[int, ...], std: float, total: int, stream: int) -> str:
     return f'noise-{hashlib.sha256(key).hexdigest()[:32]}'
 
 
-def _drawn(seeds: np.ndarray, std: float, stream: int, total: int) -> np.ndarray:
+def _drawn(seeds: np.ndarray, std: float, stream: int, total: int, name: str) -> np.ndarray:
     """Return ``total`` draws of the stream per seed, times std: (samples, seeds)."""
     rows = np.empty((min(len(seeds), _DRAW_SEEDS), total))
 
@@ -108,8 +108,7 @@ def _drawn(seeds: np.ndarray, std: float, stream: int, total: int) -> np.ndarray
 
     shape, n_parts = (total, len(seeds)), -(-len(seeds) // _DRAW_SEEDS)
     # The run's other processes draw the same stream now or soon: the parts are shared.
-    draws = shared_draws.made(_name(tuple(int(s) for s in seeds), std, total, stream), shape,
-                              n_parts, draw_part)
+    draws = shared_draws.made(name, shape, n_parts, draw_part)
     if draws is None:  # this process alone
         draws = np.empty(shape)
         for part in range(n_parts):

@@ -72,9 +72,7 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
             else:
                 lanes.gd_step(n_w, sigma, target, total, centers, rbf_k, weights, r_limits,
                               q_pow, r_stop, est_b, w_limit, d_hat, b)
-        for b in range(n_lanes):
-            x = d_hat[b]
-            d_hat_row[b] = x if math.isfinite(x) else 0.0  # modes.estimates_in_use
+        _in_use(d_hat, d_hat_row)
         return True
     if est_id == 5:
         phi[0, :] = 1.0
@@ -153,10 +151,16 @@ def _pinv_lanes(count, window, n_w, sigma, target, total, centers, rbf_k, rows, 
     finite = True
     for b in range(d_hat_row.shape[0]):
         finite = finite and check[b] == 0.0
+    _in_use(d_hat, d_hat_row)
+    return finite
+
+
+@inline
+def _in_use(d_hat, d_hat_row):
+    """Set d_hat_row to the lanes' estimates where finite, else 0 (modes.estimates_in_use)."""
     for b in range(d_hat_row.shape[0]):
         x = d_hat[b]
-        d_hat_row[b] = x if math.isfinite(x) else 0.0  # modes.estimates_in_use
-    return finite
+        d_hat_row[b] = x if math.isfinite(x) else 0.0
 
 
 @jit

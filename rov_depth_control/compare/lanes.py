@@ -245,10 +245,7 @@ def _emit_gd(group: _Group, phi, tg, ok, weights, r_limits, q_pow, r_stop, least
         fit = fit + wi * p
     # The normalized inner loop of Algs. 1-2 in closed form: n iterations leave q^n r0.
     r0 = tg - fit
-    fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(group.type,
-                                                                          [group.type]),
-                                          f'llvm.fabs.v{group.type.count}f64')
-    a = builder.call(fabs, [r0.value])
+    a = _abs(r0).value
     count = _count_below(group, r_limits, a)
     least_lanes = group.splat_value(least)
     big = builder.fcmp_ordered('>', norm2.value, least_lanes)
@@ -312,10 +309,15 @@ def _gathered(group: _Group, table, index) -> _Vector:
 
 def _finite(x: _Vector):
     """Return the lanes where x is finite (math.isfinite): |x| < inf, NaN false."""
-    builder, ty = x.builder, x.value.type
-    fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ty, [ty]),
+    return x.builder.fcmp_ordered('<', _abs(x).value, x._lanes(math.inf))
+
+
+def _abs(x: _Vector) -> _Vector:
+    """|x| per lane (abs: the sign bit cleared)."""
+    ty = x.value.type
+    fabs = cgutils.get_or_insert_function(x.builder.module, ir.FunctionType(ty, [ty]),
                                           f'llvm.fabs.v{ty.count}f64')
-    return builder.fcmp_ordered('<', builder.call(fabs, [x.value]), x._lanes(math.inf))
+    return _Vector(x.builder, x.builder.call(fabs, [x.value]))
 
 
 def _clip(builder, x, lo, hi):
