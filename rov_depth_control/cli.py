@@ -59,4 +59,7 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    # ``python -m rov_depth_control.cli``: this file is then __main__, a second copy of
+    # the module, and the commands raise the package module's UsageError, not this copy's.
+    from rov_depth_control.cli import main as package_main
+    sys.exit(package_main())

@@ -71,6 +71,15 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, make_args, message):
     assert not (tmp_path / 'out' / 'table1.json').exists()
 
 
+def test_run_as_a_module_it_answers_bad_input_the_same(tmp_path):
+    r = subprocess.run([sys.executable, '-m', 'rov_depth_control.cli', 'simulate', '--out',
+                        str(tmp_path), '--estimators', 'none,mlp'],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "unknown controller 'mlp'" in lines[0], r.stderr
+
+
 def test_unwritable_out_is_refused(tmp_path):
     blocker = tmp_path / 'file'
     blocker.write_text('x')
