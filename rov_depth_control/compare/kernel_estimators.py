@@ -25,7 +25,7 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
     One estimator step of every seed (core/estimators.py, the batch path): the d_hat row.
 
     Loops run over the seeds innermost (weights (n, B), the window (N, n+1, B)), so
-    the seeds' exps and solves interleave. Returns False where a Cholesky solution
+    the seeds' exps and solves interleave. Returns False where an LDL^T solution
     is not finite (the numpy engine's fallback is then needed).
     """
     n_lanes = S.shape[1]
@@ -169,7 +169,7 @@ def _pinv_train(count, window, n_w, weights, rows, phi, target, normal, low, acc
     n_lanes = weights.shape[1]
     slot = count % window
     _window_sums(slot, window, n_w, rows, phi, target, normal)
-    _cholesky_solve(n_w, normal, reg, low, acc)
+    _ldl_solve(n_w, normal, reg, low, acc)
     # Where every entry of a solution is finite, it is the new weights: x * 0.0 is
     # 0 for a finite x and NaN otherwise (an inf or a NaN), so one sum tells.
     check = acc
@@ -214,53 +214,53 @@ def _window_sums(slot, window, n_w, rows, phi, target, normal):
 
 
 @inline
-def _cholesky_solve(n_w, normal, reg, low, acc):
-    """normal_equations.cholesky_solve as loops over every seed: low[:, n] = x, low[:, :n] = L."""
+def _ldl_solve(n_w, normal, reg, low, acc):
+    """
+    normal_equations.ldl_solve as loops over every seed: low[:, n] = x.
+
+    low[i, j] for i > j holds W = L D, low[j, i] L, low[j, j] 1 / d_j.
+    """
     n_lanes = acc.shape[0]
     for jj in range(n_w):
-        d_row = low[jj, jj]
-        src, r = normal[jj, jj], reg[jj, jj]
-        for b in range(n_lanes):
-            acc[b] = src[b] + r
-        for q in range(jj):
-            lq = low[jj, q]
-            for b in range(n_lanes):
-                acc[b] = acc[b] - lq[b] * lq[b]
-        for b in range(n_lanes):
-            d_row[b] = math.sqrt(acc[b]) if acc[b] > 0.0 else math.nan
-        for i in range(jj + 1, n_w):
+        for i in range(jj, n_w):  # column jj of W
             src, r = normal[i, jj], reg[i, jj]
             for b in range(n_lanes):
                 acc[b] = src[b] + r
             for q in range(jj):
-                li, lj = low[i, q], low[jj, q]
+                w_iq, l_jq = low[i, q], low[q, jj]
                 for b in range(n_lanes):
-                    acc[b] = acc[b] - li[b] * lj[b]
+                    acc[b] = acc[b] - w_iq[b] * l_jq[b]
             out = low[i, jj]
             for b in range(n_lanes):
-                out[b] = acc[b] / d_row[b]
+                out[b] = acc[b]
+        inv = low[jj, jj]
+        for b in range(n_lanes):
+            inv[b] = 1.0 / inv[b] if inv[b] > 0.0 else math.nan
+        for i in range(jj + 1, n_w):  # column jj of L
+            w_ij, out = low[i, jj], low[jj, i]
+            for b in range(n_lanes):
+                out[b] = w_ij[b] * inv[b]
     for i in range(n_w):  # L y = b
         src = normal[i, n_w]
         for b in range(n_lanes):
             acc[b] = src[b]
         for q in range(i):
-            li, y = low[i, q], low[q, n_w]
+            l_iq, y = low[q, i], low[q, n_w]
             for b in range(n_lanes):
-                acc[b] = acc[b] - li[b] * y[b]
-        out, d = low[i, n_w], low[i, i]
+                acc[b] = acc[b] - l_iq[b] * y[b]
+        out = low[i, n_w]
         for b in range(n_lanes):
-            out[b] = acc[b] / d[b]
-    for i in range(n_w - 1, -1, -1):  # L^T x = y
-        y = low[i, n_w]
+            out[b] = acc[b]
+    for i in range(n_w - 1, -1, -1):  # D L^T x = y
+        y, inv = low[i, n_w], low[i, i]
         for b in range(n_lanes):
-            acc[b] = y[b]
+            acc[b] = y[b] * inv[b]
         for q in range(i + 1, n_w):
-            lq, x = low[q, i], low[q, n_w]
+            l_qi, x = low[i, q], low[q, n_w]
             for b in range(n_lanes):
-                acc[b] = acc[b] - lq[b] * x[b]
-        d = low[i, i]
+                acc[b] = acc[b] - l_qi[b] * x[b]
         for b in range(n_lanes):
-            y[b] = acc[b] / d[b]
+            y[b] = acc[b]
 
 
 @inline

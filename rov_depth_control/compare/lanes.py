@@ -5,14 +5,14 @@ The kernel's seeds are innermost (an entry of every seed's window sums is one
 row of an array). As loops over the seeds, each operation of a step is one
 pass that stores and reloads its partial result: for the pseudoinverse (n = 7)
 the seven features, the window's 35 running sums, their recomputation at each
-wrap (20 slots of them), the Cholesky solve's ~100 chained operations and the
+wrap (20 slots of them), the LDL^T solve's ~230 chained operations and the
 estimate. Here a group of ``WIDTH`` seeds does the whole step in registers, as
 straight-line vector code: :func:`pinv_step` (Alg. 3) and :func:`gd_step`
 (Algs. 1-2's closed form), each from the sample's sigma and target to the
 clipped weights and d_hat.
 
 The code is emitted into LLVM IR when the kernel compiles. The solve runs the
-core's own :func:`~rov_depth_control.core.normal_equations._cholesky_loop` and
+core's own :func:`~rov_depth_control.core.normal_equations._ldl_loop` and
 the exp its polynomial (:func:`~rov_depth_control.core.fpmath.polynomial`) on
 values whose arithmetic emits the instruction (:class:`_Vector`); the rest are
 the kernel's loops' operations (kernel_estimators.estimate), entry by entry.
@@ -29,7 +29,7 @@ import math
 from . import jit
 from .jit import inline
 from ..core import fpmath
-from ..core.normal_equations import _cholesky_loop
+from ..core.normal_equations import _ldl_loop
 from llvmlite import ir  # noqa: I100, I201
 from numba.core import cgutils, types  # noqa: I100
 from numba.extending import intrinsic  # noqa: I100
@@ -79,20 +79,17 @@ class _Vector:
 
 
 class _VectorOps:
-    """The ``ops`` of :func:`_cholesky_loop` for :class:`_Vector` values."""
+    """The ``ops`` of :func:`_ldl_loop` for :class:`_Vector` values."""
 
     def __init__(self, builder, vector_type):
         self.builder, self.type = builder, vector_type
-        self.sqrt = cgutils.get_or_insert_function(
-            builder.module, ir.FunctionType(vector_type, [vector_type]),
-            f'llvm.sqrt.v{vector_type.count}f64')
 
-    def sqrt_positive(self, s):
-        """sqrt(s) where s > 0, else NaN (elementwise.sqrt_positive, per seed)."""
-        root = self.builder.call(self.sqrt, [s.value])
+    def reciprocal_positive(self, s):
+        """1 / s where s > 0, else NaN (elementwise.reciprocal_positive, per seed)."""
+        inverse = self.builder.fdiv(self.type([1.0] * self.type.count), s.value)
         positive = self.builder.fcmp_ordered('>', s.value, self.type(None))
         nan = self.type([float('nan')] * self.type.count)
-        return _Vector(self.builder, self.builder.select(positive, root, nan))
+        return _Vector(self.builder, self.builder.select(positive, inverse, nan))
 
 
 class _Group:
@@ -175,11 +172,11 @@ def _trained(group: _Group, n, slot, window, rows, entering, normal, reg):
                             normal, i, c)
             for i, x in enumerate(entering):
                 group.store(x, rows, slot, i)
-    # normal_equations.cholesky_solve on normal[:, :n] + reg (Eq. 9), rhs normal[:, n]
+    # normal_equations.ldl_solve on normal[:, :n] + reg (Eq. 9), rhs normal[:, n]
     a = [[group.load(normal, i, j) + group.splat(reg, i, j) if j <= i else None
           for j in range(n)] for i in range(n)]
-    return _cholesky_loop(_VectorOps(builder, group.type), a, [group.load(normal, i, n)
-                                                               for i in range(n)])
+    return _ldl_loop(_VectorOps(builder, group.type), a, [group.load(normal, i, n)
+                                                          for i in range(n)])
 
 
 def _emit_pinv(group: _Group, n, slot, window, sigma, target, total, centers, k, rows,

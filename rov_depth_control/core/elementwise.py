@@ -47,9 +47,9 @@ class ScalarOps:
         return lo if x < lo else (hi if x > hi else x)
 
     @staticmethod
-    def sqrt_positive(x):
-        """sqrt(x) for x > 0, NaN otherwise (a Cholesky pivot that is not positive)."""
-        return math.sqrt(x) if x > 0.0 else math.nan
+    def reciprocal_positive(x):
+        """1 / x for x > 0, NaN otherwise (an LDL^T pivot that is not positive)."""
+        return 1.0 / x if x > 0.0 else math.nan
 
     @staticmethod
     def minimum(a, b):
@@ -88,8 +88,8 @@ class ArrayOps:
     clip = staticmethod(np.clip)
 
     @staticmethod
-    def sqrt_positive(x):
-        return np.sqrt(np.where(x > 0.0, x, np.nan))  # sqrt(NaN) warns of nothing
+    def reciprocal_positive(x):
+        return 1.0 / np.where(x > 0.0, x, np.nan)  # 1 / NaN warns of nothing
 
     @staticmethod
     def clip_all(xs, lim):

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import fpmath
 from .estimator_base import dot, Estimator, NoEstimator
-from .normal_equations import cholesky_solve, window_sums
+from .normal_equations import ldl_solve, window_sums
 from .observers import DisturbanceObserver, ExactModel, Indi
 
 # Smallest diagonal added to the normal equations of Alg. 3 (see RbfPseudoinverse).
@@ -145,7 +145,7 @@ class RbfPseudoinverse(_Rbf, Estimator):
     w = (G^T G + phi G_c)^-1 G^T f over the last ``pinv_window`` samples, with
     G_c[i, j] = phi(c_i, c_j) (Haykin's regularization network). A step updates
     the window's sums by two outer products (the leaving and the entering row;
-    all N of them once per wrap of the window) and solves n x n.
+    all N of them once per wrap of the window) and solves n x n by LDL^T.
     """
 
     kind = 'rbf_pinv'
@@ -214,9 +214,9 @@ class RbfPseudoinverse(_Rbf, Estimator):
             np.add(normal, np.multiply(column, row_view, out=product), out=normal)
         lhs = np.add(self._gram, self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
         # Columns of the batch's matrices: the same code as one vehicle's lists.
-        w = np.stack(cholesky_solve(self.ops, [[lhs[:, i, j] for j in range(n)]
-                                               for i in range(n)],
-                                    [normal[:, i, n] for i in range(n)]), -1)
+        w = np.stack(ldl_solve(self.ops, [[lhs[:, i, j] for j in range(n)]
+                                          for i in range(n)],
+                               [normal[:, i, n] for i in range(n)]), -1)
         finite = np.isfinite(w).all(axis=-1)
         if not finite.all():
             w = np.where(finite[:, None], w, self._fallback(lhs))
@@ -235,7 +235,7 @@ class RbfPseudoinverse(_Rbf, Estimator):
             self._sums = sums_of.update(self._sums, self._slot_products[slot], entering)
             self._slot_products[slot] = entering
         lhs, rhs = sums_of.system(self._sums, self._reg_lower)  # Eq. 9: G^T G + phi G_c
-        w = cholesky_solve(self.ops, lhs, rhs)
+        w = ldl_solve(self.ops, lhs, rhs)
         if not math.isfinite(sum(w)):
             normal = self._normal
             normal[...] = sums_of.full(self._sums)

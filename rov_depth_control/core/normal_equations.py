@@ -1,5 +1,5 @@
 """
-Alg. 3's linear algebra (Eqs. 9-10): the Cholesky solve, one vehicle's window sums.
+Alg. 3's linear algebra (Eqs. 9-10): the LDL^T solve, one vehicle's window sums.
 
 Both serve floats (one vehicle) with straight-line code generated once per n,
 performing the batch's operations in the batch's order, so that a batch's
@@ -15,88 +15,86 @@ from typing import Any, Callable, Dict, List, NamedTuple, Tuple
 from .elementwise import ScalarOps
 
 
-def cholesky_solve(ops, a, b) -> List[Any]:
+def ldl_solve(ops, a, b) -> List[Any]:
     """
-    Return x with a x = b for a symmetric positive definite a, by Cholesky (a = L L^T).
+    Return x with a x = b for a symmetric positive definite a, by LDL^T.
 
-    ``a`` is n rows of n entries and ``b`` n entries, each a float (one vehicle)
-    or an array of shape (B,) (a batch, one system per element): the same
-    operations in the same order either way, all correctly rounded (``sqrt``
-    included), so a batch's solutions are its single vehicles' bit for bit. A
-    pivot that is not positive (a not positive definite, or NaN) gives NaN.
-    For n = 7 this is 2x faster on a batch than LAPACK's per-matrix solve.
-    Floats go to the same solve written out for n (:func:`_float_solver`).
+    a = L D L^T with L unit lower triangular and D diagonal: Cholesky's
+    factorization without its square roots. Each pivot d_j is inverted once
+    and multiplied (n divisions where Cholesky takes n(n + 3)/2 and n square
+    roots; on a batch the divider is what bounds the solve). ``a`` is n rows of
+    n entries (the lower triangle is read) and ``b`` n entries, each a float
+    (one vehicle) or an array of shape (B,) (a batch, one system per element):
+    the same operations in the same order either way, all correctly rounded, so
+    a batch's solutions are its single vehicles' bit for bit. A pivot that is
+    not positive (a not positive definite, or NaN) gives NaN. Floats go to the
+    same solve written out for n (:func:`_float_solver`).
     """
     if ops is ScalarOps:
         return _float_solver(len(b))(a, b)
-    return _cholesky_loop(ops, a, b)
+    return _ldl_loop(ops, a, b)
 
 
-def _cholesky_loop(ops, a, b) -> List[Any]:
-    """:func:`cholesky_solve` as loops over the entries, with ``ops``' functions."""
+def _ldl_loop(ops, a, b) -> List[Any]:
+    """:func:`ldl_solve` as loops over the entries, with ``ops``' functions."""
     n = len(b)
-    low = [[None] * n for _ in range(n)]
+    w = [[None] * n for _ in range(n)]  # W = L D, on and below the diagonal (w[j][j] = d_j)
+    low = [[None] * n for _ in range(n)]  # L, below the diagonal
+    inv = [None] * n  # 1 / d_j
     for j in range(n):
-        s = a[j][j]
-        for k in range(j):
-            s = s - low[j][k] * low[j][k]
-        d = ops.sqrt_positive(s)
-        low[j][j] = d
-        for i in range(j + 1, n):
+        for i in range(j, n):  # a_ij = sum over k <= j of W_ik L_jk, with L_jj = 1
             s = a[i][j]
             for k in range(j):
-                s = s - low[i][k] * low[j][k]
-            low[i][j] = s / d
+                s = s - w[i][k] * low[j][k]
+            w[i][j] = s
+        inv[j] = ops.reciprocal_positive(w[j][j])
+        for i in range(j + 1, n):
+            low[i][j] = w[i][j] * inv[j]
     y = [None] * n
     for i in range(n):  # L y = b
         s = b[i]
         for k in range(i):
             s = s - low[i][k] * y[k]
-        y[i] = s / low[i][i]
+        y[i] = s
     x = [None] * n
-    for i in reversed(range(n)):  # L^T x = y
-        s = y[i]
+    for i in reversed(range(n)):  # D L^T x = y
+        s = y[i] * inv[i]
         for k in range(i + 1, n):
             s = s - low[k][i] * x[k]
-        x[i] = s / low[i][i]
+        x[i] = s
     return x
 
 
 @functools.lru_cache(maxsize=None)
 def _float_solver(n: int) -> Callable[[List[List[float]], List[float]], List[float]]:
     """
-    Return :func:`_cholesky_loop` on floats for an n x n system, as straight-line code.
+    Return :func:`_ldl_loop` on floats for an n x n system, as straight-line code.
 
     Every entry is one expression of local names in the loop's order: Python
-    evaluates ``s - p - q`` as ``(s - p) - q``, and ``sqrt(s) if s > 0.0 else
-    nan`` is ``ScalarOps.sqrt_positive``. Without the loops' indexing and calls
-    a 7 x 7 solve takes about a fifth of the loops' time.
+    evaluates ``s - p - q`` as ``(s - p) - q``, and ``1.0 / s if s > 0.0 else
+    nan`` is ``ScalarOps.reciprocal_positive``. Without the loops' indexing and
+    calls a 7 x 7 solve takes about a fifth of the loops' time.
     """
-    def low(i, j):
-        return f'l{i}_{j}'
-
     def chain(first, terms):
         return first + ''.join(f' - {p} * {q}' for p, q in terms)
 
     lines = ['def solve(a, b):']
     lines += [f'    {", ".join(f"a{i}_{j}" for j in range(n))}, = a[{i}]' for i in range(n)]
     lines.append(f'    {", ".join(f"b{i}" for i in range(n))}, = b')
-    for j in range(n):  # column j of L: its pivot, then the entries below it
-        diag = chain(f'a{j}_{j}', [(low(j, k), low(j, k)) for k in range(j)])
-        lines.append(f'    s = {diag}')
-        lines.append(f'    {low(j, j)} = sqrt(s) if s > 0.0 else nan')
-        for i in range(j + 1, n):
-            entry = chain(f'a{i}_{j}', [(low(i, k), low(j, k)) for k in range(j)])
-            lines.append(f'    {low(i, j)} = ({entry}) / {low(j, j)}')
+    for j in range(n):  # column j of W, its pivot's reciprocal, then column j of L
+        for i in range(j, n):
+            terms = [(f'w{i}_{k}', f'l{j}_{k}') for k in range(j)]
+            lines.append(f'    w{i}_{j} = {chain(f"a{i}_{j}", terms)}')
+        lines.append(f'    v{j} = 1.0 / w{j}_{j} if w{j}_{j} > 0.0 else nan')
+        lines += [f'    l{i}_{j} = w{i}_{j} * v{j}' for i in range(j + 1, n)]
     for i in range(n):  # L y = b
-        lines.append(f'    y{i} = ({chain(f"b{i}", [(low(i, k), f"y{k}") for k in range(i)])})'
-                     f' / {low(i, i)}')
-    for i in reversed(range(n)):  # L^T x = y
-        terms = [(low(k, i), f'x{k}') for k in range(i + 1, n)]
-        lines.append(f'    x{i} = ({chain(f"y{i}", terms)}) / {low(i, i)}')
+        lines.append(f'    y{i} = {chain(f"b{i}", [(f"l{i}_{k}", f"y{k}") for k in range(i)])}')
+    for i in reversed(range(n)):  # D L^T x = y
+        terms = [(f'l{k}_{i}', f'x{k}') for k in range(i + 1, n)]
+        lines.append(f'    x{i} = {chain(f"y{i} * v{i}", terms)}')
     lines.append(f'    return [{", ".join(f"x{i}" for i in range(n))}]')
-    scope = {'sqrt': math.sqrt, 'nan': math.nan}
-    exec(compile('\n'.join(lines), f'<cholesky_solve n={n}>', 'exec'), scope)
+    scope = {'nan': math.nan}
+    exec(compile('\n'.join(lines), f'<ldl_solve n={n}>', 'exec'), scope)
     return scope['solve']
 
 

@@ -160,13 +160,13 @@ def test_batch_equals_single_runs_bit_for_bit(scenario, kind):
             assert out[b] == est.step(EstimatorInput(*row[b]))
 
 
-def test_cholesky_solve_is_a_solve_and_the_same_bits_for_a_batch():
+def test_ldl_solve_is_a_solve_and_the_same_bits_for_a_batch():
     from rov_depth_control.core.elementwise import ArrayOps, ScalarOps
     rng = np.random.default_rng(7)
     g = rng.random((50, 20, 7))
     a = g.transpose(0, 2, 1) @ g + 1e-3 * np.eye(7)  # G^T G + a ridge: well conditioned
     b = rng.random((50, 7))
-    solve = normal_equations.cholesky_solve
+    solve = normal_equations.ldl_solve
     batch = np.stack(solve(ArrayOps, [[a[:, i, j] for j in range(7)] for i in range(7)],
                            [b[:, i] for i in range(7)]), -1)
     # cond(a) < 250 here: both backward-stable solves agree to about cond * eps.
@@ -190,9 +190,17 @@ def test_the_written_out_float_solve_is_the_loops_bit_for_bit(n):
         if trial % 5 == 2:
             a[rng.integers(n), rng.integers(n)] = rng.choice([np.nan, np.inf, 1e308])
         b = rng.normal(0, 1, n)
-        loops = normal_equations._cholesky_loop(ScalarOps, a.tolist(), b.tolist())
-        written_out = normal_equations.cholesky_solve(ScalarOps, a.tolist(), b.tolist())
-        assert np.array(written_out).tobytes() == np.array(loops).tobytes()
+        loops = normal_equations._ldl_loop(ScalarOps, a.tolist(), b.tolist())
+        written_out = normal_equations.ldl_solve(ScalarOps, a.tolist(), b.tolist())
+        assert _bits(written_out) == _bits(loops)
+
+
+def _bits(values):
+    """Return the values' bytes, every NaN as one NaN."""
+    # A NaN's sign is not the arithmetic's: CPython 3.11's specialized float
+    # multiply propagates the other operand's NaN than its generic one does.
+    x = np.array(values)
+    return np.where(np.isnan(x), np.nan, x).tobytes()
 
 
 def test_pseudoinverse_fallback_is_the_same_for_one_vehicle_and_a_batch(scenario):
