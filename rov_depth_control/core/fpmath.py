@@ -10,6 +10,11 @@ them, so the two functions below give the same bits on every IEEE-754 machine.
 
 Accuracy: Cody-Waite reduction x = n ln2 + r, |r| <= ln2 / 2, then the Taylor
 polynomial of degree 13 (truncation < 6e-18 relative); about 1 ulp overall.
+The polynomial's terms of degree 2 to 13 are summed by Estrin's scheme and
+the two lowest by Horner's rule: its longest dependent chain is 10
+operations where Horner's is 26 (the compiled engine's RBF steps wait on
+it, seven exps per tick), and the two lowest steps, which carry the
+result's rounding, are Horner's.
 Results below exp(-708) (subnormal) are flushed to 0: nothing in the estimators
 is that small and meaningful, and subnormal scaling is where libraries differ.
 """
@@ -25,18 +30,22 @@ _INV_LN2 = 1.4426950408889634
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 _LOW, _HIGH = -708.0, 709.0
-# 1/k! for k = 13 ... 0, the Horner order.
-_COEFFS = tuple(1.0 / math.factorial(k) for k in range(13, -1, -1))
-(_C13, _C12, _C11, _C10, _C9, _C8, _C7, _C6, _C5, _C4, _C3, _C2, _C1, _C0) = _COEFFS
+# 1/k! for k = 0 ... 13.
+_COEFFS = tuple(1.0 / math.factorial(k) for k in range(14))
+(_C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8, _C9, _C10, _C11, _C12, _C13) = _COEFFS
 
 
-def polynomial(r: float) -> float:
-    """e**r for |r| <= ln2 / 2: the Taylor polynomial of degree 13 by Horner's rule."""
-    # Written out: one expression is several times faster in Python than a loop,
-    # and the compiled engine (compare/jit.py) compiles this very function.
-    return ((((((((((((_C13 * r + _C12) * r + _C11) * r + _C10) * r + _C9) * r + _C8) * r
-                  + _C7) * r + _C6) * r + _C5) * r + _C4) * r + _C3) * r + _C2) * r
-            + _C1) * r + _C0
+def polynomial(r):
+    """e**r for |r| <= ln2 / 2: the Taylor polynomial of degree 13; floats or arrays."""
+    # Arithmetic operators only: the compiled engine (compare/jit.py, lanes.py)
+    # compiles this very function, and exp_array runs it on arrays.
+    r2 = r * r
+    r4 = r2 * r2
+    low = (_C2 + _C3 * r) + (_C4 + _C5 * r) * r2  # degrees 2-5, over r^2
+    mid = (_C6 + _C7 * r) + (_C8 + _C9 * r) * r2  # 6-9, over r^6
+    high = (_C10 + _C11 * r) + (_C12 + _C13 * r) * r2  # 10-13, over r^10
+    tail = (low + mid * r4) + high * (r4 * r4)
+    return (tail * r + _C1) * r + _C0
 
 
 def exp(x: float) -> float:
@@ -57,12 +66,7 @@ def exp_array(x) -> np.ndarray:
     xc = np.where(inside, x, 0.0)
     n = np.floor(xc * _INV_LN2 + 0.5)
     r = (xc - n * _LN2_HI) - n * _LN2_LO
-    # Horner in place: the same operations as exp's, without a temporary per step.
-    p = np.full_like(r, _COEFFS[0])
-    for c in _COEFFS[1:]:
-        np.multiply(p, r, out=p)
-        np.add(p, c, out=p)
-    out = np.ldexp(p, n.astype(np.int32))
+    out = np.ldexp(polynomial(r), n.astype(np.int32))
     if not inside.all():
         out = np.where(inside, out, np.where(x < 0.0, 0.0, np.where(x > 0.0, math.inf, x)))
     return out

@@ -19,7 +19,8 @@ def test_exp_is_accurate_to_about_one_ulp():
     ours = fpmath.exp_array(x)
     ref = np.array([math.exp(v) for v in x])
     # Degree-13 Taylor after Cody-Waite reduction: truncation < 6e-18 relative,
-    # Horner rounding about 1 ulp (2.2e-16); libm itself is within 1 ulp.
+    # rounding about 1 ulp (2.2e-16), mostly the last two Horner steps'; libm
+    # itself is within 1 ulp.
     assert_allclose(ours, ref, rtol=4.5e-16, atol=0.0)
 
 
