@@ -173,14 +173,16 @@ class LoopRecord:
     largest_late_steal_ns: int = 0     # of which the hypervisor's steal
     skipped_ns: int = 0          # time the node gave up on (the plant's lost time)
     skips: List[Tuple[int, int]] = field(default_factory=list)  # (at, length) [ns]
-    # (scheduled, lateness, cpu_wait, on_cpu, input_late, steal) [ns] of the ticks
-    # later than one period, the largest MAX_LATE of them: an experiment's window
+    # (scheduled, lateness, cpu_wait, on_cpu, input_late, steal, covered) [ns] of the
+    # ticks later than one period, the largest MAX_LATE of them: an experiment's window
     # judges only its own ticks (a node's start-up, while the other processes start,
     # is not part of it). cpu_wait and on_cpu: the thread's run-queue wait and CPU
     # time since the previous tick (:class:`ThreadTimes`); input_late: how long after
     # the scheduled time the input that completed the step arrived (a message-driven
     # loop waits for its publisher; a periodic one has 0); steal: the VM's steal
-    # since the last read (:class:`StealTime`), at most the lateness.
+    # since the last read (:class:`StealTime`), at most the lateness; covered: the
+    # part of the lateness before the previous tick ran (a tick due while the one
+    # before it was still late), which that tick's own times account for.
     late: List[Tuple[int, ...]] = field(default_factory=list)
     steal: InitVar[Optional[Callable[[], Optional[int]]]] = None
 
@@ -190,6 +192,7 @@ class LoopRecord:
     STEAL_REFRESH_NS = 100_000_000
 
     def __post_init__(self, steal) -> None:
+        self._ran_ns: Optional[int] = None  # when the previous tick ran
         self._steal = steal_reader() if steal is None else steal
         self._steal_at: Optional[int] = None  # loop clock [ns] of the last read
         self._steal_last: Optional[int] = self._steal() if self._steal else None
@@ -213,6 +216,8 @@ class LoopRecord:
         ``on_cpu_ns``; its input arrived ``input_late_ns`` after ``scheduled_ns``.
         """
         late = now_ns - scheduled_ns
+        covered = 0 if self._ran_ns is None else min(late, max(0, self._ran_ns - scheduled_ns))
+        self._ran_ns = now_ns
         self.ticks += 1
         steal = 0
         # The counter costs ~15 us a read: a late tick, or the low-rate refresh only.
@@ -223,7 +228,7 @@ class LoopRecord:
             self.late_ticks += 1
             self.missed_periods += late // self.period_ns
             entry = (late, scheduled_ns, int(cpu_wait_ns), int(on_cpu_ns), int(input_late_ns),
-                     steal)
+                     steal, covered)
             if len(self.late) < self.MAX_LATE:
                 heapq.heappush(self.late, entry)
             elif late > self.late[0][0]:
@@ -257,15 +262,19 @@ class LoopRecord:
 
 
 def blocked_ns(late_ns: int, cpu_wait_ns: int, on_cpu_ns: int, input_late_ns: int = 0,
-               steal_ns: int = 0) -> int:
+               steal_ns: int = 0, covered_ns: int = 0) -> int:
     """
     Return the part of a tick's lateness its thread was blocked.
 
     That is the part its thread was neither running, nor waiting for a CPU, nor waiting for a late
     input, nor stopped with the VM by the hypervisor (at least: its own work before the tick is
-    in ``on_cpu_ns`` too).
+    in ``on_cpu_ns`` too). The times are those since the previous tick ran: the part of the
+    lateness before it (``covered_ns``, the previous tick's own lateness) is judged with that
+    tick, not counted again here.
     """
-    return max(0, late_ns - cpu_wait_ns - on_cpu_ns - input_late_ns - steal_ns)
+    own_late = late_ns - covered_ns
+    own_input_late = max(0, input_late_ns - covered_ns)
+    return max(0, own_late - cpu_wait_ns - on_cpu_ns - own_input_late - steal_ns)
 
 
 def in_window(rec: Mapping[str, Any], start_ns: int, end_ns: int) -> Dict[str, Any]:
@@ -277,11 +286,11 @@ def in_window(rec: Mapping[str, Any], start_ns: int, end_ns: int) -> Dict[str, A
     'largest_steal_ns', 'late_ticks', 'skips'}``; the lateness of a window without a
     tick later than one period is reported as 0 (below one period: on time).
     """
-    # (scheduled, lateness[, cpu_wait, on_cpu, input_late[, steal]]): a record without
-    # the thread's times counts its lateness as blocked.
-    late = [tuple((list(e) + [0, 0, 0, 0])[:6]) for e in rec.get('late', [])
+    # (scheduled, lateness[, cpu_wait, on_cpu, input_late[, steal[, covered]]]): a record
+    # without the thread's times counts its lateness as blocked.
+    late = [tuple((list(e) + [0, 0, 0, 0, 0])[:7]) for e in rec.get('late', [])
             if start_ns <= e[0] < end_ns]
-    worst = max(late, key=lambda x: x[1], default=(0, 0, 0, 0, 0, 0))
+    worst = max(late, key=lambda x: x[1], default=(0, 0, 0, 0, 0, 0, 0))
     blocked = max(((t, blocked_ns(n, *rest)) for t, n, *rest in late), key=lambda x: x[1],
                   default=(0, 0))
     return {'largest_late_ns': worst[1], 'largest_late_at_ns': worst[0],

@@ -40,7 +40,7 @@ def test_a_late_tick_is_charged_the_steal_fed_and_it_is_not_blocked(tmp_path):
         rec.tick(k * PERIOD, k * PERIOD)
     steal.value += 30 * MS  # the hypervisor stops the VM for 30 ms
     rec.tick(10 * PERIOD, 10 * PERIOD + 60 * MS, cpu_wait_ns=10 * MS, on_cpu_ns=1 * MS)
-    assert rec.late == [(60 * MS, 10 * PERIOD, 10 * MS, 1 * MS, 0, 30 * MS)]
+    assert rec.late == [(60 * MS, 10 * PERIOD, 10 * MS, 1 * MS, 0, 30 * MS, 0)]
     assert (rec.largest_late_ns, rec.largest_late_steal_ns) == (60 * MS, 30 * MS)
     assert "30.00 ms the hypervisor's steal" in rec.summary()
     rec.write(tmp_path / 'plant.loop.json', 'plant')
@@ -78,7 +78,7 @@ def test_only_the_steal_since_the_last_read_is_charged(before, during, late, cha
 def test_no_counter_charges_nothing():
     rec = deadlines.LoopRecord(PERIOD, steal=lambda: None)
     rec.tick(0, 60 * MS)
-    assert rec.late == [(60 * MS, 0, 0, 0, 0, 0)] and rec.largest_late_ns == 60 * MS
+    assert rec.late == [(60 * MS, 0, 0, 0, 0, 0, 0)] and rec.largest_late_ns == 60 * MS
 
 
 def test_a_record_without_steal_reads_as_none():

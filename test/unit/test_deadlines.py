@@ -103,7 +103,7 @@ def test_the_window_judges_only_its_own_ticks(tmp_path):
     rec.skip(300 * MS, 120 * MS)
     rec.write(tmp_path / 'c.json', 'controller')
     doc = deadlines.read_loop_report(tmp_path / 'c.json')
-    assert doc['late'] == [[-850 * MS, 66 * MS, 0, 0, 0, 0], [200 * MS, 60 * MS, 0, 0, 0, 0]]
+    assert doc['late'] == [[-850 * MS, 66 * MS, 0, 0, 0, 0, 0], [200 * MS, 60 * MS, 0, 0, 0, 0, 0]]
     win = deadlines.in_window(doc, 0, 500 * MS)
     assert win == {'largest_late_ns': 60 * MS, 'largest_late_at_ns': 200 * MS,
                    'largest_late_cpu_wait_ns': 0, 'largest_late_steal_ns': 0,
@@ -140,6 +140,24 @@ def test_a_late_tick_is_split_into_waiting_for_a_cpu_and_blocked():
     assert deadlines.verdict({}, {'plant': win}, 0, budget_s=0.05) == [
         'plant loop 0.108 s late at t = 0.00 s (0.106 s of it waiting for a CPU)']
     assert '(106.00 ms of it waiting for a CPU, ' in rec.summary()
+
+
+def test_a_tick_due_while_the_one_before_was_late_is_judged_after_it():
+    # A stall of 230 ms spent waiting for a CPU: the tick due in it runs late by
+    # 230 ms, the next, due 5 ms later, runs right after it, 226 ms late. Its thread
+    # times (since the tick before) cover only its own 1 ms: the 225 ms before were
+    # the first tick's, explained there, not time blocked.
+    rec = deadlines.LoopRecord(5 * MS, steal=lambda: 0)  # a VM never stopped
+    rec.tick(0, 1 * MS)
+    rec.tick(5 * MS, 235 * MS, cpu_wait_ns=229 * MS, on_cpu_ns=1 * MS)
+    rec.tick(10 * MS, 236 * MS, cpu_wait_ns=0, on_cpu_ns=1 * MS, input_late_ns=200 * MS)
+    # A stall of its own after the catch-up still counts: 40 ms blocked.
+    rec.tick(15 * MS, 277 * MS, cpu_wait_ns=0, on_cpu_ns=1 * MS)
+    win = deadlines.in_window(json.loads(json.dumps(
+        {'late': sorted((t, n, *r) for n, t, *r in rec.late)})), 0, 1000 * MS)
+    assert [e[-1] for e in sorted(rec.late, key=lambda e: e[1])] == [0, 225 * MS, 221 * MS]
+    assert (win['largest_late_ns'], win['largest_late_at_ns']) == (262 * MS, 15 * MS)
+    assert (win['largest_blocked_ns'], win['largest_blocked_at_ns']) == (40 * MS, 15 * MS)
 
 
 def test_thread_times_tell_running_from_sleeping():
