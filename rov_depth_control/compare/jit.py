@@ -20,7 +20,7 @@ from ..core import fpmath, plant
 from ..core.simulation import NS
 
 # The files whose functions are compiled: a change of any names a new cache.
-_SOURCES = ('jit.py', 'kernels.py', 'kernel_estimators.py', 'lanes.py')
+_SOURCES = ('jit.py', 'kernels.py', 'kernel_estimators.py', 'lanes.py', 'vector_ir.py')
 
 
 def _sources_digest() -> str:

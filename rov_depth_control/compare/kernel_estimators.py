@@ -135,8 +135,8 @@ def estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count, win
             w[b] = clip(w[b], -w_limit, w_limit)
             d_hat[b] = d_hat[b] + w[b] * p[b]
     for b in range(n_lanes):
-        x = d_hat[b] if ok[b] != 0.0 else math.nan
-        d_hat_row[b] = x if math.isfinite(x) else 0.0  # modes.estimates_in_use
+        d_hat[b] = d_hat[b] if ok[b] != 0.0 else math.nan
+    _in_use(d_hat, d_hat_row)
     return True
 
 
