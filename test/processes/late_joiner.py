@@ -5,9 +5,10 @@ Run as ``python late_joiner.py KIND DOMAIN SECONDS``. Kinds: ``subscriber``
 (default QoS subscriptions to /rov/depth and /rov/thrust, as ``ros2 topic
 echo`` makes), ``params`` (lists and gets the plant's and the controller's
 parameters through their services, as ``ros2 param`` does), ``blink`` (a
-subscriber that comes and goes three times). It uses the middleware as the
-environment configures it (here: Fast DDS defaults, shared memory included).
-Prints one line: what it received.
+subscriber that comes and goes three times: each time it stays until its first
+message, at most :data:`DISCOVERY_S`, then a little longer). It uses the
+middleware as the environment configures it (here: Fast DDS defaults, shared
+memory included). Prints one line: what it received.
 """
 
 import sys
@@ -19,21 +20,41 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
+# How long a blinking subscriber waits for its first message. A joiner's initial
+# announcements reach only the first few participant ids (Fast DDS's default
+# initial peers); a graph participant beyond them discovers the joiner from its own
+# announcement, sent every 3 s. So within 3 s plus the start of the match it has
+# discovered the joiner, and a joiner that leaves sooner may not have been seen.
+DISCOVERY_S = 4.0
+BLINK_STAY_S = 0.3  # after the first message: it has been matched, now it leaves
 
-def _session(domain: int, name: str, seconds: float, setup) -> int:
+
+def _session(domain: int, name: str, seconds: float, setup, first_within=None):
+    """
+    Join as node NAME, stay SECONDS, leave; return what SETUP's getter counted.
+
+    With FIRST_WITHIN, stay until the first count (at most FIRST_WITHIN s), then
+    SECONDS, and return (count, seconds to the first count).
+    """
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node(name, context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     got = setup(node, executor)
+    if first_within is not None:
+        joined = time.monotonic()
+        deadline = joined + first_within
+        while got() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        waited = time.monotonic() - joined
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
-    return got()
+    return got() if first_within is None else (got(), waited)
 
 
 def _subscriber(node, executor):
@@ -69,9 +90,13 @@ def main() -> None:
         n = _session(domain, 'late_param_client', seconds, _params)
         print(f'params: {n} answers')
     elif kind == 'blink':
-        n = sum(_session(domain, f'blinking_subscriber_{i}', seconds / 3, _subscriber)
-                for i in range(3))
-        print(f'blink: {n} messages')
+        # SECONDS is not used: each session's stay is its discovery's.
+        sessions = [_session(domain, f'blinking_subscriber_{i}', BLINK_STAY_S, _subscriber,
+                             first_within=DISCOVERY_S) for i in range(3)]
+        counts = [n for n, _ in sessions]
+        firsts = ', '.join(f'{w:.2f}' for _, w in sessions)
+        print(f'blink: {min(counts)} messages in the emptiest of 3 sessions {counts}, '
+              f'the first after {firsts} s')
     else:
         raise SystemExit(f'unknown kind {kind!r}')
 

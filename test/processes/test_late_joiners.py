@@ -148,6 +148,8 @@ def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
                 shm.update(_shared_memory_maps(case.processes()))
             assert time.monotonic() - t0 < 20
         # Every joiner came and went while the experiment ran (else it proves nothing).
+        print(f'the joins took {time.monotonic() - started:.1f} s of the {DURATION:g} s case:',
+              joined)
         assert time.monotonic() - started < DURATION - 1.0, 'the joins outlasted the run'
         code, text = case.finish()
     assert code in (0, EXIT_DEGRADED), text
