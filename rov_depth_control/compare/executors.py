@@ -19,12 +19,13 @@ import multiprocessing
 import os
 import queue
 import shutil
+import socket
 import tempfile
 import threading
 from typing import Any, Callable, Iterable, Iterator, Optional
 
-# Seconds to wait for a Dask scheduler before giving up (a tcp connect to a
-# port nobody listens on is retried until then).
+# Seconds to wait for a Dask scheduler before giving up (Dask retries a refused
+# connection until then; _check_listening fails a refused tcp one at once).
 CONNECT_TIMEOUT_S = 10.0
 
 
@@ -254,9 +255,32 @@ def _join_exiting() -> None:
 
 def _connect(address: str):
     from distributed import Client
+    _check_listening(address)
     try:
         return Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, ValueError) as err:  # refused / timed out; a malformed address
+        reason = ' '.join(str(err).split()) or type(err).__name__
+        raise SchedulerError(f'cannot reach the Dask scheduler {address}: {reason}') from None
+
+
+def _check_listening(address: str) -> None:
+    """
+    Raise SchedulerError now unless a tcp or tls address can be connected to.
+
+    Dask retries a refused connection until its timeout (CONNECT_TIMEOUT_S);
+    a mistyped port or a scheduler not started answers at once. An address
+    Dask's Client refuses fails here too: the Client would raise, then spend
+    twice its timeout closing itself when collected. A cluster on other hosts
+    is reached by tcp or tls, so other kinds of address are refused.
+    """
+    from distributed.comm import parse_address, parse_host_port
+    try:
+        scheme, location = parse_address(address)
+        if scheme not in ('tcp', 'tls'):
+            raise ValueError(f'{scheme}:// is not supported (give tcp://HOST:PORT or tls://...)')
+        host, port = parse_host_port(location)
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except (OSError, ValueError) as err:  # refused, timed out, unresolved; malformed
         reason = ' '.join(str(err).split()) or type(err).__name__
         raise SchedulerError(f'cannot reach the Dask scheduler {address}: {reason}') from None
 

@@ -67,19 +67,21 @@ def test_describe(cluster):
 
 
 @pytest.mark.timeout(120)
-def test_unreachable_scheduler(monkeypatch):
+def test_unreachable_scheduler():
     with socket.socket() as s:  # a port that was free a moment ago: nobody listens on it
         s.bind(('127.0.0.1', 0))
         address = f'tcp://127.0.0.1:{s.getsockname()[1]}'
-    monkeypatch.setattr(executors, 'CONNECT_TIMEOUT_S', 2.0)
-    t0 = time.monotonic()
-    with pytest.raises(SchedulerError) as err:
-        run_tasks(slow_pid, range(3), scheduler=address)
-    assert time.monotonic() - t0 < 10
-    message = str(err.value)
-    assert address in message and '\n' not in message
-    with pytest.raises(SchedulerError, match='nonsense'):
-        run_tasks(slow_pid, range(3), scheduler='nonsense')
+    # A refused connection fails at once (loopback answers in microseconds), not after
+    # Dask's retries until CONNECT_TIMEOUT_S; an address Dask's Client refuses fails
+    # before there is a Client (whose collection would wait twice that timeout).
+    for bad, reason in ((address, 'refused'), ('nonsense', 'missing port'),
+                        ('inproc://x', 'not supported')):
+        t0 = time.monotonic()
+        with pytest.raises(SchedulerError) as err:
+            run_tasks(slow_pid, range(3), scheduler=bad)
+        assert time.monotonic() - t0 < executors.CONNECT_TIMEOUT_S / 2, bad
+        message = str(err.value)
+        assert bad in message and reason in message and '\n' not in message, message
 
 
 @pytest.mark.timeout(300)
