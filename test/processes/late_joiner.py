@@ -23,9 +23,10 @@ from rclpy.executors import SingleThreadedExecutor
 # How long a blinking subscriber waits for its first message. A joiner's initial
 # announcements reach only the first few participant ids (Fast DDS's default
 # initial peers); a graph participant beyond them discovers the joiner from its own
-# announcement, sent every 3 s. So within 3 s plus the start of the match it has
-# discovered the joiner, and a joiner that leaves sooner may not have been seen.
-DISCOVERY_S = 4.0
+# announcement, sent every 3 s: a joiner that leaves sooner may not be seen. The
+# 2 s beyond it are a margin for the match (endpoints exchanged, a first sample
+# sent) with the joiner at nice 19 on a loaded machine; measured here: 0.01-2.38 s.
+DISCOVERY_S = 5.0
 BLINK_STAY_S = 0.3  # after the first message: it has been matched, now it leaves
 
 
