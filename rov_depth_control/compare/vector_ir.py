@@ -21,6 +21,16 @@ from llvmlite import ir  # noqa: I100, I201
 from numba.core import cgutils, types  # noqa: I100
 
 
+def _instruction(name: str, reflected: bool = False):
+    """Return the operator method emitting IR instruction ``name`` (other first if reflected)."""
+    def method(self, other):
+        left, right = self.value, self._lanes(other)
+        if reflected:
+            left, right = right, left
+        return Vector(self.builder, getattr(self.builder, name)(left, right))
+    return method
+
+
 class Vector:
     """Seeds' values of one quantity, in IR: arithmetic emits the instruction."""
 
@@ -35,26 +45,10 @@ class Vector:
             return other.value
         return self.value.type([float(other)] * self.value.type.count)
 
-    def __add__(self, other):
-        return Vector(self.builder, self.builder.fadd(self.value, self._lanes(other)))
-
-    def __radd__(self, other):
-        return Vector(self.builder, self.builder.fadd(self._lanes(other), self.value))
-
-    def __sub__(self, other):
-        return Vector(self.builder, self.builder.fsub(self.value, self._lanes(other)))
-
-    def __rsub__(self, other):
-        return Vector(self.builder, self.builder.fsub(self._lanes(other), self.value))
-
-    def __mul__(self, other):
-        return Vector(self.builder, self.builder.fmul(self.value, self._lanes(other)))
-
-    def __rmul__(self, other):
-        return Vector(self.builder, self.builder.fmul(self._lanes(other), self.value))
-
-    def __truediv__(self, other):
-        return Vector(self.builder, self.builder.fdiv(self.value, self._lanes(other)))
+    __add__, __radd__ = _instruction('fadd'), _instruction('fadd', reflected=True)
+    __sub__, __rsub__ = _instruction('fsub'), _instruction('fsub', reflected=True)
+    __mul__, __rmul__ = _instruction('fmul'), _instruction('fmul', reflected=True)
+    __truediv__ = _instruction('fdiv')
 
 
 class VectorOps:

@@ -30,12 +30,11 @@ DISCOVERY_S = 5.0
 BLINK_STAY_S = 0.3  # after the first message: it has been matched, now it leaves
 
 
-def _session(domain: int, name: str, seconds: float, setup, first_within=None):
+def _session(domain: int, name: str, seconds: float, setup, first_within: float = 0.0):
     """
-    Join as node NAME, stay SECONDS, leave; return what SETUP's getter counted.
+    Join as node NAME, stay, leave; return (SETUP's getter's count, seconds to the first).
 
-    With FIRST_WITHIN, stay until the first count (at most FIRST_WITHIN s), then
-    SECONDS, and return (count, seconds to the first count).
+    It stays until the getter counts one (at most FIRST_WITHIN s), then SECONDS.
     """
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -43,19 +42,17 @@ def _session(domain: int, name: str, seconds: float, setup, first_within=None):
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     got = setup(node, executor)
-    if first_within is not None:
-        joined = time.monotonic()
-        deadline = joined + first_within
-        while got() == 0 and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        waited = time.monotonic() - joined
+    joined = time.monotonic()
+    while got() == 0 and time.monotonic() < joined + first_within:
+        executor.spin_once(timeout_sec=0.05)
+    waited = time.monotonic() - joined
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
-    return got() if first_within is None else (got(), waited)
+    return got(), waited
 
 
 def _subscriber(node, executor):
@@ -85,10 +82,10 @@ def _params(node, executor):
 def main() -> None:
     kind, domain, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
     if kind == 'subscriber':
-        n = _session(domain, 'late_subscriber', seconds, _subscriber)
+        n, _ = _session(domain, 'late_subscriber', seconds, _subscriber)
         print(f'subscriber: {n} messages')
     elif kind == 'params':
-        n = _session(domain, 'late_param_client', seconds, _params)
+        n, _ = _session(domain, 'late_param_client', seconds, _params)
         print(f'params: {n} answers')
     elif kind == 'blink':
         # SECONDS is not used: each session's stay is its discovery's.
