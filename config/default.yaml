@@ -54,19 +54,36 @@
     law: feedback_linearization
     pid_bandwidth: 1.0          # = lambda: poles (s + lambda)^3
     smc_gain: 50.0
-    smc_boundary: 1.0           # = K / (m lambda): poles (-lambda, -lambda) in the layer
-    # ArduSub's depth hold (core/ardusub.py): kp = lambda/3, kv = lambda, kia = 3 lambda, kpa = 0
+    smc_boundary: 0.1           # K/phi = 500 N s/m: the layer's pole at -K/(m phi) = -10 rad/s
+    # ArduSub's cascade at equal tuning (ardusub_equal, core/ardusub.py):
+    # kp = lambda/3, kv = lambda, kia = 3 lambda, kpa = 0
     psc_posz_p: 0.3333333333333333
     psc_velz_p: 1.0
     psc_accz_p: 0.0
     psc_accz_i: 3.0
     psc_accz_d: 0.0
     psc_accz_imax: 3.2          # ArduSub's IMAX 800: 0.8 throttle x 200 N / 50 kg
+    # ArduSub as flown (ardusub): ArduSub's defaults (AC_PosControl.cpp, ArduSub block)
+    ardusub_posz_p: 3.0
+    ardusub_velz_p: 8.0
+    ardusub_accz_p: 0.5
+    ardusub_accz_i: 0.1
+    ardusub_accz_d: 0.0
+    ardusub_accz_imax: 100.0
+    ardusub_velz_filt_hz: 5.0
+    ardusub_accz_filt_hz: 20.0
+    # The navigation filter's three poles at -1/tau: its bias estimate converges
+    # within the metrics' 10 s settling window (e^-10 (1 + 10 + 50) = 0.3% left),
+    # as ArduPilot's EKF converges before the dive
+    ardusub_nav_time_constant: 1.0
     pilot_speed_up: 5.0         # ArduSub's PILOT_SPEED_UP default, 500 cm/s
     pilot_speed_dn: 5.0         # PILOT_SPEED_DN 0: the same as up
     pilot_accel_z: 1.0          # PILOT_ACCEL_Z, 100 cm/s^2
     # Disturbance observer: ArduPilot's filter of the acceleration loop, ACC_Z_FILT_HZ
     observer_cutoff: 20.0
+    # INDI as published: u delayed by the sensors' latency, the same filter on u and z_ddot
+    indi_delay: 0.0
+    indi_filter_cutoff: 0.0
     # Estimators, Algs. 1-3
     estimator: perceptron
     # The u of the target u - m z_ddot: applied (measured) or commanded thrust

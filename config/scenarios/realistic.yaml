@@ -29,3 +29,4 @@
     thruster_rate_limit: 1000.0
     thruster_deadband: 6.25
     estimator_thrust: commanded
+    indi_delay: 0.02            # INDI pairs u with the z_ddot it caused: the sensors' 20 ms

@@ -21,6 +21,7 @@
     thruster_rate_limit: 1000.0
     thruster_deadband: 6.25
     estimator_thrust: commanded
+    indi_delay: 0.02            # INDI pairs u with the z_ddot it caused: the sensors' 20 ms
     plant_mass_scale_spread: 0.2
     plant_drag_scale_spread: 0.3
     external_force_spread: 2.0

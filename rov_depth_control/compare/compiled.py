@@ -136,8 +136,8 @@ def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, np.ndarr
         'feedback_linearization': lambda c: (),
         'pid': lambda c: (c.kd, c.kp, c.ki, c.dt),
         'sliding_mode': lambda c: (c.drag, c.gain, c.boundary),
-        'ardusub': lambda c: (c.kp, c.kv, c.kpa, c.kia, c.kda, c.imax, c.speed_up,
-                              c.speed_dn, c.accel_max, c.dt, c.accel_limit),
+        'ardusub_equal': lambda c: (c.kp, c.kv, c.kpa, c.kia, c.kda, c.imax, c.speed_up,
+                                    c.speed_dn, c.accel_max, c.dt, c.accel_limit),
     }[control.name](control)
     fp[15:15 + len(gains)] = gains
     fp[27] = est.weight_limit

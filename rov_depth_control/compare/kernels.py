@@ -24,9 +24,9 @@ from .jit import clip, inline, jit, maximum, NS_F, quantize, rk4
 from .kernel_estimators import estimate
 from .lanes import MAX_UNKNOWNS, padded
 
-LAWS = {'feedback_linearization': 0, 'pid': 1, 'sliding_mode': 2, 'ardusub': 3}
+LAWS = {'feedback_linearization': 0, 'pid': 1, 'sliding_mode': 2, 'ardusub_equal': 3}
 ESTIMATORS = {'none': 0, 'perceptron': 1, 'rbf_gd': 2, 'rbf_pinv': 3, 'exact_model': 4,
-              'disturbance_observer': 5, 'indi': 6}
+              'disturbance_observer': 5, 'indi_naive': 6}
 # The kernels' per-seed state, one row each of a (len(STATE), B) array; the kernels
 # index the rows by these positions. With exact sensors the law and the estimator
 # read z, z_dot, z_ddot themselves, not the rep_ rows (_reported).

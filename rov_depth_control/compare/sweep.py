@@ -28,12 +28,14 @@ from ..core import tuning
 BANDWIDTH = (0.25, 0.5, 1.0, 2.0, 4.0)
 # controller -> ((parameter, factors of the scenario's value), ...) swept besides
 # lambda; the grid is the product. The observer: its cut-off (the lag it trades
-# against the accelerometer's noise); the sliding mode: K, with phi = K/(m lambda)
-# by the rule (chatter against |e| <= phi/lambda); the PID's loop bandwidth and
-# ArduSub's gains follow lambda by the rule.
+# against the accelerometer's noise); the sliding mode: K at its layer phi (the
+# layer's gain K/phi, chatter against |e| <= phi/lambda); the PID's loop bandwidth
+# and the equal-tuned cascade's gains follow lambda by the rule; ArduSub as flown,
+# INDI and the naive target fly their own gains at every lambda (only Eq. 4's or
+# none of theirs depends on it).
 GAINS: Dict[str, Tuple[Tuple[str, Tuple[float, ...]], ...]] = {
     'none': (), 'perceptron': (), 'rbf_gd': (), 'rbf_pinv': (), 'exact_model': (),
-    'indi': (), 'pid': (), 'ardusub': (),
+    'indi': (), 'indi_naive': (), 'pid': (), 'ardusub': (), 'ardusub_equal': (),
     'disturbance_observer': (('observer_cutoff', (0.1, 0.25, 0.5, 1.0, 2.5)),),
     'sliding_mode': (('smc_gain', (0.3, 1.0, 3.0)),),
 }

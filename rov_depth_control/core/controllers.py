@@ -3,9 +3,12 @@ The controllers a comparison flies: a law (core/law.py) with an estimator (core/
 
 The paper's four cases are Eq. 4 with each estimator ('none' is conventional
 FL); the baselines are FL with the exact drag model (the best an estimator
-of the drag can do), FL with INDI's estimate (the latest u - m z_ddot,
-nothing learned), FL with a disturbance observer, a PID, sliding mode and
-ArduSub's depth hold, each law tuned to Eq. 4's bandwidth (core/tuning.py). On
+of the drag can do), FL with INDI as published (u and z_ddot time-aligned)
+and with the paper's naive target (the latest u - m z_ddot, nothing
+learned), FL with a disturbance observer, a PID and sliding mode tuned to
+Eq. 4's bandwidth (core/tuning.py), ArduSub's depth hold at ArduSub's own
+defaults (``ardusub``) and its cascade at the equal tuning
+(``ardusub_equal``). On
 the node graph a controller is the controller node's ``law`` and the
 estimator node's ``estimator``; unknown names are refused.
 
@@ -38,16 +41,20 @@ CONTROLLERS: Dict[str, Tuple[str, str]] = {
     'exact_model': (FL, 'exact_model'),
     'disturbance_observer': (FL, 'disturbance_observer'),
     'indi': (FL, 'indi'),
+    'indi_naive': (FL, 'indi_naive'),
     'pid': ('pid', 'none'),
     'sliding_mode': ('sliding_mode', 'none'),
     'ardusub': ('ardusub', 'none'),
+    'ardusub_equal': ('ardusub_equal', 'none'),
 }
 PAPER_CASES = ('none', 'perceptron', 'rbf_gd', 'rbf_pinv')
 TITLES = {'none': 'Conventional FL', 'perceptron': "Rosenblatt's perceptron",
           'rbf_gd': 'RBF - delta rule', 'rbf_pinv': 'RBF - pseudoinverse',
           'exact_model': 'FL, exact drag model', 'disturbance_observer':
-          'FL, disturbance observer', 'indi': 'FL, INDI', 'pid': 'PID',
-          'sliding_mode': 'Sliding mode', 'ardusub': 'ArduSub depth hold'}
+          'FL, disturbance observer', 'indi': 'FL, INDI (time-aligned)',
+          'indi_naive': "FL, the paper's target (naive INDI)", 'pid': 'PID',
+          'sliding_mode': 'Sliding mode', 'ardusub': 'ArduSub depth hold (stock)',
+          'ardusub_equal': 'ArduSub cascade, equal tuning'}
 
 
 def check(name: str) -> str:

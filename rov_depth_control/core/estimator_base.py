@@ -22,12 +22,18 @@ from . import elementwise
 
 
 class EstimatorInput(NamedTuple):
-    """z [m], z_dot [m/s], sigma [m/s], target f [N]; floats or arrays of shape (B,)."""
+    """
+    z [m], z_dot [m/s], sigma [m/s], target f [N], thrust u [N]; floats or arrays (B,).
+
+    ``thrust`` is the u of the target f = u - m z_ddot (None where unknown:
+    only an estimator that separates u from z_ddot, INDI, needs it).
+    """
 
     z: Any
     z_dot: Any
     sigma: Any
     target: Any
+    thrust: Any = None
 
 
 class Estimator:

@@ -27,7 +27,7 @@ import numpy as np
 from . import fpmath
 from .estimator_base import dot, Estimator, NoEstimator
 from .normal_equations import ldl_solve, window_sums
-from .observers import DisturbanceObserver, ExactModel, Indi
+from .observers import DisturbanceObserver, ExactModel, Indi, NaiveIndi
 
 # Smallest diagonal added to the normal equations of Alg. 3 (see RbfPseudoinverse).
 _RIDGE = 1e-9
@@ -259,6 +259,7 @@ ESTIMATORS: Dict[str, Callable[..., Estimator]] = {
     'exact_model': ExactModel,
     'disturbance_observer': DisturbanceObserver,
     'indi': Indi,
+    'indi_naive': NaiveIndi,
 }
 
 

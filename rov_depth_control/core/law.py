@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from .ardusub import ArduSub
+from .ardusub import ArduSub, ArduSubCascade
 from .elementwise import ops_for
 from .schedule import NS, period_ns
 
@@ -177,7 +177,8 @@ class SlidingMode:
                 - switching)
 
 
-LAWS = {cls.name: cls for cls in (FeedbackLinearization, Pid, SlidingMode, ArduSub)}
+LAWS = {cls.name: cls for cls in (FeedbackLinearization, Pid, SlidingMode, ArduSub,
+                                  ArduSubCascade)}
 # Every scenario name a law reads (each law's PARAMETERS), in a stable order.
 PARAMETERS = tuple(dict.fromkeys(n for cls in LAWS.values() for n in cls.PARAMETERS))
 
@@ -195,7 +196,7 @@ def make_law(values: Mapping[str, Any], batch=None):
 
     Returns
     -------
-    FeedbackLinearization, Pid, SlidingMode or ArduSub
+    FeedbackLinearization, Pid, SlidingMode, ArduSub or ArduSubCascade
 
     Raises
     ------

@@ -1,6 +1,9 @@
 """
 Estimators that learn nothing: the exact drag model, INDI and the disturbance observer.
 
+INDI comes twice: as published (:class:`Indi`) and as the paper's naive
+target (:class:`NaiveIndi`).
+
 The baselines the paper's networks (:mod:`.estimators`) are compared with, behind
 the same interface (:class:`.estimator_base.Estimator`) and in the same registry.
 """
@@ -11,7 +14,7 @@ import math
 
 import numpy as np
 
-from . import fpmath
+from . import fpmath, plant
 from .estimator_base import Estimator
 
 
@@ -37,19 +40,20 @@ class ExactModel(Estimator):
         return self.drag * inp.z_dot * abs(inp.z_dot)
 
 
-class Indi(Estimator):
+class NaiveIndi(Estimator):
     """
-    Incremental nonlinear dynamic inversion's estimate: d_hat = f = u - m z_ddot of the sample.
+    The paper's target as an estimate: d_hat = f = u - m z_ddot of the latest sample.
 
     Nothing is learned: the force the model m z_ddot = u did not explain at
-    the latest sample is the estimate for the next tick (Sieberling, Chu and
-    Mulder 2010; Smeur, Chu and de Croon 2016), i.e. a disturbance observer
-    of unit gain (:class:`DisturbanceObserver` with a = 1). The perceptron and
-    the gradient-descent RBF network fit the latest sample to the threshold,
-    so their d_hat is within sqrt(2 threshold) of this one at every sample.
+    the latest sample is the estimate for the next tick. This pairs the
+    latest thrust with the latest z_ddot whatever the sensors' latency and
+    the thrusters' response, as Algs. 1-3's target does; it is INDI only
+    where both are instantaneous (:class:`Indi` is INDI as published). The
+    perceptron and the gradient-descent RBF network fit the latest sample to
+    the threshold, so their d_hat is within sqrt(2 threshold) of this one.
     """
 
-    kind = 'indi'
+    kind = 'indi_naive'
 
     def step(self, inp):
         """Return the target f [N] (NaN where an input is not finite)."""
@@ -57,6 +61,116 @@ class Indi(Estimator):
         if self.batch is None:
             return inp.target if ok else math.nan
         return np.where(ok, inp.target, np.nan)
+
+
+class Indi(Estimator):
+    """
+    Incremental nonlinear dynamic inversion as published: u and z_ddot time-aligned.
+
+    d_hat = F(u_a(t - D) - m z_ddot_m), with z_ddot_m the measured acceleration
+    (which arrives ``measurement_delay`` D late), u_a the thrust the
+    thrusters delivered, delayed by ``indi_delay`` so that it pairs with the
+    acceleration it caused, and F the same first-order low-pass filter on
+    both (``indi_filter_cutoff``; 0: none; one linear filter on u and on
+    z_ddot is that filter on their difference). Where the vehicle reports
+    only its command (``estimator_thrust`` = commanded), u_a is the command
+    through the thrusters' dynamics (the nominal saturation, lag and rate
+    limit of :mod:`.plant`, stepped once per control tick). The dead zone is
+    left out of that model on purpose: it is a static loss of thrust that
+    Eq. 4 does not invert, so d_hat must carry it, as it carries any force
+    the model lacks. Sieberling,
+    Chu and Mulder 2010; Smeur, Chu and de Croon 2016 (both filter u and the
+    measured derivative identically and apply the actuator model to u).
+    With no delay, ideal thrusters and no filter it is :class:`NaiveIndi`.
+    """
+
+    kind = 'indi'
+    n_weights = 1
+
+    OWN_PARAMETERS = ('control_rate', 'indi_delay', 'indi_filter_cutoff', 'estimator_thrust',
+                      'thrust_limit', 'thruster_time_constant', 'thruster_rate_limit')
+
+    def __init__(self, values, batch=None):
+        tc = 1.0 / float(values['control_rate'])
+        self.lag_ticks = delay_ticks(float(values['indi_delay']), float(values['control_rate']))
+        cutoff = float(values['indi_filter_cutoff'])
+        self.gain = 1.0 if cutoff <= 0.0 else 1.0 - fpmath.exp(-2.0 * math.pi * cutoff * tc)
+        # The thrusters alone (mass and drag are not theirs): the nominal ones.
+        p = plant.PlantParams(mass=1.0, drag_coefficient=0.0,
+                              thrust_limit=float(values['thrust_limit']),
+                              thruster_time_constant=float(values['thruster_time_constant']),
+                              thruster_rate_limit=float(values['thruster_rate_limit']))
+        # Only where the vehicle knows just its command: else u is what was applied.
+        self.model = ((p, plant.thruster_gain(p, tc), p.thruster_rate_limit * tc)
+                      if values['estimator_thrust'] == 'commanded' else None)
+        super().__init__(values, batch)
+
+    def reset(self):
+        super().reset()
+        zero = self.ops.zeros(self.batch)
+        self.thrust = zero  # the thrusters' model state [N]
+        self.history = [zero] * (self.lag_ticks + 1)  # u_a of the last ticks, oldest first
+        self.started = False
+
+    def modelled_thrust(self, u):
+        """Return the thrust the thrusters deliver for command ``u``, one tick on [N]."""
+        if self.model is None:
+            return u
+        p, a, max_step = self.model
+        x = plant.saturate(u, p)
+        if a != 1.0 or max_step:
+            x = plant.thruster_response(self.thrust, x, a, max_step)
+        return x
+
+    def step(self, inp):
+        """Return d_hat [N] (NaN where an input is not finite)."""
+        if inp.thrust is None:
+            raise ValueError("the indi estimator needs the sample's thrust "
+                             '(EstimatorInput.thrust)')
+        ops = self.ops
+        ok = ops.isfinite(inp.z + inp.z_dot + inp.sigma + inp.target + inp.thrust)
+        u = ops.where(ok, inp.thrust, 0.0) if self.batch is not None else (
+            inp.thrust if ok else 0.0)
+        applied = self.modelled_thrust(u)
+        self.thrust = ops.where(ok, applied, self.thrust) if self.batch is not None else (
+            applied if ok else self.thrust)
+        self.history = self.history[1:] + [self.thrust]
+        # f = u - m z_ddot with u replaced by the thrust D earlier: the pair z_ddot was caused by.
+        f = inp.target + (self.history[0] - inp.thrust)
+        w = self.weights[0]
+        unfiltered = self.gain == 1.0 or not self.started
+        if self.batch is None:
+            if not ok:
+                self.rejected += 1
+                return math.nan
+            w = f if unfiltered else w + self.gain * (f - w)
+            self.started = True
+            self.weights = [w]
+            return w
+        w = np.where(ok, f if unfiltered else w + self.gain * (f - w), w)
+        self.started = True
+        self.weights = [w]
+        return np.where(ok, w, np.nan)
+
+
+def delay_ticks(delay: float, control_rate: float) -> int:
+    """
+    Return ``delay`` [s] in control periods; refused unless a whole number of them.
+
+    >>> delay_ticks(0.02, 200.0)
+    4
+    >>> delay_ticks(0.012, 200.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: indi_delay 0.012 s is not a whole number of control periods (0.005 s)
+
+    """
+    n = delay * control_rate
+    ticks = round(n)
+    if abs(n - ticks) > 1e-9 * max(1.0, n):
+        raise ValueError(f'indi_delay {delay:g} s is not a whole number of control periods '
+                         f'({1.0 / control_rate:g} s)')
+    return int(ticks)
 
 
 class DisturbanceObserver(Estimator):

@@ -132,8 +132,8 @@ _SPECS = (
               'K_I = m w^3; equal tuning: lambda) [rad/s]', 0.0, 1e4, True),
     ParamSpec('smc_gain', 'float', 'sliding_mode: switching gain K [N]', 0.0, 1e6),
     ParamSpec('smc_boundary', 'float',
-              'sliding_mode: boundary-layer width phi of sigma (equal tuning: K/(m lambda)) '
-              '[m/s]', 0.0, 1e3, True),
+              'sliding_mode: boundary-layer width phi of sigma; inside it the law is linear '
+              'with gain K/phi [m/s]', 0.0, 1e3, True),
     # ArduSub's depth hold (core/ardusub.py): ArduPilot's names, SI units, scaled to the vehicle.
     ParamSpec('psc_posz_p', 'float', 'ardusub: position P gain PSC_POSZ_P [1/s]',
               0.0, 1e3, True),
@@ -149,12 +149,42 @@ _SPECS = (
     ParamSpec('psc_accz_imax', 'float',
               'ardusub: limit of the acceleration integrator (0.001 T/m PSC_ACCZ_IMAX) [m/s^2]',
               0.0, 1e4, True),
+    # ArduSub as flown (core/ardusub.py ArduSub): ArduPilot's own units and defaults.
+    ParamSpec('ardusub_posz_p', 'float', 'ardusub: PSC_POSZ_P (ArduSub default 3.0) [1/s]',
+              0.0, 1e3, True),
+    ParamSpec('ardusub_velz_p', 'float', 'ardusub: PSC_VELZ_P (ArduSub default 8.0) [1/s]',
+              0.0, 1e3, True),
+    ParamSpec('ardusub_accz_p', 'float',
+              'ardusub: PSC_ACCZ_P, throttle per 1000 cm/s^2 of acceleration error (ArduSub '
+              'default 0.5) [-]', 0.0, 1e3),
+    ParamSpec('ardusub_accz_i', 'float', 'ardusub: PSC_ACCZ_I (ArduSub default 0.1) [1/s]',
+              0.0, 1e4),
+    ParamSpec('ardusub_accz_d', 'float', 'ardusub: PSC_ACCZ_D (ArduSub default 0) [s]',
+              0.0, 1e3),
+    ParamSpec('ardusub_accz_imax', 'float',
+              'ardusub: PSC_ACCZ_IMAX, in 0.001 throttle (ArduSub default 100) [-]',
+              0.0, 1e4, True),
+    ParamSpec('ardusub_velz_filt_hz', 'float',
+              'ardusub: cut-off of the velocity error filter (ArduSub 5; 0: none) [Hz]',
+              0.0, 1e4),
+    ParamSpec('ardusub_accz_filt_hz', 'float',
+              'ardusub: cut-off of the acceleration error filter PSC_ACCZ_FLTE (ArduSub 20; '
+              '0: none) [Hz]', 0.0, 1e4),
+    ParamSpec('ardusub_nav_time_constant', 'float',
+              'ardusub: time constant of the navigation filter that fuses depth and IMU and '
+              'estimates the accelerometer bias [s]', 0.0, 1e4, True),
     ParamSpec('pilot_speed_up', 'float', 'ardusub: largest climb rate PILOT_SPEED_UP [m/s]',
               0.0, 100.0, True),
     ParamSpec('pilot_speed_dn', 'float', 'ardusub: largest descent rate PILOT_SPEED_DN [m/s]',
               0.0, 100.0, True),
     ParamSpec('pilot_accel_z', 'float',
               'ardusub: largest vertical acceleration PILOT_ACCEL_Z [m/s^2]', 0.0, 1e3, True),
+    ParamSpec('indi_delay', 'float',
+              "indi: the sensors' latency INDI delays u by, to pair it with the z_ddot it "
+              'caused; a multiple of the control period [s]', 0.0, 10.0),
+    ParamSpec('indi_filter_cutoff', 'float',
+              'indi: cut-off of the first-order low-pass filter on u and z_ddot alike '
+              '(0: none) [Hz]', 0.0, 1e5),
     ParamSpec('observer_cutoff', 'float',
               'disturbance_observer: cut-off of its first-order low-pass filter [Hz]',
               0.0, 1e5, True),
@@ -312,6 +342,11 @@ def check_consistency(values: Mapping[str, Any]) -> None:
         if abs(steps - round(steps)) > 1e-9:
             raise ParameterError(f"measurement_delay {values['measurement_delay']:g} s must be "
                                  f"a multiple of the plant period 1/{values['plant_rate']:g} s")
+    if has('indi_delay', 'control_rate') and values['indi_delay']:
+        ticks = values['indi_delay'] * values['control_rate']
+        if abs(ticks - round(ticks)) > 1e-9:
+            raise ParameterError(f"indi_delay {values['indi_delay']:g} s must be a multiple of "
+                                 f"the control period 1/{values['control_rate']:g} s")
     if has('setpoint_times', 'setpoint_depths'):
         times, depths = values['setpoint_times'], values['setpoint_depths']
         if len(times) != len(depths):

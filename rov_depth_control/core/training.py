@@ -70,7 +70,7 @@ def sample(z, z_dot, z_ddot, ref, u_applied, mass: float, lam: float) -> Estimat
     """
     e, e_dot = law.tracking_error(z, z_dot, ref)
     return EstimatorInput(z, z_dot, law.sliding_variable(e, e_dot, lam),
-                          target(u_applied, mass, z_ddot))
+                          target(u_applied, mass, z_ddot), u_applied)
 
 
 def screen(inp: EstimatorInput, limit: float) -> Tuple[EstimatorInput, bool]:

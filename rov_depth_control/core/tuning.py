@@ -12,17 +12,22 @@ damped form Eq. 4 already has. The estimators are not laws: every FL variant
 keeps Eq. 4's poles; what an estimator's own speed buys (the observer's
 cut-off, INDI's one sample) is a gain sweep's question.
 
-* sliding mode, inside its layer (core/law.py): poles -lambda and
-  -K/(m phi), so K/phi = m lambda; K stays the switching gain (50 N, above
-  every force the scenarios apply) and phi = K/(m lambda);
+* sliding mode (core/law.py): its surface sigma = e_dot + lambda e puts
+  the reduced-order pole at -lambda; its boundary layer is its own design,
+  not this rule's: with phi = K/(m lambda) (Slotine's balance condition)
+  the law inside the layer would be Eq. 4 with the drag model, FL-drag
+  under another name, so phi is thinner (``smc_boundary``) and the layer's
+  pole -K/(m phi) faster than -lambda: the switching gain K sets how hard
+  the law pushes back onto the surface;
 * PID: m e''' + K_D e'' + K_P e' + K_I e = 0, pid_bandwidth = lambda;
-* ArduSub (core/ardusub.py), position P kp, velocity P kv, acceleration PI
+* ArduSub's cascade at equal tuning (``ardusub_equal``, core/ardusub.py),
+  position P kp, velocity P kv, acceleration PI
   (kpa, kia; D = 0): (1 + kpa) s^3 + (kia + kpa kv) s^2 + kv (kpa kp + kia) s
   + kia kv kp. With kpa = 0 (the acceleration loop a pure integrator, which
   also keeps the accelerometer's noise out of u) it is s^3 + kia s^2 +
   kia kv s + kia kv kp = (s + lambda)^3: kia = 3 lambda, kv = lambda,
   kp = lambda / 3. The pilot's limits are ArduSub's own (they shape large
-  moves only).
+  moves only). ``ardusub`` flies ArduSub's own gains, not this rule's.
 """
 
 from __future__ import annotations
@@ -34,14 +39,13 @@ def equal_tuning(values: Mapping[str, Any]) -> Dict[str, float]:
     """
     Return the baselines' gains that put their poles at -lambda for ``values``' m and lambda.
 
-    Keys are scenario parameters (``smc_boundary``, ``pid_bandwidth``,
+    Keys are scenario parameters (``pid_bandwidth``,
     ``psc_posz_p``, ``psc_velz_p``, ``psc_accz_p``, ``psc_accz_i``,
     ``psc_accz_d``); config/default.yaml holds them for its m and lambda, and
     a sweep of lambda applies them for each lambda.
     """
-    m, lam = float(values['mass']), float(values['lambda'])
+    lam = float(values['lambda'])
     return {
-        'smc_boundary': float(values['smc_gain']) / (m * lam),
         'pid_bandwidth': lam,
         'psc_posz_p': lam / 3.0,
         'psc_velz_p': lam,

@@ -43,8 +43,10 @@ PAIRS = {
     'rbf_gd': 'positive_buoyancy',
     'rbf_pinv': 'thrusters',
     'none': 'paper',
-    'indi': 'realistic',
-    'ardusub': 'uncertain_vehicle',
+    'indi_naive': 'realistic',
+    'ardusub_equal': 'uncertain_vehicle',
+    'indi': 'payload_pickup',
+    'ardusub': 'bluerov2_steps',
 }
 # The test's changes to a scenario's own values. The scenarios last 40 s and put
 # their events at 10-28 s (a payload, setpoint steps) or make them slow (an 8 s
@@ -55,6 +57,8 @@ SHORTER = {
     'payload': {'payload_pickup_time': 0.5, 'payload_drop_time': 2.0},
     'setpoint_steps': {'setpoint_times': [0.0, 1.0, 2.0]},
     'waves': {'wave_period': 1.0},
+    'payload_pickup': {'payload_pickup_time': 0.5, 'payload_drop_time': 2.0},
+    'bluerov2_steps': {'setpoint_times': [0.0, 1.0, 2.0]},
 }
 
 

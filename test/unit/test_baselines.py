@@ -235,3 +235,11 @@ def test_batch_equals_single_runs_in_every_scenario():
                 for f in ('z', 'z_dot', 'u', 'd_hat', 'd'):
                     assert np.array_equal(getattr(batch, f)[:, i], getattr(single, f)), (
                         name, c, f)
+
+
+def test_the_sliding_modes_switching_gain_sets_its_steady_error(scenario):
+    # sigma -> F phi / K at a fixed layer phi: doubling K halves the error it keeps.
+    v = quiet(scenario, external_force=-1.962, duration=30.0)
+    e1 = fly(v, 'sliding_mode')[1][-1]
+    e2 = fly(dict(v, smc_gain=2 * v['smc_gain']), 'sliding_mode')[1][-1]
+    assert_allclose(e2, e1 / 2, rtol=1e-3)

@@ -15,6 +15,13 @@ from rov_depth_control.core import controllers, params
 from rov_depth_control.core.simulation import simulate
 
 SEEDS = (1, 2, 3)
+# The controllers the kernel flies; the others fly on the numpy engine (run_chunk's fallback).
+KERNEL = [c for c in controllers.CONTROLLERS
+          if compiled.supported(controllers.configure(params.load_scenario(), c))]
+
+
+def test_only_the_named_controllers_fall_back_to_the_numpy_engine():
+    assert sorted(set(controllers.CONTROLLERS) - set(KERNEL)) == ['ardusub', 'indi']
 
 
 def _overrides(scenario: str):
@@ -24,7 +31,7 @@ def _overrides(scenario: str):
     out = [('duration', 3.0)]
     if values['payload_force']:
         out += [('payload_pickup_time', 1.0), ('payload_drop_time', 2.0)]
-    if values['trajectory'] == 'steps':
+    if values['trajectory'] == 'steps' and len(values['setpoint_times']) == 3:
         out += [('setpoint_times', (0.0, 1.0, 2.0))]
     return tuple(out)
 
@@ -40,7 +47,7 @@ def _flown(task: ChunkTask):
 
 @pytest.mark.parametrize('scenario', params.scenario_names())
 def test_compiled_chunks_equal_the_numpy_engine_in_every_cell(scenario):
-    for c in controllers.CONTROLLERS:
+    for c in KERNEL:
         task = ChunkTask(scenario, c, SEEDS, True, _overrides(scenario))
         a = engine.run_chunk(task)
         metrics, trace, steps = _flown(task)
@@ -58,7 +65,8 @@ def test_compiled_trace_is_the_single_run_of_its_first_seed(scenario, controller
     task = ChunkTask(scenario, controller, (5, 6), True, (('duration', 2.0),))
     values = dict(engine.chunk_values(task), seed=5)
     res = simulate(values)
-    trace = _flown(task)[1]
+    # The path compare takes: the kernel, or the numpy engine's fallback.
+    trace = _flown(task)[1] if controller in KERNEL else compiled.run_chunk(task).trace
     assert np.array_equal(trace['u'], res.u)
     assert np.array_equal(trace['d_hat'], res.d_hat)
     assert np.array_equal(trace['z_d'], res.z_d)

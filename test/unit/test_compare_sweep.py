@@ -64,9 +64,8 @@ def test_the_grid_retunes_every_law_to_each_bandwidth():
     for gains, (lam, k) in zip(g, itertools.product(sweep.BANDWIDTH, fk)):
         v = dict(gains)
         assert v['lambda'] == values['lambda'] * lam and v['smc_gain'] == values['smc_gain'] * k
-        # The rule: the sliding mode's poles at -lambda inside its layer, K/phi = m lambda.
-        assert_allclose(v['smc_gain'] / v['smc_boundary'], values['mass'] * v['lambda'],
-                        rtol=1e-14)
+        # Its layer phi is its own, not the rule's: K alone sweeps the layer's gain K/phi.
+        assert 'smc_boundary' not in v
         assert sweep.shown('sliding_mode', gains) == gains[:2]
     # Factor 1 everywhere is the scenario's own setting: the matrix's controller.
     defaults = [gains for gains in g if all(math.isclose(x, values[n], rel_tol=1e-12)

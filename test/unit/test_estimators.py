@@ -18,7 +18,7 @@ def feed(est, n, d_of, dt=0.005):
         z, z_dot = 0.5 * (1 - math.cos(0.314 * t)), 0.157 * math.sin(0.314 * t)
         sigma = 0.3 * math.sin(0.5 * t)
         f = d_of(t, z, z_dot)
-        out.append(est.step(EstimatorInput(z, z_dot, sigma, f)))
+        out.append(est.step(EstimatorInput(z, z_dot, sigma, f, thrust=0.0)))
         want.append(f)
     return np.array(out), np.array(want)
 
@@ -151,7 +151,7 @@ def test_registry_refuses_unknown_names(scenario):
 @pytest.mark.parametrize('kind', list(E.ESTIMATORS))
 def test_batch_equals_single_runs_bit_for_bit(scenario, kind):
     rng = np.random.default_rng(2)
-    inputs = rng.normal(0, 1, (200, 3, 4))
+    inputs = rng.normal(0, 1, (200, 3, 5))  # z, z_dot, sigma, f, the thrust
     batch = E.make_estimator(kind, scenario, batch=3)
     singles = [E.make_estimator(kind, scenario) for _ in range(3)]
     for row in inputs:

@@ -16,6 +16,7 @@ velocities.
 import math
 
 import numpy as np
+from numpy.testing import assert_allclose
 import pytest
 
 from rov_depth_control.core import simulation
@@ -29,9 +30,9 @@ def r_stop(values):
 
 
 @pytest.mark.parametrize('kind', ['perceptron', 'rbf_gd'])
-def test_on_the_same_samples_d_hat_is_within_r_stop_of_indi(scenario, kind):
+def test_on_the_same_samples_d_hat_is_within_r_stop_of_naive_indi(scenario, kind):
     rng = np.random.default_rng(3)
-    fitted, indi = make_estimator(kind, scenario), make_estimator('indi', scenario)
+    fitted, indi = make_estimator(kind, scenario), make_estimator('indi_naive', scenario)
     gaps = []
     for t in np.arange(2000) * 0.005:  # a slow force plus the paper's noise m sigma
         f = 5.0 * math.sin(0.3 * t) + 2.0 + scenario['mass'] * 0.02 * rng.standard_normal()
@@ -57,3 +58,47 @@ def test_in_the_closed_loop_indi_and_the_perceptron_differ_by_r_stop_and_the_dra
     # most G / (m lam^2) (critically damped: impulse response >= 0, integral 1/lam^2).
     gap = r_stop(v) + drag_gap.max()
     assert np.abs(p.z - i.z).max() <= gap / (v['mass'] * v['lambda'] ** 2)
+
+
+def _hold(v, **over):
+    # At rest on z_d = 0 under a constant force, no noise: d_hat must become the force.
+    return dict(v, noise_std=0.0, trajectory='steps', setpoint_times=[0.0], setpoint_depths=[0.0],
+                initial_depth=0.0, external_force=-1.962, drag_coefficient=0.0, duration=20.0,
+                **over)
+
+
+def test_indi_with_no_delay_and_the_applied_thrust_is_the_naive_target_bit_for_bit():
+    v = load_scenario()
+    a, b = simulation.simulate(v, 'indi'), simulation.simulate(v, 'indi_naive')
+    assert np.array_equal(a.u, b.u) and np.array_equal(a.d_hat, b.d_hat)
+
+
+@pytest.mark.parametrize('delay', [0.0, 0.01, 0.02, 0.04])
+def test_time_aligned_indi_holds_a_constant_force_with_no_error_whatever_the_delay(delay):
+    # With u delayed as z_ddot is, f = u(t - D) - m z_ddot(t - D) = F exactly in steady
+    # state, so d_hat = F and Eq. 4's error decays to 0 for every D below the margin
+    # (e'' + 2 lam e' + lam^2 e = 0: after 20 s, e^-20 (1 + 20) of the initial error).
+    v = _hold(load_scenario(), measurement_delay=delay, indi_delay=delay)
+    r = simulation.simulate(v, 'indi')
+    j = r.t_ns // r.plant_t_ns[1]
+    e = r.z[j] - r.z_d
+    assert abs(e[-1]) < 1e-9
+    assert_allclose(r.d_hat[-1], v['external_force'] * -1.0, rtol=1e-9)  # d = -F_ext
+
+
+def test_the_naive_target_does_not_hold_with_20_ms_of_delay():
+    # Pairing the latest u with a z_ddot 10 samples old: the same hold oscillates.
+    v = _hold(load_scenario(), measurement_delay=0.02, indi_delay=0.02)
+    aligned, naive = simulation.simulate(v, 'indi'), simulation.simulate(v, 'indi_naive')
+    tail = slice(len(aligned.u) // 2, None)
+    assert np.std(np.diff(aligned.u[tail])) < 1e-6
+    assert np.std(np.diff(naive.u[tail])) > 1.0
+
+
+def test_the_thruster_model_aligns_the_commanded_thrust_with_its_lag():
+    # A thruster lag of 50 ms and only the command known: with the model INDI's f is
+    # the applied thrust's; its steady hold is exact as with the applied thrust.
+    v = _hold(load_scenario(), thruster_time_constant=0.05, estimator_thrust='commanded')
+    r = simulation.simulate(v, 'indi')
+    j = r.t_ns // r.plant_t_ns[1]
+    assert abs((r.z[j] - r.z_d)[-1]) < 1e-9

@@ -36,7 +36,7 @@ def final_error(values, controller):
     # 20 rows of G^T G biases the fit by about phi / 20 = 5e-5 relative.
     # The perceptron and rbf_gd stop training once the residual is within
     # sqrt(2 threshold): d_hat keeps up to that much of f, in each run.
-    ('perceptron', 1e-9), ('rbf_gd', 1e-9), ('indi', 1e-9),
+    ('perceptron', 1e-9), ('rbf_gd', 1e-9), ('indi', 1e-9), ('indi_naive', 1e-9),
     ('disturbance_observer', 1e-9), ('rbf_pinv', 2e-4),
 ])
 def test_an_accelerometer_bias_shifts_every_estimator_of_u_minus_m_z_ddot(
@@ -58,11 +58,11 @@ def test_an_accelerometer_bias_leaves_laws_without_z_ddot_unaffected(scenario, c
     assert np.array_equal(a.u, b.u)
 
 
-def test_an_accelerometer_bias_shifts_ardusub_by_three_b_over_lambda_squared(scenario):
+def test_an_accelerometer_bias_shifts_ardusub_equal_by_three_b_over_lambda_squared(scenario):
     # Its acceleration loop holds the measured a + b at a_t: in steady state a = 0,
     # so a_t = b = kv kp (-e), e = -b / (kv kp) = -3 b / lam^2 with the defaults.
     v = quiet(scenario, duration=40.0, accelerometer_bias=BIAS)
-    _, e = final_error(v, 'ardusub')
+    _, e = final_error(v, 'ardusub_equal')
     assert_allclose(e[-1], -BIAS / (v['psc_velz_p'] * v['psc_posz_p']), rtol=1e-9)
     assert_allclose(e[-1], -3 * BIAS / v['lambda'] ** 2, rtol=1e-12)
 
@@ -185,11 +185,11 @@ def test_commanded_and_applied_thrust_are_the_same_with_ideal_thrusters(scenario
 
 
 def test_commanded_thrust_is_what_the_estimator_sees_with_real_thrusters(scenario):
-    # INDI's d_hat is its target: with the commanded thrust, d_hat_k =
+    # The naive target's d_hat is its target: with the commanded thrust, d_hat_k =
     # u_cmd(step before sample j) - m z_ddot_j, with u_cmd the tick's own u.
     v = load_scenario(scenario_file('thrusters'),
                       {'duration': 2.0, 'estimator_thrust': 'commanded'})
-    r = simulation.simulate(v, 'indi')
+    r = simulation.simulate(v, 'indi_naive')
     t_p, t_c = r.plant_t_ns[1], r.t_ns[1]
     j = r.t_ns // t_p
     k_cmd = ((j - 1) * t_p) // t_c
@@ -205,6 +205,11 @@ def test_commanded_thrust_is_what_the_estimator_sees_with_real_thrusters(scenari
     ({'thruster_rate_limit': -5.0}, "'thruster_rate_limit' = -5.0 is out of range"),
     ({'estimator_thrust': 'measured'}, "'estimator_thrust' = 'measured' is not one of"),
     ({'pilot_speed_up': 0.0}, "'pilot_speed_up' = 0.0 is out of range"),
+    ({'indi_delay': 0.012}, 'indi_delay 0.012 s must be a multiple of the control period'),
+    ({'indi_filter_cutoff': -1.0}, "'indi_filter_cutoff' = -1.0 is out of range"),
+    ({'ardusub_nav_time_constant': 0.0}, "'ardusub_nav_time_constant' = 0.0 is out of range"),
+    ({'ardusub_accz_filt_hz': -5.0}, "'ardusub_accz_filt_hz' = -5.0 is out of range"),
+    ({'ardusub_posz_p': 'x'}, "'ardusub_posz_p' = 'x' is not a number"),
     ({'accelerometer_bias': 'x'}, "'accelerometer_bias' = 'x' is not a number"),
 ])
 def test_bad_values_of_the_new_parameters_are_refused(over, message):

@@ -30,7 +30,7 @@ def test_sample_is_state_sigma_and_f_of_algs_1_3(z, z_dot, z_ddot, ref, u, mass,
     inp = training.sample(z, z_dot, z_ddot, ref, u, mass, lam)
     e, e_dot = z - ref.z, z_dot - ref.z_dot
     # The same operations in the same order as written out: bit for bit.
-    assert inp == EstimatorInput(z, z_dot, e_dot + lam * e, u - mass * z_ddot)
+    assert inp == EstimatorInput(z, z_dot, e_dot + lam * e, u - mass * z_ddot, u)
     assert inp.sigma == law.sliding_variable(*law.tracking_error(z, z_dot, ref), lam)
     assert inp.target == training.target(u, mass, z_ddot)
 

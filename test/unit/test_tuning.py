@@ -42,7 +42,7 @@ def pid_polynomial(v):
 
 
 def ardusub_polynomial(v):
-    a = ardusub.ArduSub(v)
+    a = ardusub.ArduSubCascade(v)
     # a = z_ddot, a_t = -kv (e' + kp e), (kda s^2 + (1 + kpa) s + kia) a
     # = (kda s^2 + kpa s + kia) a_t (the PID on a_e = a_t - a with u = m (...)).
     lhs = np.polymul([a.kda, 1 + a.kpa, a.kia], [1.0, 0.0, 0.0])
@@ -53,9 +53,8 @@ def ardusub_polynomial(v):
 
 @pytest.mark.parametrize('name, polynomial, order', [
     ('feedback_linearization', fl_polynomial, 2),
-    ('sliding_mode', sliding_mode_polynomial, 2),
     ('pid', pid_polynomial, 3),
-    ('ardusub', ardusub_polynomial, 3),
+    ('ardusub_equal', ardusub_polynomial, 3),
 ])
 @pytest.mark.parametrize('lam', [1.0, 2.5])
 def test_every_law_has_its_poles_at_minus_lambda(scenario, name, polynomial, order, lam):
@@ -74,9 +73,23 @@ def test_default_yaml_holds_the_rule(scenario):
         assert scenario[name] == pytest.approx(value, rel=1e-15), name
 
 
-def test_sliding_mode_inside_its_layer_is_fl_with_the_nominal_drag_model(scenario):
-    # K / phi = m lam: m (z_ddot_d - lam e') + c z'|z'| - m lam (e' + lam e) is
-    # Eq. 4 with d_hat = c z'|z'| (the nominal c), to rounding.
+@pytest.mark.parametrize('lam', [1.0, 2.5])
+def test_the_sliding_modes_layer_has_poles_minus_lambda_and_minus_k_over_m_phi(scenario, lam):
+    # Its surface is Eq. 4's lambda; its layer is thinner than the balance condition
+    # phi = K/(m lambda), so the layer's own pole -K/(m phi) is faster than -lambda.
+    v = dict(scenario, **{'lambda': lam})
+    k_over_m_phi = v['smc_gain'] / (v['mass'] * v['smc_boundary'])
+    assert k_over_m_phi > lam
+    assert_allclose(np.sort(np.roots(sliding_mode_polynomial(v))), [-k_over_m_phi, -lam],
+                    rtol=1e-12)
+
+
+def test_sliding_mode_at_the_balance_condition_is_fl_with_the_nominal_drag_model(scenario):
+    # K / phi = m lam (Slotine's balance condition): m (z_ddot_d - lam e') + c z'|z'|
+    # - m lam (e' + lam e) is Eq. 4 with d_hat = c z'|z'| (the nominal c), to
+    # rounding: why the default layer is thinner than that.
+    balance = scenario['smc_gain'] / (scenario['mass'] * scenario['lambda'])
+    scenario = dict(scenario, smc_boundary=balance)
     smc, fl = law.SlidingMode(scenario), law.FeedbackLinearization(scenario)
     ref = Reference(0.3, 0.1, -0.02)
     c = scenario['drag_coefficient']
