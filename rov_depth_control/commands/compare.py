@@ -179,8 +179,13 @@ def run(args) -> int:
     # Tables and figure files name a scenario by its file's stem, not the path given.
     labels = report.scenario_labels(scenarios)
     cells = {(labels[s], c): cell for (s, c), cell in cmp.assemble(results).items()}
+    worlds = {labels[s]: engine.scenario_values(s, overrides) for s in scenarios}
+    limits = {s: v['thrust_limit'] for s, v in worlds.items()}
+    # The exact drag model is the nominal model only where the plant's drag is the nominal one.
+    oracles = {s: ('exact_model',) for s, v in worlds.items()
+               if v['plant_drag_scale'] != 1.0 or v['plant_drag_scale_spread'] != 0.0}
     summary = cmp.compare_summary(cells, [labels[s] for s in scenarios], names, args.reference,
-                                  args.threshold)
+                                  args.threshold, limits, oracles)
     steps = sum(r.steps for r in results)
     baseline = _baseline_steps_per_s(min(args.chunk, args.seeds, BASELINE_SEEDS))
     meta = {
@@ -194,15 +199,16 @@ def run(args) -> int:
         'peak_rss_mib': rss,
         'scenario_files': {labels[s]: str(params.scenario_file(s)) for s in scenarios},
     }
-    limits = {labels[s]: engine.scenario_values(s, overrides)['thrust_limit'] for s in scenarios}
     report.write_compare(out, cells, summary, limits, meta, args.workers or os.cpu_count() or 1)
-    print(report.markdown(summary), end='')
+    # The answer on the terminal; the tables are in compare.md.
+    print('\n'.join(report.answer_lines(summary)))
     print(f'compare: {steps / 1e6:.0f} M plant steps in {wall:.1f} s: {steps / wall / 1e6:.1f} M '
           'steps/s; one chunk in one process: the compiled engine '
           f"{baseline['compiled'] / 1e6:.1f} M steps/s, the numpy engine "
           f"{baseline['numpy'] / 1e6:.2f} M steps/s ("
           f"{baseline['compiled'] / baseline['numpy']:.0f} x); peak memory {_memory_text(rss)}; "
-          f'wrote {out}/compare.json, compare.md, compare_heatmap.png, scenario_*.png',
+          f'wrote {out}/compare.json (the answer under "answer"), compare.md (every table), '
+          'compare_heatmap.png, scenario_*.png',
           file=sys.stderr)
     return 0
 

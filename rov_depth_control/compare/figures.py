@@ -49,9 +49,13 @@ def plot_heatmap(summary: Mapping[str, Any], path: Path) -> None:
 
     Blue is better than the reference, red worse (a diverging map centred at 0);
     each cell is annotated with its mean RANK_METRIC and the 95% CI half-width as
-    a percentage of that mean.
+    a percentage of that mean. A cell that breaks the answer's constraints
+    (beyond the thrust limit or the chatter bound, :func:`.summary.recommend`)
+    is hatched and marked with its reason's first word; the controller to fly
+    is framed.
     """
     from matplotlib import colormaps
+    from matplotlib.patches import Rectangle
     plt = _pyplot()
     scen, ctrl, ref = summary['scenarios'], summary['controllers'], summary['reference']
     mean, pct, ratio = _heat_values(summary)
@@ -64,6 +68,17 @@ def plot_heatmap(summary: Mapping[str, Any], path: Path) -> None:
         for j in range(len(ctrl)):
             dark = np.isfinite(ratio[i, j]) and abs(ratio[i, j]) > 0.6 * vmax
             text = f'{significant(mean[i, j])}\n\u00b1{significant(pct[i, j], 2)}%'
+            answer = (summary.get('answer') or {}).get(scen[i])
+            if answer and ctrl[j] in answer['excluded']:
+                ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch='xx',
+                                       edgecolor='black', lw=0.0, alpha=0.5))
+                why = answer['excluded'][ctrl[j]]
+                mark = 'saturates' if 'limit' in why else 'chatters' if 'chatter' in why \
+                    else 'fails'
+                text += '\n' + mark
+            if answer and ctrl[j] == answer['fly']:
+                ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, lw=2.0,
+                                       edgecolor='black'))
             ax.text(j, i, text, ha='center', va='center', fontsize=7,
                     color='white' if dark else 'black')
     ax.set_xticks(range(len(ctrl)), labels=[c + (' (ref)' if c == ref else '') for c in ctrl],
@@ -71,7 +86,8 @@ def plot_heatmap(summary: Mapping[str, Any], path: Path) -> None:
     ax.set_yticks(range(len(scen)), labels=scen)
     fig.colorbar(img, ax=ax).set_label(f'log10(mean / mean of {ref})', fontsize=8)
     unit = METRICS.get(RANK_METRIC, ('?', ''))[0]
-    ax.set_title(f'mean {RANK_METRIC} [{unit}] \u00b1 95% CI half-width (% of the mean)',
+    ax.set_title(f'mean {RANK_METRIC} [{unit}] \u00b1 95% CI half-width (% of the mean); '
+                 'framed: the controller to fly; hatched: breaks the thrust or chatter bound',
                  fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -107,9 +123,13 @@ def plot_best_worst(cells: Mapping[Cell, CellData], summary: Mapping[str, Any], 
         The best or the worst cell has no trace (the cell is named).
 
     """
-    best, worst = summary['best'][scenario], summary['worst'][scenario]
-    shown = [('best', best, ('tab:blue', '-'), 'black'),
-             ('worst', worst, ('tab:red', '--'), 'grey')][:1 if best == worst else 2]
+    from .report import shown_controllers  # noqa: PLC0415 (report imports this module)
+    pair = shown_controllers(summary, scenario)
+    answer = (summary.get('answer') or {}).get(scenario)
+    roles = ('fly', "paper's FL") if answer and answer['fly'] == pair[0] and len(pair) > 1 and \
+        pair[1] == 'none' else ('best', 'worst')
+    shown = [(roles[0], pair[0], ('tab:blue', '-'), 'black'),
+             (roles[1], pair[-1], ('tab:red', '--'), 'grey')][:len(pair)]
     traces = [trace_of(cells, scenario, name) for _, name, _, _ in shown]
     plt = _pyplot()
     fig, ax = plt.subplots(2, 2, figsize=(11, 8))
@@ -122,8 +142,9 @@ def plot_best_worst(cells: Mapping[Cell, CellData], summary: Mapping[str, Any], 
         b.axhline(-thrust_limit, color='black', ls=':', lw=0.8)
     from ..analysis.figure3 import label_panels  # imports matplotlib: only when drawing
     label_panels(ax)
-    fig.suptitle(f"scenario '{scenario}': best and worst controller by mean {RANK_METRIC} "
-                 '(one seed each)')
+    what = ("the controller to fly against the paper's FL" if roles[0] == 'fly'
+            else f'best and worst controller by mean {RANK_METRIC}')
+    fig.suptitle(f"scenario '{scenario}': {what} (one seed each)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -145,6 +145,52 @@ def _ranking_table(summary: Mapping[str, Any]) -> List[str]:
     return lines + ['']
 
 
+def _mm_text(x) -> str:
+    return 'n/a' if x is None or (isinstance(x, float) and math.isnan(x)) else f'{1000 * x:.3g}'
+
+
+def answer_table(summary: Mapping[str, Any]) -> List[str]:
+    """Return the markdown table of the controller to fly per scenario (empty if none)."""
+    answer = summary.get('answer') or {}
+    if not answer:
+        return []
+    lines = ['## Which controller to fly', '',
+             f"Rule: {next(iter(answer.values()))['rule']}.", '']
+    lines += _header('scenario', ['fly', 'steady RMS [mm] (P95)', 'chatter [N]',
+                                  'equal in practice', 'runner-up', 'its steady RMS [mm]',
+                                  'excluded'])
+    for s in summary['scenarios']:
+        a = answer[s]
+        fly, ru, n = a['fly'], a['runner_up'], a['numbers']
+        if fly is None:
+            lines.append(f'| {s} | none eligible | | | | | {len(a["excluded"])} |')
+            continue
+        ru_err = _mm_text(n[ru]['steady_rms_error']) if ru else 'n/a'
+        lines.append(f"| {s} | **{fly}** | {_mm_text(n[fly]['steady_rms_error'])} "
+                     f"({_mm_text(n[fly]['steady_rms_error_p95'])}) | "
+                     f"{significant(n[fly]['thrust_chatter'])} | "
+                     f"{', '.join(c for c in a['equal'] if c != fly) or '-'} | {ru or '-'} | "
+                     f"{ru_err} | {', '.join(sorted(a['excluded'])) or '-'} |")
+    return lines + ['']
+
+
+def answer_lines(summary: Mapping[str, Any]) -> List[str]:
+    """Return the answer in one line per scenario, for the terminal."""
+    out = []
+    for s, a in (summary.get('answer') or {}).items():
+        fly, ru, n = a['fly'], a['runner_up'], a['numbers']
+        if fly is None:
+            out.append(f'{s}: no controller stays within the thrust limit and the chatter bound')
+            continue
+        tied = [c for c in a['equal'] if c != fly]
+        out.append(f"{s}: fly {fly} ({_mm_text(n[fly]['steady_rms_error'])} mm steady RMS, "
+                   f"{significant(n[fly]['thrust_chatter'])} N chatter)"
+                   + (f'; equal in practice: {", ".join(tied)}' if tied else '')
+                   + (f"; runner-up {ru} ({_mm_text(n[ru]['steady_rms_error'])} mm)"
+                      if ru and ru not in tied else ''))
+    return out
+
+
 def markdown(summary: Mapping[str, Any]) -> str:
     """
     Return compare.md: per metric a table and robustness, paired differences, the rankings.
@@ -160,6 +206,7 @@ def markdown(summary: Mapping[str, Any]) -> str:
 
     """
     lines = [_title(summary), '']
+    lines += answer_table(summary)
     for m in summary['metrics']:
         lines += _metric_table(summary, m)
     for m in ROBUST_IN_MARKDOWN:
@@ -201,6 +248,19 @@ def draw_figure(task) -> None:
         plot_best_worst(cells, summary, scenario, path, thrust_limit=limit)
 
 
+def shown_controllers(summary: Mapping[str, Any], scenario: str) -> List[str]:
+    """
+    Return the two controllers a scenario's figure shows.
+
+    The one to fly against the paper's FL (``none``) where the answer and
+    ``none`` are there; else the best and the worst by mean RANK_METRIC.
+    """
+    a = (summary.get('answer') or {}).get(scenario)
+    if a and a['fly'] and 'none' in summary['controllers']:
+        return list(dict.fromkeys([a['fly'], 'none']))
+    return list(dict.fromkeys([summary['best'][scenario], summary['worst'][scenario]]))
+
+
 def write_compare(out: Path, cells: Mapping[Cell, CellData], summary: Mapping[str, Any],
                   thrust_limits: Mapping[str, float], meta: Mapping[str, Any],
                   workers: int = 1) -> None:
@@ -222,7 +282,7 @@ def write_compare(out: Path, cells: Mapping[Cell, CellData], summary: Mapping[st
 
     """
     for s in summary['scenarios']:  # refuse before writing anything: no half-written report
-        for c in {summary['best'][s], summary['worst'][s]}:
+        for c in shown_controllers(summary, s):
             trace_of(cells, s, c)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -231,7 +291,7 @@ def write_compare(out: Path, cells: Mapping[Cell, CellData], summary: Mapping[st
     (out / 'compare.md').write_text(markdown(summary))
     figures = [('heatmap', summary, out / 'compare_heatmap.png')]
     for s in summary['scenarios']:
-        shown = {key: cells[key] for key in {(s, summary['best'][s]), (s, summary['worst'][s])}}
+        shown = {(s, c): cells[(s, c)] for c in shown_controllers(summary, s)}
         figures.append(('scenario', shown, summary, s, out / f'scenario_{s}.png',
                         float(thrust_limits.get(s, math.inf))))
     for _ in executors.run_tasks(draw_figure, figures, workers=workers):  # any order

@@ -183,8 +183,109 @@ def _rank(stats: Mapping[str, Mapping[str, Any]], controllers: Sequence[str]) ->
     return sorted(controllers, key=key)  # stable: ties keep the order asked for
 
 
+# The answer's constraints (:func:`recommend`): a controller to fly keeps its
+# command within the thrusters' limit on all but 1% of the ticks, and its
+# command's chatter (RMS change per control tick) below 5% of that limit.
+SATURATION_BOUND = 0.01
+CHATTER_BOUND = 0.05
+
+
+def recommend(stats: Mapping[str, Mapping[str, Any]], controllers: Sequence[str],
+              thrust_limit: float, threshold: float = PRACTICAL_THRESHOLD,
+              oracles: Sequence[str] = ()) -> Dict[str, Any]:
+    """
+    Return the controller to fly in one scenario, by the stated rule, with its runner-up.
+
+    The rule: among the controllers whose mean ``saturated_fraction`` is at most
+    :data:`SATURATION_BOUND` and whose mean ``thrust_chatter`` is at most
+    :data:`CHATTER_BOUND` x ``thrust_limit`` (the eligible ones), the lowest mean
+    ``steady_rms_error``; the controllers within ``threshold`` of that error are
+    equal in practice (a depth sensor cannot tell them apart), and among them
+    the lowest chatter is chosen. The runner-up is the best of the rest by the
+    same rule.
+
+    Parameters
+    ----------
+    stats : mapping
+        ``stats[controller][metric]`` of one scenario (:func:`compare_summary`).
+    controllers : sequence of str
+        The candidates, in the order the tables list them (a full tie keeps it).
+    thrust_limit : float
+        The scenario's thrust limit [N].
+    threshold : float
+        Practical equality of the steady error [m].
+    oracles : sequence of str
+        Controllers that use what the vehicle cannot know in this scenario
+        (the plant's true drag where it differs from the nominal model):
+        never recommended.
+
+    Returns
+    -------
+    dict
+        ``fly`` (None if no controller is eligible), ``runner_up``, ``equal``
+        (the controllers tied with ``fly``), ``excluded`` ({controller: reason}),
+        ``rule`` (the rule in words) and ``numbers`` ({controller: steady RMS
+        mean and P95 [m], chatter [N], saturated fraction}).
+
+    Examples
+    --------
+    >>> st = {'a': {'steady_rms_error': {'mean': 0.0100, 'p95': 0.012},
+    ...             'thrust_chatter': {'mean': 1.0}, 'saturated_fraction': {'mean': 0.0}},
+    ...       'b': {'steady_rms_error': {'mean': 0.0095, 'p95': 0.011},
+    ...             'thrust_chatter': {'mean': 0.5}, 'saturated_fraction': {'mean': 0.0}},
+    ...       'c': {'steady_rms_error': {'mean': 0.0010, 'p95': 0.002},
+    ...             'thrust_chatter': {'mean': 30.0}, 'saturated_fraction': {'mean': 0.8}}}
+    >>> r = recommend(st, ['a', 'b', 'c'], thrust_limit=100.0)
+    >>> r['fly'], r['runner_up'], r['equal'], sorted(r['excluded'])
+    ('b', 'a', ['a', 'b'], ['c'])
+
+    """
+    def mean(c, m):
+        v = stats[c][m]['mean']
+        return math.inf if v is None or math.isnan(v) else v
+
+    excluded, eligible = {}, []
+    for c in controllers:
+        sat, chat, err = (mean(c, 'saturated_fraction'), mean(c, 'thrust_chatter'),
+                          mean(c, 'steady_rms_error'))
+        if c in oracles:
+            excluded[c] = "an oracle here: the plant's true drag, which the vehicle does not know"
+        elif not math.isfinite(err):
+            excluded[c] = 'no steady error (diverged or never settled)'
+        elif sat > SATURATION_BOUND:
+            excluded[c] = f'beyond the thrust limit on {100 * sat:.0f}% of the ticks'
+        elif chat > CHATTER_BOUND * thrust_limit:
+            excluded[c] = (f'{chat:.3g} N of chatter (bound {CHATTER_BOUND * thrust_limit:.3g} N)')
+        else:
+            eligible.append(c)
+
+    def pick(pool):
+        if not pool:
+            return None, []
+        best_err = min(mean(c, 'steady_rms_error') for c in pool)
+        tied = [c for c in pool if mean(c, 'steady_rms_error') <= best_err + threshold]
+        return min(tied, key=lambda c: (mean(c, 'thrust_chatter'), controllers.index(c))), tied
+
+    fly, equal = pick(eligible)
+    runner_up, _ = pick([c for c in eligible if c != fly])
+    numbers = {c: {'steady_rms_error': stats[c]['steady_rms_error']['mean'],
+                   'steady_rms_error_p95': stats[c]['steady_rms_error'].get('p95'),
+                   'thrust_chatter': stats[c]['thrust_chatter']['mean'],
+                   'saturated_fraction': stats[c]['saturated_fraction']['mean']}
+               for c in controllers}
+    rule = (f'lowest mean steady RMS error among the controllers within the thrust limit on '
+            f'at least {100 * (1 - SATURATION_BOUND):.0f}% of the ticks and with a chatter of '
+            f"at most {100 * CHATTER_BOUND:.0f}% of the scenario's thrust limit; errors within "
+            f'{1000 * threshold:.3g} mm are equal in practice, the lower chatter wins; an '
+            'oracle (a signal the vehicle lacks) is never chosen')
+    return {'fly': fly, 'runner_up': runner_up, 'equal': equal, 'excluded': excluded,
+            'rule': rule, 'numbers': numbers}
+
+
 def compare_summary(cells: Mapping[Cell, CellData], scenarios: list, controllers: list,
-                    reference: str, threshold: float = PRACTICAL_THRESHOLD) -> Dict[str, Any]:
+                    reference: str, threshold: float = PRACTICAL_THRESHOLD,
+                    thrust_limits: Optional[Mapping[str, float]] = None,
+                    oracles: Optional[Mapping[str, Sequence[str]]] = None) -> Dict[str, Any]:
     """
     Return the statistics of every cell, paired differences and a ranking per scenario.
 
@@ -198,6 +299,11 @@ def compare_summary(cells: Mapping[Cell, CellData], scenarios: list, controllers
         Controller every other is compared with, seed by seed.
     threshold : float
         Differences of a metric in metres below this are equal in practice [m].
+    thrust_limits : mapping of scenario to float, optional
+        Each scenario's thrust limit [N]: with it, ``answer[scenario]`` is
+        :func:`recommend`'s controller to fly.
+    oracles : mapping of scenario to controllers, optional
+        :func:`recommend`'s oracles per scenario.
 
     Returns
     -------
@@ -208,7 +314,8 @@ def compare_summary(cells: Mapping[Cell, CellData], scenarios: list, controllers
         (controller - reference) = summarize() + 'equal', 'significant',
         'relative', 'nan_count';
         ``ranking[scenario]`` (by mean RANK_METRIC, best first), ``best``,
-        ``worst``, ``n_seeds``, ``metrics`` (units), ``reference``.
+        ``worst``, ``n_seeds``, ``metrics`` (units), ``reference``;
+        ``answer[scenario]`` (:func:`recommend`) where the thrust limits are given.
 
     Raises
     ------
@@ -226,7 +333,13 @@ def compare_summary(cells: Mapping[Cell, CellData], scenarios: list, controllers
                       for m in names} for c in controllers if c != reference}
               for s in scenarios}
     ranking = {s: _rank(stats[s], controllers) for s in scenarios}
+    answer = {}
+    if thrust_limits is not None and {'steady_rms_error', 'thrust_chatter',
+                                      'saturated_fraction'} <= set(names):
+        answer = {s: recommend(stats[s], controllers, float(thrust_limits[s]), threshold,
+                               (oracles or {}).get(s, ())) for s in scenarios}
     return {
+        'answer': answer,
         'reference': reference, 'threshold': threshold, 'scenarios': list(scenarios),
         'controllers': list(controllers),
         'metrics': {m: {'unit': METRICS.get(m, ('?', ''))[0],

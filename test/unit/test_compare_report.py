@@ -282,3 +282,40 @@ def test_best_worst_without_a_trace_names_the_cell(matrix, tmp_path):
     assert not (tmp_path / 'out').exists()  # refused before writing anything
     figures.plot_best_worst(cells, summary, 'waves', tmp_path / 'w.png', thrust_limit=math.inf)
     assert _png(tmp_path / 'w.png')
+
+
+def test_the_answer_is_in_the_json_the_markdown_and_the_figure(matrix, tmp_path):
+    _, cells, _ = matrix
+    names = ['none', 'rbf_gd', 'pid']
+    for s in ('paper', 'waves'):  # the PID beyond the thrust limit on half of the ticks
+        for c, sat in (('none', 0.0), ('rbf_gd', 0.0), ('pid', 0.5)):
+            cells[(s, c)].metrics['saturated_fraction'][:] = sat
+    summary = cmp.compare_summary(cells, ['paper', 'waves'], names, 'none',
+                                  thrust_limits={'paper': 1000.0, 'waves': 1000.0})
+    for s in ('paper', 'waves'):
+        a = summary['answer'][s]
+        # The rule by hand: the eligible controller of least mean steady RMS error, ties
+        # within the threshold broken by the lower chatter.
+        st = summary['stats'][s]
+        ok = [c for c in names if st[c]['saturated_fraction']['mean'] <= cmp.SATURATION_BOUND
+              and st[c]['thrust_chatter']['mean'] <= cmp.CHATTER_BOUND * 1000.0]
+        best = min(st[c]['steady_rms_error']['mean'] for c in ok)
+        tied = [c for c in ok
+                if st[c]['steady_rms_error']['mean'] <= best + cmp.PRACTICAL_THRESHOLD]
+        assert a['fly'] == min(tied, key=lambda c: st[c]['thrust_chatter']['mean'])
+        assert a['runner_up'] in names and a['runner_up'] != a['fly']
+        assert a['excluded'] == {'pid': 'beyond the thrust limit on 50% of the ticks'}
+    # The oracle is never chosen, the thrust limit excludes.
+    tight = cmp.compare_summary(cells, ['paper'], names, 'none', thrust_limits={'paper': 1e-3},
+                                oracles={'paper': ('rbf_gd',)})
+    assert tight['answer']['paper']['fly'] is None
+    assert 'oracle' in tight['answer']['paper']['excluded']['rbf_gd']
+    md = report.markdown(summary)
+    assert md.splitlines()[2] == '## Which controller to fly'
+    fly = summary['answer']['paper']['fly']
+    assert report.answer_lines(summary)[0].startswith(f'paper: fly {fly} (')
+    report.write_compare(tmp_path / 'out', cells, summary, {'paper': 1000.0}, {})
+    doc = json.loads((tmp_path / 'out' / 'compare.json').read_text())
+    assert doc['answer']['waves']['fly'] == summary['answer']['waves']['fly']
+    assert report.shown_controllers(summary, 'paper') == list(dict.fromkeys(
+        [summary['answer']['paper']['fly'], 'none']))
