@@ -12,7 +12,7 @@ from typing import Any, Mapping, Optional, Tuple
 
 import numpy as np
 
-from .summary import Cell, CellData, RANK_METRIC, significant, trace_of
+from .summary import Cell, CellData, RANK_METRIC, shown_controllers, significant, trace_of
 from .tasks import METRICS
 
 
@@ -123,7 +123,6 @@ def plot_best_worst(cells: Mapping[Cell, CellData], summary: Mapping[str, Any], 
         The best or the worst cell has no trace (the cell is named).
 
     """
-    from .report import shown_controllers  # noqa: PLC0415 (report imports this module)
     pair = shown_controllers(summary, scenario)
     answer = (summary.get('answer') or {}).get(scenario)
     roles = ('fly', "paper's FL") if answer and answer['fly'] == pair[0] and len(pair) > 1 and \

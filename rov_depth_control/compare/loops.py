@@ -66,18 +66,19 @@ The linear models are all rational: numpy polynomials, highest power first.
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, List, Mapping, NamedTuple, Optional, Sequence, Tuple
+from typing import Any, Iterable, List, Mapping, NamedTuple, Optional, Sequence
 
 import numpy as np
 
+from . import lti
+from .lti import Rational
 from ..core.controllers import CONTROLLERS, FL
+from ..core.law import LAWS, make_law
 from ..core.schedule import NS, period_ns, sample_for_tick, tick_for_step
 
 STEP = 0.1  # the setpoint step of the table [m]
 # The controllers of the table by default: one row per distinct linear loop.
 DEFAULT_CONTROLLERS = (FL, 'pid', 'sliding_mode', 'ardusub_equal', 'ardusub')
-
-Rational = Tuple[np.ndarray, np.ndarray]  # (numerator, denominator) coefficients
 
 
 class LoopRow(NamedTuple):
@@ -128,71 +129,27 @@ class LinearLaw(NamedTuple):
     setpoint: Rational  # F_0(s): the part of F acting on z_d itself
 
 
-# Polynomial arithmetic on rationals (numpy coefficients, highest power first).
-
-def _rational(num, den=(1.0,)) -> Rational:
-    return np.atleast_1d(np.asarray(num, float)), np.atleast_1d(np.asarray(den, float))
-
-
-def _times(*factors: Rational) -> Rational:
-    num, den = np.array([1.0]), np.array([1.0])
-    for n, d in factors:
-        num, den = np.polymul(num, n), np.polymul(den, d)
-    return num, den
-
-
-def _trim(p: np.ndarray) -> np.ndarray:
-    """Drop leading zero coefficients (an exact 0 from a cancelled term)."""
-    nz = np.flatnonzero(p)
-    return p[nz[0]:] if len(nz) else np.array([0.0])
-
-
-def _cancel_origin(num: np.ndarray, den: np.ndarray) -> Rational:
-    """Cancel common factors s (exact trailing zeros, the integrators' 1/s)."""
-    num, den = _trim(num), _trim(den)
-    while len(num) > 1 and len(den) > 1 and num[-1] == 0.0 and den[-1] == 0.0:
-        num, den = num[:-1], den[:-1]
-    return num, den
-
+# The laws, linearized (module docstring).
 
 def _over_loop(path: Rational, feedback: Rational, mass: float) -> Rational:
     """Return path / (m s^2 + C): the closed loop from z_d to z."""
     c_num, c_den = feedback
     char = np.polyadd(np.polymul([mass, 0.0, 0.0], c_den), c_num)
-    return _cancel_origin(np.polymul(path[0], c_den), np.polymul(path[1], char))
+    return lti.cancel_origin(np.polymul(path[0], c_den), np.polymul(path[1], char))
 
 
 def _lowpass(cutoff_hz: float) -> Rational:
     """Return 1/(tau s + 1), tau = 1/(2 pi f), or 1 for no filter (f = 0)."""
     if cutoff_hz <= 0.0:
-        return _rational([1.0])
-    return _rational([1.0], [1.0 / (2.0 * math.pi * cutoff_hz), 1.0])
-
-
-# The laws, linearized (module docstring).
-
-def _cascade_gains(values: Mapping[str, Any], law: str):
-    """Return kp, kv, kpa, kia, kda and the filters Fv, Fa of ArduSub's cascade."""
-    if law == 'ardusub_equal':
-        gains = [float(values[n]) for n in ('psc_posz_p', 'psc_velz_p', 'psc_accz_p',
-                                            'psc_accz_i', 'psc_accz_d')]
-        return (*gains, _rational([1.0]), _rational([1.0]))
-    # ArduPilot's units to the law's: the scale 0.1 T / m, T = 2 thrust_limit (core/ardusub.py).
-    scale = 0.1 * 2.0 * float(values['thrust_limit']) / float(values['mass'])
-    kp, kv = float(values['ardusub_posz_p']), float(values['ardusub_velz_p'])
-    names = ('ardusub_accz_p', 'ardusub_accz_i', 'ardusub_accz_d')
-    kpa, kia, kda = (scale * float(values[n]) for n in names)
-    # y <- y + alpha (x - y), alpha = dt/(dt + tau): backward Euler of 1/(tau s + 1).
-    filters = [_lowpass(float(values[n]))
-               for n in ('ardusub_velz_filt_hz', 'ardusub_accz_filt_hz')]
-    return kp, kv, kpa, kia, kda, filters[0], filters[1]
+        return lti.rational([1.0])
+    return lti.rational([1.0], [1.0 / (2.0 * math.pi * cutoff_hz), 1.0])
 
 
 def law_of(controller: str) -> str:
     """Return the law of a controller of core/controllers.py (or of a law's own name)."""
     if controller in CONTROLLERS:
         return CONTROLLERS[controller][0]
-    if controller in (FL, 'pid', 'sliding_mode', 'ardusub', 'ardusub_equal'):
+    if controller in LAWS:
         return controller
     raise ValueError(f"unknown controller '{controller}' (known: {', '.join(CONTROLLERS)})")
 
@@ -214,172 +171,53 @@ def linear_law(values: Mapping[str, Any], controller: str) -> LinearLaw:
 
     """
     law = law_of(controller)
+    # The gains are the core law's own, as it computes them from the scenario.
+    made = make_law(dict(values, law=law))
     m = float(values['mass'])
     if law == FL:
-        lam = float(values['lambda'])
+        lam = made.params.lam
         # Eq. 4: u = m (z_ddot_d - 2 lam e_dot - lam^2 e).
-        feedback = _rational([2.0 * m * lam, m * lam * lam])
-        return LinearLaw(law, feedback, _rational([m, 2.0 * m * lam, m * lam * lam]),
-                         _rational([m * lam * lam]))
+        feedback = lti.rational([2.0 * m * lam, m * lam * lam])
+        return LinearLaw(law, feedback, lti.rational([m, 2.0 * m * lam, m * lam * lam]),
+                         lti.rational([m * lam * lam]))
     if law == 'pid':
-        w = float(values['pid_bandwidth'])
-        kd, kp, ki = 3.0 * m * w, 3.0 * m * w * w, m * w ** 3
+        kd, kp, ki = made.kd, made.kp, made.ki
         # u = m z_ddot_d - K_D e_dot - K_P e - K_I integral(e), the integral as 1/s.
-        return LinearLaw(law, _rational([kd, kp, ki], [1.0, 0.0]),
-                         _rational([m, kd, kp, ki], [1.0, 0.0]), _rational([kp, ki], [1.0, 0.0]))
+        return LinearLaw(law, lti.rational([kd, kp, ki], [1.0, 0.0]),
+                         lti.rational([m, kd, kp, ki], [1.0, 0.0]),
+                         lti.rational([kp, ki], [1.0, 0.0]))
     if law == 'sliding_mode':
-        lam = float(values['lambda'])
-        k = float(values['smc_gain']) / float(values['smc_boundary'])
+        lam, k = made.lam, made.gain / made.boundary
         # Inside the layer: u = m (z_ddot_d - lam e_dot) - (K/phi)(e_dot + lam e).
         d1, d0 = m * lam + k, k * lam
-        return LinearLaw(law, _rational([d1, d0]), _rational([m, d1, d0]), _rational([d0]))
-    kp, kv, kpa, kia, kda, fv, fa = _cascade_gains(values, law)
+        return LinearLaw(law, lti.rational([d1, d0]), lti.rational([m, d1, d0]),
+                         lti.rational([d0]))
+    kp, kv, kpa, kia, kda = made.kp, made.kv, made.kpa, made.kia, made.kda
+    # y <- y + alpha (x - y), alpha = dt/(dt + tau): backward Euler of 1/(tau s + 1).
+    fv, fa = _lowpass(made.velocity_filter_hz), _lowpass(made.acceleration_filter_hz)
     # u = m A Fa (z_ddot_t - z_ddot), z_ddot_t - z_ddot = (s^2 + kv Fv (s + kp)) (z_d - z).
-    a = _rational([m * kda, m * kpa, m * kia], [1.0, 0.0])
+    a = lti.rational([m * kda, m * kpa, m * kia], [1.0, 0.0])
     inner = (np.polyadd(np.polymul([1.0, 0.0, 0.0], fv[1]), np.polymul(kv * fv[0], [1.0, kp])),
              fv[1])
-    feedback = _cancel_origin(*_times(a, fa, inner))
-    setpoint = _cancel_origin(*_times(a, fa, _rational(kv * kp * fv[0], fv[1])))
+    feedback = lti.cancel_origin(*lti.times(a, fa, inner))
+    setpoint = lti.cancel_origin(*lti.times(a, fa, lti.rational(kv * kp * fv[0], fv[1])))
     return LinearLaw(law, feedback, feedback, setpoint)
 
 
 def loop_gain(values: Mapping[str, Any], controller: str) -> Rational:
     """Return L(s) = C(s) / (m s^2), the loop broken at the plant input, as (num, den)."""
     c_num, c_den = linear_law(values, controller).feedback
-    return _cancel_origin(c_num, np.polymul([_plant_mass(values), 0.0, 0.0], c_den))
+    return lti.cancel_origin(c_num, np.polymul([_plant_mass(values), 0.0, 0.0], c_den))
 
 
 def closed_loop_poles(values: Mapping[str, Any], controller: str) -> np.ndarray:
     """Return the roots of m s^2 + C(s) (numerator cleared): the closed loop's poles."""
     num, den = loop_gain(values, controller)
-    return np.roots(_trim(np.polyadd(den, num)))
+    return np.roots(lti.trim(np.polyadd(den, num)))
 
 
 def _plant_mass(values: Mapping[str, Any]) -> float:
     return float(values['mass']) * float(values.get('plant_mass_scale', 1.0))
-
-
-# Frequency response: crossovers and margins.
-
-_W = np.logspace(-5.0, 6.0, 22001)  # the search grid [rad/s], 2000 points a decade
-
-
-def _response(l_: Rational, w) -> np.ndarray:
-    s = 1j * np.asarray(w, float)
-    return np.polyval(l_[0], s) / np.polyval(l_[1], s)
-
-
-def _roots_on_grid(f, w: np.ndarray, select=None) -> List[float]:
-    """Return the zeros of f on ``w``'s sign changes, refined by bisection in log w."""
-    y = f(w)
-    found = []
-    for i in np.flatnonzero(np.sign(y[:-1]) * np.sign(y[1:]) <= 0.0):
-        if select is not None and not select(w[i], w[i + 1]):
-            continue
-        lo, hi = math.log(w[i]), math.log(w[i + 1])
-        f_lo = f(np.array([w[i]]))[0]
-        for _ in range(80):
-            mid = 0.5 * (lo + hi)
-            f_mid = f(np.array([math.exp(mid)]))[0]
-            if (f_mid <= 0.0) == (f_lo <= 0.0):
-                lo, f_lo = mid, f_mid
-            else:
-                hi = mid
-        found.append(math.exp(0.5 * (lo + hi)))
-    return found
-
-
-def crossovers(l_: Rational) -> List[float]:
-    """Return the gain crossovers |L(j w)| = 1 of L = (num, den) [rad/s]."""
-    return _roots_on_grid(lambda w: np.log(np.abs(_response(l_, w))), _W)
-
-
-def margins(l_: Rational) -> Tuple[float, float, float, float]:
-    """
-    Return (w_c [rad/s], phase margin [deg], gain margin [dB], delay margin [s]) of L.
-
-    The crossover and phase margin are those of the crossover with the
-    smallest delay margin (phase margin mod 360 deg over w_c: a delay only
-    adds lag); the gain margin is the phase crossover's nearest to 0 dB
-    (inf if the phase never crosses -180 deg). No crossover: nan, nan, GM, inf.
-    """
-    best = (math.nan, math.nan, math.inf)
-    for wc in crossovers(l_):
-        pm = float(np.angle(-_response(l_, [wc])[0]))  # 180 deg + arg L, in (-pi, pi]
-        delay = (pm % (2.0 * math.pi)) / wc
-        if delay < best[2]:
-            best = (wc, math.degrees(pm), delay)
-
-    def negative_real(w_lo, w_hi):
-        return bool(np.all(_response(l_, [w_lo, w_hi]).real < 0.0))
-
-    gm = math.inf
-    for wp in _roots_on_grid(lambda w: _response(l_, w).imag, _W, negative_real):
-        g = -20.0 * math.log10(abs(_response(l_, [wp])[0]))
-        if abs(g) < abs(gm):
-            gm = g
-    return best[0], best[1], gm, best[2]
-
-
-# Time response: the closed loop's step, exact for the continuous model.
-
-def _expm(a: np.ndarray) -> np.ndarray:
-    """Return e^a of a small square matrix: scaling and squaring with a Taylor series."""
-    norm = float(np.max(np.sum(np.abs(a), axis=1))) if a.size else 0.0
-    squarings = max(0, int(math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0)
-    x = a / 2.0 ** squarings
-    result, term = np.eye(len(a)), np.eye(len(a))
-    for k in range(1, 24):  # ||x|| <= 1/4: the remainder is below 1e-16 relative
-        term = term @ x / k
-        result = result + term
-    for _ in range(squarings):
-        result = result @ result
-    return result
-
-
-def _state_space(t_: Rational):
-    """Return (A, B, C, D) of b(s)/a(s) (deg b <= deg a) in controllable canonical form."""
-    num, den = _trim(np.asarray(t_[0], float)), _trim(np.asarray(t_[1], float))
-    num, den = num / den[0], den / den[0]
-    n = len(den) - 1
-    d = num[0] if len(num) == n + 1 else 0.0
-    rest = np.polysub(num, d * den) if d else num
-    c = np.zeros(n)
-    rest = rest[-n:] if n else rest[:0]
-    c[n - len(rest):] = rest
-    a = np.zeros((n, n))
-    a[0, :] = -den[1:]
-    a[1:, :-1] = np.eye(n - 1)
-    b = np.zeros(n)
-    b[0] = 1.0 if n else 0.0
-    return a, b, c, d
-
-
-def _step_samples(t_: Rational, dt: float, n: int) -> np.ndarray:
-    """Return the unit-step response of t_ at 0, dt, ..., (n-1) dt (exact discretization)."""
-    a, b, c, d = _state_space(t_)
-    order = len(a)
-    if order == 0:
-        return np.full(n, d)
-    # e^([[A, B], [0, 0]] dt) = [[Phi, Gamma], [0, 1]]: x <- Phi x + Gamma for a held 1.
-    aug = np.zeros((order + 1, order + 1))
-    aug[:order, :order], aug[:order, order] = a * dt, b * dt
-    e = _expm(aug)
-    phi, gamma = e[:order, :order], e[:order, order]
-    x, y = np.zeros(order), np.empty(n)
-    for k in range(n):
-        y[k] = c @ x + d
-        x = phi @ x + gamma
-    return y
-
-
-def _step_at(t_: Rational, t: float) -> float:
-    """Return the unit-step response of t_ at time t [s] (one matrix exponential)."""
-    a, b, c, d = _state_space(t_)
-    order = len(a)
-    aug = np.zeros((order + 1, order + 1))
-    aug[:order, :order], aug[:order, order] = a * t, b * t
-    return float(c @ _expm(aug)[:order, order] + d)
 
 
 def _transfer(values: Mapping[str, Any], controller: str,
@@ -391,7 +229,7 @@ def _transfer(values: Mapping[str, Any], controller: str,
         return _over_loop(lin.setpoint, lin.feedback, m)
     w = float(reference_bandwidth)
     # core/trajectory.py: z_d = w^2/(s + w)^2 r, its derivatives exact: F(s) acts on it.
-    shaped = _times(lin.reference, _rational([w * w], [1.0, 2.0 * w, w * w]))
+    shaped = lti.times(lin.reference, lti.rational([w * w], [1.0, 2.0 * w, w * w]))
     return _over_loop(shaped, lin.feedback, m)
 
 
@@ -424,71 +262,7 @@ def step_response(values: Mapping[str, Any], controller: str, dt: float, n: int,
         z [m] from z = 0 before the step.
 
     """
-    return size * _step_samples(_transfer(values, controller, reference_bandwidth), dt, n)
-
-
-def rise_and_overshoot(t: np.ndarray, y: np.ndarray, final: float) -> Tuple[float, float]:
-    """
-    Return the 10-90 % rise time [s] and the overshoot [%] of samples y(t) toward ``final``.
-
-    The crossing times are interpolated linearly between samples; nan if a
-    level is never reached.
-    """
-    y = np.asarray(y, float) / final
-    t = np.asarray(t, float)
-
-    def crossing(level):
-        above = np.flatnonzero(y >= level)
-        if not len(above):
-            return math.nan
-        i = above[0]
-        if i == 0:
-            return float(t[0])
-        return float(t[i - 1] + (level - y[i - 1]) * (t[i] - t[i - 1]) / (y[i] - y[i - 1]))
-
-    return crossing(0.9) - crossing(0.1), max(0.0, 100.0 * (float(np.max(y)) - 1.0))
-
-
-def _exact_rise_and_overshoot(t_: Rational) -> Tuple[float, float]:
-    """Rise time and overshoot of the unit step of t_, refined on the exact response."""
-    poles = np.roots(_trim(t_[1]))
-    slowest = float(np.min(-poles.real)) if len(poles) else 1.0
-    horizon = 30.0 / slowest  # e^-30: the slowest mode has settled
-    n = 6001
-    dt = horizon / (n - 1)
-    y = _step_samples(t_, dt, n)
-    final = float(np.polyval(t_[0], 0.0) / np.polyval(t_[1], 0.0))
-
-    def refine(level):  # the first crossing of level, by bisection between samples
-        above = np.flatnonzero(y >= level * final)
-        if not len(above):
-            return math.nan
-        hi = above[0] * dt
-        lo = max(0.0, hi - dt)
-        if hi == 0.0:
-            return 0.0
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            if _step_at(t_, mid) >= level * final:
-                hi = mid
-            else:
-                lo = mid
-        return 0.5 * (lo + hi)
-
-    rise = refine(0.9) - refine(0.1)
-    k = int(np.argmax(y))
-    peak = y[k]
-    if 0 < k < n - 1:  # golden-section search of the peak between its neighbours
-        lo, hi = (k - 1) * dt, (k + 1) * dt
-        g = (math.sqrt(5.0) - 1.0) / 2.0
-        for _ in range(60):
-            a, b = hi - g * (hi - lo), lo + g * (hi - lo)
-            if _step_at(t_, a) > _step_at(t_, b):
-                hi = b
-            else:
-                lo = a
-        peak = max(peak, _step_at(t_, 0.5 * (lo + hi)))
-    return float(rise), max(0.0, 100.0 * (float(peak) / final - 1.0))
+    return size * lti.step_samples(_transfer(values, controller, reference_bandwidth), dt, n)
 
 
 def sampling_delay(values: Mapping[str, Any]) -> float:
@@ -536,10 +310,10 @@ def loop_row(values: Mapping[str, Any], controller: str) -> LoopRow:
     """
     law = law_of(controller)
     name = FL if law == FL else controller
-    wc, pm, gm, dm = margins(loop_gain(values, controller))
+    wc, pm, gm, dm = lti.margins(loop_gain(values, controller))
     if np.any(closed_loop_poles(values, controller).real >= 0.0):
         return LoopRow(name, law, wc, pm, gm, 0.0, math.nan, math.nan)
-    rise, overshoot = _exact_rise_and_overshoot(_transfer(values, controller, None))
+    rise, overshoot = lti.exact_rise_and_overshoot(_transfer(values, controller, None))
     return LoopRow(name, law, wc, pm, gm, dm, rise, overshoot)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import executors
 from .figures import plot_best_worst, plot_heatmap
-from .summary import Cell, CellData, RANK_METRIC, significant, trace_of
+from .summary import Cell, CellData, RANK_METRIC, shown_controllers, significant, trace_of
 
 # Tracking, then Table 1's; the robustness tables: the errors a pilot sees.
 PAIRED_IN_MARKDOWN = ('peak_abs_error', 'steady_rms_error', 'z_err_mse', 'u_mse')
@@ -246,19 +246,6 @@ def draw_figure(task) -> None:
     else:
         cells, summary, scenario, path, limit = args
         plot_best_worst(cells, summary, scenario, path, thrust_limit=limit)
-
-
-def shown_controllers(summary: Mapping[str, Any], scenario: str) -> List[str]:
-    """
-    Return the two controllers a scenario's figure shows.
-
-    The one to fly against the paper's FL (``none``) where the answer and
-    ``none`` are there; else the best and the worst by mean RANK_METRIC.
-    """
-    a = (summary.get('answer') or {}).get(scenario)
-    if a and a['fly'] and 'none' in summary['controllers']:
-        return list(dict.fromkeys([a['fly'], 'none']))
-    return list(dict.fromkeys([summary['best'][scenario], summary['worst'][scenario]]))
 
 
 def write_compare(out: Path, cells: Mapping[Cell, CellData], summary: Mapping[str, Any],

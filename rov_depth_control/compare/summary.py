@@ -351,6 +351,19 @@ def compare_summary(cells: Mapping[Cell, CellData], scenarios: list, controllers
     }
 
 
+def shown_controllers(summary: Mapping[str, Any], scenario: str) -> List[str]:
+    """
+    Return the two controllers a scenario's figure shows.
+
+    The one to fly against the paper's FL (``none``) where the answer and
+    ``none`` are there; else the best and the worst by mean RANK_METRIC.
+    """
+    a = (summary.get('answer') or {}).get(scenario)
+    if a and a['fly'] and 'none' in summary['controllers']:
+        return list(dict.fromkeys([a['fly'], 'none']))
+    return list(dict.fromkeys([summary['best'][scenario], summary['worst'][scenario]]))
+
+
 def trace_of(cells: Mapping[Cell, CellData], scenario: str, controller: str) -> Dict[str, Any]:
     """Return the trace of a cell; refuse, naming the cell, when there is none."""
     cell = cells.get((scenario, controller))

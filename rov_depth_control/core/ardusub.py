@@ -75,6 +75,8 @@ class ArduSubCascade:
 
     name = 'ardusub_equal'
     needs_acceleration = True  # the acceleration loop closes on the IMU's z_ddot
+    # Cut-offs of the velocity and acceleration error filters [Hz]; 0: none.
+    velocity_filter_hz = acceleration_filter_hz = 0.0
     PARAMETERS = ('mass', 'control_rate', 'thrust_limit', 'psc_posz_p', 'psc_velz_p',
                   'psc_accz_p', 'psc_accz_i', 'psc_accz_d', 'psc_accz_imax', 'pilot_speed_up',
                   'pilot_speed_dn', 'pilot_accel_z')
@@ -197,8 +199,10 @@ class ArduSub(ArduSubCascade):
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         super().__init__(values, batch)
-        self.alpha_v = lowpass_alpha(float(values['ardusub_velz_filt_hz']), self.dt)
-        self.alpha_a = lowpass_alpha(float(values['ardusub_accz_filt_hz']), self.dt)
+        self.velocity_filter_hz = float(values['ardusub_velz_filt_hz'])
+        self.acceleration_filter_hz = float(values['ardusub_accz_filt_hz'])
+        self.alpha_v = lowpass_alpha(self.velocity_filter_hz, self.dt)
+        self.alpha_a = lowpass_alpha(self.acceleration_filter_hz, self.dt)
         self.k1, self.k2, self.k3 = navigation_gains(float(values['ardusub_nav_time_constant']))
 
     def gains(self, values: Mapping[str, Any]):

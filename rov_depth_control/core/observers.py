@@ -129,11 +129,9 @@ class Indi(Estimator):
                              '(EstimatorInput.thrust)')
         ops = self.ops
         ok = ops.isfinite(inp.z + inp.z_dot + inp.sigma + inp.target + inp.thrust)
-        u = ops.where(ok, inp.thrust, 0.0) if self.batch is not None else (
-            inp.thrust if ok else 0.0)
-        applied = self.modelled_thrust(u)
-        self.thrust = ops.where(ok, applied, self.thrust) if self.batch is not None else (
-            applied if ok else self.thrust)
+        # A sample that is not finite leaves the thrusters' model where it was.
+        self.thrust = ops.where(ok, self.modelled_thrust(ops.where(ok, inp.thrust, 0.0)),
+                                self.thrust)
         self.history = self.history[1:] + [self.thrust]
         # f = u - m z_ddot with u replaced by the thrust D earlier: the pair z_ddot was caused by.
         f = inp.target + (self.history[0] - inp.thrust)
@@ -147,6 +145,7 @@ class Indi(Estimator):
             self.started = True
             self.weights = [w]
             return w
+        self.rejected += int(np.count_nonzero(~ok))
         w = np.where(ok, f if unfiltered else w + self.gain * (f - w), w)
         self.started = True
         self.weights = [w]

@@ -17,7 +17,7 @@ import math
 import numpy as np
 import pytest
 
-from rov_depth_control.compare import loops
+from rov_depth_control.compare import loops, lti
 from rov_depth_control.core import ardusub, simulation
 from rov_depth_control.core.params import load_scenario
 from rov_depth_control.core.tuning import equal_tuning
@@ -165,8 +165,8 @@ def _check_step(values, controller, sim, size, reference_bandwidth=None):
     z_dot_max = float(np.max(np.abs(np.diff(lin)))) / T_P
     bound = DELTA * z_dot_max
     assert np.max(np.abs(sim.z - lin)) <= bound
-    rise_s, over_s = loops.rise_and_overshoot(t, sim.z, size)
-    rise_l, over_l = loops.rise_and_overshoot(t, lin, size)
+    rise_s, over_s = lti.rise_and_overshoot(t, sim.z, size)
+    rise_l, over_l = lti.rise_and_overshoot(t, lin, size)
     assert rise_s == pytest.approx(rise_l, abs=DELTA)
     assert over_s == pytest.approx(over_l, abs=100.0 * bound / size)
     return rise_s, over_s
