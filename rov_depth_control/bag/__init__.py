@@ -23,10 +23,23 @@ class BagWriteError(BagError):
     """A bag that cannot be written (unwritable directory, full disk, ...)."""
 
 
+class BagFullError(BagWriteError):
+    """
+    The bag's filesystem is nearly full: the writer takes no more messages.
+
+    Raised before the space runs out, while there is still room to finalize
+    the bag: closing it then gives a complete bag of what it holds.
+    """
+
+
+# The exit code of a recorder that stopped so, its bag finalized (not 1, a failure).
+FULL_EXIT_CODE = 4
+
+
 # The public API, after the exceptions that the submodules import from here.
 from .reader import BagInfo, read_info, read_series  # noqa: E402
 from .repair import repair_bag, RepairReport  # noqa: E402
 from .writer import BagWriter  # noqa: E402
 
-__all__ = ['BagError', 'BagInfo', 'BagWriteError', 'BagWriter', 'RepairReport',
-           'read_info', 'read_series', 'repair_bag']
+__all__ = ['BagError', 'BagFullError', 'BagInfo', 'BagWriteError', 'BagWriter',
+           'FULL_EXIT_CODE', 'RepairReport', 'read_info', 'read_series', 'repair_bag']

@@ -12,6 +12,15 @@ background thread closes the current chunk and flushes (and fsyncs) the file
 every ``flush_interval`` seconds, so a recorder killed by SIGKILL or a power
 loss leaves everything older than one interval on disk, recoverable by
 :func:`rov_depth_control.bag.repair.repair_bag`. No ROS import here.
+
+The writer watches the free space of its filesystem (at every flush, and
+before a chunk's worth of messages accumulates): once what finishing the bag
+needs (the open chunk, the summary, the metadata copy and metadata.yaml,
+doubled), two flushes' growth and ``keep_free`` no longer fit, it takes no
+more messages (:class:`~rov_depth_control.bag.BagFullError`), so that
+:meth:`BagWriter.close` still has the room to finalize the bag. A bag stopped
+so is complete and readable; one that meets a full disk anyway (another
+process took the room) is left for ``bag-repair``.
 """
 
 from __future__ import annotations
@@ -27,7 +36,7 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 from mcap.writer import CompressionType, LIBRARY_IDENTIFIER
 from mcap.writer import Writer as McapWriter
 
-from . import BagWriteError
+from . import BagFullError, BagWriteError
 from .definitions import is_header_stamped, message_definition, rihs01_hash
 from .metadata import (dump_yaml, FileSummary, fsync_dir, MESSAGE_ENCODING, metadata_dict,
                        PathLike, TopicSummary, write_metadata)
@@ -38,6 +47,19 @@ PROFILE = 'ros2'
 DEFAULT_FLUSH_INTERVAL = 0.5  # [s]
 # rosbag2's default chunk size; the flush thread closes chunks long before at this graph's rates.
 CHUNK_SIZE = 1024 * 1024  # [bytes]
+
+# Room kept free beside what finishing the bag needs: others write on the same
+# filesystem (a run's node logs and its record, tens of kB).
+DEFAULT_KEEP_FREE = 256 * 1024  # [bytes]
+# Bytes a message adds beyond its data: its record (opcode, length, channel, sequence,
+# two times) and its entry in the chunk's message index.
+_MESSAGE_OVERHEAD = 9 + 2 + 4 + 8 + 8 + 16
+# Per chunk in the summary: its index record, with one offset per channel.
+_CHUNK_INDEX_BYTES = 96
+_CHUNK_INDEX_PER_CHANNEL = 10
+# Filesystems allocate whole blocks: what a small file (metadata.yaml, its temporary
+# copy, the flush record) or a file's last block can take beyond its size.
+_BLOCK = 4096
 
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE}
@@ -102,18 +124,25 @@ class BagWriter:
         fsync after each flush, so that a power loss loses at most one interval.
     file_name : str, optional
         Name of the .mcap file, by default ``<dir name>_0.mcap`` as rosbag2 names it.
+    keep_free : int or None
+        [bytes] Free space left on the filesystem beside the room finishing the
+        bag needs; below it the writer stops taking messages (BagFullError).
+        None: the free space is not watched.
 
     Raises
     ------
     BagWriteError
         The directory is not empty or cannot be created, or the file cannot be written.
+    BagFullError
+        The filesystem has not even the room to start the bag and keep ``keep_free``.
 
     """
 
     def __init__(self, bag_dir: PathLike, *,
                  flush_interval: Optional[float] = DEFAULT_FLUSH_INTERVAL,
                  compression: str = 'zstd', fsync: bool = True, chunk_size: int = CHUNK_SIZE,
-                 file_name: Optional[str] = None):
+                 file_name: Optional[str] = None,
+                 keep_free: Optional[int] = DEFAULT_KEEP_FREE):
         if flush_interval is not None and not flush_interval > 0:
             raise ValueError(f'flush_interval must be > 0 s, got {flush_interval}')
         if compression not in _COMPRESSION:
@@ -134,6 +163,20 @@ class BagWriter:
         self._unflushed = 0
         self._error: Optional[BagWriteError] = None
         self._closed = False
+        self.keep_free = keep_free
+        self._chunk_size = chunk_size
+        self._full: Optional[BagFullError] = None
+        self._pending_bytes = 0  # of the open chunk (an upper bound of it compressed)
+        self._chunks = 0
+        self._definition_bytes = 0  # schemas and channels, repeated in the summary
+        self._growth = 0  # the largest growth of the file by one flush
+        self._written_bytes = 0  # the file's size at the last flush
+        self._yaml_key: Optional[Tuple[int, int]] = None
+        self._yaml_bytes = 0
+        if keep_free is not None:
+            self._check_space()
+            if self._full is not None:  # not even the room to start: no file is created
+                raise self._full
         try:
             self._file = open(self.mcap_path, 'xb')
         except OSError as exc:
@@ -183,10 +226,13 @@ class BagWriter:
                 if schema_id is None:
                     schema_id = self._mcap.register_schema(msgtype, encoding, text.encode('utf-8'))
                     self._schemas[msgtype] = schema_id
+                    self._definition_bytes += len(text) + len(msgtype) + len(encoding) + 32
                 channel_id = self._mcap.register_channel(name, MESSAGE_ENCODING, schema_id,
                                                          metadata)
             except OSError as exc:
                 self._fail(exc)
+            self._definition_bytes += (len(name) + len(MESSAGE_ENCODING) + 32
+                                       + sum(len(k) + len(v) + 8 for k, v in metadata.items()))
             self._topics[name] = _Topic(
                 TopicSummary(name, msgtype, profiles, type_description_hash), channel_id,
                 is_header_stamped(text))
@@ -215,6 +261,13 @@ class BagWriter:
             sequence = summary.message_count + 1
         with self._lock:
             self._check_open()
+            size = len(data) + _MESSAGE_OVERHEAD
+            if self.keep_free is not None and \
+                    self._pending_bytes + size > self._chunk_size:
+                # The mcap writer is about to write a chunk by itself: the space first.
+                self._check_space()
+                self._pending_bytes = 0
+                self._chunks += 1
             try:
                 self._mcap.add_message(entry.channel_id, int(log_time_ns), bytes(data),
                                        int(publish_time_ns), int(sequence) & 0xFFFFFFFF)
@@ -223,6 +276,7 @@ class BagWriter:
             summary.message_count += 1
             self._count += 1
             self._unflushed += 1
+            self._pending_bytes += size
             if self._first_ns is None or log_time_ns < self._first_ns:
                 self._first_ns = int(log_time_ns)
             if self._last_ns is None or log_time_ns > self._last_ns:
@@ -243,11 +297,20 @@ class BagWriter:
             self._check_open()
             if not self._unflushed:
                 return
+            if self.keep_free is not None:
+                # Before writing: the chunk fits in what the check kept, so a bag stopped
+                # here still closes with everything it took.
+                self._check_space()
             try:
                 self._mcap.flush()
+                size = self._file.tell()
             except OSError as exc:
                 self._fail(exc)
+            self._growth = max(self._growth, size - self._written_bytes)
+            self._written_bytes = size
             self._unflushed = 0
+            self._pending_bytes = 0
+            self._chunks += 1
             on_disk = self.counts
         if self._fsync:  # outside the lock: writers go on while the disk syncs
             try:
@@ -294,6 +357,36 @@ class BagWriter:
     def error(self) -> Optional[BagWriteError]:
         """Return the write error that stopped the bag, if any."""
         return self._error
+
+    @property
+    def full(self) -> Optional[BagFullError]:
+        """Return why the writer stopped taking messages for lack of space, if it did."""
+        return self._full
+
+    def free_bytes(self) -> int:
+        """Return the free space of the bag's filesystem [bytes] (what a non-root user may use)."""
+        st = os.statvfs(self.path)
+        return st.f_bavail * st.f_frsize
+
+    def finish_bytes(self) -> int:
+        """
+        Return the room [bytes] finishing the bag needs, the open chunk aside.
+
+        That is the summary (schemas, channels, statistics, one index per chunk),
+        the copy of metadata.yaml inside the file and metadata.yaml itself,
+        doubled as a margin, and a block per small file.
+        """
+        n_topics = len(self._topics)
+        # metadata.yaml changes only in its counts' digits as messages come: dumped again
+        # (~10 ms) only when a topic or custom data is added, with room for the digits.
+        key = (n_topics, sum(len(k) + len(v) for k, v in self._custom_data.items()))
+        if key != self._yaml_key:
+            self._yaml_key = key
+            self._yaml_bytes = len(dump_yaml(self.metadata())) + 32 * (n_topics + 4)
+        summary = (self._definition_bytes + 1024
+                   + (self._chunks + 1) * (_CHUNK_INDEX_BYTES
+                                           + _CHUNK_INDEX_PER_CHANNEL * n_topics))
+        return 2 * (summary + 2 * self._yaml_bytes) + 3 * _BLOCK
 
     def summary(self) -> Tuple[FileSummary, List[TopicSummary]]:
         """Return the file and topic entries of metadata.yaml for what was written so far."""
@@ -363,8 +456,32 @@ class BagWriter:
     def _check_open(self) -> None:
         if self._error is not None:
             raise self._error
+        if self._full is not None:
+            raise self._full
         if self._closed:
             raise BagWriteError(f'bag {self.path} is already closed')
+
+    def _check_space(self) -> None:
+        """
+        Stop taking messages (BagFullError) unless the room to go on is free.
+
+        The room is what finishing needs with the open chunk, two flushes' growth
+        (what may come before the next check) and ``keep_free``.
+        """
+        try:
+            free = self.free_bytes()
+        except OSError:  # no statvfs here: the space cannot be watched
+            return
+        need = self._pending_bytes + self.finish_bytes()
+        room = need + 2 * self._growth + self.keep_free
+        if free >= room:
+            return
+        kib = 1024
+        what = 'stopped recording' if self._count else 'cannot record'
+        self._full = BagFullError(
+            f'{what} {self.path}: {free // kib} KiB free on its filesystem, and the '
+            f'writer keeps {self.keep_free // kib} KiB free beside {need // kib} KiB to '
+            'finalize the bag')
 
     def _error_for(self, exc: BaseException) -> BagWriteError:
         reason = getattr(exc, 'strerror', None) or str(exc)

@@ -38,9 +38,15 @@ missed count is the larger of the two, not their sum.
 
 The bag is finalized on SIGINT and SIGTERM (they end ``spin``; the node's
 destruction in :func:`.lifecycle.run`'s ``finally`` closes the bag), after
-taking what is still queued. Exit codes:
-0 recorded and finalized; 1 the bag could not be written or finalized, or it
-holds no message at all; 2 bad parameters.
+taking what is still queued.
+
+The bag's filesystem is watched (:mod:`rov_depth_control.bag.writer`): once
+only ``keep_free`` bytes beside the room to finalize the bag would be left,
+the recorder stops taking messages, finalizes the bag (a complete bag of what
+it holds) and exits with code 4, rather than meeting a full disk with half a
+chunk written. Exit codes: 0 recorded and finalized; 1 the bag could not be
+written or finalized, or it holds no message at all; 2 bad parameters; 4
+stopped for lack of disk space, the bag finalized.
 """
 
 from __future__ import annotations
@@ -63,7 +69,7 @@ from .qos import STREAM_QOS
 from .rclpy_private import parameter_overrides, RCLError, take_raw
 from .recording import (declare_parameters, message_class_of, plain, PolledEvents,
                         qos_profile_dict, subscription_qos)
-from ..bag import BagWriteError
+from ..bag import BagWriteError, FULL_EXIT_CODE
 from ..bag.reader import SCENARIO_KEY
 from ..bag.writer import BagWriter
 from ..core import params as core_params
@@ -87,7 +93,8 @@ class Recorder(Node):
         classes = {name: message_class_of(msgtype) for name, msgtype in cfg.topics}
         self.types: Dict[str, str] = dict(cfg.topics)
 
-        self.bag = BagWriter(cfg.bag_path, flush_interval=cfg.flush_interval)
+        self.bag = BagWriter(cfg.bag_path, flush_interval=cfg.flush_interval,
+                             keep_free=cfg.keep_free)
         # The scenario as given to this node (not its defaults: a recorder on another
         # system must not claim one), for the analysis' Table 1 window.
         given = {name: plain(p.value)
@@ -256,6 +263,10 @@ class Recorder(Node):
             detail = ', '.join(f'{t}: {self.missed_on(t)}' for t in self.types
                                if self.missed_on(t))
             out.append(('warning', f'missed messages per topic: {detail}'))
+        if self.bag.full is not None:
+            span = self.bag.metadata()['duration']['nanoseconds'] / 1e9
+            out.append(('error', f'{self.bag.full}; the bag is finalized with '
+                                 f'{self.bag.message_count} messages over {span:.1f} s'))
         silent = [t for t in self.types if not counts.get(t)]
         if len(silent) == len(self.types):
             self.failed = True  # a run that recorded nothing must not look like a success
@@ -292,8 +303,19 @@ def _report(logger, level: str, text: str) -> None:
 
 
 def main(args=None):
-    # A bag that cannot be written ends the node with exit code 1 (also ``failed``).
-    return run(Recorder, args, 'recorder', fatal=(BagWriteError,))
+    # A bag that cannot be written ends the node with exit code 1 (also ``failed``);
+    # one stopped before the disk was full and finalized, with FULL_EXIT_CODE.
+    made: List[Recorder] = []
+
+    def make() -> Recorder:
+        made.append(Recorder())
+        return made[-1]
+
+    code = run(make, args, 'recorder', fatal=(BagWriteError,))
+    if code == 1 and made and made[0].bag.full is not None and made[0].bag.closed \
+            and made[0].bag.error is None:
+        return FULL_EXIT_CODE
+    return code
 
 
 if __name__ == '__main__':

@@ -15,7 +15,7 @@ from rclpy.qos import QoSProfile
 from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 from .rclpy_private import destroy_event, subscription_event, take_event
 from .. import topics
-from ..bag.writer import DEFAULT_FLUSH_INTERVAL, qos_dict
+from ..bag.writer import DEFAULT_FLUSH_INTERVAL, DEFAULT_KEEP_FREE, qos_dict
 from ..core.params import ParameterError
 
 DEFAULT_DRAIN_PERIOD = 0.05  # [s]
@@ -134,6 +134,7 @@ class RecorderParams(NamedTuple):
     drain_period: float    # [s]
     latched: bool
     topics: List[Tuple[str, str]]  # (topic, type)
+    keep_free: int  # [bytes]
 
 
 def _declare_period(node, name: str, default: float, top: float, description: str) -> float:
@@ -182,7 +183,15 @@ def declare_parameters(node) -> RecorderParams:
         'topics', list(topics.RECORDED_TOPICS), ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
             description="topics to record: graph topics, or 'name:pkg/msg/Type'")).value
+    keep_free = node.declare_parameter(
+        'keep_free', DEFAULT_KEEP_FREE, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            description="[bytes] free space kept on the bag's filesystem beside the room "
+                        'finalizing the bag needs: below it the recorder stops and '
+                        'finalizes the bag (exit code 4)')).value
     if not bag_path:
         raise ParameterError("parameter 'bag_path' is required: the output bag directory")
+    if keep_free < 0:
+        raise ParameterError(f"parameter 'keep_free' = {keep_free} is negative")
     return RecorderParams(bag_path, flush_interval, drain_period, latched,
-                          parse_topics(list(entries)))
+                          parse_topics(list(entries)), keep_free)

@@ -7,6 +7,7 @@ them (:func:`finish`).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -24,10 +25,37 @@ from .progress import Progress
 from .. import deadlines, topics
 
 
-def _write_json(path: Path, doc: Mapping[str, Any]) -> None:
+def _write_json(path: Path, doc: Mapping[str, Any]) -> str:
+    """
+    Write ``doc`` atomically; return why it could not be ('' when written).
+
+    A write that fails (a full disk) leaves no temporary file behind.
+    """
     tmp = path.with_suffix('.json.tmp')
-    tmp.write_text(json.dumps(doc, indent=2, default=str) + '\n')
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(doc, indent=2, default=str) + '\n')
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        return f'{path.name} not written: {exc.strerror or exc}'
+    return ''
+
+
+def _disk_full(cfg: SilConfig, case: str, rec_line: str) -> str:
+    """Say that the recorder stopped for lack of space, and what its (finalized) bag holds."""
+    from ..bag import BagError, read_series
+    from ..commands.analyze_bags import coverage
+
+    bag = cfg.out / case
+    reason = rec_line.split('[recorder]: ', 1)[-1].split('; the bag is finalized')[0]
+    try:
+        cov = coverage(read_series(bag), cfg.scenario['duration'])
+        held = (f"{bag} holds {cov['covered_s']:.1f} of the run's "
+                f"{cfg.scenario['duration']:g} s, finalized: `rov-depth analyze {bag}` reads it")
+    except (BagError, OSError) as exc:
+        held = f'its bag {bag} is unreadable: {exc}'
+    return f"case '{case}' stopped: the recorder's disk is nearly full ({reason}); {held}"
 
 
 def _new_run_doc(cfg: SilConfig) -> Dict[str, Any]:
@@ -51,10 +79,18 @@ def _run_case(cfg: SilConfig, case: str, run_doc: Dict[str, Any],
         run_doc['cases'][case] = cr.record = {'domain_id': dom, 'status': 'running'}
         try:
             rec = cr.run()
+        except SilError:
+            from ..bag import FULL_EXIT_CODE
+            recorder = cr.sup.children.get('recorder')
+            if recorder is None or recorder.poll() != FULL_EXIT_CODE:
+                raise
+            text = _disk_full(cfg, case, recorder.last_line())
+            cr.record['error'] = text
+            raise SilError(text) from None
         finally:
             run_doc['cases'][case] = cr.record
             observed[case] = cr.observed
-            _write_json(run_json, run_doc)
+            _write_json(run_json, run_doc)  # run_sil says if it cannot be written
     for line in stop_warnings(case, cr.sup):
         progress.line(line)
     speed = rec.get('loop_speed_vs_real_time')
@@ -115,13 +151,17 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
         if not cfg.lockstep:
             _report_deadlines(cfg, run_doc, progress)
         _report_status(run_doc, progress)
-        return table
     except BaseException as exc:
         run_doc['status'] = 'interrupted' if isinstance(exc, KeyboardInterrupt) else 'failed'
         run_doc['error'] = str(exc) or type(exc).__name__
+        problem = _write_json(cfg.out / 'sil_run.json', run_doc)
+        if problem and isinstance(exc, SilError):  # one line: what failed and what is not there
+            raise type(exc)(f'{exc}; {problem}') from None
         raise
-    finally:
-        _write_json(cfg.out / 'sil_run.json', run_doc)
+    problem = _write_json(cfg.out / 'sil_run.json', run_doc)
+    if problem:
+        raise SilError(problem)
+    return table
 
 
 def _message_counts(cfg: SilConfig, full: Mapping[str, Any], window: Mapping[str, Any],
