@@ -19,10 +19,15 @@
     # Realistic sensing and actuation (config/scenarios/realistic.yaml); 0: ideal, as the paper
     thruster_deadband: 0.0
     thruster_rate_limit: 0.0
+    thruster_curve: 0.0
+    thruster_reverse_ratio: 1.0
+    command_delay: 0.0
     depth_sensor_rate: 0.0
     depth_sensor_noise: 0.0
     depth_filter_theta: 0.8
     depth_sensor_resolution: 0.0
+    depth_sensor_conversions: 1
+    depth_sensor_delay: 0.0
     accelerometer_noise: 0.0
     accelerometer_bias: 0.0
     measurement_delay: 0.0
@@ -33,6 +38,9 @@
     external_force_spread: 0.0
     accelerometer_bias_spread: 0.0
     measurement_delay_spread: 0.0
+    depth_sensor_delay_spread: 0.0
+    command_delay_spread: 0.0
+    thruster_reverse_ratio_spread: 0.0
     noise_std: 0.02
     plant_rate: 500.0
     initial_depth: 0.5

@@ -209,9 +209,19 @@ def _timed_force(pp, grid: Grid) -> np.ndarray:
     return timed
 
 
+# The world the kernel does not model: these on the numpy engine (their values off).
+_NUMPY_ONLY = (('depth_sensor_delay', 0.0), ('depth_sensor_conversions', 1),
+               ('command_delay', 0.0), ('thruster_curve', 0.0), ('thruster_reverse_ratio', 1.0))
+_NUMPY_ONLY_SPREADS = ('accelerometer_bias', 'measurement_delay', 'depth_sensor_delay',
+                       'command_delay', 'thruster_reverse_ratio')
+
+
 def supported(values: Mapping[str, Any]) -> bool:
-    """Whether the kernel flies this scenario's law and estimator."""
-    return values['law'] in LAWS and values['estimator'] in ESTIMATORS
+    """Whether the kernel flies this scenario's law, estimator, sensors and thrusters."""
+    spread = variations.spreads(values)
+    return (values['law'] in LAWS and values['estimator'] in ESTIMATORS
+            and all(values[n] == off for n, off in _NUMPY_ONLY)
+            and not any(n in spread for n in _NUMPY_ONLY_SPREADS))
 
 
 def run_chunk(task: ChunkTask) -> ChunkResult:

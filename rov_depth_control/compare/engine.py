@@ -135,7 +135,9 @@ class MetricsObserver:
         self.sum_e2, self.sum_u2, self.peak_e, self.peak_u = zeros(), zeros(), zeros(), zeros()
         self.sum_abs_e, self.sum_settled_e2, self.sum_du2 = zeros(), zeros(), zeros()
         self.sum_power, self.saturated = zeros(), zeros()
-        self.u_last = None
+        self.sum_thrust_du2, self.sum_thrust_power = zeros(), zeros()
+        self.u_last = self.thrust_last = None
+        self.thrust = zeros()  # what the thrusters applied over the latest step
         self.settled_ticks = 0  # ticks outside every SETTLE_WINDOW: what peak_e is over
         self.z = None
         self.trace: Optional[Dict[str, List[float]]] = (
@@ -145,6 +147,7 @@ class MetricsObserver:
 
     def sample(self, j, pl, reported):
         self.z = pl.z
+        self.thrust = pl.thrust
         if self.trace is not None:  # the true d of seed 0 only: cheap
             if self._lane0[0] is not pl.params:
                 self._lane0 = (pl.params, _lane0(pl.params))
@@ -163,10 +166,15 @@ class MetricsObserver:
         self.saturated += abs_u > self.limit
         applied = np.minimum(abs_u, self.limit)
         self.sum_power += applied * np.sqrt(applied)
+        f = np.abs(self.thrust)
+        self.sum_thrust_power += f * np.sqrt(f)
         if self.u_last is not None:
             du = u - self.u_last
             self.sum_du2 += du * du
+            df = self.thrust - self.thrust_last
+            self.sum_thrust_du2 += df * df
         self.u_last = u
+        self.thrust_last = self.thrust
         i = self.settling.index(t)
         self.settling.tick(i, t, abs_e, peak=False)
         if t >= self.events[i] + SETTLE_WINDOW:
@@ -200,8 +208,10 @@ class MetricsObserver:
                                   if self.recovery.events and self.recovery.events[0] <= last_tick
                                   else nan),
                 'saturated_fraction': self.saturated / n,
-                'thrust_chatter': np.sqrt(self.sum_du2 / (n - 1)) if n > 1 else nan,
-                'thrust_energy': self.sum_power * t_c}
+                'thrust_chatter': np.sqrt(self.sum_thrust_du2 / (n - 1)) if n > 1 else nan,
+                'thrust_energy': self.sum_thrust_power * t_c,
+                'command_chatter': np.sqrt(self.sum_du2 / (n - 1)) if n > 1 else nan,
+                'command_energy': self.sum_power * t_c}
 
 
 def _lane0(p: plant.PlantParams) -> plant.PlantParams:

@@ -32,10 +32,10 @@ ESTIMATORS = {'none': 0, 'perceptron': 1, 'rbf_gd': 2, 'rbf_pinv': 3, 'exact_mod
 # read z, z_dot, z_ddot themselves, not the rep_ rows (_reported).
 STATE = ('z', 'z_dot', 'z_ddot', 'command', 'thrust', 'u_cmd', 'cmd_k2', 'cmd_k1',
          'd_hat', 'rep_z', 'rep_z_dot', 'rep_z_ddot', 'f_x', 'f_v', 'f_a', 'f_started',
-         'law_integral', 'law_last_error', 'u_last')
+         'law_integral', 'law_last_error', 'u_last', 'thrust_last')
 # Running metrics (MetricsObserver's arrays), one row each.
 SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', 'sum_du2',
-        'sum_power', 'saturated')
+        'sum_power', 'saturated', 'sum_thrust_du2', 'sum_thrust_power')
 
 
 @inline
@@ -112,7 +112,7 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
         S[6, :] = S[7]
         S[7, :] = S[3]
         _metrics(k, S[7], S[0], rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
-                 recover_tol, n_settle, t_c / NS_F, S[18])
+                 recover_tol, n_settle, t_c / NS_F, S[18], S[4], S[19])
         if j >= 1 and est_id == 3:
             count += 1
         if trace_on:  # seed 0's true d = c z_dot|z_dot| - F_ext(t_j) (plant.disturbance)
@@ -257,11 +257,12 @@ def read(j, S, ring, fp, ip, noise_a, noise_s, off):
 
 @inline
 def _metrics(k, commands, z, rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
-             recover_tol, n_settle, t_c_s, u_last):
+             recover_tol, n_settle, t_c_s, u_last, thrust, thrust_last):
     """MetricsObserver.tick over the seeds: running sums, extremes, the last tick out."""
     t = k * t_c_s
     sum_e2, sum_u2, peak_e, peak_u, sum_abs_e = sums[0], sums[1], sums[2], sums[3], sums[4]
     sum_settled_e2, sum_du2, sum_power, saturated = sums[5], sums[6], sums[7], sums[8]
+    sum_thrust_du2, sum_thrust_power = sums[9], sums[10]
     i_settle, settled, i_recover, in_window = (tick_flags[0, k], tick_flags[1, k],
                                                tick_flags[2, k], tick_flags[3, k])
     settle_out = last_out[i_settle]
@@ -279,12 +280,17 @@ def _metrics(k, commands, z, rz, sums, last_out, peaks, tick_flags, limit, settl
         saturated[b] = saturated[b] + (1.0 if abs_u > limit else 0.0)
         applied = abs_u if abs_u < limit or abs_u != abs_u else limit
         sum_power[b] = sum_power[b] + applied * math.sqrt(applied)
+        f = abs(thrust[b])
+        sum_thrust_power[b] = sum_thrust_power[b] + f * math.sqrt(f)
     if k > 0:
         for b in range(n):
             du = commands[b] - u_last[b]
             sum_du2[b] = sum_du2[b] + du * du
+            df = thrust[b] - thrust_last[b]
+            sum_thrust_du2[b] = sum_thrust_du2[b] + df * df
     for b in range(n):
         u_last[b] = commands[b]
+        thrust_last[b] = thrust[b]
         settle_out[b] = t if abs(z[b] - rz) > settle_tol else settle_out[b]
     if settled:
         for b in range(n):

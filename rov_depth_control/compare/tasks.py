@@ -62,7 +62,11 @@ METRICS: Dict[str, Tuple[str, str]] = {
     'recovery_time': ('s', 'time until |z - z_d| stays within the recovery tolerance after '
                            'a disturbance step (largest; NaN: never)'),
     'saturated_fraction': ('-', 'fraction of control ticks with |u| beyond the thruster limit'),
-    'thrust_chatter': ('N', 'RMS of the change of u from one control tick to the next'),
-    'thrust_energy': ('N^1.5 s', 'integral of |u|^1.5 (u clipped to the limit): a '
-                                 "thruster's electrical energy up to a constant"),
+    'thrust_chatter': ('N', 'RMS of the change of the applied thrust from one control tick '
+                            'to the next (what the thrusters deliver)'),
+    'thrust_energy': ('N^1.5 s', "integral of |applied thrust|^1.5: a thruster's "
+                                 'electrical energy up to a constant'),
+    'command_chatter': ('N', 'RMS of the change of the command u from one control tick to '
+                             'the next'),
+    'command_energy': ('N^1.5 s', 'integral of |u|^1.5 (u clipped to the limit)'),
 }

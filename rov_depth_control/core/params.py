@@ -95,8 +95,24 @@ _SPECS = (
     ParamSpec('accelerometer_bias', 'float',
               'constant bias of the measured z_ddot, positive down [m/s^2]', -100.0, 100.0),
     ParamSpec('measurement_delay', 'float',
-              'every sensor sample reaches the controller and the estimator this late; a '
-              'multiple of the plant period [s]', 0.0, 10.0),
+              'every sensor sample (the IMU, the depth) reaches the controller and the '
+              'estimator this late; a multiple of the plant period [s]', 0.0, 10.0),
+    ParamSpec('depth_sensor_delay', 'float',
+              "the depth reading's latency beyond measurement_delay (its conversion, the "
+              "driver's averaging); a multiple of the plant period [s]", 0.0, 10.0),
+    ParamSpec('depth_sensor_conversions', 'int',
+              'conversions averaged into each depth reading, spread evenly over its period '
+              '(ArduPilot averages the MS5837 conversions since its last read); their '
+              'number must divide the plant samples per reading [-]', 1, 100000),
+    ParamSpec('command_delay', 'float',
+              "the thrust command reaches the thrusters this late (a topside loop's link); "
+              'a multiple of the plant period [s]', 0.0, 10.0),
+    ParamSpec('thruster_curve', 'float',
+              'q: past the dead zone the thrust is L ((1 - q) x + q x^2) of the command '
+              'fraction x of the limit L (0: linear) [-]', 0.0, 1.0),
+    ParamSpec('thruster_reverse_ratio', 'float',
+              'upward (negative) thrust over downward thrust for the same command: a '
+              'propeller is weaker in reverse (1: symmetric) [-]', 0.0, 1.0, True),
     ParamSpec('depth_filter_theta', 'float',
               'fading-memory factor theta of the critically damped g-h-k depth filter '
               '(closer to 1: smoother, slower) [-]', 0.0, 1.0, True),
@@ -337,11 +353,19 @@ def check_consistency(values: Mapping[str, Any]) -> None:
         if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9:
             raise ParameterError(f'depth_sensor_rate {rate:g} Hz must divide plant_rate '
                                  f"{values['plant_rate']:g} Hz (readings at plant samples)")
-    if has('measurement_delay', 'plant_rate') and values['measurement_delay']:
-        steps = values['measurement_delay'] * values['plant_rate']
-        if abs(steps - round(steps)) > 1e-9:
-            raise ParameterError(f"measurement_delay {values['measurement_delay']:g} s must be "
-                                 f"a multiple of the plant period 1/{values['plant_rate']:g} s")
+    for name in ('measurement_delay', 'depth_sensor_delay', 'command_delay'):
+        if has(name, 'plant_rate') and values[name]:
+            steps = values[name] * values['plant_rate']
+            if abs(steps - round(steps)) > 1e-9:
+                raise ParameterError(f'{name} {values[name]:g} s must be a multiple of the '
+                                     f"plant period 1/{values['plant_rate']:g} s")
+    if has('depth_sensor_conversions', 'depth_sensor_rate', 'plant_rate') and (
+            values['depth_sensor_rate'] and values['depth_sensor_conversions'] > 1):
+        n = values['depth_sensor_conversions']
+        per_reading = round(values['plant_rate'] / values['depth_sensor_rate'])
+        if per_reading % n:
+            raise ParameterError(f'depth_sensor_conversions {n} must divide the {per_reading} '
+                                 'plant samples per depth reading')
     if has('indi_delay', 'control_rate') and values['indi_delay']:
         ticks = values['indi_delay'] * values['control_rate']
         if abs(ticks - round(ticks)) > 1e-9:
@@ -355,9 +379,8 @@ def check_consistency(values: Mapping[str, Any]) -> None:
         if times[0] < 0.0 or any(b <= a for a, b in zip(times, times[1:])):
             raise ParameterError('setpoint_times must be >= 0 and increasing')
     for name, spread in variations.spreads(values).items():
-        if name not in variations.FLOWN or name not in values:
-            raise ParameterError(f"parameter '{variations.spread_name(name)}': '{name}' is not "
-                                 f"drawn per seed (only {', '.join(variations.FLOWN)} are)")
+        if name not in values:
+            continue  # a node that does not declare the parameter spread
         for x in (values[name] - spread, values[name] + spread):
             try:
                 validate(name, x)

@@ -48,6 +48,16 @@ class PlantParams:
         Dead zone d [N] of the thrusters around zero command; 0: none.
     thruster_rate_limit : float
         Largest rate of change of the thrust [N/s]; 0: none.
+    thruster_curve : float
+        q in [0, 1]: past the dead zone the thrust is L x ((1 - q) x + q x^2)
+        of the command's fraction x of the limit L (a propeller's thrust
+        grows about quadratically with its speed near neutral); 0: linear.
+    thruster_reverse_ratio : float or array
+        Thrust upwards (negative) over thrust downwards for the same command:
+        a propeller in reverse is weaker; 1: symmetric. Per seed where spread.
+    command_delay : float or array
+        Latency from the controller's command to the thrusters [s] (a topside
+        loop's link); 0: none. Per seed where spread.
 
     """
 
@@ -64,6 +74,9 @@ class PlantParams:
     thruster_time_constant: float = 0.0
     thruster_deadband: float = 0.0
     thruster_rate_limit: float = 0.0
+    thruster_curve: float = 0.0
+    thruster_reverse_ratio: Any = 1.0
+    command_delay: Any = 0.0
 
     @classmethod
     def from_values(cls, v: Mapping[str, Any]) -> 'PlantParams':
@@ -73,7 +86,8 @@ class PlantParams:
                    v['noise_std'], v['thrust_limit'], v['payload_force'],
                    v['payload_pickup_time'], v['payload_drop_time'], v['wave_force_amplitude'],
                    v['wave_period'], v['thruster_time_constant'], v['thruster_deadband'],
-                   v['thruster_rate_limit'])
+                   v['thruster_rate_limit'], v['thruster_curve'], v['thruster_reverse_ratio'],
+                   v['command_delay'])
 
 
 def external_force(t: float, params: PlantParams) -> float:
@@ -169,6 +183,24 @@ def saturate(u, params: PlantParams):
     if isinstance(u, float):
         return -lim if u < -lim else (lim if u > lim else u)
     return u.clip(-lim, lim)
+
+
+def thrust_curve(u, params: PlantParams):
+    """
+    Return the thrust of the saturated command ``u`` through the thrusters' curve [N].
+
+    u ((1 - q) + q |u| / L), then times the reverse ratio where negative
+    (PlantParams.thruster_curve, thruster_reverse_ratio). A float for one
+    vehicle (its ratio a float), arrays for a batch (the ratio per seed or one).
+    """
+    q, r = params.thruster_curve, params.thruster_reverse_ratio
+    if isinstance(u, float):
+        if q:
+            u = u * ((1.0 - q) + q * abs(u) / params.thrust_limit)
+        return u * r if u < 0.0 else u
+    if q:
+        u = u * ((1.0 - q) + q * np.abs(u) / params.thrust_limit)
+    return np.where(u < 0.0, u * r, u) if np.any(np.asarray(r) != 1.0) else u
 
 
 def thruster_gain(params: PlantParams, dt: float) -> float:
@@ -305,6 +337,9 @@ class Plant:
         self._derived = (None,)
         self.steps = 0
         self.saturated_steps = 0
+        # The command's latency, fixed for the run (the plant node's is read-only).
+        delay = np.rint(np.asarray(params.command_delay, dtype=float) / dt).astype(np.int64)
+        self._commands = _CommandLine(delay, shape) if np.any(delay) else None
 
     @property
     def t(self) -> float:
@@ -321,15 +356,19 @@ class Plant:
         """
         Advance one step with commanded thrust ``u_cmd``; return the thrust applied over it.
 
-        The thrusters: dead zone, saturation, then the lag (the exact step
-        response of a first-order lag) with the rate limit; each skipped where
-        its parameter is 0. Then :func:`update`'s RK4 step.
+        The command reaches the thrusters ``command_delay`` later (the one
+        of that many steps before, 0 until then). The thrusters: dead zone,
+        saturation, their curve (:func:`thrust_curve`), then the lag (the
+        exact step response of a first-order lag) with the rate limit; each
+        skipped where its parameter is 0. Then :func:`update`'s RK4 step.
         """
         p = self.params
         derived = self._derived
         if derived[0] is not p:  # params may be replaced while running (the node's updates)
             derived = self._derived = self._derive(p)
-        _, lagged, a, max_step, c_m, force = derived
+        _, lagged, a, max_step, c_m, force, curved = derived
+        if self._commands is not None:
+            u_cmd = self._commands.push(u_cmd)
         if self._single:
             u = float(u_cmd)
             if p.thruster_deadband:
@@ -344,6 +383,8 @@ class Plant:
                 u = dead_zone(u, p)
             u_sat = saturate(u, p)
         u = u_sat
+        if curved:
+            u = thrust_curve(u, p)
         if lagged:
             u = thruster_response(self.thrust, u, a, max_step)
         self.thrust = u
@@ -360,8 +401,34 @@ class Plant:
         Return what :meth:`step` takes from params ``p``, as a tuple.
 
         (p, whether the thrusters lag or are rate limited, their gain and max
-        step per step, c/m, :func:`constant_external_force`).
+        step per step, c/m, :func:`constant_external_force`, whether the
+        thrust curve is other than the identity).
         """
         a, max_step = thruster_gain(p, self.dt), p.thruster_rate_limit * self.dt
+        curved = bool(p.thruster_curve) or bool(np.any(np.asarray(p.thruster_reverse_ratio)
+                                                       != 1.0))
         return (p, a != 1.0 or bool(max_step), a, max_step, p.drag_coefficient / p.mass,
-                constant_external_force(p))
+                constant_external_force(p), curved)
+
+
+class _CommandLine:
+    """The commands on their way to the thrusters: each comes out ``delay`` steps later."""
+
+    def __init__(self, delay, shape):
+        self.delay = delay  # an int, or an int array per seed
+        self.length = int(np.max(delay)) + 1
+        self.per_seed = np.ndim(delay) > 0
+        self._ring = np.zeros((self.length,) + shape)
+        self._seeds = np.arange(shape[0]) if shape else None
+        self._j = 0
+
+    def push(self, u_cmd):
+        """Take this step's command; return the one that reaches the thrusters now."""
+        n, j = self.length, self._j
+        self._ring[j % n] = u_cmd
+        self._j = j + 1
+        # Before the first command of `delay` steps ago: nothing (the ring's zeros).
+        if self.per_seed:
+            return self._ring[(j - self.delay) % n, self._seeds]
+        out = self._ring[(j - self.delay) % n]
+        return float(out) if out.ndim == 0 else out.copy()

@@ -33,7 +33,9 @@ class SimulationResult:
     Times are in nanoseconds. z, z_dot, z_ddot are what the vehicle reports
     (the sensors' output: the plant's state unless the scenario has a pressure
     sensor), d the true disturbance. ``d_hat`` at tick k is the estimate
-    computed at tick k (applied at tick k+1); ``u`` is the commanded thrust.
+    computed at tick k (applied at tick k+1); ``u`` is the commanded thrust,
+    ``thrust`` (plant samples) what the thrusters applied over the step to
+    each sample (0 at sample 0).
     """
 
     kind: str
@@ -49,6 +51,7 @@ class SimulationResult:
     u: np.ndarray
     d_hat: np.ndarray
     scenario: Dict[str, Any] = field(default_factory=dict)
+    thrust: Optional[np.ndarray] = None
 
 
 class Grid:
@@ -79,7 +82,7 @@ def closed_loop(values: Mapping[str, Any], seeds, observer) -> None:
     world = variations.vehicle(values, seed)  # each seed's own vehicle, if spread
     pl = plant.Plant(plant.PlantParams.from_values(world), values['initial_depth'],
                      values['initial_velocity'], grid.dt, seed)
-    sensor = sensors.DepthSensor(values, seed)
+    sensor = sensors.DepthSensor(world, seed)  # the seed's own bias and latencies
     est = make_estimator(values['estimator'], values, batch)
     control = law.make_law(values, batch).control
     tp_ = trajectory.TrajectoryParams.from_values(values)
@@ -133,12 +136,12 @@ class _Recorder:
     those of the whole run (closed_loop never replaces them).
     """
 
-    SAMPLES = ('z', 'z_dot', 'z_ddot')  # as reported
+    SAMPLES = ('z', 'z_dot', 'z_ddot', 'thrust')  # as reported; the applied thrust
     TICKS = ('z_d', 'z_dot_d', 'z_ddot_d', 'u', 'd_hat')
 
     def __init__(self, grid: Grid):
-        self.z, self.z_dot, self.z_ddot, self.true_z_dot = (
-            [0.0] * grid.n_samples for _ in range(4))
+        self.z, self.z_dot, self.z_ddot, self.true_z_dot, self.thrust = (
+            [0.0] * grid.n_samples for _ in range(5))
         self.z_d, self.z_dot_d, self.z_ddot_d, self.u, self.d_hat = (
             [0.0] * grid.n_ticks for _ in range(5))
         self.plant = None
@@ -146,6 +149,7 @@ class _Recorder:
     def sample(self, j, pl, reported):
         self.z[j], self.z_dot[j], self.z_ddot[j] = reported
         self.true_z_dot[j] = pl.z_dot
+        self.thrust[j] = pl.thrust
         self.plant = pl
 
     def tick(self, k, ref, u, d_hat):
@@ -176,7 +180,7 @@ class _BatchRecorder:
     def __init__(self, grid: Grid, batch: int):
         self.batch = batch
         self.samples = {n: np.empty((grid.n_samples, batch))
-                        for n in ('z', 'z_dot', 'z_ddot', 'd')}
+                        for n in ('z', 'z_dot', 'z_ddot', 'd', 'thrust')}
         self.ticks = {n: np.empty((grid.n_ticks, batch)) for n in ('u', 'd_hat')}
         self.ticks.update({n: np.empty(grid.n_ticks) for n in ('z_d', 'z_dot_d', 'z_ddot_d')})
 
@@ -184,6 +188,7 @@ class _BatchRecorder:
         s = self.samples
         s['z'][j], s['z_dot'][j], s['z_ddot'][j] = reported
         s['d'][j] = pl.disturbance
+        s['thrust'][j] = pl.thrust
 
     def tick(self, k, ref, u, d_hat):
         t = self.ticks
@@ -247,4 +252,5 @@ def simulate(values: Mapping[str, Any], kind: Optional[str] = None, seeds=None
     return SimulationResult(name, np.arange(grid.n_samples, dtype=np.int64) * grid.t_p,
                             s['z'], s['z_dot'], s['z_ddot'], s['d'],
                             np.arange(grid.n_ticks, dtype=np.int64) * grid.t_c,
-                            t['z_d'], t['z_dot_d'], t['z_ddot_d'], t['u'], t['d_hat'], values)
+                            t['z_d'], t['z_dot_d'], t['z_ddot_d'], t['u'], t['d_hat'], values,
+                            s['thrust'])

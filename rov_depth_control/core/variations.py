@@ -9,8 +9,10 @@ mass). The draw comes from the seed's own stream, numpy's generator seeded
 with (seed, STREAM), independent of the noise streams of the plant and the
 sensors (0, 1, 2, ...): it depends on the seed alone, the same in one run,
 in a batch, in any chunk on any worker, and every controller meets the same
-vehicle on the same seed. Only the plant's world varies: the laws and the
-estimators keep the scenario's nominal model (what the designer knows).
+vehicle on the same seed. Only the world varies (the plant, its thrusters and
+its sensors): the laws and the estimators keep the scenario's nominal model
+and nominal latencies (what the designer knows). A drawn delay is rounded to
+whole plant periods where it is used (sensors.delay_samples, plant.Plant).
 """
 
 from __future__ import annotations
@@ -20,15 +22,14 @@ from typing import Any, Dict, Iterator, Mapping, Optional, Tuple
 import numpy as np
 
 # The parameters a scenario may spread: mass (with added mass) and drag of the
-# plant, the constant external force (trim), and the IMU's bias and the
-# sensors' delay when the scenario has them. The order fixes the draws: seed
-# s's mass is the same whichever other parameters are spread.
+# plant, the constant external force (trim), the IMU's bias, the sensors'
+# latencies, the command's latency and the thrusters' asymmetry. The order
+# fixes the draws: seed s's mass is the same whichever other parameters are
+# spread, and names are only ever appended.
 VARIED = ('plant_mass_scale', 'plant_drag_scale', 'external_force', 'accelerometer_bias',
-          'measurement_delay')
+          'measurement_delay', 'depth_sensor_delay', 'command_delay',
+          'thruster_reverse_ratio')
 STREAM = 1000  # far from the noise streams, which count up from 0
-# What closed_loop flies per seed: the plant's parameters. The sensors take one
-# bias and one delay line per batch, so their spreads are refused (params).
-FLOWN = ('plant_mass_scale', 'plant_drag_scale', 'external_force')
 
 
 def spread_name(name: str) -> str:

@@ -72,6 +72,10 @@ READ_ONLY = frozenset({
     'hold_until_reference', 'noise_std', 'initial_depth', 'initial_velocity', 'seed',
     'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta', 'accelerometer_noise',
     'accelerometer_bias', 'measurement_delay', 'depth_sensor_resolution', 'law',
+    'depth_sensor_delay', 'depth_sensor_conversions', 'command_delay',
+    # the sensors and the command line are built once, with the seed's draws
+    'accelerometer_bias_spread', 'measurement_delay_spread', 'depth_sensor_delay_spread',
+    'command_delay_spread',
     'estimator_thrust'})
 
 _DEFAULTS: Optional[Dict[str, Any]] = None

@@ -57,7 +57,9 @@ SCENARIO = ('mass', 'drag_coefficient', 'plant_mass_scale', 'plant_drag_scale',
             'plant_rate', 'initial_depth', 'initial_velocity', 'thrust_limit', 'seed',
             'depth_sensor_rate', 'depth_sensor_noise', 'depth_filter_theta', 'control_rate',
             'duration', 'thruster_deadband', 'thruster_rate_limit', 'accelerometer_noise',
-            'accelerometer_bias', 'measurement_delay', 'depth_sensor_resolution') + tuple(
+            'accelerometer_bias', 'measurement_delay', 'depth_sensor_resolution',
+            'depth_sensor_delay', 'depth_sensor_conversions', 'command_delay',
+            'thruster_curve', 'thruster_reverse_ratio') + tuple(
                 variations.spread_name(n) for n in variations.VARIED)
 THRUST_TIMEOUT = node_param(
     'thrust_timeout', 'float',
@@ -95,7 +97,8 @@ class PlantNode(Node):
         # dt from the integer period, exactly as core.simulation does.
         self.plant = Plant(self._vehicle(), v['initial_depth'],
                            v['initial_velocity'], self.t_p / NS, v['seed'])
-        self.sensor = DepthSensor(v, v['seed'])  # what the vehicle reports of its state
+        # What the vehicle reports of its state (the seed's own bias and latencies).
+        self.sensor = DepthSensor(variations.vehicle(v, v['seed']), v['seed'])
         self.timing = declare_timing_log(self)  # rov-depth bench only; None: off
         self.thrust = ThrustHold(self)  # the command in effect
         self.commands = StampedRecords(('u',))  # real time: valid commands by stamp

@@ -83,8 +83,11 @@ def direct_metrics(values, controller, seeds):
         'disturbance_peak_error': np.abs(e[after_step]).max(axis=0) if steps else nan,
         'recovery_time': _after(t, steps, e, engine.RECOVERY_TOLERANCE) if steps else nan,
         'saturated_fraction': np.mean(np.abs(r.u) > lim, axis=0),
-        'thrust_chatter': np.sqrt(np.mean(np.diff(r.u, axis=0) ** 2, axis=0)),
-        'thrust_energy': np.sum(applied ** 1.5, axis=0) * t_c}
+        'command_chatter': np.sqrt(np.mean(np.diff(r.u, axis=0) ** 2, axis=0)),
+        'command_energy': np.sum(applied ** 1.5, axis=0) * t_c,
+        # What the thrusters applied, at the sample each tick reads.
+        'thrust_chatter': np.sqrt(np.mean(np.diff(r.thrust[j], axis=0) ** 2, axis=0)),
+        'thrust_energy': np.sum(np.abs(r.thrust[j]) ** 1.5, axis=0) * t_c}
 
 
 # Sums of 2800 terms in another order: a few ulps apart. Extremes and the

@@ -211,6 +211,13 @@ def test_commanded_thrust_is_what_the_estimator_sees_with_real_thrusters(scenari
     ({'ardusub_accz_filt_hz': -5.0}, "'ardusub_accz_filt_hz' = -5.0 is out of range"),
     ({'ardusub_posz_p': 'x'}, "'ardusub_posz_p' = 'x' is not a number"),
     ({'accelerometer_bias': 'x'}, "'accelerometer_bias' = 'x' is not a number"),
+    ({'depth_sensor_delay': 0.001}, 'depth_sensor_delay 0.001 s must be a multiple'),
+    ({'command_delay': -0.02}, "'command_delay' = -0.02 is out of range"),
+    ({'thruster_reverse_ratio': 0.0}, "'thruster_reverse_ratio' = 0.0 is out of range"),
+    ({'thruster_curve': 1.5}, "'thruster_curve' = 1.5 is out of range"),
+    ({'depth_sensor_rate': 50.0, 'depth_sensor_conversions': 3},
+     'depth_sensor_conversions 3 must divide the 10 plant samples per depth reading'),
+    ({'command_delay_spread': 0.01}, "lets 'command_delay' reach -0.01"),
 ])
 def test_bad_values_of_the_new_parameters_are_refused(over, message):
     with pytest.raises(ParameterError, match=message):
@@ -219,6 +226,7 @@ def test_bad_values_of_the_new_parameters_are_refused(over, message):
 
 @pytest.mark.parametrize('line, message', [
     ('measurement_delay: 0.003', 'multiple of the plant period'),
+    ('thruster_reverse_ratio: 1.2', "'thruster_reverse_ratio' = 1.2 is out of range"),
     ("estimator_thrust: 'measured'", "'estimator_thrust' = 'measured' is not one of"),
 ])
 def test_a_bad_value_in_a_params_file_is_one_line_and_exit_2(tmp_path, line, message):

@@ -109,7 +109,9 @@ def test_a_chunk_flies_the_seeds_vehicles_however_chunked(tmp_path):
     ({'plant_mass_scale_spread': 1.0}, "'plant_mass_scale_spread' = 1.0 lets 'plant_mass_scale' "
                                        'reach 0.0, out of range'),
     ({'plant_drag_scale_spread': -0.1}, "'plant_drag_scale_spread' = -0.1 is out of range"),
-    ({'accelerometer_bias_spread': 0.01}, "'accelerometer_bias' is not drawn per seed"),
+    ({'measurement_delay_spread': 0.01}, "'measurement_delay_spread' = 0.01 lets "
+                                         "'measurement_delay' reach -0.01, out of range"),
+    ({'thruster_reverse_ratio_spread': 0.1}, "lets 'thruster_reverse_ratio' reach 1.1"),
 ])
 def test_a_spread_beyond_the_range_is_refused(spread, expect):
     with pytest.raises(params.ParameterError, match=expect):
