@@ -20,8 +20,21 @@ KERNEL = [c for c in controllers.CONTROLLERS
           if compiled.supported(controllers.configure(params.load_scenario(), c))]
 
 
+# The scenarios with a BlueROV2's signal path (averaged conversions, latencies and the
+# thrusters' curve, drawn per seed), which the kernel does not model.
+SIGNAL_PATH = ['bluerov2_steps', 'hold_heavy', 'hold_light', 'payload_pickup', 'pilot_steps',
+               'topside_hold', 'waves_hold']
+KERNEL_SCENARIOS = [s for s in params.scenario_names() if s not in SIGNAL_PATH]
+
+
 def test_only_the_named_controllers_fall_back_to_the_numpy_engine():
     assert sorted(set(controllers.CONTROLLERS) - set(KERNEL)) == ['ardusub', 'indi']
+
+
+def test_only_the_named_scenarios_fall_back_to_the_numpy_engine():
+    refused = [s for s in params.scenario_names()
+               if not compiled.supported(params.load_scenario(params.scenario_file(s)))]
+    assert refused == SIGNAL_PATH
 
 
 def _overrides(scenario: str):
@@ -45,7 +58,7 @@ def _flown(task: ChunkTask):
     return metrics, trace, steps
 
 
-@pytest.mark.parametrize('scenario', params.scenario_names())
+@pytest.mark.parametrize('scenario', KERNEL_SCENARIOS)
 def test_compiled_chunks_equal_the_numpy_engine_in_every_cell(scenario):
     for c in KERNEL:
         task = ChunkTask(scenario, c, SEEDS, True, _overrides(scenario))
