@@ -83,8 +83,9 @@ def run_margins(args, scenarios: Sequence[str], names: Sequence[str],
     n_seeds = args.seeds or MARGIN_SEEDS
     seeds = tuple(range(args.first_seed, args.first_seed + n_seeds))
     start = not args.keep_initial_error
-    period = {s: schedule.period_ns(engine.scenario_values(s, overrides)['plant_rate'])
-              / schedule.NS for s in scenarios}
+    own = {s: engine.scenario_values(s, overrides) for s in scenarios}
+    period = {s: schedule.period_ns(own[s]['plant_rate']) / schedule.NS for s in scenarios}
+    base = {s: own[s]['measurement_delay'] for s in scenarios}  # the delay is added to it
     high = {s: int(round(MAX_DELAY / period[s])) for s in scenarios}
 
     bound: Dict[Tuple[str, str], float] = {}  # from each cell's run without delay
@@ -93,7 +94,8 @@ def run_margins(args, scenarios: Sequence[str], names: Sequence[str],
         if not batch:
             return {}
         tasks = [ChunkTask(s, c, seeds, False,
-                           overrides + (('measurement_delay', n * period[s]),), start)
+                           overrides + (('measurement_delay', base[s] + n * period[s]),),
+                           start)
                  for (s, c), n in batch.items()]
         out = {}
         for t, r in _run(tasks, args):
@@ -115,7 +117,8 @@ def run_margins(args, scenarios: Sequence[str], names: Sequence[str],
                          for c in names} for s in scenarios}
     bounds = {labels[s]: {c: bound[(s, c)] for c in names} for s in scenarios}
     meta = dict(meta, n_seeds=n_seeds, wall_s=wall, error_bound=margins.ERROR_BOUND,
-                growth=margins.GROWTH, max_delay=MAX_DELAY)
+                growth=margins.GROWTH, max_delay=MAX_DELAY,
+                saturation_fraction=margins.SATURATION_FRACTION)
     _write_json(out / 'margins.json', {'meta': meta, 'delay_margin_s': table,
                                        'error_bound_m': bounds})
     md = margins_markdown(table, names, meta)
@@ -130,11 +133,13 @@ def margins_markdown(table: Dict[str, Dict[str, Any]], names: Sequence[str],
                      meta: Dict[str, Any]) -> str:
     """Return margins.md: the delay margin [ms] of every cell."""
     lines = ['# Delay margin [ms]', '',
-             'The smallest measurement_delay at which the loop goes unstable or its steady '
-             f"RMS error exceeds {meta['growth']:g}x its error without delay (at least "
-             f"{1e3 * meta['error_bound']:g} mm) on one of {meta['n_seeds']} seeds "
+             "The smallest delay added to every sensor (on top of the scenario's own "
+             'measurement_delay) at which the loop goes unstable, saturates on more than '
+             f"{100 * meta['saturation_fraction']:g}% of its ticks, or its steady RMS error "
+             f"exceeds {meta['growth']:g}x its error without the added delay (at least "
+             f"{1e3 * meta['error_bound']:g} mm), on one of {meta['n_seeds']} seeds "
              f"(bisection on whole plant periods); > {1e3 * meta['max_delay']:g}: no failure "
-             'up to there; 0: unstable without delay.', '',
+             'up to there; 0: failing without added delay.', '',
              '| scenario | ' + ' | '.join(names) + ' |', '|---' * (len(names) + 1) + '|']
     for s, row in table.items():
         cells = [f"> {1e3 * meta['max_delay']:g}" if row[c] is None else f'{1e3 * row[c]:g}'

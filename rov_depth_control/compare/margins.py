@@ -1,12 +1,15 @@
 """
-The delay margin: the smallest measurement delay at which a loop fails, by bisection.
+The delay margin: the smallest added measurement delay at which a loop fails, by bisection.
 
-A loop fails when it goes unstable (a non-finite error or thrust) or when its
-steady RMS error on some seed exceeds a stated bound: twice what the same
-loop keeps without delay, and at least ERROR_BOUND (a loop whose error the
-delay doubles is one the delay governs; the floor keeps a loop that holds
-within a fraction of a millimetre from failing on noise). The delay is
-whole plant periods (the sensors' delay line, core/sensors.py), so the
+A loop fails when it goes unstable (a non-finite error or thrust), when it
+saturates its thrusters on more than SATURATION_FRACTION of its ticks on
+some seed (a loop that holds only by banging its thrusters between the
+limits is not a working loop), or when its steady RMS error on some seed
+exceeds a stated bound: twice what the same loop keeps without the added
+delay, and at least ERROR_BOUND (a loop whose error the delay doubles is one
+the delay governs; the floor keeps a loop that holds within a fraction of a
+millimetre from failing on noise). The delay is added to the scenario's own,
+in whole plant periods (the sensors' delay line, core/sensors.py), so the
 bisection runs on integers and ends exactly: the margin is the first delay
 that fails, given that failing is monotone in the delay (a longer delay
 never helps a loop that a shorter one broke). All (scenario, controller)
@@ -24,6 +27,8 @@ import numpy as np
 # comparison, the accuracy a pilot expects of a depth hold.
 ERROR_BOUND = 0.02
 GROWTH = 2.0  # the bound is at least this times the loop's error without delay
+# The largest fraction of ticks a working loop saturates on: compare's answer's bound.
+SATURATION_FRACTION = 0.01
 
 
 def bound_for(metrics_without_delay: Mapping[str, np.ndarray]) -> float:
@@ -34,11 +39,12 @@ def bound_for(metrics_without_delay: Mapping[str, np.ndarray]) -> float:
 
 
 def failed(metrics: Mapping[str, np.ndarray], bound: float = ERROR_BOUND) -> bool:
-    """Return whether a loop failed on some seed: unstable (non-finite) or beyond ``bound``."""
+    """Return whether a loop failed on some seed: unstable, saturated or beyond ``bound``."""
     err = np.asarray(metrics['steady_rms_error'], dtype=float)
     thrust = np.asarray(metrics['peak_abs_thrust'], dtype=float)
+    saturated = np.asarray(metrics.get('saturated_fraction', 0.0), dtype=float)
     return bool(not np.all(np.isfinite(err)) or not np.all(np.isfinite(thrust))
-                or np.any(err > bound))
+                or np.any(err > bound) or np.any(saturated > SATURATION_FRACTION))
 
 
 def bisect(fails: Callable[[Dict[Hashable, int]], Dict[Hashable, bool]],

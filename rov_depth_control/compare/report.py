@@ -156,7 +156,8 @@ def answer_table(summary: Mapping[str, Any]) -> List[str]:
         return []
     lines = ['## Which controller to fly', '',
              f"Rule: {next(iter(answer.values()))['rule']}.", '']
-    lines += _header('scenario', ['fly', 'steady RMS [mm] (P95)', 'chatter [N]',
+    lines += _header('scenario', ['fly', 'steady RMS [mm] mean (P50 / P95 / worst)',
+                                  'applied chatter [N]',
                                   'equal in practice', 'runner-up', 'its steady RMS [mm]',
                                   'excluded'])
     for s in summary['scenarios']:
@@ -166,8 +167,10 @@ def answer_table(summary: Mapping[str, Any]) -> List[str]:
             lines.append(f'| {s} | none eligible | | | | | {len(a["excluded"])} |')
             continue
         ru_err = _mm_text(n[ru]['steady_rms_error']) if ru else 'n/a'
+        spread = ' / '.join(_mm_text(n[fly].get(f'steady_rms_error_{q}'))
+                            for q in ('p50', 'p95', 'worst'))
         lines.append(f"| {s} | **{fly}** | {_mm_text(n[fly]['steady_rms_error'])} "
-                     f"({_mm_text(n[fly]['steady_rms_error_p95'])}) | "
+                     f'({spread}) | '
                      f"{significant(n[fly]['thrust_chatter'])} | "
                      f"{', '.join(c for c in a['equal'] if c != fly) or '-'} | {ru or '-'} | "
                      f"{ru_err} | {', '.join(sorted(a['excluded'])) or '-'} |")

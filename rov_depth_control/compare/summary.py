@@ -18,14 +18,17 @@ from typing import Any, Dict, Iterable, List, Mapping, NamedTuple, Optional, Seq
 
 import numpy as np
 
+from . import margins
 from .tasks import ChunkResult, METRICS
 from ..analysis.montecarlo import summarize
 
 # The tracking error the vehicle keeps once the initial error is gone: Table 1's
 # z_err_mse is dominated by that initial transient, the same for every FL variant.
 RANK_METRIC = 'peak_abs_error'
-# Depth differences below this are equal in practice [m]: a Bar30's resolution
-# (0.2 mbar, about 2 mm of water), what the vehicle can tell apart at all.
+# Depth differences below this are equal in practice [m]: the RMS noise of one
+# Bar30 reading at its highest oversampling (0.2 mbar, about 2 mm of water;
+# its resolution, 0.1 mbar, is finer): a pilot's depth reading cannot tell
+# two controllers apart by less.
 PRACTICAL_THRESHOLD = 0.002
 TRACE_KEYS = ('t', 'z', 'z_d', 'u', 'd', 'd_hat')
 
@@ -185,8 +188,8 @@ def _rank(stats: Mapping[str, Mapping[str, Any]], controllers: Sequence[str]) ->
 
 # The answer's constraints (:func:`recommend`): a controller to fly keeps its
 # command within the thrusters' limit on all but 1% of the ticks, and its
-# command's chatter (RMS change per control tick) below 5% of that limit.
-SATURATION_BOUND = 0.01
+# applied thrust's chatter (RMS change per control tick) below 5% of that limit.
+SATURATION_BOUND = margins.SATURATION_FRACTION
 CHATTER_BOUND = 0.05
 
 
@@ -225,7 +228,8 @@ def recommend(stats: Mapping[str, Mapping[str, Any]], controllers: Sequence[str]
         ``fly`` (None if no controller is eligible), ``runner_up``, ``equal``
         (the controllers tied with ``fly``), ``excluded`` ({controller: reason}),
         ``rule`` (the rule in words) and ``numbers`` ({controller: steady RMS
-        mean and P95 [m], chatter [N], saturated fraction}).
+        mean, P50, P95 and worst seed [m], applied chatter [N], saturated
+        fraction}).
 
     Examples
     --------
@@ -269,7 +273,9 @@ def recommend(stats: Mapping[str, Mapping[str, Any]], controllers: Sequence[str]
     fly, equal = pick(eligible)
     runner_up, _ = pick([c for c in eligible if c != fly])
     numbers = {c: {'steady_rms_error': stats[c]['steady_rms_error']['mean'],
+                   'steady_rms_error_p50': stats[c]['steady_rms_error'].get('p50'),
                    'steady_rms_error_p95': stats[c]['steady_rms_error'].get('p95'),
+                   'steady_rms_error_worst': stats[c]['steady_rms_error'].get('worst'),
                    'thrust_chatter': stats[c]['thrust_chatter']['mean'],
                    'saturated_fraction': stats[c]['saturated_fraction']['mean']}
                for c in controllers}

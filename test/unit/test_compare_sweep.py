@@ -94,6 +94,11 @@ def test_bisection_finds_the_first_failing_integer_of_a_monotone_function(low, h
     ({'steady_rms_error': [0.001, 0.021], 'peak_abs_thrust': [10.0, 12.0]}, True),
     ({'steady_rms_error': [0.001, math.nan], 'peak_abs_thrust': [10.0, 12.0]}, True),
     ({'steady_rms_error': [0.001, 0.002], 'peak_abs_thrust': [10.0, math.inf]}, True),
+    # Holding, but by saturating on 2% of the ticks of one seed: failed.
+    ({'steady_rms_error': [0.001, 0.002], 'peak_abs_thrust': [10.0, 12.0],
+      'saturated_fraction': [0.0, 0.02]}, True),
+    ({'steady_rms_error': [0.001, 0.002], 'peak_abs_thrust': [10.0, 12.0],
+      'saturated_fraction': [0.0, 0.01]}, False),
 ])
 def test_a_loop_fails_when_unstable_or_beyond_the_bound(metrics, expect):
     assert margins.failed({k: np.array(v) for k, v in metrics.items()}) is expect
