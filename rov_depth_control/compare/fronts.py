@@ -69,10 +69,11 @@ def gains_text(p: Point) -> str:
 def markdown(points: Sequence[Point], meta: Mapping[str, Any]) -> str:
     """Return sweep.md: per scenario and effort, every controller's front (*: the overall one)."""
     lines = ['# Gain sweep: Pareto fronts of steady tracking error against effort', '',
-             f"{meta['n_seeds']} seeds per point; mean over the seeds. {ERROR} [mm] against "
-             'thrust_chatter [N] (RMS change of u per control tick) and thrust_energy '
-             '[N^1.5 s]. *: on the front of all controllers. (default): the gains the '
-             'matrix flies.', '']
+             f"{meta['n_seeds']} seeds per point; mean over the seeds +- the half-width of its "
+             f'95% confidence interval. {ERROR} [mm] against thrust_chatter [N] (RMS change '
+             'of the applied thrust per control tick) and thrust_energy [N^1.5 s]. *: on the '
+             'front of all controllers (of the means: points whose intervals overlap are not '
+             'told apart by these seeds). (default): the gains the matrix flies.', '']
     for effort in EFFORTS:
         for s, f in fronts(points, effort).items():
             overall = {id(p) for p in f['overall']}
@@ -82,8 +83,10 @@ def markdown(points: Sequence[Point], meta: Mapping[str, Any]) -> str:
             for c, front in f['controllers'].items():
                 for p in front:
                     mark = ('*' if id(p) in overall else '') + (' (default)' if p.default else '')
+                    half = p.half_widths.get(ERROR, math.nan)
+                    pm = '' if math.isnan(half) else f' +- {significant(1e3 * half)}'
                     lines.append(f'| {c}{mark} | {gains_text(p)} | '
-                                 f'{significant(1e3 * p.metrics[ERROR])} | '
+                                 f'{significant(1e3 * p.metrics[ERROR])}{pm} | '
                                  f"{significant(p.metrics['thrust_chatter'])} | "
                                  f"{significant(p.metrics['thrust_energy'])} |")
             lines.append('')
@@ -108,6 +111,9 @@ def plot(points: Sequence[Point], scenario: str, path: Path) -> None:
             ax.scatter(x, y, s=10, color=color, alpha=0.35)
             fx, fy = _xy(per[c], effort)
             ax.plot(fx, fy, '-o', color=color, ms=4, lw=1.3, label=c)
+            # The front's 95% intervals of the mean error.
+            fh = _halves(per[c], effort)
+            ax.errorbar(fx, fy, yerr=fh, fmt='none', ecolor=color, elinewidth=0.8, capsize=2)
             dx, dy = _xy([p for p in mine if p.default], effort)
             ax.scatter(dx, dy, marker='*', s=90, color=color, edgecolor='black', lw=0.5,
                        zorder=3)
@@ -122,6 +128,15 @@ def plot(points: Sequence[Point], scenario: str, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _halves(points: Sequence[Point], effort: str) -> np.ndarray:
+    """Half-widths [mm] of the error's interval of the points :func:`_xy` keeps (0: none)."""
+    rows = [(p.metrics[effort], 1e3 * p.metrics[ERROR], 1e3 * p.half_widths.get(ERROR, 0.0))
+            for p in points]
+    xyh = np.array(rows).reshape(-1, 3)
+    keep = np.all(np.isfinite(xyh[:, :2]), axis=1) & np.all(xyh[:, :2] > 0.0, axis=1)
+    return np.nan_to_num(xyh[keep, 2])
 
 
 def _xy(points: Sequence[Point], effort: str) -> Tuple[np.ndarray, np.ndarray]:

@@ -43,13 +43,15 @@ OBSERVER_BANDWIDTH = (0.5, 1.0, 2.0)  # fewer lambdas for the observer's 2-D gri
 
 
 class Point(NamedTuple):
-    """One gain setting of one controller in one scenario, and its metrics' means."""
+    """One gain setting of one controller in one scenario, its metrics' means and intervals."""
 
     scenario: str
     controller: str
     gains: Tuple[Tuple[str, float], ...]
     default: bool  # every factor 1: the controller as the matrix flies it
     metrics: Dict[str, float]
+    # Half-width of the 95% confidence interval of each mean (NaN: fewer than 2 seeds).
+    half_widths: Dict[str, float] = {}
 
 
 def grid(controller: str, values: Mapping[str, Any]) -> List[Tuple[Tuple[str, float], ...]]:
@@ -108,7 +110,16 @@ def point(task: ChunkTask, result: ChunkResult, n_overrides: int) -> Point:
     default = all(math.isclose(v, float(values[n]), rel_tol=1e-12) for n, v in gains)
     with np.errstate(invalid='ignore'):
         means = {m: _mean(x) for m, x in result.metrics.items()}
-    return Point(task.scenario, task.controller, gains, default, means)
+        halves = {m: _half_width(x) for m, x in result.metrics.items()}
+    return Point(task.scenario, task.controller, gains, default, means, halves)
+
+
+def _half_width(x: np.ndarray) -> float:
+    """Half-width of the 95% confidence interval of the mean over the seeds (normal, 1.96)."""
+    x = np.asarray(x, dtype=float)
+    if x.size < 2 or not np.all(np.isfinite(x)):
+        return math.nan
+    return float(1.96 * np.std(x, ddof=1) / math.sqrt(x.size))
 
 
 def _mean(x: np.ndarray) -> float:

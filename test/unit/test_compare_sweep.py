@@ -12,7 +12,7 @@ from numpy.testing import assert_allclose
 import pytest
 
 from rov_depth_control.compare import engine, fronts, margins, sweep
-from rov_depth_control.compare.tasks import ChunkTask
+from rov_depth_control.compare.tasks import ChunkResult, ChunkTask
 
 
 @pytest.mark.parametrize('x,y,expect', [
@@ -165,3 +165,16 @@ def test_bad_study_input_is_one_line_and_exit_2(tmp_path, args, expect):
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and expect in lines[0], r.stderr
+
+
+def test_a_points_interval_is_the_95_percent_interval_of_its_seeds_mean():
+    ERROR = fronts.ERROR
+    # Four seeds' steady errors: mean 2.5 mm, sample std sqrt(5/3) mm.
+    task = ChunkTask('paper', 'pid', (1, 2, 3, 4), False, ())
+    err = np.array([1e-3, 2e-3, 3e-3, 4e-3])
+    result = ChunkResult('paper', 'pid', np.arange(1, 5), {ERROR: err}, None, 0, 0.0)
+    p = sweep.point(task, result, 0)
+    assert p.metrics[ERROR] == pytest.approx(2.5e-3, rel=1e-12)
+    assert p.half_widths[ERROR] == pytest.approx(1.96 * math.sqrt(5 / 3) * 1e-3 / 2, rel=1e-12)
+    one = sweep.point(task._replace(seeds=(1,)), result._replace(metrics={ERROR: err[:1]}), 0)
+    assert math.isnan(one.half_widths[ERROR])
