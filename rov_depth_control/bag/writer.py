@@ -242,9 +242,10 @@ class BagWriter:
         return name in self._topics
 
     def write(self, topic: str, data: bytes, log_time_ns: int,
-              publish_time_ns: Optional[int] = None, sequence: Optional[int] = None) -> None:
+              publish_time_ns: Optional[int] = None, sequence: Optional[int] = None
+              ) -> Optional[int]:
         """
-        Append one serialized message.
+        Append one serialized message; return its header stamp (None: not a stamped type).
 
         ``log_time_ns`` is the receive time; ``publish_time_ns`` defaults to the
         header stamp for stamped types (the log time otherwise).
@@ -252,8 +253,9 @@ class BagWriter:
         entry = self._topics.get(topic)
         if entry is None:
             raise ValueError(f'topic {topic} was not added to the bag')
+        stamp = header_stamp_ns(data) if entry.stamped else None
         if publish_time_ns is None:
-            publish_time_ns = header_stamp_ns(data) if entry.stamped else None
+            publish_time_ns = stamp
             if publish_time_ns is None or publish_time_ns < 0:
                 publish_time_ns = log_time_ns
         summary = entry.summary
@@ -281,6 +283,7 @@ class BagWriter:
                 self._first_ns = int(log_time_ns)
             if self._last_ns is None or log_time_ns > self._last_ns:
                 self._last_ns = int(log_time_ns)
+        return stamp
 
     def set_custom_data(self, key: str, value: str) -> None:
         """Set a ``custom_data`` entry of metadata.yaml (string to string, as rosbag2)."""

@@ -3,8 +3,10 @@
 
 Table 1 is over the scenario's window (``--duration``, or the duration the bag
 says it was recorded with; see :mod:`.analyze_bags`); for each bag the output
-also says how much of that window it covers (a shorter one is marked partial)
-and the controller's modes other than ``ok``.
+also says how much of that window it covers (a shorter one is marked partial),
+the messages each stream lacks on its stamps' grid (and, for this package's
+recorder, what it received, wrote and the middleware lost; a loss is never
+"ok") and the controller's modes other than ``ok``.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import sys
 from . import analyze_bags
 from .common import writable_dir
 from .. import deadlines, topics
+from ..analysis.losses import loss_phrases
 from ..analysis.report import markdown, write_report
 from ..analysis.table1 import MissingData, window
 from ..analysis.world import world_start
@@ -69,10 +72,12 @@ def run(args) -> int:
             modes = analyze_bags.mode_episodes(statuses, cov['start_ns'],
                                                cov['start_ns'] + int(round(span * 1e9)))
         gaps = analyze_bags.stream_gaps(series, cov, duration)
+        losses = analyze_bags.bag_losses(series, info, cov, duration)
         world = (None if plant_statuses is None
                  else world_start(plant_statuses, cov['start_ns']))
         bags[label] = {'bag': str(bag), 'duration_from': source, 'coverage': cov,
                        'controller_modes': modes, 'stream_gaps': gaps, 'world_start': world,
+                       'losses': losses, 'lost': loss_phrases(losses, grid=False),
                        'late': deadlines.verdict(gaps, {}, cov['start_ns'] or 0)}
     out = writable_dir(args.out)
     # Partial cases are marked in the table itself, not only in their section.
@@ -80,6 +85,8 @@ def run(args) -> int:
     status = {}
     for c, b in bags.items():
         notes = [analyze_bags.partial_text(b['coverage'])] if b['coverage']['partial'] else []
+        if b['lost']:
+            notes.append('incomplete: ' + '; '.join(b['lost']))
         if b['late']:
             notes.append('degraded: ' + '; '.join(b['late']))
         status[c] = '; '.join(notes) or 'ok'
@@ -98,7 +105,7 @@ def run(args) -> int:
         if doc['coverage']['partial']:
             print(f"rov-depth analyze: warning: {case} ({doc['bag']}) is "
                   f'{status[case]}: its Table 1 is over what the bag holds', file=sys.stderr)
-        elif doc['late']:
+        elif doc['late'] or doc['lost']:
             print(f"rov-depth analyze: warning: {case} ({doc['bag']}) is {status[case]}",
                   file=sys.stderr)
     print(f'wrote {out}/table1.json, table1.md, figure3.png', file=sys.stderr)

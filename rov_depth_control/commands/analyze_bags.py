@@ -10,6 +10,10 @@ What ``rov-depth analyze`` says about each bag besides Table 1.
   stopped node) is *partial*, never a silent Table 1.
 * The controller's modes from /rov/controller/status: every episode that is
   not ``ok``, relative to the scenario start.
+* Losses: per stream, the samples its stamps' grid expects in the window
+  against those in the bag, each gap named with its time; with this
+  package's recorder, also what it received, wrote, the publishers' sequence
+  gaps and the middleware's lost count (:mod:`..analysis.losses`).
 * The world's start from /rov/plant/status (the simulated plant's): the
   stamp of its t = 0, against the first reference sample, and how long the
   vehicle was held before it.
@@ -27,6 +31,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from .. import deadlines, topics
+from ..analysis.losses import loss_phrases, recorder_losses, topic_losses
 from ..analysis.series import by_stamp, Series
 from ..analysis.table1 import CASE_TITLES
 from ..analysis.world import world_text
@@ -163,6 +168,53 @@ def stream_gaps(series: Mapping[str, Series], cov: Mapping[str, Any],
                                  start + int(round(span * NS)))
 
 
+def bag_losses(series: Mapping[str, Series], info: BagInfo, cov: Mapping[str, Any],
+               duration_s: Optional[float]) -> Dict[str, Dict[str, Any]]:
+    """
+    Return each stream's losses in the Table 1 window (:func:`.losses.topic_losses`).
+
+    The stamps' grid inside the window (all of the bag without a reference
+    sample), gaps from the first reference sample; the recorder's own counts
+    where the bag has them (this package's recorder), over the whole bag.
+    """
+    start = cov['start_ns']
+    stamps = {}
+    for topic, s in series.items():
+        st = np.asarray(s.stamp_ns)
+        if start is not None:
+            span = cov['covered_s'] if duration_s is None or cov['partial'] else duration_s
+            st = st[(st >= start) & (st < start + int(round(span * NS)))]
+        stamps[topic] = st
+    return topic_losses(stamps, recorder_losses(info.custom_data), origin_ns=start)
+
+
+def _loss_lines(doc: Mapping[str, Any]) -> List[str]:
+    losses = doc.get('losses')
+    if not losses:
+        return []
+    counted = any(e['recorder'] for e in losses.values())
+    phrases = loss_phrases(losses)
+    if not phrases:
+        return ["- losses: none (every stream complete on its stamps' grid"
+                + (', nothing lost by the recorder)' if counted else
+                   '; no recorder counts in the bag)')]
+    # A grid sample missing without a loss is a loop's skipped tick (the stamp gaps' budget
+    # judges it); a bag without the recorder's counts cannot tell the two apart.
+    head = '**losses**' if doc.get('lost') else 'losses'
+    lines = [f'- {head}: ' + '; '.join(phrases)
+             + ('' if doc.get('lost') or not counted else
+                ' (none lost by the recorder: ticks the publishers skipped)'), '',
+             '  | topic | expected (grid) | in bag | missing | received | written | '
+             'sequence gaps | middleware lost |', '  |---|---|---|---|---|---|---|---|']
+    for topic, e in losses.items():
+        g, r = e['grid'] or {}, e['recorder'] or {}
+        lines.append(f"  | {topic} | {g.get('expected', '-')} | {g.get('in_bag', '-')} | "
+                     f"{g.get('missing', '-')} | {r.get('received', '-')} | "
+                     f"{r.get('written', '-')} | {r.get('sequence_gaps', '-')} | "
+                     f"{r.get('middleware_lost', '-')} |")
+    return lines + ['']
+
+
 def partial_text(cov: Mapping[str, Any]) -> str:
     """'partial: covers 18.6 of 40 s' of a partial case's coverage."""
     return f"partial: covers {cov['covered_s']:.1f} of {cov['duration_s']:g} s"
@@ -243,6 +295,7 @@ def markdown_sections(result: Mapping[str, Any]) -> str:
                          f'budget {deadlines.BUDGET_S * 1e3:g} ms'
                          + ('' if not doc.get('late') else ': **' + '; '.join(doc['late'])
                             + '**'))
+        lines += _loss_lines(doc)
         lines.append(_world_line(doc.get('world_start')))
         modes = doc['controller_modes']
         if modes is None:

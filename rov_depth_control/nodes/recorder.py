@@ -36,6 +36,12 @@ Missed messages are counted two ways and written to metadata.yaml's
 A message the middleware lost is usually a sequence gap too, so a topic's
 missed count is the larger of the two, not their sum.
 
+Every loss is counted per topic in ``custom_data`` (``LOSSES_KEY``, see
+:mod:`rov_depth_control.analysis.losses`): messages received from the
+middleware, written to the bag, the sequence gaps, the middleware's lost
+count, and for stamped topics the samples expected from the stamps' grid
+against those written, with the gaps' times; the close's log line names them.
+
 The bag is finalized on SIGINT and SIGTERM (they end ``spin``; the node's
 destruction in :func:`.lifecycle.run`'s ``finally`` closes the bag), after
 taking what is still queued.
@@ -69,6 +75,7 @@ from .qos import STREAM_QOS
 from .rclpy_private import parameter_overrides, RCLError, take_raw
 from .recording import (declare_parameters, message_class_of, plain, PolledEvents,
                         qos_profile_dict, subscription_qos)
+from ..analysis.losses import loss_phrases, LOSSES_KEY, StampTally, topic_losses
 from ..bag import BagWriteError, FULL_EXIT_CODE
 from ..bag.reader import SCENARIO_KEY
 from ..bag.writer import BagWriter
@@ -106,6 +113,9 @@ class Recorder(Node):
         self._last_seq: Dict[str, Optional[int]] = dict.fromkeys(self.types)
         self.sequence_gaps: Dict[str, int] = dict.fromkeys(self.types, 0)
         self.lost_events: Dict[str, int] = dict.fromkeys(self.types, 0)
+        self.received: Dict[str, int] = dict.fromkeys(self.types, 0)
+        self.written: Dict[str, int] = dict.fromkeys(self.types, 0)
+        self._tallies: Dict[str, StampTally] = {}
         group = DrainedGroup()
         # The callback would record too, were the subscription dispatched after all.
         # No event handlers: the executor would wait on them (see the module docstring).
@@ -167,11 +177,18 @@ class Recorder(Node):
         if seq is not None and seq >= _SEQUENCE_UNSUPPORTED:
             seq = None
         self._count_gap(topic, seq)
+        self.received[topic] += 1
         try:
-            self.bag.write(topic, data, log_time, sequence=seq)
+            stamp = self.bag.write(topic, data, log_time, sequence=seq)
         except BagWriteError:
             self.failed = True
             raise  # ends spin; main reports it in one line
+        self.written[topic] += 1
+        if stamp is not None:
+            tally = self._tallies.get(topic)
+            if tally is None:
+                tally = self._tallies[topic] = StampTally()
+            tally.add(stamp)
 
     def _count_gap(self, topic: str, seq: Optional[int]) -> None:
         last = self._last_seq[topic]
@@ -233,19 +250,44 @@ class Recorder(Node):
         """Messages counted as missed so far, over all topics."""
         return sum(self.missed_on(t) for t in self.types)
 
+    def losses(self) -> Dict[str, dict]:
+        """Return per topic what was received, written, missed, and the stamps' grid counts."""
+        out = {}
+        for topic in self.types:
+            tally = self._tallies.get(topic)
+            out[topic] = {'received': self.received[topic], 'written': self.written[topic],
+                          'sequence_gaps': self.sequence_gaps[topic],
+                          'middleware_lost': self.lost_events[topic],
+                          'grid': tally.result() if tally is not None else None}
+        return out
+
+    def _discard_queued(self) -> None:
+        """Take what is still queued, unwritten (the bag is full): received, not written."""
+        for topic, sub in self._subs.items():
+            for _data, info in take_raw(sub):
+                seq = info.get('publication_sequence_number')
+                self._count_gap(topic, None if seq is None or seq >= _SEQUENCE_UNSUPPORTED
+                                else seq)
+                self.received[topic] += 1
+        self.poll_events()
+
     def _finalize(self) -> List[Tuple[str, str]]:
         """Close the bag; return what to log as (level, text)."""
         if self.bag.closed:
             return []
         out: List[Tuple[str, str]] = []
-        if not self.failed:
-            try:
+        try:
+            if not self.failed:
                 self.drain()  # what arrived since the last drain
-            except BagWriteError:
-                self.failed = True  # close() raises the same error and reports it
-            except Exception as exc:  # the bag must be finalized whatever happened here
-                self.failed = True
-                out.append(('error', f'taking the last messages failed: {exc}'))
+            elif self.bag.full is not None:
+                self._discard_queued()  # counted as lost, not silently left
+        except BagWriteError:
+            self.failed = True  # close() raises the same error and reports it
+        except Exception as exc:  # the bag must be finalized whatever happened here
+            self.failed = True
+            out.append(('error', f'taking the last messages failed: {exc}'))
+        losses = self.losses()
+        self.bag.set_custom_data(LOSSES_KEY, json.dumps(losses, sort_keys=True))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'missed_messages', str(self.missed))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'sequence_gaps', json.dumps(self.sequence_gaps))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'message_lost_events',
@@ -263,6 +305,10 @@ class Recorder(Node):
             detail = ', '.join(f'{t}: {self.missed_on(t)}' for t in self.types
                                if self.missed_on(t))
             out.append(('warning', f'missed messages per topic: {detail}'))
+        phrases = loss_phrases(topic_losses({}, losses))
+        phrases += loss_phrases({t: {'grid': e['grid']} for t, e in losses.items() if e['grid']})
+        if phrases:
+            out.append(('warning', 'losses: ' + '; '.join(phrases)))
         if self.bag.full is not None:
             span = self.bag.metadata()['duration']['nanoseconds'] / 1e9
             out.append(('error', f'{self.bag.full}; the bag is finalized with '

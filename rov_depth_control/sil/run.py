@@ -23,6 +23,7 @@ from .errors import SilError
 from .probe import TopicWatch
 from .progress import Progress
 from .. import deadlines, topics
+from ..analysis.losses import loss_phrases, recorder_losses, topic_losses
 
 
 def _write_json(path: Path, doc: Mapping[str, Any]) -> str:
@@ -222,7 +223,8 @@ def _finish_case(cfg: SilConfig, case: str, run_doc: Dict[str, Any],
 
     bag = cfg.out / case
     try:
-        full = read_series(bag)
+        graph = read_series(bag, topics.GRAPH_TOPICS)
+        full = {t: s for t, s in graph.items() if t in topics.TOPICS}
         info = read_info(bag)
         seqs = bag_sequences(bag)
         reported = recorder_report(info.custom_data)
@@ -250,15 +252,39 @@ def _finish_case(cfg: SilConfig, case: str, run_doc: Dict[str, Any],
         run_doc.setdefault('warnings', []).extend(warnings)
     rec['window_start_ns'] = start
     rec['world_start'] = world = world_start(plant_statuses, start)
+    rec['losses'] = case_losses(graph, info.custom_data, start, start + cfg.n_ticks * cfg.t_c)
+    # Not ok: a message a publisher sent is not in the bag. A grid sample missing
+    # without a loss is a skipped tick (recorded; the deadline budget judges its gap).
+    lost = loss_phrases(rec['losses'], grid=False)
+    if lost and cfg.lockstep:
+        run_doc.setdefault('warnings', []).append(f"sil {case}: warning: {'; '.join(lost)}")
     if not cfg.lockstep:
         rec['deadlines'] = deadline_check(cfg, case, full, start)
-        late = list(rec['deadlines']['late'])
+        late = lost + list(rec['deadlines']['late'])
         if world['offset_s'] != 0:  # the world and the reference must share t = 0
             late.append('the world did not start with the reference' if world['t0_ns'] is None
                         else f"the world started {world['offset_s'] * 1e3:+.1f} ms from the "
                              'first reference sample')
         rec['status'] = 'degraded: ' + '; '.join(late) if late else 'ok'
     return window
+
+
+def case_losses(series: Mapping[str, Any], custom_data: Mapping[str, str], start_ns: int,
+                end_ns: int) -> Dict[str, Dict[str, Any]]:
+    """
+    Return per topic the losses of a case (:func:`.losses.topic_losses` of the analysis).
+
+    The grid is counted inside the experiment's window [start, end) (before t = 0 the
+    plant's grid may change phase, and the trajectory runs on until stopped); the
+    recorder's counts are over the whole bag.
+    """
+    import numpy as np
+
+    stamps = {}
+    for topic, s in series.items():
+        st = np.asarray(s.stamp_ns)
+        stamps[topic] = st[(st >= start_ns) & (st < end_ns)]
+    return topic_losses(stamps, recorder_losses(custom_data), origin_ns=start_ns)
 
 
 def world_lines(run_doc: Mapping[str, Any]) -> List[str]:

@@ -22,6 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import serialize_message
 
 from rov_depth_control import topics
+from rov_depth_control.analysis.losses import LOSSES_KEY
 from rov_depth_control.bag import read_info, read_series
 from rov_depth_control.bag.reader import read_scenario, read_statuses, SCENARIO_KEY
 from rov_depth_control.bag.repair import scan_mcap, ScanResult
@@ -132,6 +133,15 @@ def test_records_exactly_what_was_published(tmp_path):
     assert json.loads(info.custom_data[CUSTOM_PREFIX + 'sequence_gaps']) == \
         dict.fromkeys(topics.RECORDED_TOPICS, 0)
     assert SCENARIO_KEY not in info.custom_data  # given none: it claims none
+    # Every topic's counts: received, written, none missed, the whole grid of stamps.
+    losses = json.loads(info.custom_data[LOSSES_KEY])
+    assert set(losses) == set(topics.RECORDED_TOPICS)
+    for topic in topics.TOPICS:
+        e = losses[topic]
+        assert (e['received'], e['written'], e['sequence_gaps'], e['middleware_lost']) == \
+            (n, n, 0, 0)
+        assert (e['grid']['expected'], e['grid']['missing'], e['grid']['period_s']) == \
+            (n, 0, 0.002)
 
 
 def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
@@ -249,6 +259,9 @@ def test_counts_sequence_gaps_and_lost_messages(tmp_path):
     assert json.loads(info.custom_data[CUSTOM_PREFIX + 'sequence_gaps']) == {topics.DEPTH: 3}
     assert json.loads(info.custom_data[CUSTOM_PREFIX + 'message_lost_events']) == \
         {topics.DEPTH: 5}
+    depth = json.loads(info.custom_data[LOSSES_KEY])[topics.DEPTH]
+    assert (depth['received'], depth['written'], depth['sequence_gaps'],
+            depth['middleware_lost']) == (13, 13, 3, 5)
 
 
 def test_close_takes_what_is_still_queued(tmp_path):

@@ -15,6 +15,7 @@ import sys
 from mcap.reader import make_reader
 import pytest
 
+from rov_depth_control.analysis.losses import LOSSES_KEY
 from rov_depth_control.bag import read_info
 from rov_depth_control.bag.reader import mcap_is_complete
 
@@ -67,6 +68,10 @@ def test_a_full_disk_stops_sil_in_one_line_with_a_finalized_partial_bag(tmp_path
         assert mcap_is_complete(bag / 'none_0.mcap')
         counts = read_info(bag).counts
         assert counts == mcap_counts(bag / 'none_0.mcap') and sum(counts.values()) > 1000
+        # What came after the stop is counted as lost (received, not written), not hidden.
+        losses = json.loads(read_info(bag).custom_data[LOSSES_KEY])
+        assert sum(e['received'] - e['written'] for e in losses.values()) >= 1
+        assert all(e['written'] == counts.get(t, 0) for t, e in losses.items())
         run = json.loads((out / 'sil_run.json').read_text())
         assert run['status'] == 'failed' and run['cases']['none']['exit_codes']['recorder'] == 4
         # analyze reads it and calls it partial, with its coverage.

@@ -313,4 +313,9 @@ def test_a_stream_gap_beyond_the_budget_marks_the_case_degraded(tmp_path, sim3):
     assert gap['gap_s'] == pytest.approx(0.305) and gap['at_s'] == pytest.approx(0.995)
     assert doc['case_status']['lost'] == 'degraded: /rov/thrust lost 0.305 s at t = 0.99 s'
     assert 'lost: degraded: /rov/thrust lost 0.305 s' in r.stdout
+    # The 60 samples of the stalled controller's ticks are missing from the thrust's grid,
+    # named with their time (no recorder counts in this bag: not called a loss).
+    assert doc['bags']['lost']['losses'][topics.THRUST]['grid']['gaps'] == [
+        {'at_s': 1.0, 'missing': 60}]
+    assert '- losses: /rov/thrust misses 60 grid samples at t = 1.000 s (60)' in r.stdout
     assert 'degraded' in r.stderr
