@@ -51,3 +51,8 @@
     thruster_reverse_ratio_spread: 0.05
     estimator_thrust: commanded
     indi_delay: 0.02            # INDI pairs u with the z_ddot it caused: command + IMU latency
+    # The hull as its operator knows it (uncertain_vehicle.yaml): each seed
+    # another vehicle, mass with added mass +-20 %, quadratic drag +-30 %; the
+    # laws keep the nominal model.
+    plant_mass_scale_spread: 0.2
+    plant_drag_scale_spread: 0.3

@@ -62,7 +62,8 @@ def add_arguments(parser) -> None:
                              'CPU)')
     parser.add_argument('--threshold', type=float, default=cmp.PRACTICAL_THRESHOLD,
                         metavar='M', help='depth differences below this are equal in practice '
-                                          "(default %(default)s m, a Bar30's resolution)")
+                                          "(default %(default)s m, a Bar30 reading's RMS "
+                                          'noise)')
     parser.add_argument('--keep-initial-error', action='store_true',
                         help="start from each scenario's initial state (default: on the "
                              'reference, so no controller is scored on an initial step)')
@@ -70,8 +71,9 @@ def add_arguments(parser) -> None:
                         help='each controller over its main gains: Pareto fronts of steady '
                              'error against thrust chatter and energy (sweep.md, sweep_*.png)')
     parser.add_argument('--delay-margin', action='store_true',
-                        help='the smallest measurement_delay at which each loop fails, by '
-                             'bisection (margins.md)')
+                        help="the smallest delay added to the scenario's measurement_delay at "
+                             'which each loop fails (unstable, saturated on more than 1%% of '
+                             'its ticks, or its error doubled), by bisection (margins.md)')
     parser.add_argument('--scheduler', metavar='ADDRESS',
                         help='a Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: local '
                              'processes, nothing to start)')
