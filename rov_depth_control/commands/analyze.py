@@ -64,11 +64,11 @@ def run(args) -> int:
         duration, source = analyze_bags.scenario_duration(bag, info, args.duration)
         durations.add(duration)
         cases[label] = window(series, duration)
-        cov = analyze_bags.coverage(series, duration)
+        cov = analyze_bags.coverage(series, duration, analyze_bags.experiment_start(bag, info))
         modes = None
         if statuses is not None and cov['start_ns'] is not None:
             # Episodes up to the end of the window, or of what a partial bag covers.
-            span = cov['covered_s'] if duration is None or cov['partial'] else duration
+            span = cov['to_s'] if duration is None or cov['partial'] else duration
             modes = analyze_bags.mode_episodes(statuses, cov['start_ns'],
                                                cov['start_ns'] + int(round(span * 1e9)))
         gaps = analyze_bags.stream_gaps(series, cov, duration)

@@ -95,7 +95,27 @@ def _period_ns(stamps: np.ndarray) -> int:
     return int(np.median(steps)) if steps.size else 0
 
 
-def coverage(series: Mapping[str, Series], duration_s: Optional[float]) -> Dict[str, Any]:
+def experiment_start(bag_dir: Path, info: BagInfo) -> Optional[int]:
+    """
+    Return the experiment's t = 0 from the bag's /rov/reference/start (latched), or None.
+
+    A recorder that joined late (restarted) still has it; its first reference
+    sample is not t = 0.
+    """
+    from ..bag import BagError, read_series
+
+    if not info.counts.get(topics.REFERENCE_START):
+        return None
+    try:
+        start = read_series(bag_dir, {topics.REFERENCE_START: topics.REFERENCE_START_TYPE})
+    except BagError:
+        return None
+    st = start[topics.REFERENCE_START].stamp_ns
+    return int(st[0]) if len(st) else None
+
+
+def coverage(series: Mapping[str, Series], duration_s: Optional[float],
+             t0_ns: Optional[int] = None) -> Dict[str, Any]:
     """
     How much of the Table 1 window the bag's reference, state and thrust cover.
 
@@ -112,21 +132,26 @@ def coverage(series: Mapping[str, Series], duration_s: Optional[float]) -> Dict[
         topic -> Series of one bag (not yet cut to the window).
     duration_s : float or None
         The scenario's duration [s].
+    t0_ns : int, optional
+        The experiment's t = 0 (:func:`experiment_start`), when the bag has it:
+        the window starts there, not at the bag's first reference sample.
 
     Returns
     -------
     dict
-        ``start_ns`` (the first reference stamp, None without reference),
-        ``duration_s``, ``covered_s`` and ``partial`` (None when the duration
+        ``start_ns`` (t = 0, or the first reference stamp; None without
+        reference), ``duration_s``, ``covered_s``, ``from_s`` and ``to_s``
+        (what is covered, from t = 0) and ``partial`` (None when the duration
         is unknown).
 
     """
     ref = series.get(topics.REF_DEPTH)
     out: Dict[str, Any] = {'start_ns': None, 'duration_s': duration_s, 'covered_s': 0.0,
+                           'from_s': 0.0, 'to_s': 0.0,
                            'partial': None if duration_s is None else True}
     if ref is None or not len(ref.stamp_ns):
         return out
-    t0 = int(by_stamp(ref).stamp_ns[0])
+    t0 = int(by_stamp(ref).stamp_ns[0]) if t0_ns is None else int(t0_ns)
     end = None if duration_s is None else t0 + int(round(duration_s * NS))
     begin, finish, slack = t0, None, 0
     for topic in topics.REQUIRED_FOR_TABLE1:
@@ -145,9 +170,11 @@ def coverage(series: Mapping[str, Series], duration_s: Optional[float]) -> Dict[
     covered = max(0, (finish if finish is not None else t0) - begin)
     if end is not None:
         covered = min(covered, end - t0)
-    out.update(start_ns=t0, covered_s=covered / NS)
+    out.update(start_ns=t0, covered_s=covered / NS, from_s=(begin - t0) / NS,
+               to_s=(begin - t0 + covered) / NS)
     if duration_s is not None:
         out['partial'] = covered < end - t0 - slack
+        out['late_start'] = begin - t0 > slack
     return out
 
 
@@ -161,7 +188,7 @@ def stream_gaps(series: Mapping[str, Series], cov: Mapping[str, Any],
     if cov['start_ns'] is None:
         return {}
     start = cov['start_ns']
-    span = cov['covered_s'] if duration_s is None or cov['partial'] else duration_s
+    span = cov['to_s'] if duration_s is None or cov['partial'] else duration_s
     periods = {t: _period_ns(np.asarray(s.stamp_ns)) for t, s in series.items()
                if t in topics.TOPICS and len(s.stamp_ns) > 1}
     return deadlines.stream_gaps(series, {t: p for t, p in periods.items() if p > 0}, start,
@@ -182,7 +209,7 @@ def bag_losses(series: Mapping[str, Series], info: BagInfo, cov: Mapping[str, An
     for topic, s in series.items():
         st = np.asarray(s.stamp_ns)
         if start is not None:
-            span = cov['covered_s'] if duration_s is None or cov['partial'] else duration_s
+            span = cov['to_s'] if duration_s is None or cov['partial'] else duration_s
             st = st[(st >= start) & (st < start + int(round(span * NS)))]
         stamps[topic] = st
     return topic_losses(stamps, recorder_losses(info.custom_data), origin_ns=start)
@@ -216,7 +243,15 @@ def _loss_lines(doc: Mapping[str, Any]) -> List[str]:
 
 
 def partial_text(cov: Mapping[str, Any]) -> str:
-    """'partial: covers 18.6 of 40 s' of a partial case's coverage."""
+    """
+    Say what of the window a partial case covers.
+
+    'partial: covers 18.6 of 40 s', or for a bag that starts after t = 0 (a
+    restarted recorder's) 'partial: covers t = 12.3 to 40.0 s of 40 s'.
+    """
+    if cov.get('late_start'):
+        return (f"partial: covers t = {cov['from_s']:.1f} to {cov['to_s']:.1f} s of "
+                f"{cov['duration_s']:g} s")
     return f"partial: covers {cov['covered_s']:.1f} of {cov['duration_s']:g} s"
 
 

@@ -42,6 +42,11 @@ middleware, written to the bag, the sequence gaps, the middleware's lost
 count, and for stamped topics the samples expected from the stamps' grid
 against those written, with the gaps' times; the close's log line names them.
 
+With ``if_exists:=next`` a ``bag_path`` that holds a bag already (a recorder
+killed and restarted by a supervisor with the same parameters) gets a new bag
+beside it, ``<bag_path>.1``, ``.2``, ...; the one before is never touched (a
+killed recorder's is made readable by ``rov-depth bag-repair``).
+
 The bag is finalized on SIGINT and SIGTERM (they end ``spin``; the node's
 destruction in :func:`.lifecycle.run`'s ``finally`` closes the bag), after
 taking what is still queued.
@@ -73,8 +78,8 @@ from .lifecycle import run
 from .loops import DrainedGroup
 from .qos import STREAM_QOS
 from .rclpy_private import parameter_overrides, RCLError, take_raw
-from .recording import (declare_parameters, message_class_of, plain, PolledEvents,
-                        qos_profile_dict, subscription_qos)
+from .recording import (declare_parameters, message_class_of, next_bag_path, plain,
+                        PolledEvents, qos_profile_dict, subscription_qos)
 from ..analysis.losses import loss_phrases, LOSSES_KEY, StampTally, topic_losses
 from ..bag import BagWriteError, FULL_EXIT_CODE
 from ..bag.reader import SCENARIO_KEY
@@ -100,7 +105,9 @@ class Recorder(Node):
         classes = {name: message_class_of(msgtype) for name, msgtype in cfg.topics}
         self.types: Dict[str, str] = dict(cfg.topics)
 
-        self.bag = BagWriter(cfg.bag_path, flush_interval=cfg.flush_interval,
+        # A supervisor's restart (same parameters) must not lose the bag before it.
+        bag_path = next_bag_path(cfg.bag_path) if cfg.if_exists == 'next' else cfg.bag_path
+        self.bag = BagWriter(bag_path, flush_interval=cfg.flush_interval,
                              keep_free=cfg.keep_free)
         # The scenario as given to this node (not its defaults: a recorder on another
         # system must not claim one), for the analysis' Table 1 window.
@@ -130,7 +137,7 @@ class Recorder(Node):
         # Steady clock: under use_sim_time a paused simulation must not stop the draining.
         self._drain_timer = self.create_timer(cfg.drain_period, self.drain,
                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f'recording {len(self.types)} topics to {cfg.bag_path} '
+        self.get_logger().info(f'recording {len(self.types)} topics to {bag_path} '
                                f'(flush every {cfg.flush_interval:g} s)')
 
     # -- taking messages --

@@ -6,6 +6,7 @@ The :class:`~.recorder.Recorder` node's setup, apart from the recording itself.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import List, NamedTuple, Tuple
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
@@ -19,6 +20,7 @@ from ..bag.writer import DEFAULT_FLUSH_INTERVAL, DEFAULT_KEEP_FREE, qos_dict
 from ..core.params import ParameterError
 
 DEFAULT_DRAIN_PERIOD = 0.05  # [s]
+IF_EXISTS = ('refuse', 'next')
 # Latched topics: transient local like their publishers (a volatile subscription would
 # miss the state latched before it matched), with room for every change between drains.
 LATCHED_RECORD_QOS = QoSProfile(history=STATUS_QOS.history, depth=100,
@@ -135,6 +137,7 @@ class RecorderParams(NamedTuple):
     latched: bool
     topics: List[Tuple[str, str]]  # (topic, type)
     keep_free: int  # [bytes]
+    if_exists: str  # 'refuse' or 'next'
 
 
 def _declare_period(node, name: str, default: float, top: float, description: str) -> float:
@@ -189,9 +192,34 @@ def declare_parameters(node) -> RecorderParams:
             description="[bytes] free space kept on the bag's filesystem beside the room "
                         'finalizing the bag needs: below it the recorder stops and '
                         'finalizes the bag (exit code 4)')).value
+    if_exists = node.declare_parameter(
+        'if_exists', 'refuse', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="what a bag_path that exists and is not empty gets: 'refuse' (exit "
+                        "1) or 'next', a new bag beside it, <bag_path>.1, .2, ..., never "
+                        'overwriting it (a recorder restarted by a supervisor)')).value
+    if if_exists not in IF_EXISTS:
+        raise ParameterError(f"parameter 'if_exists' = {if_exists!r} is not one of "
+                             f"{', '.join(IF_EXISTS)}")
     if not bag_path:
         raise ParameterError("parameter 'bag_path' is required: the output bag directory")
     if keep_free < 0:
         raise ParameterError(f"parameter 'keep_free' = {keep_free} is negative")
     return RecorderParams(bag_path, flush_interval, drain_period, latched,
-                          parse_topics(list(entries)), keep_free)
+                          parse_topics(list(entries)), keep_free, if_exists)
+
+
+def next_bag_path(bag_path: str) -> str:
+    """
+    Return ``bag_path`` if it is free (missing or an empty directory), else the first free ``.N``.
+
+    A restarted recorder's bag goes beside the one before, which stays as it is.
+    """
+    def free(p: Path) -> bool:
+        return not p.exists() or (p.is_dir() and not any(p.iterdir()))
+
+    path = Path(bag_path)
+    n = 0
+    while not free(path if n == 0 else path.with_name(f'{path.name}.{n}')):
+        n += 1
+    return str(path if n == 0 else path.with_name(f'{path.name}.{n}'))

@@ -66,6 +66,8 @@ class CaseRun:
         over: Dict[str, Any] = {}
         if name == 'recorder':
             over['bag_path'] = str(self.bag_dir)
+            # Restarted (by a supervisor), it records into <case>.1 beside the first bag.
+            over['if_exists'] = 'next'
         else:
             # The case's law (controller node) and estimator (estimator node).
             over['law'], over['estimator'] = CONTROLLERS[self.case]

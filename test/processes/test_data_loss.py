@@ -83,3 +83,69 @@ def test_a_full_disk_stops_sil_in_one_line_with_a_finalized_partial_bag(tmp_path
             'coverage']
         assert cov['partial'] and 0 < cov['covered_s'] < 20, cov
         assert f"holds {cov['covered_s']:.1f} of the run's 20 s" in errors[0]  # sil agrees
+
+
+def test_a_restarted_recorder_writes_a_second_bag_and_analyze_names_the_gap(tmp_path):
+    import signal
+
+    import domain_coordinator
+    import yaml
+
+    from rov_depth_control import topics
+    from rov_depth_control.bag.repair import BACKUP_SUFFIX, repair_bag
+    from rov_depth_control.sil.bags import recorded_topics
+    from rov_depth_control.sil.case import CaseRun
+    from rov_depth_control.sil.config import prepare, write_params_file
+
+    duration, kill_at = 8.0, 3.0
+    out = tmp_path / 'out'
+    out.mkdir()
+    params = out / 'low.yaml'  # low rates: the graph, a restart and the test fit 2 cores
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'plant_rate': 100.0, 'control_rate': 50.0}}}))
+    cfg = prepare(out, ['none'], params, {'duration': duration}, timeout=20.0)
+    write_params_file(cfg.params_file, cfg.scenario)
+    first, second = out / 'none', out / 'none.1'
+    with domain_coordinator.domain_id() as dom:
+        with CaseRun(cfg, 'none', dom, extra_params={'recorder': {'flush_interval': 0.2}}) as cr:
+            cr.start_graph()
+            cr.start_trajectory()
+            ref = cr.probe.watches[topics.REF_DEPTH]
+            cr.probe.wait_for(lambda: ref.last_ns and ref.last_ns - cr.t0_ns > kill_at * 1e9,
+                              20.0, f'{kill_at:g} s of the run', cr.sup)
+            assert cr.sup.kill('recorder', signal.SIGKILL) == -signal.SIGKILL
+            killed_at = (ref.last_ns - cr.t0_ns) / 1e9
+            left = (first / 'none_0.mcap').read_bytes()
+            cr.start_node('recorder')  # as a supervisor would: the same parameters
+            need = (topics.DEPTH, topics.THRUST, topics.REF_DEPTH)
+            cr.probe.wait_for(lambda: all(map(recorded_topics(second).get, need)), 20.0,
+                              'the restarted recorder recording', cr.sup)
+            restarted_at = (ref.last_ns - cr.t0_ns) / 1e9
+            cr.run_realtime()
+    # The first bag is the killed recorder's, untouched by the second one.
+    assert (first / 'none_0.mcap').read_bytes() == left
+    repair_bag(first)
+    assert (first / f'none_0.mcap{BACKUP_SUFFIX}').read_bytes() == left
+    ana = subprocess.run([str(ROV_DEPTH), 'analyze', str(first), str(second), '--out',
+                          str(tmp_path / 'analysis')], capture_output=True, text=True,
+                         timeout=120)
+    assert ana.returncode == 0, ana.stderr
+    doc = json.loads((tmp_path / 'analysis' / 'table1.json').read_text())
+    a, b = doc['bags']['none']['coverage'], doc['bags']['none.1']['coverage']
+    assert a['start_ns'] == b['start_ns'] == cr.t0_ns  # one experiment, one t = 0
+    # The first covers t = 0 to the kill, less what was not flushed yet (0.2 s); the
+    # second from its restart to the end; between them, the restart's gap only.
+    assert a['partial'] and a['from_s'] == 0.0 and killed_at - 0.5 < a['to_s'] <= killed_at, a
+    assert b['partial'] and killed_at < b['from_s'] <= restarted_at, (b, restarted_at)
+    assert b['to_s'] == pytest.approx(duration, abs=0.02), b
+    status = doc['case_status']
+    assert status['none'].startswith(f"partial: covers {a['covered_s']:.1f} of {duration:g} s")
+    assert status['none.1'].startswith(f"partial: covers t = {b['from_s']:.1f} to "
+                                       f'{duration:.1f} s of {duration:g} s')
+    # ... and the second bag's streams start with that gap, named at t = 0 (each stream
+    # from when the new recorder matched its publisher; the last of them begins the cover).
+    gaps = doc['bags']['none.1']['stream_gaps']
+    assert all(g['at_s'] == 0.0 and g['gap_s'] <= b['from_s'] + 0.03 for g in gaps.values())
+    assert max(g['gap_s'] for g in gaps.values()) == pytest.approx(b['from_s'], abs=0.03)
+    assert 'degraded: ' in status['none.1'] and 's at t = 0.00 s' in status['none.1']
+    assert 'degraded' not in status['none']
