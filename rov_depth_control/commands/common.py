@@ -8,7 +8,7 @@ import tempfile
 from typing import List
 
 from ..cli import UsageError
-from ..core.controllers import CONTROLLERS, PAPER_CASES
+from ..core.controllers import check, CONTROLLERS, PAPER_CASES
 
 
 def add_scenario_arguments(parser) -> None:
@@ -18,8 +18,9 @@ def add_scenario_arguments(parser) -> None:
                         help='ROS 2 parameters YAML overriding config/default.yaml')
     parser.add_argument('--controllers', '--estimators', dest='controllers',
                         default=','.join(PAPER_CASES), metavar='LIST',
-                        help="comma-separated cases: the paper's estimators with Eq. 4, or "
-                             f"baselines ({', '.join(CONTROLLERS)}; default: %(default)s)")
+                        help="comma-separated cases: the paper's estimators with Eq. 4, "
+                             "baselines or installed plugins' "
+                             f"({', '.join(CONTROLLERS)}; default: %(default)s)")
     parser.add_argument('--seed', type=int, metavar='N', help='noise seed (default: from params)')
     parser.add_argument('--duration', type=float, metavar='S',
                         help='simulated duration in seconds (default: from params)')
@@ -32,9 +33,11 @@ def controller_list(text: str) -> List[str]:
         raise UsageError('--controllers is empty')
     if names == ['all']:
         return list(CONTROLLERS)
-    unknown = [n for n in names if n not in CONTROLLERS]
-    if unknown:
-        raise UsageError(f"unknown controller '{unknown[0]}' (known: {', '.join(CONTROLLERS)})")
+    for name in names:
+        try:
+            check(name)  # unknown, or an installed plugin left out: one line saying which
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     if len(set(names)) != len(names):
         raise UsageError('--controllers names a case twice')
     return names

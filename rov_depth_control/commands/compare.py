@@ -27,7 +27,7 @@ from .common import controller_list, writable_dir
 from ..cli import UsageError
 from ..compare import compiled, engine, executors, report, summary as cmp
 from ..compare.tasks import ChunkTask
-from ..core import controllers, params
+from ..core import controllers, params, plugins
 
 
 MATRIX_SEEDS = 1000
@@ -129,6 +129,38 @@ def _baseline_steps_per_s(n_seeds: int) -> Dict[str, float]:
     return out
 
 
+def fly_chunk(task: ChunkTask):
+    """
+    Return compiled.run_chunk(task); a plugin's failure as one line naming it.
+
+    Module-level, so that the workers (local processes, Dask) can run it.
+    """
+    with plugins.failures_named(task.controller, f" in scenario '{task.scenario}'"):
+        return compiled.run_chunk(task)
+
+
+def _engine_lines(results, scenarios, names, overrides, keep_initial) -> Dict[str, Dict]:
+    """
+    Return, per plugin controller, its engine and its seconds per cell (the chunks' sum).
+
+    A plugin flies the numpy engine: the compiled kernels hold only the
+    built-in laws and estimators (compiled.supported).
+    """
+    reg = plugins.registry()
+    out = {}
+    for c in names:
+        plugin = next((reg.plugin(n) for n in controllers.CONTROLLERS[c]
+                       if reg.plugin(n) is not None), None)
+        if plugin is None:
+            continue
+        compiled_cells = sum(compiled.supported(engine.chunk_values(ChunkTask(
+            s, c, (1,), False, overrides, not keep_initial))) for s in scenarios)
+        wall = sum(r.wall_s for r in results if r.controller == c)
+        out[c] = {'plugin': plugin.label, 'compiled_cells': compiled_cells,
+                  'cells': len(scenarios), 's_per_cell': wall / len(scenarios)}
+    return out
+
+
 def run(args) -> int:
     overrides = () if args.duration is None else (('duration', args.duration),)
     scenarios = scenario_list(args.scenarios, overrides)
@@ -171,10 +203,15 @@ def run(args) -> int:
           f'= {len(tasks)} tasks on {where}', file=sys.stderr)
     from tqdm import tqdm
     t0 = time.perf_counter()
-    with tqdm(total=len(tasks), unit='chunk', file=sys.stderr, mininterval=1.0) as bar:
-        results = list(executors.run_tasks(compiled.run_chunk, tasks, args.scheduler,
-                                           args.workers, lambda _r: bar.update()))
+    try:
+        with tqdm(total=len(tasks), unit='chunk', file=sys.stderr, mininterval=1.0) as bar:
+            results = list(executors.run_tasks(fly_chunk, tasks, args.scheduler,
+                                               args.workers, lambda _r: bar.update()))
+    except plugins.PluginFailure as exc:
+        print(f'rov-depth compare: error: {exc}', file=sys.stderr)
+        return 1
     wall = time.perf_counter() - t0
+    engines = _engine_lines(results, scenarios, names, overrides, args.keep_initial_error)
     # The matrix's memory, before the baseline below and the figures add theirs.
     rss = {'this_process': _rss_mib(resource.RUSAGE_SELF),
            'largest_chunk_process': max(r.peak_rss_mib for r in results)}
@@ -199,9 +236,15 @@ def run(args) -> int:
         'chunk_steps_per_s_per_worker': steps / sum(r.wall_s for r in results),
         'baseline_chunk_steps_per_s': baseline,
         'peak_rss_mib': rss,
+        'plugins': engines,
         'scenario_files': {labels[s]: str(params.scenario_file(s)) for s in scenarios},
     }
     report.write_compare(out, cells, summary, limits, meta, args.workers or os.cpu_count() or 1)
+    for c, e in engines.items():  # the plugins: which engine flew them, how fast
+        where = ('numpy engine (not compiled)' if not e['compiled_cells'] else
+                 f"compiled in {e['compiled_cells']} of {e['cells']} scenarios")
+        print(f"{c}: {where}, {e['s_per_cell']:.3g} s per cell ({e['plugin']})",
+              file=sys.stderr)
     # The answer on the terminal; the tables are in compare.md.
     print('\n'.join(report.answer_lines(summary)))
     print(f'compare: {steps / 1e6:.0f} M plant steps in {wall:.1f} s: {steps / wall / 1e6:.1f} M '

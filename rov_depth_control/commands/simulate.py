@@ -10,6 +10,7 @@ from ..analysis.report import write_report
 from ..analysis.series import from_simulation
 from ..cli import UsageError
 from ..core.params import load_scenario
+from ..core.plugins import failures_named, PluginFailure
 from ..core.simulation import simulate
 
 
@@ -34,7 +35,12 @@ def run(args) -> int:
     series = {}
     for case in cases:
         t0 = time.perf_counter()
-        series[case] = from_simulation(simulate(scenario, case))
+        try:
+            with failures_named(case):  # a plugin's failure: one line naming it
+                series[case] = from_simulation(simulate(scenario, case))
+        except PluginFailure as exc:
+            print(f'rov-depth simulate: error: {exc}', file=sys.stderr)
+            return 1
         if args.bags:
             from ..bag.export import write_series_bag
             write_series_bag(out / 'bags' / case, series[case])
@@ -48,7 +54,12 @@ def run(args) -> int:
 def _montecarlo(out, scenario, cases, n_seeds) -> int:
     from ..analysis.montecarlo import markdown, run_montecarlo, write_montecarlo
     t0 = time.perf_counter()
-    mc = run_montecarlo(scenario, cases, n_seeds)
+    try:
+        with failures_named(cases):
+            mc = run_montecarlo(scenario, cases, n_seeds)
+    except PluginFailure as exc:
+        print(f'rov-depth simulate: error: {exc}', file=sys.stderr)
+        return 1
     print(f'{n_seeds} seeds x {len(cases)} cases in {time.perf_counter() - t0:.1f} s',
           file=sys.stderr)
     write_montecarlo(out, mc, dict(scenario, estimator=None))

@@ -263,14 +263,29 @@ ESTIMATORS: Dict[str, Callable[..., Estimator]] = {
 }
 
 
+def registry() -> Dict[str, Callable[..., Estimator]]:
+    """Return every estimator by name: the built-in ones, then the installed plugins'."""
+    from . import plugins  # here: plugins imports params, which imports this module
+    found = plugins.registry().estimators
+    return {**ESTIMATORS, **{n: p.cls for n, p in found.items()}} if found else ESTIMATORS
+
+
 def parameters(kind: str) -> Tuple[str, ...]:
-    """Return the scenario names the estimator ``kind`` reads (its classes' OWN_PARAMETERS)."""
-    mro = reversed(ESTIMATORS[kind].__mro__)
-    return tuple(dict.fromkeys(n for c in mro for n in vars(c).get('OWN_PARAMETERS', ())))
+    """Return the scenario names estimator ``kind`` reads (OWN_PARAMETERS, NEW_PARAMETERS)."""
+    cls = ESTIMATORS[kind] if kind in ESTIMATORS else registry()[kind]  # no plugins at import
+    mro = list(reversed(cls.__mro__))
+    names = [n for c in mro for n in vars(c).get('OWN_PARAMETERS', ())]
+    names += [p.name for c in mro for p in vars(c).get('NEW_PARAMETERS', ())]  # a plugin's
+    return tuple(dict.fromkeys(names))
 
 
-# Every scenario name an estimator reads, in a stable order.
+# Every scenario name a built-in estimator reads, in a stable order.
 PARAMETERS = tuple(dict.fromkeys(n for kind in ESTIMATORS for n in parameters(kind)))
+
+
+def all_parameters() -> Tuple[str, ...]:
+    """Return every scenario name an estimator reads, the plugins' included."""
+    return tuple(dict.fromkeys(n for kind in registry() for n in parameters(kind)))
 
 
 def make_estimator(kind: str, values: Mapping[str, Any], batch=None) -> Estimator:
@@ -280,7 +295,8 @@ def make_estimator(kind: str, values: Mapping[str, Any], batch=None) -> Estimato
     Parameters
     ----------
     kind : str
-        A key of :data:`ESTIMATORS` ('none', 'perceptron', 'rbf_gd', ...).
+        A name of :func:`registry`: :data:`ESTIMATORS` ('none', 'perceptron', ...) or a
+        plugin's (core/plugins.py).
     values : mapping
         Scenario parameters (see :mod:`.params`).
     batch : int or None
@@ -294,6 +310,8 @@ def make_estimator(kind: str, values: Mapping[str, Any], batch=None) -> Estimato
     ------
     ValueError
         ``kind`` is not registered (the message lists the known ones).
+    PluginError
+        ``kind`` is an installed plugin that was left out, or its constructor raised.
 
     Examples
     --------
@@ -323,8 +341,15 @@ def make_estimator(kind: str, values: Mapping[str, Any], batch=None) -> Estimato
     ValueError: unknown estimator 'kalman' (known: none, perceptron, ...)
 
     """
-    try:
-        cls = ESTIMATORS[kind]
-    except KeyError:
-        raise ValueError(f"unknown estimator '{kind}' (known: {', '.join(ESTIMATORS)})") from None
-    return cls(values, batch)
+    cls = ESTIMATORS.get(kind)
+    if cls is not None:
+        return cls(values, batch)
+    from . import plugins
+    reg = plugins.registry()
+    plugin = reg.estimators.get(kind)
+    if plugin is None:
+        why = reg.problem('estimator', kind)  # an installed plugin left out, and why
+        if why:
+            raise plugins.PluginError(why)
+        raise ValueError(f"unknown estimator '{kind}' (known: {', '.join(registry())})")
+    return plugins.built(plugin, values, batch)

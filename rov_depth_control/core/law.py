@@ -15,7 +15,7 @@ name through :data:`LAWS`; their default gains follow one tuning rule
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Tuple
 
 from .ardusub import ArduSub, ArduSubCascade
 from .elementwise import ops_for
@@ -179,13 +179,32 @@ class SlidingMode:
 
 LAWS = {cls.name: cls for cls in (FeedbackLinearization, Pid, SlidingMode, ArduSub,
                                   ArduSubCascade)}
-# Every scenario name a law reads (each law's PARAMETERS), in a stable order.
+# Every scenario name a built-in law reads (each law's PARAMETERS), in a stable order.
 PARAMETERS = tuple(dict.fromkeys(n for cls in LAWS.values() for n in cls.PARAMETERS))
+
+
+def registry():
+    """Return every law class by name: the built-in ones, then the installed plugins'."""
+    from . import plugins  # here: plugins imports params, which imports this module
+    found = plugins.registry().laws
+    return {**LAWS, **{n: p.cls for n, p in found.items()}} if found else LAWS
+
+
+def parameters(name: str) -> Tuple[str, ...]:
+    """Return the scenario names law ``name`` reads (PARAMETERS, a plugin's NEW_PARAMETERS)."""
+    cls = LAWS[name] if name in LAWS else registry()[name]
+    return tuple(dict.fromkeys(tuple(cls.PARAMETERS) + tuple(
+        p.name for p in getattr(cls, 'NEW_PARAMETERS', ()))))
+
+
+def all_parameters() -> Tuple[str, ...]:
+    """Return every scenario name a law reads, the plugins' included."""
+    return tuple(dict.fromkeys(n for name in registry() for n in parameters(name)))
 
 
 def make_law(values: Mapping[str, Any], batch=None):
     """
-    Build the law named by ``values['law']`` (a key of :data:`LAWS`); unknown names are refused.
+    Build the law named by ``values['law']`` (a name of :func:`registry`); others are refused.
 
     Parameters
     ----------
@@ -196,12 +215,14 @@ def make_law(values: Mapping[str, Any], batch=None):
 
     Returns
     -------
-    FeedbackLinearization, Pid, SlidingMode, ArduSub or ArduSubCascade
+    FeedbackLinearization, Pid, SlidingMode, ArduSub, ArduSubCascade or a plugin's law
 
     Raises
     ------
     ValueError
-        ``values['law']`` is not in :data:`LAWS` (the message lists the known ones).
+        ``values['law']`` is no law's name (the message lists the known ones).
+    PluginError
+        It names an installed plugin that was left out, or whose constructor raised.
 
     Examples
     --------
@@ -218,8 +239,15 @@ def make_law(values: Mapping[str, Any], batch=None):
 
     """
     name = values['law']
-    try:
-        cls = LAWS[name]
-    except KeyError:
-        raise ValueError(f"unknown law '{name}' (known: {', '.join(LAWS)})") from None
-    return cls(values, batch)
+    cls = LAWS.get(name)
+    if cls is not None:
+        return cls(values, batch)
+    from . import plugins
+    reg = plugins.registry()
+    plugin = reg.laws.get(name)
+    if plugin is None:
+        why = reg.problem('law', name)  # an installed plugin left out, and why
+        if why:
+            raise plugins.PluginError(why)
+        raise ValueError(f"unknown law '{name}' (known: {', '.join(registry())})")
+    return plugins.built(plugin, values, batch)

@@ -9,6 +9,7 @@ Default values are not written here: they live in ``config/default.yaml``
 
 from __future__ import annotations
 
+from collections.abc import Mapping as _Mapping
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -235,7 +236,36 @@ _SPECS += tuple(ParamSpec(variations.spread_name(n), 'float',
                           '[value - spread, value + spread] (0: every seed the same; '
                           f'unit of {n})', 0.0, 1e6) for n in variations.VARIED)
 
-SPECS: Dict[str, ParamSpec] = {s.name: s for s in _SPECS}
+BUILTIN_SPECS: Dict[str, ParamSpec] = {s.name: s for s in _SPECS}
+
+
+class _WithPlugins(_Mapping):
+    """
+    The built-in table with the installed plugins' parameters and names (core/plugins.py).
+
+    Read through on every access: the plugins are found on first use, not at
+    import, and :func:`.plugins.refresh` takes effect everywhere at once.
+    """
+
+    @staticmethod
+    def _table() -> Mapping[str, ParamSpec]:
+        from . import plugins  # here: plugins imports this module
+        return plugins.registry().specs
+
+    def __getitem__(self, name: str) -> ParamSpec:
+        return self._table()[name]
+
+    def __contains__(self, name) -> bool:
+        return name in self._table()
+
+    def __iter__(self):
+        return iter(self._table())
+
+    def __len__(self) -> int:
+        return len(self._table())
+
+
+SPECS: Mapping[str, ParamSpec] = _WithPlugins()
 
 
 def validate(name: str, value: Any) -> Any:
@@ -243,6 +273,17 @@ def validate(name: str, value: Any) -> Any:
     spec = SPECS.get(name)
     if spec is None:
         raise ParameterError(f"unknown parameter '{name}' (known: {', '.join(sorted(SPECS))})")
+    if name in ('estimator', 'law') and isinstance(value, str) and value not in spec.choices:
+        from . import plugins
+        why = plugins.registry().problem(name, value)  # an installed plugin left out
+        if why:
+            raise plugins.PluginError(why)
+    return check_value(spec, value)
+
+
+def check_value(spec: ParamSpec, value: Any) -> Any:
+    """Return ``value`` converted to ``spec``'s type, or raise :class:`ParameterError`."""
+    name = spec.name
     if spec.type == 'str':
         if not isinstance(value, str) or (spec.choices and value not in spec.choices):
             raise ParameterError(f"parameter '{name}' = {value!r} is not {spec.range_text()}")
@@ -311,10 +352,12 @@ def defaults() -> Dict[str, Any]:
     """
     Return the default scenario, from ``config/default.yaml``.
 
-    Every parameter has a value there.
+    Every parameter has a value there, but an installed plugin's, whose default is its own.
     """
+    from . import plugins
     from .params_file import read_params_file  # it validates with this module's table
     values = read_params_file(default_params_path())
+    values.update(plugins.registry().defaults)  # the plugins' own, which the file lacks
     missing = sorted(set(SPECS) - set(values))
     if missing:
         raise ParameterError(f"config/default.yaml lacks parameters: {', '.join(missing)}")

@@ -13,7 +13,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PATHS = ['rov_depth_control', 'test', 'scripts', 'launch', 'setup.py']
+# examples/: the packages' sources and tests (not a build/ an install there leaves)
+PATHS = ['rov_depth_control', 'test', 'scripts', 'launch', 'setup.py',
+         'examples/rov_lowpass_observer/rov_lowpass_observer',
+         'examples/rov_lowpass_observer/test']
 
 
 @pytest.fixture
