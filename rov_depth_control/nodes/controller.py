@@ -44,11 +44,24 @@ from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
 from .. import timing_log, topics
 from ..cdr import encode
-from ..core import law, modes, schedule
+from ..core import law, modes, plugins, schedule
 from ..core.schedule import NS
 
-LAW_PARAMS = ('law',) + law.PARAMETERS  # a change restarts the law (``law`` is read-only)
-SCENARIO = tuple(dict.fromkeys(LAW_PARAMS + ('control_rate', 'plant_rate', 'duration')))
+# The status of a tick whose law raised: zero thrust, as for a non-finite command.
+SAFE_LAW_FAILED = 'safe: law failed'
+
+
+def scenario_parameters():
+    """
+    Return (the names whose change restarts the law, every scenario name declared).
+
+    Every law's, the installed plugins' included (core/plugins.py); ``law``
+    itself is read-only.
+    """
+    restart = ('law',) + law.all_parameters()
+    return restart, tuple(dict.fromkeys(restart + ('control_rate', 'plant_rate', 'duration')))
+
+
 STATE_TIMEOUT = node_param(
     'state_timeout', 'float',
     'watchdog: with no finite state sample newer than this, command zero thrust [s]',
@@ -75,9 +88,11 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
-        self.params = NodeParameters(self, SCENARIO, EXTRA, self._on_params)
+        self.restart_params, scenario = scenario_parameters()
+        self.params = NodeParameters(self, scenario, EXTRA, self._on_params)
         v = self.params.values
-        self.law = law.make_law(v)
+        self.law = law.make_law(v)  # PluginError: exit 2
+        self.law_failures = 0
         self.t_p = schedule.period_ns(v['plant_rate'])
         self.t_c = schedule.period_ns(v['control_rate'])
         self.lockstep = v['lockstep']
@@ -159,7 +174,14 @@ class ControllerNode(Node):
 
     def _command(self, t_ns: int, state, mode: modes.Mode) -> None:
         """Publish u of tick ``t_ns`` in ``mode`` with state (z, z_dot) (None: safe output)."""
-        u, status = modes.thrust(mode, state, self.law)
+        try:
+            u, status = modes.thrust(mode, state, self.law)
+        except Exception as exc:  # a plugin's (or a bug's): zero thrust, the law restarted
+            u, status = 0.0, SAFE_LAW_FAILED
+            self.law_failures += 1
+            self.get_logger().error(f'law {self.params["law"]} raised {plugins.one_line(exc)} '
+                                    f'({self.law_failures} so far)', throttle_duration_sec=1.0)
+            self._restart_law()
         if self.timing is not None:
             # Before the publish: a SIGINT between the two then leaves a logged tick
             # unsent, never a received thrust that the log lacks.
@@ -191,9 +213,17 @@ class ControllerNode(Node):
             log.warning(f'{status}' + (' (zero thrust)' if status.startswith('safe') else ''))
 
     def _on_params(self, changed) -> None:
-        if any(name in LAW_PARAMS for name in changed):
-            self.law = law.make_law(self.params.values)  # a new law starts afresh
+        if any(name in self.restart_params for name in changed) and self._restart_law():
             self.get_logger().info(f'law {self.law.name}: restarted (parameters changed)')
+
+    def _restart_law(self) -> bool:
+        """Build the law afresh; if its constructor refuses, keep the one in use."""
+        try:
+            self.law = law.make_law(self.params.values)
+        except ValueError as exc:  # a plugin's constructor refused the values
+            self.get_logger().error(f'{exc}: the law keeps its previous state')
+            return False
+        return True
 
     def destroy_node(self):
         if self.timing is not None:

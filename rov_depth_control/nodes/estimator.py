@@ -27,9 +27,11 @@ reference and applied thrust are in (tick k needs no u_k: they are all out
 before it, so d_hat_k is computed while the controller works).
 
 The kind (``estimator`` = none | perceptron | rbf_gd | rbf_pinv | exact_model |
-disturbance_observer | indi) comes from core.estimators.make_estimator;
+disturbance_observer | indi | indi_naive, or an installed plugin's name,
+core/plugins.py) comes from core.estimators.make_estimator;
 changing it (or any hyperparameter) at run time, or calling ``~/reset``,
-restarts from the initial weights. No other
+restarts from the initial weights. An estimator that raises in a step gives
+NaN for that tick (the controller's fallback) and restarts. No other
 node depends on the kind.
 """
 
@@ -49,13 +51,24 @@ from .qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from .records import StampedRecords
 from .. import topics
 from ..cdr import encode
-from ..core import estimators, schedule, training
+from ..core import estimators, plugins, schedule, training
 from ..core.schedule import NS
 from ..core.trajectory import Reference
 
-ESTIMATOR_PARAMS = ('estimator',) + estimators.PARAMETERS  # a change restarts the estimator
-SCENARIO = tuple(dict.fromkeys(ESTIMATOR_PARAMS + (
-    'estimator_thrust', 'mass', 'lambda', 'plant_rate', 'control_rate', 'duration')))
+_OTHERS = ('estimator_thrust', 'mass', 'lambda', 'plant_rate', 'control_rate', 'duration')
+
+
+def scenario_parameters():
+    """
+    Return (the names whose change restarts the estimator, every scenario name declared).
+
+    Every estimator's, the installed plugins' included (core/plugins.py), so
+    the kind may change at run time and a params file may set any of them.
+    """
+    restart = ('estimator',) + estimators.all_parameters()
+    return restart, tuple(dict.fromkeys(restart + _OTHERS))
+
+
 TARGET_LIMIT = node_param(
     'target_limit', 'float',
     'sanity bound: a training target |f| = |u - m z_ddot| above this is not learned from [N]',
@@ -76,12 +89,14 @@ class EstimatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('estimator', **kwargs)
-        self.params = NodeParameters(self, SCENARIO, EXTRA, self._on_params)
+        self.restart_params, scenario = scenario_parameters()
+        self.params = NodeParameters(self, scenario, EXTRA, self._on_params)
         v = self.params.values
         self.t_p = schedule.period_ns(v['plant_rate'])
         self.t_c = schedule.period_ns(v['control_rate'])
         self.lockstep = v['lockstep']
-        self.est = estimators.make_estimator(v['estimator'], v)
+        self.est = estimators.make_estimator(v['estimator'], v)  # PluginError: exit 2
+        self.failures = 0            # steps the estimator raised in
         self.d_hat = 0.0             # last finite estimate (the initial weights give 0)
         self.last_sample_ns = None   # the sample last learned from
         self.steps = 0               # samples trained on
@@ -113,7 +128,7 @@ class EstimatorNode(Node):
             self.driver = Triggered(self, topics.THRUST, inputs, self._on_thrust, self.t_c)
         self.loop = self.driver.loop
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.get_logger().info(f'estimator: {self.est.kind}')
+        self.get_logger().info(f"estimator: {v['estimator']}")
 
     def _on_thrust(self, t_k: int, u_k: float) -> None:
         """Real time: the tick of u_k, on the newest sample and reference at or before t_k."""
@@ -184,12 +199,33 @@ class EstimatorNode(Node):
                 f'training target {inp.target:.3g} N beyond target_limit '
                 f'{p["target_limit"]:g} N not learned from ({self.rejected_targets} so far)',
                 throttle_duration_sec=1.0)
-        d_hat = float(self.est.step(screened))
+        d_hat = self._step(screened)
         self.steps += 1
         self.last_sample_ns = t_j
         if math.isfinite(d_hat):
             self.d_hat = d_hat
         return d_hat
+
+    def _step(self, inp) -> float:
+        """
+        Return the estimator's d_hat of ``inp``; NaN where it raised or it has none.
+
+        NaN is what the controller's fallback takes (conventional FL, ``fallback:
+        estimate non-finite``), as for a sample the estimator rejects; a raise
+        also builds it afresh: it may have left its state half-updated.
+        """
+        if self.est is None:  # a change of its parameters that could not build it
+            return math.nan
+        try:
+            return float(self.est.step(inp))
+        except Exception as exc:  # a plugin's (or a bug's): the node keeps estimating
+            self.failures += 1
+            self.get_logger().error(
+                f'estimator {self.params["estimator"]} raised {plugins.one_line(exc)}: '
+                f'd_hat NaN (the controller falls back), built afresh '
+                f'({self.failures} so far)', throttle_duration_sec=1.0)
+            self._restart('it raised')
+            return math.nan
 
     def _thrust_stamp(self, t_j: int) -> int:
         """Return the stamp of the thrust over the step ending at sample ``t_j`` (lockstep)."""
@@ -209,22 +245,33 @@ class EstimatorNode(Node):
         self._pub.publish(encode(topics.DISTURBANCE_ESTIMATE, t_k, d_hat))
 
     def _restart(self, why: str) -> None:
-        self.est = estimators.make_estimator(self.params['estimator'], self.params.values)
         self.d_hat = 0.0
         self.last_sample_ns = None
-        self.get_logger().info(f'estimator {self.est.kind}: initial weights ({why})')
+        kind = self.params['estimator']
+        try:
+            self.est = estimators.make_estimator(kind, self.params.values)
+        except ValueError as exc:  # a plugin's constructor refused the new values
+            self.est = None
+            self.get_logger().error(f'{exc}: no estimate until its parameters change ({why})')
+            return
+        self.get_logger().info(f'estimator {kind}: initial weights ({why})')
 
     def _on_reset(self, request, response):
+        kind = self.params['estimator']
+        if self.est is None:
+            response.success = False
+            response.message = f'{kind}: not built (see the log)'
+            return response
         self.est.reset()
         self.d_hat = 0.0
         self.last_sample_ns = None
         response.success = True
-        response.message = f'{self.est.kind}: weights reset to their initial values'
+        response.message = f'{kind}: weights reset to their initial values'
         self.get_logger().info(response.message)
         return response
 
     def _on_params(self, changed) -> None:
-        if any(name in ESTIMATOR_PARAMS for name in changed):
+        if any(name in self.restart_params for name in changed):
             self._restart('parameters changed: ' + ', '.join(sorted(changed)))
 
 

@@ -17,7 +17,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.parameter import Parameter
 
 from .rclpy_private import parameter_overrides
-from ..core import params as core_params
+from ..core import params as core_params, plugins
 from ..core.params import ParameterError, ParamSpec
 
 
@@ -78,15 +78,16 @@ READ_ONLY = frozenset({
     'command_delay_spread',
     'estimator_thrust'})
 
-_DEFAULTS: Optional[Dict[str, Any]] = None
+_DEFAULTS: Optional[Tuple[Any, Dict[str, Any]]] = None  # (the plugins read, the defaults)
 
 
 def scenario_defaults() -> Dict[str, Any]:
-    """config/default.yaml, read once per process."""
+    """config/default.yaml and the installed plugins' defaults, read once per process."""
     global _DEFAULTS
-    if _DEFAULTS is None:
-        _DEFAULTS = core_params.defaults()
-    return dict(_DEFAULTS)
+    found = plugins.registry()  # a new one after plugins.refresh()
+    if _DEFAULTS is None or _DEFAULTS[0] is not found:
+        _DEFAULTS = (found, core_params.defaults())
+    return dict(_DEFAULTS[1])
 
 
 class NodeParameters:
