@@ -131,10 +131,10 @@ def _distribution(ep) -> str:
     return f"distribution {dist.metadata['Name'] or dist.name} {dist.version}"
 
 
-def _entry_points(group: str) -> List[Any]:
+def _entry_points(every, group: str) -> List[Any]:
     """Return the group's entry points, each once (a path listed twice lists it twice)."""
     seen, out = set(), []
-    for ep in importlib.metadata.entry_points(group=group):
+    for ep in every.select(group=group):
         key = (ep.name, ep.value, _distribution(ep))
         if key not in seen:
             seen.add(key)
@@ -146,8 +146,9 @@ def _discover() -> Registry:
     from . import controllers, estimators, law  # here: each of them imports params
     reg = Registry()
     taken = set(estimators.ESTIMATORS) | set(law.LAWS) | set(controllers.BUILTIN_CONTROLLERS)
-    found = [('estimator', ep) for ep in _entry_points(ESTIMATOR_GROUP)]
-    found += [('law', ep) for ep in _entry_points(LAW_GROUP)]
+    every = importlib.metadata.entry_points()  # one scan of the distributions for both groups
+    found = [('estimator', ep) for ep in _entry_points(every, ESTIMATOR_GROUP)]
+    found += [('law', ep) for ep in _entry_points(every, LAW_GROUP)]
     by_name: Dict[str, List[Tuple[str, Any]]] = {}
     for what, ep in found:
         by_name.setdefault(ep.name, []).append((what, ep))
