@@ -109,12 +109,10 @@ def test_a_law_plugin_that_raises_gives_zero_thrust(on_path):
 EXE = Path(sys.executable).with_name('estimator')
 
 
+# A plugin left out is refused by the same validate() (test/unit/test_plugins.py).
 @pytest.mark.parametrize('args, line', [
     (['-p', 'lowpass_order:=0'],
      "estimator: error: parameter 'lowpass_order' = 0 is out of range [1, 8]"),
-    (['-p', 'estimator:=wrong_kind'],
-     "estimator: error: estimator plugin 'wrong_kind' (distribution rov-faulty-plugins 0.0.1): "
-     "its class's kind is 'something_else', not 'wrong_kind'"),
     (['-p', 'estimator:=refuses_values'],
      "estimator: error: estimator plugin 'refuses_values' (distribution rov-faulty-plugins "
      '0.0.1) cannot be built: ValueError: this vehicle is too heavy for me'),
