@@ -49,7 +49,9 @@ killed recorder's is made readable by ``rov-depth bag-repair``).
 
 The bag is finalized on SIGINT and SIGTERM (they end ``spin``; the node's
 destruction in :func:`.lifecycle.run`'s ``finally`` closes the bag), after
-taking what is still queued.
+taking what is still queued. A signal that comes while a drain takes and
+writes messages is handled when the drain ends (:class:`.recording.HeldSignals`):
+raised between a take and its write, it would lose the message taken.
 
 The bag's filesystem is watched (:mod:`rov_depth_control.bag.writer`): once
 only ``keep_free`` bytes beside the room to finalize the bag would be left,
@@ -78,8 +80,8 @@ from .lifecycle import run
 from .loops import DrainedGroup
 from .qos import STREAM_QOS
 from .rclpy_private import parameter_overrides, RCLError, take_raw
-from .recording import (declare_parameters, message_class_of, next_bag_path, plain,
-                        PolledEvents, qos_profile_dict, subscription_qos)
+from .recording import (declare_parameters, HeldSignals, message_class_of, next_bag_path,
+                        plain, PolledEvents, qos_profile_dict, subscription_qos)
 from ..analysis.losses import loss_phrases, LOSSES_KEY, StampTally, topic_losses
 from ..bag import BagWriteError, FULL_EXIT_CODE
 from ..bag.reader import SCENARIO_KEY
@@ -123,13 +125,14 @@ class Recorder(Node):
         self.received: Dict[str, int] = dict.fromkeys(self.types, 0)
         self.written: Dict[str, int] = dict.fromkeys(self.types, 0)
         self._tallies: Dict[str, StampTally] = {}
+        self._signals = HeldSignals()
         group = DrainedGroup()
         # The callback would record too, were the subscription dispatched after all.
         # No event handlers: the executor would wait on them (see the module docstring).
         self._subs = {
             name: self.create_subscription(
                 classes[name], name, partial(self._on_message, name),
-                subscription_qos(name, cfg.latched), raw=True,
+                subscription_qos(name, cfg.latched, cfg.queue_depth), raw=True,
                 callback_group=group,
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
             for name in self.types}
@@ -148,10 +151,12 @@ class Recorder(Node):
         sim_now = None
         if self.get_clock().ros_time_is_active:
             sim_now = self.get_clock().now().nanoseconds  # one reading per drain
-        for topic, sub in self._subs.items():
-            for data, info in take_raw(sub, _DRAIN_BATCH):
-                self._on_message(topic, data, info, sim_now)
-                n += 1
+        # A signal now would be raised between a take and its write: held till the end.
+        with self._signals.held():
+            for topic, sub in self._subs.items():
+                for data, info in take_raw(sub, _DRAIN_BATCH):
+                    self._on_message(topic, data, info, sim_now)
+                    n += 1
         self.poll_events()
         return n
 
@@ -331,6 +336,7 @@ class Recorder(Node):
 
     def destroy_node(self) -> None:
         report = self._finalize()
+        self._signals.restore()
         name = self.get_logger().name
         for events in self._events.values():
             events.destroy()  # before their subscriptions

@@ -6,8 +6,11 @@ The :class:`~.recorder.Recorder` node's setup, apart from the recording itself.
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
-from typing import List, NamedTuple, Tuple
+import signal
+import threading
+from typing import Callable, Dict, List, NamedTuple, Tuple
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.event_handler import QoSSubscriptionEventType, UnsupportedEventTypeError
@@ -28,7 +31,7 @@ LATCHED_RECORD_QOS = QoSProfile(history=STATUS_QOS.history, depth=100,
                                 durability=STATUS_QOS.durability)
 
 
-def subscription_qos(topic: str, latched: bool) -> QoSProfile:
+def subscription_qos(topic: str, latched: bool, depth: int = 0) -> QoSProfile:
     """
     Return the QoS the recorder subscribes ``topic`` with.
 
@@ -38,6 +41,8 @@ def subscription_qos(topic: str, latched: bool) -> QoSProfile:
         The topic name.
     latched : bool
         Whether the stamped streams' publishers are transient local (lockstep).
+    depth : int
+        The queue's depth of a stream (0: the profile's own).
 
     Returns
     -------
@@ -48,7 +53,11 @@ def subscription_qos(topic: str, latched: bool) -> QoSProfile:
     """
     if topic in topics.LATCHED_TOPICS:
         return LATCHED_RECORD_QOS
-    return LOCKSTEP_LATCHED_QOS if latched else STREAM_QOS
+    base = LOCKSTEP_LATCHED_QOS if latched else STREAM_QOS
+    if not depth:
+        return base
+    return QoSProfile(history=base.history, depth=depth, reliability=base.reliability,
+                      durability=base.durability)
 
 
 def plain(value):
@@ -128,6 +137,62 @@ class PolledEvents:
         self.handles = {}
 
 
+class HeldSignals:
+    """
+    SIGINT and SIGTERM held while the recorder takes messages and writes them.
+
+    The node's life cycle (:func:`.lifecycle.run`) turns them into
+    KeyboardInterrupt, which Python raises wherever it runs: between a take
+    and the write of the message it took, that message is gone (taken from
+    the middleware, so acknowledged to its writer and counted nowhere), and
+    the final drain records the rest: one message missing in the middle of
+    the stream. Held, the signal's handler runs once the drain has written all
+    it took. Installed from the main thread only (elsewhere Python refuses
+    handlers); it replaces rclpy's own handler, so the context is shut down by
+    the life cycle after the bag is closed rather than at the signal.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self._previous: Dict[int, Callable] = {}
+        self._pending: List[int] = []
+        self._holding = False
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in self.SIGNALS:
+            previous = signal.getsignal(sig)
+            if callable(previous):
+                self._previous[sig] = previous
+                signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, frame) -> None:
+        if self._holding:
+            self._pending.append(signum)
+        else:
+            self._previous[signum](signum, frame)
+
+    @contextlib.contextmanager
+    def held(self):
+        """Hold the signals for the block; the first one received is handled at its end."""
+        self._holding = True
+        try:
+            yield
+        finally:
+            self._holding = False
+            if self._pending:
+                signum = self._pending[0]
+                self._pending.clear()
+                self._previous[signum](signum, None)  # e.g. raises KeyboardInterrupt: now
+
+    def restore(self) -> None:
+        """Put back the handlers found at construction."""
+        for sig, previous in self._previous.items():
+            if signal.getsignal(sig) == self._on_signal:
+                signal.signal(sig, previous)
+        self._previous = {}
+
+
 class RecorderParams(NamedTuple):
     """The recorder's parameters, checked (see their descriptions)."""
 
@@ -138,6 +203,7 @@ class RecorderParams(NamedTuple):
     topics: List[Tuple[str, str]]  # (topic, type)
     keep_free: int  # [bytes]
     if_exists: str  # 'refuse' or 'next'
+    queue_depth: int  # 0: the profile's
 
 
 def _declare_period(node, name: str, default: float, top: float, description: str) -> float:
@@ -198,6 +264,13 @@ def declare_parameters(node) -> RecorderParams:
             description="what a bag_path that exists and is not empty gets: 'refuse' (exit "
                         "1) or 'next', a new bag beside it, <bag_path>.1, .2, ..., never "
                         'overwriting it (a recorder restarted by a supervisor)')).value
+    queue_depth = node.declare_parameter(
+        'queue_depth', 0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            description="messages each stream's queue holds between drains (0: the QoS "
+                        "profile's, STREAM_QOS 2000; a stress test makes it small)")).value
+    if queue_depth < 0:
+        raise ParameterError(f"parameter 'queue_depth' = {queue_depth} is negative")
     if if_exists not in IF_EXISTS:
         raise ParameterError(f"parameter 'if_exists' = {if_exists!r} is not one of "
                              f"{', '.join(IF_EXISTS)}")
@@ -206,7 +279,7 @@ def declare_parameters(node) -> RecorderParams:
     if keep_free < 0:
         raise ParameterError(f"parameter 'keep_free' = {keep_free} is negative")
     return RecorderParams(bag_path, flush_interval, drain_period, latched,
-                          parse_topics(list(entries)), keep_free, if_exists)
+                          parse_topics(list(entries)), keep_free, if_exists, queue_depth)
 
 
 def next_bag_path(bag_path: str) -> str:

@@ -486,3 +486,55 @@ def test_executable_refuses_a_bad_bag_path_in_one_line(tmp_path, case):
     assert len(lines) == 1 and lines[0].startswith('recorder: error: ') and text in lines[0], \
         proc.stderr
     assert (tmp_path / 'used' / 'other.txt').read_text() == 'keep'
+
+
+def test_a_stop_signal_during_a_drain_loses_no_message(tmp_path):
+    # The node's life cycle turns SIGINT into KeyboardInterrupt, which Python raises
+    # wherever it runs. Raised inside a drain between a take and its write, it lost the
+    # message taken: already acknowledged, counted nowhere, and the final drain took the
+    # rest (one message missing in the middle of the stream; 11 of 12 recorder processes
+    # stopped so with a backlog lost one). Held, it ends the drain that is running first.
+    import threading
+    n, t0, rounds = 1500, 11 * NS, 3
+    per_round = n * len(topics.TOPICS)
+    received = []
+
+    def as_the_life_cycle(signum, frame):  # what lifecycle.run installs
+        received.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, as_the_life_cycle)
+    bag_dir = tmp_path / 'bag'
+    try:
+        with graph() as g:
+            rec = g.add(Recorder, bag_path=str(bag_dir), drain_period=1.0)
+            talker = g.add(Talker)
+            assert g.spin_until(talker.matched, timeout=15), 'recorder did not match'
+            for k in range(rounds):
+                talker.publish_all(n, t0 + k * n * 2_000_000)
+                assert talker.all_acked(), 'the reliable subscriptions did not acknowledge'
+                goal = k * per_round + per_round // 3
+
+                def interrupt():
+                    while rec.bag.message_count < goal:
+                        time.sleep(0.0002)
+                    os.kill(os.getpid(), signal.SIGINT)  # a third into the drain
+
+                thread = threading.Thread(target=interrupt)
+                thread.start()
+                try:
+                    with pytest.raises(KeyboardInterrupt):
+                        while True:
+                            rec.drain()
+                finally:
+                    thread.join()
+                while rec.drain():  # what the final drain takes after a signal
+                    pass
+            g.remove(rec)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert received == [signal.SIGINT] * rounds
+    info = read_info(bag_dir)
+    assert info.counts == {t: rounds * n for t in topics.TOPICS}
+    for i, s in enumerate(read_series(bag_dir).values()):
+        np.testing.assert_array_equal(s.stamp_ns, [stamp(t0, k, i) for k in range(rounds * n)])
