@@ -181,6 +181,9 @@ def stop_round(out: Path, domain: int, args) -> dict:
                 sent += 1
 
         publish(200)
+        # Acknowledged and taken before the stop: the writer's history (STREAM_QOS, 2000)
+        # then holds the whole backlog, so nothing is lost to it.
+        time.sleep(0.5)
         for p in procs:
             p.send_signal(signal.SIGSTOP)
         publish(args.backlog)
@@ -212,8 +215,9 @@ def main() -> int:
     ap.add_argument('mode', choices=('load', 'stop'))
     ap.add_argument('--out', type=Path, required=True)
     ap.add_argument('--recorders', type=int, default=3, help='stop: recorders per round')
-    ap.add_argument('--backlog', type=int, default=1900,
-                    help='stop: samples per topic queued at SIGINT (below the queue depth)')
+    ap.add_argument('--backlog', type=int, default=1500,
+                    help='stop: samples per topic queued at SIGINT (below the depth of '
+                         'the queues and of the writers, 2000)')
     ap.add_argument('--rounds', type=int, default=5)
     ap.add_argument('--seconds', type=float, default=20.0)
     ap.add_argument('--drain', type=float, default=0.05, help="the recorder's drain_period [s]")
