@@ -86,8 +86,15 @@ def grid_losses(stamp_ns, origin_ns: Optional[int] = None) -> Dict[str, Any]:
         the origin, ``missing`` how many in a row).
 
     """
+    st = np.unique(np.asarray(stamp_ns, dtype=np.int64))
+    d = np.diff(st)
+    if d.size and d.max() < 1.2 * d.min():
+        # Steps all within 20 %: no step is 1.5 periods, so the tally would find no gap
+        # (it costs ~4 us a stamp; a bag of the graph holds millions).
+        return _grid(int(st[0]), int(st[-1]), int(st.size),
+                     _period(st[-(_PERIOD_STEPS + _SPAN):]), [], origin_ns)
     tally = StampTally()
-    for t in np.unique(np.asarray(stamp_ns, dtype=np.int64)).tolist():
+    for t in st.tolist():
         tally.add(t)
     return tally.result(origin_ns)
 
