@@ -40,7 +40,8 @@ class CaseRun:
 
     def __init__(self, cfg: SilConfig, case: str, domain_id: int,
                  progress: Optional[Progress] = None, marker: Optional[str] = None,
-                 extra_params: Optional[Mapping[str, Mapping[str, Any]]] = None):
+                 extra_params: Optional[Mapping[str, Mapping[str, Any]]] = None,
+                 probe_keep: Optional[int] = None):
         self.cfg = cfg
         self.case = case
         self.domain_id = domain_id
@@ -50,6 +51,7 @@ class CaseRun:
         use_fastdds_profile(cfg.out / 'logs')
         self.env = child_env(domain_id, marker or str(cfg.out.absolute()))
         self.extra_params = extra_params or {}
+        self.probe_keep = probe_keep  # samples the probe keeps per topic (None: all)
         self.sup = Supervisor(self.log_dir, self.env)
         self.probe: Optional[GraphProbe] = None
         self.times: Dict[str, float] = {}
@@ -127,7 +129,7 @@ class CaseRun:
         return order
 
     def open(self) -> 'CaseRun':  # noqa: A003 (public API, the pair of close())
-        self.probe = GraphProbe(self.domain_id, latched=self.cfg.lockstep)
+        self.probe = GraphProbe(self.domain_id, latched=self.cfg.lockstep, keep=self.probe_keep)
         self.sup.idle = self.probe.poll
         return self
 
@@ -359,8 +361,8 @@ class CaseRun:
         """
         thrust = self.probe.watches[topics.THRUST]
         if thrust.count > 1:
-            loop_s = thrust.walls[-1] - thrust.walls[0]
-            span_s = (thrust.stamps[-1] - thrust.stamps[0]) / schedule.NS
+            loop_s = thrust.walls[-1] - thrust.first_wall
+            span_s = (thrust.stamps[-1] - thrust.first_ns) / schedule.NS
             self.record['loop_s'] = round(loop_s, 3)
             if loop_s > 0:
                 self.record['loop_speed_vs_real_time'] = round(span_s / loop_s, 2)

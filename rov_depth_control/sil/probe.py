@@ -6,6 +6,7 @@ rclpy is imported when a :class:`GraphProbe` is made, not with this module.
 
 from __future__ import annotations
 
+from collections import deque
 import math
 import os
 import time
@@ -15,6 +16,9 @@ from .errors import SilError
 from .processes import Supervisor
 from .. import cdr, topics
 
+# Samples of each watched topic a run's probe keeps: the run needs the first and the
+# last, the tests all (they make their own probes).
+RUN_KEEP = 1000
 # A watched topic outside the graph's analysed ones is read as a stamped wrench.
 _OTHER_TOPIC_TYPE = 'geometry_msgs/msg/WrenchStamped'
 
@@ -24,23 +28,33 @@ class TopicWatch:
     What the probe received on one topic.
 
     Header stamps, the publishers' sequence numbers (``publication_sequence_number``: how many
-    messages the publisher had sent), the values and when each arrived.
+    messages the publisher had sent), the values and when each arrived: all of them, or
+    with ``keep`` the last ``keep`` only (the count, the first stamp and its time stay).
+    A run of half an hour held ~11 MB a minute of them in the orchestrator.
     """
 
-    def __init__(self):
-        self.stamps: List[int] = []
-        self.values: List[float] = []
-        self.walls: List[float] = []  # time.monotonic() when taken
-        self.seqs: List[Optional[int]] = []
+    def __init__(self, keep: Optional[int] = None):
+        def make():
+            return [] if keep is None else deque(maxlen=keep)
+        self.stamps = make()
+        self.values = make()
+        self.walls = make()  # time.monotonic() when taken
+        self.seqs = make()
         self.nonfinite = 0
+        self._count = 0
+        self._first: Optional[tuple] = None  # (stamp, wall)
 
     @property
     def count(self) -> int:
-        return len(self.stamps)
+        return self._count
 
     @property
     def first_ns(self) -> Optional[int]:
-        return self.stamps[0] if self.stamps else None
+        return self._first[0] if self._first else None
+
+    @property
+    def first_wall(self) -> Optional[float]:
+        return self._first[1] if self._first else None
 
     @property
     def last_ns(self) -> Optional[int]:
@@ -51,9 +65,13 @@ class TopicWatch:
         return self.walls[-1] if self.walls else None
 
     def add(self, stamp_ns: int, value: float, seq: Optional[int] = None) -> None:
+        wall = time.monotonic()
+        if self._first is None:
+            self._first = (stamp_ns, wall)
+        self._count += 1
         self.stamps.append(stamp_ns)
         self.values.append(value)
-        self.walls.append(time.monotonic())
+        self.walls.append(wall)
         self.seqs.append(seq)
         if not math.isfinite(value):
             self.nonfinite += 1
@@ -70,7 +88,8 @@ class GraphProbe:
     a third of a core at these rates on a 2-core machine; this costs ~3 %).
     They are reliable with a deep queue and, with ``latched`` (lockstep,
     whose publishers are transient-local), also receive what was published
-    before they matched. The experiment's start (/rov/reference/start) is
+    before they matched. ``keep`` bounds what each watch holds (``rov-depth sil``
+    keeps the last :data:`RUN_KEEP` samples). The experiment's start (/rov/reference/start) is
     always watched, latched like its publisher: a probe that matched after t = 0
     still learns it, where the first reference sample it saw may be a later one.
     """
@@ -79,7 +98,7 @@ class GraphProbe:
                  watch: Iterable[str] = (topics.DEPTH, topics.REF_DEPTH, topics.THRUST,
                                          topics.DISTURBANCE_ESTIMATE),
                  status_topics: Iterable[str] = (topics.CONTROLLER_STATUS,),
-                 name: str = 'sil_probe', latched: bool = False):
+                 name: str = 'sil_probe', latched: bool = False, keep: Optional[int] = None):
         # LOCALHOST here, whatever the children get: this process's Fast DDS may have
         # read its profiles before ours was set (one read per process), and SUBNET
         # without our profile's locators would discover over multicast.
@@ -91,6 +110,7 @@ class GraphProbe:
         from ..nodes.qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 
         self.domain_id = domain_id
+        self.keep = keep  # samples each watch keeps (None: all)
         self.context = Context()
         # No rclpy signal handlers: Ctrl-C must reach the orchestrator as KeyboardInterrupt.
         rclpy.init(context=self.context, domain_id=domain_id,
@@ -112,7 +132,7 @@ class GraphProbe:
         from ..nodes.qos import STREAM_QOS
         known = topics.STAMPED_TOPICS
         type_name = known[topic][0] if topic in known else _OTHER_TOPIC_TYPE
-        w = self.watches[topic] = TopicWatch()
+        w = self.watches[topic] = TopicWatch(self.keep)
         sub = self.node.create_subscription(topics.message_class(type_name), topic,
                                             _never_called, qos or STREAM_QOS, raw=True)
 

@@ -20,7 +20,7 @@ from .checks import (deadline_check, deadline_summary, grid_check, lockstep_shor
 from .config import SilConfig, write_params_file
 from .dds import use_fastdds_profile
 from .errors import SilError
-from .probe import TopicWatch
+from .probe import RUN_KEEP, TopicWatch
 from .progress import Progress
 from .. import deadlines, topics
 from ..analysis.losses import loss_phrases, recorder_losses, topic_losses
@@ -76,7 +76,7 @@ def _run_case(cfg: SilConfig, case: str, run_doc: Dict[str, Any],
     run_json = cfg.out / 'sil_run.json'
     with domain_id_source() as dom:
         progress.line(f'sil {case}: starting on ROS_DOMAIN_ID {dom}')
-        cr = CaseRun(cfg, case, dom, progress)
+        cr = CaseRun(cfg, case, dom, progress, probe_keep=RUN_KEEP)
         run_doc['cases'][case] = cr.record = {'domain_id': dom, 'status': 'running'}
         try:
             rec = cr.run()
