@@ -77,3 +77,26 @@ def test_the_recorders_counts_make_a_loss_and_the_grid_alone_does_not():
     skipped = topic_losses({'/b': stamps['/a']}, {'/b': {'received': 99, 'written': 99}})
     assert loss_phrases(skipped, grid=False) == []
     assert loss_phrases(skipped) == ['/b misses 1 grid sample at t = 0.250 s']
+
+
+def test_a_sil_case_with_a_message_lost_is_not_ok(tmp_path):
+    # What sil/run.py makes a case's status of: the recorder's counts in the bag.
+    import json
+
+    from rov_depth_control import cdr, topics
+    from rov_depth_control.analysis.losses import LOSSES_KEY
+    from rov_depth_control.bag import BagWriter, read_info, read_series
+    from rov_depth_control.sil.run import case_losses
+
+    bag = BagWriter(tmp_path / 'bag', flush_interval=None)
+    bag.add_topic(topics.DEPTH, topics.TOPICS[topics.DEPTH][0])
+    for k in [*range(50), *range(51, 100)]:  # sample 50 never reached the recorder
+        bag.write(topics.DEPTH, cdr.encode(topics.DEPTH, k * 2_000_000, 0.0), k)
+    counts = {'received': 99, 'written': 99, 'sequence_gaps': 1, 'middleware_lost': 0}
+    bag.set_custom_data(LOSSES_KEY, json.dumps({topics.DEPTH: counts}))
+    bag.close()
+    losses = case_losses(read_series(tmp_path / 'bag'), read_info(tmp_path / 'bag').custom_data,
+                         0, 100 * 2_000_000)
+    assert loss_phrases(losses, grid=False) == [
+        '/rov/depth lost 1 message (sequence gaps 1)']
+    assert losses[topics.DEPTH]['grid']['gaps'] == [{'at_s': 0.1, 'missing': 1}]
