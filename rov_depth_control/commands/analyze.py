@@ -54,7 +54,10 @@ def run(args) -> int:
     cases, bags, durations = {}, {}, set()
     for label, bag in zip(labels, args.bags):
         try:
-            series = read_series(bag)
+            # The experiment's start in the same pass over the bag (a pass is most of the time).
+            series = read_series(bag, dict(topics.TOPICS, **{
+                topics.REFERENCE_START: topics.REFERENCE_START_TYPE}))
+            start = series.pop(topics.REFERENCE_START, None)
             info = read_info(bag)
             statuses = read_statuses(bag) if topics.CONTROLLER_STATUS in info.counts else None
             plant_statuses = (read_statuses(bag, topics.PLANT_STATUS)
@@ -64,7 +67,8 @@ def run(args) -> int:
         duration, source = analyze_bags.scenario_duration(bag, info, args.duration)
         durations.add(duration)
         cases[label] = window(series, duration)
-        cov = analyze_bags.coverage(series, duration, analyze_bags.experiment_start(bag, info))
+        t0 = int(start.stamp_ns.min()) if start is not None and len(start.stamp_ns) else None
+        cov = analyze_bags.coverage(series, duration, t0)
         modes = None
         if statuses is not None and cov['start_ns'] is not None:
             # Episodes up to the end of the window, or of what a partial bag covers.

@@ -95,25 +95,6 @@ def _period_ns(stamps: np.ndarray) -> int:
     return int(np.median(steps)) if steps.size else 0
 
 
-def experiment_start(bag_dir: Path, info: BagInfo) -> Optional[int]:
-    """
-    Return the experiment's t = 0 from the bag's /rov/reference/start (latched), or None.
-
-    A recorder that joined late (restarted) still has it; its first reference
-    sample is not t = 0.
-    """
-    from ..bag import BagError, read_series
-
-    if not info.counts.get(topics.REFERENCE_START):
-        return None
-    try:
-        start = read_series(bag_dir, {topics.REFERENCE_START: topics.REFERENCE_START_TYPE})
-    except BagError:
-        return None
-    st = start[topics.REFERENCE_START].stamp_ns
-    return int(st[0]) if len(st) else None
-
-
 def coverage(series: Mapping[str, Series], duration_s: Optional[float],
              t0_ns: Optional[int] = None) -> Dict[str, Any]:
     """
@@ -133,16 +114,17 @@ def coverage(series: Mapping[str, Series], duration_s: Optional[float],
     duration_s : float or None
         The scenario's duration [s].
     t0_ns : int, optional
-        The experiment's t = 0 (:func:`experiment_start`), when the bag has it:
-        the window starts there, not at the bag's first reference sample.
+        The experiment's t = 0 (the stamp of /rov/reference/start, latched: a
+        recorder that joined late has it too), when the bag has it: the window
+        starts there, not at the bag's first reference sample.
 
     Returns
     -------
     dict
         ``start_ns`` (t = 0, or the first reference stamp; None without
         reference), ``duration_s``, ``covered_s``, ``from_s`` and ``to_s``
-        (what is covered, from t = 0) and ``partial`` (None when the duration
-        is unknown).
+        (what is covered, from t = 0), ``t0_from`` ('start' or 'first
+        reference') and ``partial`` (None when the duration is unknown).
 
     """
     ref = series.get(topics.REF_DEPTH)
@@ -152,6 +134,7 @@ def coverage(series: Mapping[str, Series], duration_s: Optional[float],
     if ref is None or not len(ref.stamp_ns):
         return out
     t0 = int(by_stamp(ref).stamp_ns[0]) if t0_ns is None else int(t0_ns)
+    out['t0_from'] = 'first reference' if t0_ns is None else 'start'
     end = None if duration_s is None else t0 + int(round(duration_s * NS))
     begin, finish, slack = t0, None, 0
     for topic in topics.REQUIRED_FOR_TABLE1:
@@ -242,6 +225,11 @@ def _loss_lines(doc: Mapping[str, Any]) -> List[str]:
     return lines + ['']
 
 
+def _origin(cov: Mapping[str, Any]) -> str:
+    return ('t = 0 of /rov/reference/start' if cov.get('t0_from') == 'start'
+            else 'the first reference sample')
+
+
 def partial_text(cov: Mapping[str, Any]) -> str:
     """
     Say what of the window a partial case covers.
@@ -317,10 +305,10 @@ def markdown_sections(result: Mapping[str, Any]) -> str:
                          'duration known: give --duration)')
         elif cov['partial']:
             lines.append(f"- **{partial_text(cov)}** (window: {cov['duration_s']:g} s from "
-                         f"the first reference sample, duration from {doc['duration_from']}); "
+                         f"{_origin(cov)}, duration from {doc['duration_from']}); "
                          'Table 1 is over what the bag holds')
         else:
-            lines.append(f"- window: {cov['duration_s']:g} s from the first reference sample "
+            lines.append(f"- window: {cov['duration_s']:g} s from {_origin(cov)} "
                          f"(duration from {doc['duration_from']}), covered")
         gaps = doc.get('stream_gaps') or {}
         if gaps:

@@ -218,7 +218,7 @@ def test_window_from_the_bags_metadata_cuts_a_longer_run(tmp_path, sim3):
     assert case['duration_from'] == "the bag's metadata"
     assert case['coverage'] == {'start_ns': T0, 'duration_s': 2.0, 'covered_s': 2.0,
                                 'from_s': 0.0, 'to_s': 2.0, 'partial': False,
-                                'late_start': False}
+                                'late_start': False, 't0_from': 'first reference'}
     assert doc['cases']['none'] == table1_cell(_shifted(sim3), 2.0)
     assert doc['scenario']['duration'] == 2.0
     assert 'window: 2 s from the first reference sample' in r.stdout
