@@ -78,9 +78,9 @@ def one_round(out: Path, domain: int, args) -> dict:
     scenario = load_scenario()
     rates = {t: scenario['plant_rate'] if t in PUBLISHES['plant'] else scenario['control_rate']
              for t in topics.TOPICS}
+    depth = [] if args.depth is None else ['-p', f'queue_depth:={args.depth}']
     rec = subprocess.Popen([str(BIN / 'recorder'), '--ros-args', '-p', f'bag_path:={out}',
-                            '-p', f'drain_period:={args.drain}', '-p',
-                            f'queue_depth:={args.depth}', '-p',
+                            '-p', f'drain_period:={args.drain}', *depth, '-p',
                             'topics:=[' + ','.join(topics.TOPICS) + ']'],
                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     ctx = Context()
@@ -221,7 +221,7 @@ def main() -> int:
     ap.add_argument('--rounds', type=int, default=5)
     ap.add_argument('--seconds', type=float, default=20.0)
     ap.add_argument('--drain', type=float, default=0.05, help="the recorder's drain_period [s]")
-    ap.add_argument('--depth', type=int, default=0, help="the recorder's queue_depth (0: 2000)")
+    ap.add_argument('--depth', type=int, help="the recorder's queue_depth (default: its own)")
     ap.add_argument('--busy', type=int, default=1, help='busy loops')
     ap.add_argument('--join-every', type=float, default=0.5, help='[s] between joiners')
     ap.add_argument('--stall', type=float, default=0.0,

@@ -21,7 +21,8 @@ the events, every ``drain_period`` instead. rclpy's per-message dispatch (a
 wait set rebuilt for every message) was most of the recorder's CPU at the
 graph's rates; an event in the wait set costs the same, since the middleware
 (Fast DDS) wakes it on every message too. The middleware keeps receiving and
-acknowledging meanwhile, into queues of STREAM_QOS's depth (4 s at 500 Hz).
+acknowledging meanwhile, into queues of ``queue_depth`` (10000 by default: 20 s
+at 500 Hz; a KEEP_LAST queue drops its oldest message, unreported, once full).
 The subscriptions stay on this node: the graph shows the recorder subscribing.
 
 Missed messages are counted two ways and written to metadata.yaml's

@@ -23,6 +23,11 @@ from ..bag.writer import DEFAULT_FLUSH_INTERVAL, DEFAULT_KEEP_FREE, qos_dict
 from ..core.params import ParameterError
 
 DEFAULT_DRAIN_PERIOD = 0.05  # [s]
+# The recorder's queue per stream in real time: 20 s of the 500 Hz stream. A reader's
+# KEEP_LAST history drops its oldest message, silently (no lost event, acknowledged to
+# the writer), once a recorder starved of the CPU is that far behind; a soak with one
+# busy core lost 391-525 messages in a row so behind STREAM_QOS's 2000 (4 s).
+RECORD_QUEUE_DEPTH = 10000
 IF_EXISTS = ('refuse', 'next')
 # Latched topics: transient local like their publishers (a volatile subscription would
 # miss the state latched before it matched), with room for every change between drains.
@@ -42,18 +47,20 @@ def subscription_qos(topic: str, latched: bool, depth: int = 0) -> QoSProfile:
     latched : bool
         Whether the stamped streams' publishers are transient local (lockstep).
     depth : int
-        The queue's depth of a stream (0: the profile's own).
+        The queue's depth of a real-time stream (0: STREAM_QOS's own).
 
     Returns
     -------
     QoSProfile
         Reliable always; transient local for the graph's latched topics, and for
-        every topic when ``latched``.
+        every topic when ``latched`` (the lockstep profile, whatever ``depth``).
 
     """
     if topic in topics.LATCHED_TOPICS:
         return LATCHED_RECORD_QOS
-    base = LOCKSTEP_LATCHED_QOS if latched else STREAM_QOS
+    if latched:
+        return LOCKSTEP_LATCHED_QOS
+    base = STREAM_QOS
     if not depth:
         return base
     return QoSProfile(history=base.history, depth=depth, reliability=base.reliability,
@@ -203,7 +210,7 @@ class RecorderParams(NamedTuple):
     topics: List[Tuple[str, str]]  # (topic, type)
     keep_free: int  # [bytes]
     if_exists: str  # 'refuse' or 'next'
-    queue_depth: int  # 0: the profile's
+    queue_depth: int  # 0: STREAM_QOS's
 
 
 def _declare_period(node, name: str, default: float, top: float, description: str) -> float:
@@ -265,10 +272,11 @@ def declare_parameters(node) -> RecorderParams:
                         "1) or 'next', a new bag beside it, <bag_path>.1, .2, ..., never "
                         'overwriting it (a recorder restarted by a supervisor)')).value
     queue_depth = node.declare_parameter(
-        'queue_depth', 0, ParameterDescriptor(
+        'queue_depth', RECORD_QUEUE_DEPTH, ParameterDescriptor(
             type=ParameterType.PARAMETER_INTEGER, read_only=True,
-            description="messages each stream's queue holds between drains (0: the QoS "
-                        "profile's, STREAM_QOS 2000; a stress test makes it small)")).value
+            description="messages each real-time stream's queue holds between drains: how "
+                        'far behind a starved recorder may fall before the oldest are '
+                        "dropped (0: STREAM_QOS's 2000)")).value
     if queue_depth < 0:
         raise ParameterError(f"parameter 'queue_depth' = {queue_depth} is negative")
     if if_exists not in IF_EXISTS:

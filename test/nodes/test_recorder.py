@@ -168,6 +168,9 @@ def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
             DurabilityPolicy.TRANSIENT_LOCAL
         assert rec._subs[topics.THRUST_APPLIED].qos_profile.durability == \
             DurabilityPolicy.VOLATILE
+        # 20 s of the 500 Hz stream before a starved recorder's queue drops its oldest.
+        from rov_depth_control.nodes.recording import RECORD_QUEUE_DEPTH
+        assert rec._subs[topics.DEPTH].qos_profile.depth == RECORD_QUEUE_DEPTH == 10000
         assert g.spin_until(lambda: rec.bag.counts.get(topics.CONTROLLER_STATUS) == 1, 15), \
             'the latched status was not recorded'
         assert g.spin_until(lambda: talker.matched() and applied.get_subscription_count(), 15)
