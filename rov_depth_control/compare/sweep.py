@@ -30,16 +30,18 @@ BANDWIDTH = (0.25, 0.5, 1.0, 2.0, 4.0)
 # lambda; the grid is the product. The observer: its cut-off (the lag it trades
 # against the accelerometer's noise); the sliding mode: K at its layer phi (the
 # layer's gain K/phi, chatter against |e| <= phi/lambda); the PID's loop bandwidth
-# and the equal-tuned cascade's gains follow lambda by the rule; ArduSub as flown,
-# INDI and the naive target fly their own gains at every lambda (only Eq. 4's or
-# none of theirs depends on it).
+# and the equal-tuned cascade's gains follow lambda by the rule; INDI and the naive
+# target fly Eq. 4 at every lambda. ArduSub as flown has no lambda: its position and
+# velocity P gains are swept instead, halved and doubled from ArduSub's defaults.
 GAINS: Dict[str, Tuple[Tuple[str, Tuple[float, ...]], ...]] = {
     'none': (), 'perceptron': (), 'rbf_gd': (), 'rbf_pinv': (), 'exact_model': (),
-    'indi': (), 'indi_naive': (), 'pid': (), 'ardusub': (), 'ardusub_equal': (),
+    'indi': (), 'indi_naive': (), 'pid': (), 'ardusub_equal': (),
+    'ardusub': (('ardusub_posz_p', (0.5, 1.0, 2.0)), ('ardusub_velz_p', (0.5, 1.0, 2.0))),
     'disturbance_observer': (('observer_cutoff', (0.1, 0.25, 0.5, 1.0, 2.5)),),
     'sliding_mode': (('smc_gain', (0.3, 1.0, 3.0)),),
 }
 OBSERVER_BANDWIDTH = (0.5, 1.0, 2.0)  # fewer lambdas for the observer's 2-D grid
+WITHOUT_LAMBDA = ('ardusub',)  # laws whose gains do not follow lambda: one lambda, 1
 
 
 class Point(NamedTuple):
@@ -68,7 +70,8 @@ def grid(controller: str, values: Mapping[str, Any]) -> List[Tuple[Tuple[str, fl
 
     """
     axes = GAINS[controller]
-    lambdas = OBSERVER_BANDWIDTH if controller == 'disturbance_observer' else BANDWIDTH
+    lambdas = (OBSERVER_BANDWIDTH if controller == 'disturbance_observer'
+               else (1.0,) if controller in WITHOUT_LAMBDA else BANDWIDTH)
     out = []
     for lam, *factors in itertools.product(lambdas, *(f for _, f in axes)):
         v = dict(values, **{n: float(values[n]) * f for (n, _), f in zip(axes, factors)})

@@ -178,3 +178,12 @@ def test_a_points_interval_is_the_95_percent_interval_of_its_seeds_mean():
     assert p.half_widths[ERROR] == pytest.approx(1.96 * math.sqrt(5 / 3) * 1e-3 / 2, rel=1e-12)
     one = sweep.point(task._replace(seeds=(1,)), result._replace(metrics={ERROR: err[:1]}), 0)
     assert math.isnan(one.half_widths[ERROR])
+
+
+def test_ardusub_is_swept_over_its_own_gains_not_lambda():
+    values = engine.scenario_values('realistic')
+    g = sweep.grid('ardusub', values)
+    assert len(g) == 9 and all(dict(p)['lambda'] == values['lambda'] for p in g)
+    posz = sorted({dict(p)['ardusub_posz_p'] for p in g})
+    assert posz == [0.5 * values['ardusub_posz_p'], values['ardusub_posz_p'],
+                    2.0 * values['ardusub_posz_p']]
