@@ -100,12 +100,12 @@ def plot(points: Sequence[Point], scenario: str, path: Path) -> None:
     import matplotlib.pyplot as plt
     here = [p for p in points if p.scenario == scenario]
     names = list(dict.fromkeys(p.controller for p in here))
-    colors = plt.get_cmap('tab10')
+    colors = plt.get_cmap('tab20')  # twelve controllers: ten colours would repeat
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
     for ax, effort in zip(axes, EFFORTS):
         per = fronts(here, effort)[scenario]['controllers']
         for k, c in enumerate(names):
-            color = colors(k % 10)
+            color = colors(k % 20)
             mine = [p for p in here if p.controller == c]
             x, y = _xy(mine, effort)
             ax.scatter(x, y, s=10, color=color, alpha=0.35)
