@@ -200,7 +200,7 @@ def test_setpoint_steps_follow_the_reference_model():
 
 def test_every_controller_is_a_known_law_with_a_known_estimator(scenario):
     from rov_depth_control.core.estimators import ESTIMATORS
-    for name, (law_name, estimator) in controllers.CONTROLLERS.items():
+    for name, (law_name, estimator) in controllers.BUILTIN_CONTROLLERS.items():
         assert law_name in law.LAWS and estimator in ESTIMATORS, name
         v = controllers.configure(scenario, name)
         assert controllers.name_of(v) == name
@@ -228,7 +228,7 @@ def test_batch_equals_single_runs_in_every_scenario():
     for name in ('payload', 'waves', 'model_mismatch', 'thrusters', 'pressure_sensor',
                  'setpoint_steps', 'realistic'):
         v = dict(load_scenario(scenario_file(name)), duration=1.0)
-        for c in controllers.CONTROLLERS:
+        for c in controllers.BUILTIN_CONTROLLERS:
             batch = simulation.simulate(v, c, seeds=np.array([3, 4]))
             for i, seed in enumerate((3, 4)):
                 single = simulation.simulate(dict(v, seed=seed), c)

@@ -16,7 +16,7 @@ from rov_depth_control.core.simulation import simulate
 
 SEEDS = (1, 2, 3)
 # The controllers the kernel flies; the others fly on the numpy engine (run_chunk's fallback).
-KERNEL = [c for c in controllers.CONTROLLERS
+KERNEL = [c for c in controllers.BUILTIN_CONTROLLERS
           if compiled.supported(controllers.configure(params.load_scenario(), c))]
 
 
@@ -28,7 +28,7 @@ KERNEL_SCENARIOS = [s for s in params.scenario_names() if s not in SIGNAL_PATH]
 
 
 def test_only_the_named_controllers_fall_back_to_the_numpy_engine():
-    assert sorted(set(controllers.CONTROLLERS) - set(KERNEL)) == ['ardusub', 'indi']
+    assert sorted(set(controllers.BUILTIN_CONTROLLERS) - set(KERNEL)) == ['ardusub', 'indi']
 
 
 def test_only_the_named_scenarios_fall_back_to_the_numpy_engine():
@@ -72,7 +72,7 @@ def test_compiled_chunks_equal_the_numpy_engine_in_every_cell(scenario):
 
 
 @pytest.mark.parametrize('scenario', ['paper', 'realistic', 'uncertain_vehicle'])
-@pytest.mark.parametrize('controller', list(controllers.CONTROLLERS))
+@pytest.mark.parametrize('controller', list(controllers.BUILTIN_CONTROLLERS))
 def test_compiled_trace_is_the_single_run_of_its_first_seed(scenario, controller):
     # The single run on floats is the path of rov-depth simulate and of the nodes.
     task = ChunkTask(scenario, controller, (5, 6), True, (('duration', 2.0),))
