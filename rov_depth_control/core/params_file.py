@@ -62,7 +62,8 @@ NODE_PARAMETERS: Dict[str, FrozenSet[str]] = {
                              'loop_report'}),
     'estimator': frozenset({'lockstep', 'target_limit', 'state_timeout', 'stall_warning',
                             'loop_report'}),
-    'recorder': frozenset({'bag_path', 'flush_interval', 'drain_period', 'latched', 'topics'}),
+    'recorder': frozenset({'bag_path', 'flush_interval', 'drain_period', 'latched', 'topics',
+                           'queue_depth', 'if_exists', 'keep_free'}),
 }
 EVERY_NODE = '/**'
 
