@@ -156,9 +156,14 @@ def process_rss(root_pid: int) -> dict:
     return out
 
 
-def slope_per_minute(samples: list, key) -> float:
-    """Least-squares slope of key(sample) over time [per minute], after the first minute."""
-    pts = [(s['t_s'] / 60.0, key(s)) for s in samples if s['t_s'] >= 60 and key(s) is not None]
+def slope_per_minute(samples: list, key, end_s: float) -> float:
+    """
+    Least-squares slope of key(sample) over time [per minute], from 60 s to ``end_s``.
+
+    After the run (``end_s``) the orchestrator reads the bag: not the run's growth.
+    """
+    pts = [(s['t_s'] / 60.0, key(s)) for s in samples
+           if 60 <= s['t_s'] <= end_s and key(s) is not None]
     if len(pts) < 2:
         return float('nan')
     n = len(pts)
@@ -191,11 +196,11 @@ def long_run(out: Path, case: str, duration: float, period: float) -> dict:
             proc.send_signal(signal.SIGINT)
             proc.wait(timeout=120)
         reader.join(timeout=10)
-    growth = {n: slope_per_minute(samples, lambda s, n=n: s['rss'].get(n))
+    growth = {n: slope_per_minute(samples, lambda s, n=n: s['rss'].get(n), duration)
               for n in NODES + ('orchestrator',)}
     result = {'exit_code': proc.returncode, 'samples': samples, 'stderr_tail': lines[-3:],
               'rss_growth_bytes_per_min': growth,
-              'bag_bytes_per_min': slope_per_minute(samples, lambda s: s['bag_bytes'])}
+              'bag_bytes_per_min': slope_per_minute(samples, lambda s: s['bag_bytes'], duration)}
     try:
         result.update(case_losses(out, case))
     except (OSError, ValueError, KeyError) as exc:
