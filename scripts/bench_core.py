@@ -49,12 +49,18 @@ def step_times(kind: str, values: dict, n: int) -> np.ndarray:
     z, z_dot = run.z[j], run.z_dot[j]
     sigma = law.sliding_variable(z - run.z_d, z_dot - run.z_dot_d, lam)
     target = run.u - values['mass'] * run.z_ddot[j]
+    # INDI separates u from z_ddot: it needs the sample's thrust (the applied one here).
+    thrust = getattr(run, 'thrust', run.u)
+    fields = getattr(EstimatorInput, '_fields', ())
     est = estimators.make_estimator(kind, values)
     out = np.empty(n)
     clock = time.perf_counter_ns
     for i in range(n):
         k = i % len(z)
-        inp = EstimatorInput(float(z[k]), float(z_dot[k]), float(sigma[k]), float(target[k]))
+        sample = (float(z[k]), float(z_dot[k]), float(sigma[k]), float(target[k]))
+        if 'thrust' in fields:
+            sample += (float(thrust[k]),)
+        inp = EstimatorInput(*sample)
         t0 = clock()
         est.step(inp)
         out[i] = clock() - t0
