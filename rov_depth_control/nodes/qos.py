@@ -24,8 +24,17 @@ CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 LOCKSTEP_LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                                   reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# A status is a state, not an event: latched so a late subscriber sees the current one.
-STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+# A status is a state, latched so a late subscriber sees the current one (the newest of
+# its history), and each change is an event a recorder must not miss. A reliable writer
+# keeping one sample drops a change not yet acknowledged (a GAP: the subscriber's
+# middleware counts it lost) when the next one is published: a stalled recorder whose
+# transport dropped data lost status changes in runs where the streams lost none. So the
+# streams' history: a status changes at most once per control tick, which publishes one
+# thrust (STREAM_QOS in real time), so a change is resendable at least as long as that
+# tick's thrust. A late joiner gets up to that many past changes, oldest first: a
+# KEEP_LAST 1 subscriber keeps the current one, `ros2 topic echo` (depth 5) prints the
+# last five changes, as for rcl's latched /rosout (depth 1000).
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_QOS.depth,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # /clock of the lockstep plant: reliable so no time step is skipped by a reliable

@@ -30,8 +30,11 @@ DEFAULT_DRAIN_PERIOD = 0.05  # [s]
 RECORD_QUEUE_DEPTH = 10000
 IF_EXISTS = ('refuse', 'next')
 # Latched topics: transient local like their publishers (a volatile subscription would
-# miss the state latched before it matched), with room for every change between drains.
-LATCHED_RECORD_QOS = QoSProfile(history=STATUS_QOS.history, depth=100,
+# miss the state latched before it matched), at least as deep as their writers' history
+# (what a recorder joining late is sent) and as the streams' queues (a starved recorder
+# falls as far behind on a status as on the thrust of the same ticks).
+LATCHED_RECORD_QOS = QoSProfile(history=STATUS_QOS.history,
+                                depth=max(STATUS_QOS.depth, RECORD_QUEUE_DEPTH),
                                 reliability=STATUS_QOS.reliability,
                                 durability=STATUS_QOS.durability)
 
@@ -52,12 +55,17 @@ def subscription_qos(topic: str, latched: bool, depth: int = 0) -> QoSProfile:
     Returns
     -------
     QoSProfile
-        Reliable always; transient local for the graph's latched topics, and for
-        every topic when ``latched`` (the lockstep profile, whatever ``depth``).
+        Reliable always; transient local for the graph's latched topics (as deep
+        as their writers' history and ``depth`` at least), and for every topic
+        when ``latched`` (the lockstep profile, whatever ``depth``).
 
     """
     if topic in topics.LATCHED_TOPICS:
-        return LATCHED_RECORD_QOS
+        if depth <= LATCHED_RECORD_QOS.depth:
+            return LATCHED_RECORD_QOS
+        return QoSProfile(history=LATCHED_RECORD_QOS.history, depth=depth,
+                          reliability=LATCHED_RECORD_QOS.reliability,
+                          durability=LATCHED_RECORD_QOS.durability)
     if latched:
         return LOCKSTEP_LATCHED_QOS
     base = STREAM_QOS

@@ -22,7 +22,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import serialize_message
 
 from rov_depth_control import topics
-from rov_depth_control.analysis.losses import LOSSES_KEY
+from rov_depth_control.analysis.losses import (loss_phrases, LOSSES_KEY, recorder_losses,
+                                               topic_losses)
 from rov_depth_control.bag import read_info, read_series
 from rov_depth_control.bag.reader import read_scenario, read_statuses, SCENARIO_KEY
 from rov_depth_control.bag.repair import scan_mcap, ScanResult
@@ -31,6 +32,7 @@ from rov_depth_control.nodes.messages import make_msg, msg_type, ns_to_stamp
 from rov_depth_control.nodes.qos import STREAM_QOS
 from rov_depth_control.nodes.recorder import CUSTOM_PREFIX, Recorder
 from rov_depth_control.sil.bags import bag_sequences
+from rov_depth_control.sil.dds import loopback_environment
 from rov_depth_control.sil.graph import PUBLISHES
 
 NS = 1_000_000_000
@@ -455,6 +457,112 @@ def test_executable_loses_nothing_at_the_graph_rates(tmp_path):
     print(f'CPU per message: recorder {rec_us:.0f} us, dispatching subscriber {base_us:.0f} us')
     assert rec_us < base_us, \
         f'recorder {rec_us:.0f} us per message, dispatching subscriber {base_us:.0f} us'
+
+
+# Publishes the controller's status as the controller does (STATUS_QOS) beside a stream
+# (STREAM_QOS) into the recorder whose pid it is given, and stalls that recorder
+# (SIGSTOP, as a starved process) while it changes the status CHANGES times in N
+# messages of the stream: more than the recorder's transport holds, so it drops some
+# of both and the writers must resend them. Then two late joiners subscribe: a
+# KEEP_LAST 1 one and `ros2 topic echo`'s (sensor_data, depth 5, made reliable and
+# transient local as it does for latched publishers). Prints JSON.
+STALLED_STATUS_TALKER = """
+import json, os, signal, sys, time
+import rclpy
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
+from rov_depth_control import topics
+from rov_depth_control.nodes.messages import make_msg, msg_type
+from rov_depth_control.nodes.qos import STATUS_QOS, STREAM_QOS
+from rov_depth_control.nodes.rclpy_private import take_raw
+recorder, changes, n = map(int, sys.argv[1:])
+rclpy.init()
+node = rclpy.create_node('status_talker')
+status = node.create_publisher(String, topics.CONTROLLER_STATUS, STATUS_QOS)
+stream = node.create_publisher(msg_type(topics.DEPTH), topics.DEPTH, STREAM_QOS)
+deadline = time.monotonic() + 30
+while not (status.get_subscription_count() and stream.get_subscription_count()):
+    if time.monotonic() > deadline:
+        sys.exit('the recorder did not subscribe')
+    time.sleep(0.02)
+texts = ['safe: no reference'] + [f'fallback: estimate stale {k}' if k % 2 else 'ok'
+                                  for k in range(changes)]
+status.publish(String(data=texts[0]))
+assert status.wait_for_all_acked(Duration(seconds=10))
+os.kill(recorder, signal.SIGSTOP)
+try:
+    every = n // changes
+    for i in range(n):
+        stream.publish(make_msg(topics.DEPTH, 10 ** 9 + 2_000_000 * i, 0.001 * i))
+        if i % every == every - 1 and i // every < changes:
+            status.publish(String(data=texts[1 + i // every]))
+    time.sleep(0.1)
+finally:
+    os.kill(recorder, signal.SIGCONT)
+acked = (status.wait_for_all_acked(Duration(seconds=20))
+         and stream.wait_for_all_acked(Duration(seconds=20)))
+echo = QoSProfile(history=qos_profile_sensor_data.history, depth=qos_profile_sensor_data.depth,
+                  reliability=ReliabilityPolicy.RELIABLE,
+                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
+late = {'keep_last_1': QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.TRANSIENT_LOCAL),
+        'echo': echo}
+subs = {k: node.create_subscription(String, topics.CONTROLLER_STATUS, lambda _m: None, q,
+                                    raw=True) for k, q in late.items()}
+deadline = time.monotonic() + 10
+while status.get_subscription_count() < 3 and time.monotonic() < deadline:
+    time.sleep(0.02)
+time.sleep(0.5)  # the history is sent on matching
+seen = {k: [deserialize_message(d, String).data for d, _ in take_raw(s)]
+        for k, s in subs.items()}
+print(json.dumps({'acked': acked, 'published': texts, 'stream': n, 'late': seen}))
+"""
+
+
+def test_every_status_change_is_recorded_through_a_stalled_recorder(tmp_path):
+    # A reliable writer keeping one status (STATUS_QOS was KEEP_LAST 1) drops a change
+    # not yet acknowledged when the next one is published: the soak lost 1 and 18
+    # status changes in 2 of 20 runs, the stamped streams none; here 16 of 21.
+    changes, n = 20, 1500
+    bag_dir = tmp_path / 'bag'
+    with domain_coordinator.domain_id() as domain:
+        # The graph's transport under `rov-depth sil`: loopback UDP, a 20 ms heartbeat.
+        env = dict(_env(domain), **loopback_environment())
+        proc = subprocess.Popen(
+            [RECORDER, '--ros-args', '-p', f'bag_path:={bag_dir}',
+             '-p', f'topics:=[{topics.CONTROLLER_STATUS},{topics.DEPTH}]'],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            preexec_fn=_default_signals)
+        try:
+            talker = subprocess.run(
+                [sys.executable, '-c', STALLED_STATUS_TALKER, str(proc.pid), str(changes),
+                 str(n)], env=env, capture_output=True, text=True, timeout=120)
+            proc.send_signal(signal.SIGINT)
+            _out, err = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.kill()
+                proc.communicate()
+    assert talker.returncode == 0, talker.stderr[-2000:]
+    doc = json.loads(talker.stdout.strip().splitlines()[-1])
+    assert doc['acked'] and proc.returncode == 0, err[-2000:]
+    published = doc['published']
+    info = read_info(bag_dir)
+    losses = topic_losses({}, recorder_losses(info.custom_data))
+    status = losses[topics.CONTROLLER_STATUS]
+    # Whatever the bag lacks, the recorder counted (analysis/losses.py) ...
+    assert len(published) - info.counts[topics.CONTROLLER_STATUS] == status['lost']
+    # ... and it lacks nothing: every change, in order, and the stream whole.
+    assert loss_phrases(losses) == [], loss_phrases(losses)
+    assert [text for _, text in read_statuses(bag_dir)] == published
+    assert info.counts == {topics.CONTROLLER_STATUS: len(published), topics.DEPTH: n}
+    # A late joiner: KEEP_LAST 1 keeps the current status; `ros2 topic echo` gets the
+    # last five changes, the current one last.
+    assert doc['late'] == {'keep_last_1': published[-1:], 'echo': published[-5:]}, doc['late']
 
 
 @pytest.mark.parametrize('value', ['0.0', '5.0'])
