@@ -38,10 +38,10 @@ import numpy as np
 from . import engine, shared_draws
 from .kernels import (ESTIMATORS, fly_block, LAWS, read, standard_normals, STATE, SUMS,
                       transpose_scaled)
-from .lanes import padded
+from .lanes import MAX_UNKNOWNS, padded, TABLES
 from .tasks import ChunkResult, ChunkTask
-from ..core import (estimators, law, plant, schedule, sensors, training, trajectory,
-                    variations)
+from ..core import (estimator_base, estimators, law, plant, schedule, sensors, training,
+                    trajectory, variations)
 from ..core.simulation import Grid, NS
 
 # Control ticks per kernel call: each stream's block is then ~1 MB per 100 seeds.
@@ -140,12 +140,6 @@ def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, np.ndarr
                                     c.speed_dn, c.accel_max, c.dt, c.accel_limit),
     }[control.name](control)
     fp[15:15 + len(gains)] = gains
-    fp[27] = est.weight_limit
-    fp[28] = {'exact_model': getattr(est, 'drag', 0.0),
-              'disturbance_observer': getattr(est, 'gain', 0.0)}.get(est.kind, 0.0)
-    fp[29] = estimators._MIN_FEATURE_NORM2
-    fp[30] = getattr(est, '_r_stop', 0.0)
-    fp[31] = getattr(est, '_k', 0.0)
     fp[32:34] = engine.SETTLE_TOLERANCE, engine.RECOVERY_TOLERANCE
     ip = np.zeros(18, dtype=np.int64)
     ip[0:9] = (LAWS[control.name], ESTIMATORS[est.kind], grid.t_p, grid.t_c,
@@ -153,13 +147,21 @@ def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, np.ndarr
                training.uses_applied_thrust(values), n_w, getattr(est, 'window', 1))
     ip[9:14] = (sensor.bias != 0.0, sensor._accel_noise is not None, sensor.resolution != 0.0,
                 pp.payload_force != 0.0, pp.wave_force_amplitude != 0.0)
-    tables = {
-        'centers': np.asarray(getattr(est, 'centers', ()), dtype=float).reshape(-1),
-        'q_pow': np.asarray(getattr(est, '_q_pow', [1.0]), dtype=float),
-        'r_limits': np.asarray(getattr(est, '_r_limits', [0.0]), dtype=float),
-        'reg': np.asarray(getattr(est, '_reg_g_c', np.zeros((n_w, n_w))), dtype=float),
-    }
+    floats, names = estimator_base.run_values(type(est))
+    record = np.zeros(1, RECORD)  # the estimator's floats by name (RUN_VALUES)
+    for name in floats:
+        record[name] = getattr(est, name)
+    tables = {name: np.asarray(getattr(est, name) if name in names else [0.0], dtype=float)
+              for name in TABLES}
+    tables['regularizer'] = np.asarray(getattr(est, 'regularizer', np.zeros((n_w, n_w))),
+                                       dtype=float)
+    tables['record'] = record
     return ip, fp, tables
+
+
+# The estimators' floats (RUN_VALUES), one field each: the record the kernel reads them from.
+RECORD = np.dtype([(name, np.float64) for name in dict.fromkeys(
+    n for kind in ESTIMATORS for n in estimator_base.run_values(estimators.ESTIMATORS[kind])[0])])
 
 
 # name -> (key, value) of the last one made in this process (_remembered).
@@ -219,7 +221,10 @@ _NUMPY_ONLY_SPREADS = ('accelerometer_bias', 'measurement_delay', 'depth_sensor_
 def supported(values: Mapping[str, Any]) -> bool:
     """Whether the kernel flies this scenario's law, estimator, sensors and thrusters."""
     spread = variations.spreads(values)
+    networks = ('rbf_gd', 'rbf_pinv')  # their size is the vector code's, at most MAX_UNKNOWNS
     return (values['law'] in LAWS and values['estimator'] in ESTIMATORS
+            and (values['estimator'] not in networks
+                 or len(values['rbf_centers']) <= MAX_UNKNOWNS)
             and all(values[n] == off for n, off in _NUMPY_ONLY)
             and not any(n in spread for n in _NUMPY_ONLY_SPREADS))
 
@@ -305,8 +310,8 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
         draw(j_end, j_end)
         j = fly_block(k0, k1, j, ip, fp, lanes, ticks, flags, timed, state, ring, weights,
                       rows, normal, sums, last_out, peaks, streams[0].block, streams[1].block,
-                      streams[2].block, off, tables['centers'], tables['q_pow'],
-                      tables['r_limits'], tables['reg'], trace)
+                      streams[2].block, off, tables['record'][0], tables['centers'],
+                      tables['q_pow'], tables['r_limits'], tables['regularizer'], trace)
         if j < 0:
             return None, None, 0
     for name, row in zip(SUMS, sums):

@@ -16,7 +16,7 @@ import math
 import os
 from pathlib import Path
 
-from ..core import fpmath, plant
+from ..core import plant
 from ..core.simulation import NS
 
 # The files whose functions are compiled: a change of any names a new cache.
@@ -39,10 +39,8 @@ os.environ.setdefault('NUMBA_CACHE_DIR', str(_BASE / 'rov_depth_control' / 'numb
 os.environ.setdefault('NUMBA_CACHE_LOCATOR_CLASSES', ','.join((
     f'{__name__}.SourcesLocator', 'UserProvidedCacheLocator', 'InTreeCacheLocator',
     'UserWideCacheLocator', 'IPythonCacheLocator', 'ZipCacheLocator')))
-from llvmlite import ir  # noqa: E402, I100
 import numba  # noqa: E402, I100, I202  (after NUMBA_* above: numba reads them on import)
 from numba.core import caching, config  # noqa: E402
-from numba.extending import intrinsic  # noqa: E402
 import numpy as np  # noqa: E402
 
 _PACKAGE = Path(__file__).resolve().parents[1]
@@ -76,7 +74,6 @@ jit = numba.njit(cache=True, nogil=True, error_model='numpy')
 # reference counts, several times per seed and step).
 inline = numba.njit(cache=True, nogil=True, error_model='numpy', inline='always')
 NS_F = float(NS)
-polynomial = inline(fpmath.polynomial)
 rk4 = inline(plant.rk4)
 
 
@@ -92,48 +89,6 @@ def maximum(a, b):
 def clip(x, lo, hi):
     """np.clip: NaN stays NaN."""
     return lo if x < lo else (hi if x > hi else x)
-
-
-@intrinsic
-def _float_bits(typingctx, x):
-    """Return the IEEE-754 bits of a float64 as an int64 (a bit cast)."""
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(64))
-    return numba.types.int64(numba.types.float64), codegen
-
-
-@intrinsic
-def _bits_float(typingctx, x):
-    """Return the float64 whose IEEE-754 bits are an int64 (a bit cast)."""
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.DoubleType())
-    return numba.types.float64(numba.types.int64), codegen
-
-
-# 2^52 + 1023: n + this is exact for an integer n in [-1022, 1023], and its low
-# mantissa bits are then n + 1023, the biased exponent of 2^n.
-_POW2_SHIFT = 4503599627371519.0
-_POW2_BITS = 0x4330000000000000  # the bits of 2^52
-
-
-@inline
-def exp(x):
-    """
-    fpmath.exp in a form the compiler vectorizes: the same bits for every x.
-
-    The same reduction (in floats: floor kept as a float) and fpmath.polynomial;
-    the scaling by 2^n is a multiplication by 2^n built from its bits instead of
-    ldexp (a library call that stops vectorization). Both are exact: within
-    [-708, 709] the result is a normal float and n lies in [-1021, 1023].
-    """
-    inside = x >= fpmath._LOW and x <= fpmath._HIGH
-    xc = x if inside else 0.0
-    n = np.floor(xc * fpmath._INV_LN2 + 0.5)
-    r = (xc - n * fpmath._LN2_HI) - n * fpmath._LN2_LO
-    y = polynomial(r) * _bits_float((_float_bits(n + _POW2_SHIFT) - _POW2_BITS) << 52)
-    if inside:
-        return y
-    return x if x != x else (0.0 if x < 0.0 else math.inf)
 
 
 @inline

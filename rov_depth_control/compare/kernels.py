@@ -21,12 +21,11 @@ import math
 import numpy as np
 
 from .jit import clip, inline, jit, maximum, NS_F, quantize, rk4
-from .kernel_estimators import estimate
-from .lanes import MAX_UNKNOWNS, padded
+from .kernel_estimators import estimate, PINV
+from .lanes import ESTIMATOR_IDS, padded
 
 LAWS = {'feedback_linearization': 0, 'pid': 1, 'sliding_mode': 2, 'ardusub_equal': 3}
-ESTIMATORS = {'none': 0, 'perceptron': 1, 'rbf_gd': 2, 'rbf_pinv': 3, 'exact_model': 4,
-              'disturbance_observer': 5, 'indi_naive': 6}
+ESTIMATORS = ESTIMATOR_IDS
 # The kernels' per-seed state, one row each of a (len(STATE), B) array; the kernels
 # index the rows by these positions. With exact sensors the law and the estimator
 # read z, z_dot, z_ddot themselves, not the rep_ rows (_reported).
@@ -65,8 +64,8 @@ def _external_force(f, payload, wave_on, wave):
 
 @jit
 def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, weights, rows,
-              normal, sums, last_out, peaks, noise_p, noise_a, noise_s, off, centers, q_pow,
-              r_limits, reg, trace):
+              normal, sums, last_out, peaks, noise_p, noise_a, noise_s, off, record, centers,
+              q_pow, r_limits, reg, trace):
     """Fly ticks k0 .. k1-1 of every seed from plant sample j; return the new j (or -1)."""
     law_id, est_id, t_p, t_c = ip[0], ip[1], ip[2], ip[3]
     applied, n_w, window, payload_on, wave_on = ip[6], ip[7], ip[8], ip[12], ip[13]
@@ -75,14 +74,14 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
     deadband, limit_p, gain_p, max_step = fp[4], fp[5], fp[6], fp[7]
     payload, c0, c1, c2, c3, c4 = fp[14], fp[15], fp[16], fp[17], fp[18], fp[19]
     c5, c6, c7, c8, c9, c10 = fp[20], fp[21], fp[22], fp[23], fp[24], fp[25]
-    w_limit, est_a, est_b, r_stop, rbf_k = fp[27], fp[28], fp[29], fp[30], fp[31]
     settle_tol, recover_tol = fp[32], fp[33]
     mass, drag, ext = lanes[0], lanes[1], lanes[2]
     n_lanes = state.shape[1]
     n_pad = padded(n_lanes)  # the estimators' arrays: whole groups of seeds
-    phi = np.zeros((n_w, n_pad))
-    scratch = np.zeros((8, n_pad))
-    low = np.zeros((n_w, n_w + 1, n_pad) if est_id == 3 and n_w > MAX_UNKNOWNS else (1, 1, 1))
+    inputs = np.zeros((4, n_pad))  # the estimator's sample: z, z_dot, z_ddot, thrust
+    scratch = np.zeros((2, n_pad))
+    reference = np.zeros(2)  # z_d, z_dot_d of the tick
+    model = np.array([m, lam])
     S = state
     rep = _reported(ip)  # the rows of what the sensors report
     c_m = drag / mass  # update()'s c/m, the same quotient every step
@@ -105,15 +104,16 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
         rz, rzd, rzdd = ticks[0, k], ticks[1, k], ticks[2, k]
         _law(law_id, k, S, rep, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7,
              c8, c9, c10)
-        if j >= 1 and not estimate(est_id, S, rep, rz, rzd, m, lam, applied, weights, rows, count,
-                                   window, n_w, phi, scratch, normal, low, centers, q_pow,
-                                   r_limits, reg, w_limit, est_a, est_b, r_stop, rbf_k):
+        reference[0], reference[1] = rz, rzd
+        if j >= 1 and not estimate(est_id, S, rep, reference, model, applied, weights, rows,
+                                   count, window, n_w, inputs, scratch, normal, record, centers,
+                                   q_pow, r_limits, reg):
             return -1  # a non-finite solve: the numpy engine's fallback is needed
         S[6, :] = S[7]
         S[7, :] = S[3]
         _metrics(k, S[7], S[0], rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
                  recover_tol, n_settle, t_c / NS_F, S[18], S[4], S[19])
-        if j >= 1 and est_id == 3:
+        if j >= 1 and est_id == PINV:
             count += 1
         if trace_on:  # seed 0's true d = c z_dot|z_dot| - F_ext(t_j) (plant.disturbance)
             f = _external_force(ext[0], payload if payload_on and timed[0, j] != 0.0 else 0.0,

@@ -1,39 +1,40 @@
 """
-The RBF estimators' steps (Eq. 11, Algs. 1-3) as vector code over a group of seeds.
+The estimators' steps (Eq. 11, Algs. 1-3, the baselines) as vector code over a group of seeds.
 
 The kernel's seeds are innermost (an entry of every seed's window sums is one
-row of an array). As loops over the seeds, each operation of a step is one
-pass that stores and reloads its partial result: for the pseudoinverse (n = 7)
-the seven features, the window's 35 running sums, their recomputation at each
-wrap (20 slots of them), the LDL^T solve's ~230 chained operations and the
-estimate. Here a group of ``WIDTH`` seeds does the whole step in registers, as
-straight-line vector code: :func:`pinv_step` (Alg. 3) and :func:`gd_step`
-(Algs. 1-2's closed form), each from the sample's sigma and target to the
-clipped weights and d_hat.
+row of an array). A group of ``WIDTH`` seeds does a whole step in registers,
+as straight-line vector code, from the sample to the clipped weights and
+d_hat: :func:`estimator_step` and :func:`pinv_step`.
 
-The code is emitted into LLVM IR when the kernel compiles. The solve runs the
-core's own :func:`~rov_depth_control.core.normal_equations._ldl_loop` and
-the exp its polynomial (:func:`~rov_depth_control.core.fpmath.polynomial`) on
-values whose arithmetic emits the instruction (:class:`.vector_ir.Vector`); the rest are
-the kernel's loops' operations (kernel_estimators.estimate), entry by entry.
-Every operation is correctly rounded and in the same order (no fused
-multiply-add, no fast-math flags), so each seed gets the core's bits. One
-intrinsic serves every n up to :data:`MAX_UNKNOWNS` (a switch on n); the
-kernel's loops take larger networks.
+The code is the core's own. Each estimator's class runs its own methods
+(:meth:`~rov_depth_control.core.estimator_base.Estimator.step`, its
+``features`` and ``train``; :func:`~rov_depth_control.core.training.sample`
+before them) on an object of that class whose weights, floats and tables
+are the group's vector values (:func:`_traced`): their arithmetic and their
+``ops`` (:class:`.vector_ir.VectorOps`) emit the instructions, when the
+kernel compiles. What the estimators read besides their weights they declare
+by name (RUN_VALUES, RUN_TABLES): the kernel's record and tables of the same
+names. Only the pseudoinverse's window sums are this module's
+(:func:`_trained`); its solve is the core's
+:func:`~rov_depth_control.core.normal_equations.ldl_loop`. Every operation
+is correctly rounded and in the core's order (no fused multiply-add, no
+fast-math flags), so each seed gets the core's bits. One intrinsic serves
+every network size up to :data:`MAX_UNKNOWNS` (a switch on n); larger
+networks fly the numpy engine (compiled.supported).
 """
 from __future__ import annotations
 
-import math
+from typing import NamedTuple
 
 # jit first: it sets numba's cache (NUMBA_CACHE_DIR, its locator) before numba is imported.
 from .jit import inline
-from ..core.normal_equations import _ldl_loop
+from ..core.normal_equations import ldl_loop
 from llvmlite import ir  # noqa: I100, I201
 from numba.core import cgutils, types  # noqa: I100
 from numba.extending import intrinsic  # noqa: I100
 
-from .vector_ir import (clip, count_below, exp, fabs, finite, gathered, Group,  # noqa: I100
-                        per_size, Vector, VectorOps)
+from .vector_ir import Group, per_size, Vector, VectorOps  # noqa: I100
+from ..core import estimator_base, estimators, training  # noqa: I100
 
 # Systems of up to this many unknowns are emitted (the paper's RBF network has 7);
 # each size adds to the kernels' first compile.
@@ -80,16 +81,71 @@ def _trained(group: Group, n, slot, window, rows, entering, normal, reg):
     # normal_equations.ldl_solve on normal[:, :n] + reg (Eq. 9), rhs normal[:, n]
     a = [[group.load(normal, i, j) + group.splat(reg, i, j) if j <= i else None
           for j in range(n)] for i in range(n)]
-    return _ldl_loop(VectorOps(builder, group.type), a, [group.load(normal, i, n)
-                                                         for i in range(n)])
+    return ldl_loop(VectorOps(builder, group.type), a,
+                    [group.load(normal, i, n) for i in range(n)])
 
 
-def _emit_pinv(group: Group, n, slot, window, sigma, target, total, centers, k, rows,
-               normal, reg, weights, w_limit, check, d_hat):
-    """Emit Alg. 3's whole step for the group (kernel_estimators.estimate, est_id 3)."""
+class Table:
+    """A table of the estimator (RUN_TABLES) in the kernel: an array argument, or its splats."""
+
+    def __init__(self, group: Group, array, length: int = 0):
+        self.group, self.array, self.length = group, array, length
+
+    def __iter__(self):
+        # Iterated (the RBF centres): each entry in every lane; length n, the size emitted.
+        return (self.group.splat(self.array, i) for i in range(self.length))
+
+    def __len__(self):
+        return self.length
+
+
+class _Ref(NamedTuple):
+    """The reference the estimator's sample reads (training.sample): z_d, z_dot_d."""
+
+    z: Vector
+    z_dot: Vector
+
+
+def _traced(cls, group: Group, n: int, values, record, tables, weights):
+    """
+    Return an estimator of class ``cls`` whose state is the group's vector values.
+
+    Its floats (RUN_VALUES) are the fields of the same names of the kernel's
+    record, its tables (RUN_TABLES) the kernel's arrays of the same names,
+    its weights the group's entries of ``weights``: the class's own methods
+    then emit its operations for every lane.
+    """
+    est = object.__new__(cls)
+    floats, table_names = estimator_base.run_values(cls)
+    builder = group.builder
+    est.__dict__.update(ops=VectorOps(builder, group.type, group), batch=group.type.count,
+                        rejected=0, n_weights=n,
+                        weights=[group.load(weights, i) for i in range(n)])
+    for name in floats:
+        ty, offset = values.fields[name][0], values.offset(name)
+        pointer = cgutils.get_record_member(builder, record, offset,
+                                            group.context.get_data_type(ty))
+        setattr(est, name, Vector(builder, group.splat_value(builder.load(pointer))))
+    for name in table_names:
+        setattr(est, name, Table(group, tables[name], n))
+    return est
+
+
+def _sample(group: Group, inputs, reference, model):
+    """Return training.sample of the group's row (z, z_dot, z_ddot, thrust) of ``inputs``."""
+    z, z_dot, z_ddot, thrust = (group.load(inputs, i) for i in range(4))
+    ref = _Ref(group.splat(reference, 0), group.splat(reference, 1))
+    mass, lam = group.splat(model, 0), group.splat(model, 1)
+    return training.sample(z, z_dot, z_ddot, ref, thrust, mass, lam)
+
+
+def _emit_pinv(group: Group, n, slot, window, inputs, reference, model, values, record,
+               tables, rows, normal, reg, weights, check, d_hat):
+    """Emit Alg. 3's whole step for the group: RbfPseudoinverse's own, but its solve's sums."""
     builder = group.builder
     zero = group.type(None)
-    phi, tg, ok = _masked_features(group, n, sigma, target, total, centers, k)
+    est = _traced(estimators.RbfPseudoinverse, group, n, values, record, tables, weights)
+    phi, tg, ok = est.sample(_sample(group, inputs, reference, model))
     x = _trained(group, n, slot, window, rows, phi + [tg], normal, reg)
     # The solution is the new weights where all its entries are finite: x * 0.0 is
     # 0 for a finite x and NaN otherwise, so one sum tells.
@@ -98,157 +154,116 @@ def _emit_pinv(group: Group, n, slot, window, sigma, target, total, centers, k, 
         sum_zero = sum_zero + xi * 0.0
     group.store(sum_zero, check)
     solved = builder.fcmp_ordered('==', sum_zero.value, zero)
-    w = [Vector(builder, builder.select(solved, xi.value, group.load(weights, i).value))
-         for i, xi in enumerate(x)]
-    _store_estimate(group, w, phi, ok, weights, w_limit, d_hat)
+    est.weights = [Vector(builder, builder.select(solved, xi.value, wi.value))
+                   for xi, wi in zip(x, est.weights)]
+    _store(group, est, est.estimate(phi, ok), weights, d_hat)
 
 
-def _store_estimate(group: Group, w, phi, ok, weights, w_limit, d_hat):
-    """Clip the new weights w into weights; d_hat = w . phi, NaN where the sample is not."""
-    builder = group.builder
-    zero, nan = group.type(None), group.type([math.nan] * group.type.count)
-    lo, hi = builder.fneg(w_limit), w_limit  # jit.clip(w, -w_limit, w_limit)
-    estimate = Vector(builder, zero)
-    for i, (wi, p) in enumerate(zip(w, phi)):
-        wi = Vector(builder, clip(builder, wi.value, group.splat_value(lo),
-                                  group.splat_value(hi)))
-        group.store(wi, weights, i)
-        estimate = estimate + wi * p
-    group.store(Vector(builder, builder.select(ok, estimate.value, nan)), d_hat)
+def _store(group: Group, est, estimate: Vector, weights, d_hat) -> None:
+    """Store the traced estimator's weights and its estimate."""
+    for i, w in enumerate(est.weights):
+        group.store(w, weights, i)
+    group.store(estimate, d_hat)
 
 
-def _masked(group: Group, phi, target, total):
-    """Return the features, the target and the finite lanes; zeros where not finite."""
-    builder = group.builder
-    zero = group.type(None)
-    tot = group.load(total)
-    for p in phi:
-        tot = tot + p
-    # A sample that is not finite is trained on as a zero sample: nothing changes.
-    ok = finite(tot)
-    phi = [Vector(builder, builder.select(ok, p.value, zero)) for p in phi]
-    return phi, Vector(builder, builder.select(ok, group.load(target).value, zero)), ok
+def _arrays(names, args):
+    """Return the kernel's tables by their names (TABLES) from the intrinsic's arguments."""
+    return dict(zip(names, args))
 
 
-def _masked_features(group: Group, n, sigma, target, total, centers, k):
-    """Return Eq. 11's features, the target and the finite lanes (:func:`_masked`)."""
-    return _masked(group, _features(group, n, group.load(sigma), centers, k), target, total)
-
-
-def _emit_gd(group: Group, phi, tg, ok, weights, r_limits, q_pow, r_stop, least, w_limit,
-             d_hat):
-    """Emit Algs. 1-2's step in closed form on the masked features phi (estimate, est_id 1, 2)."""
-    builder = group.builder
-    zero = group.type(None)
-    w = [group.load(weights, i) for i in range(len(phi))]
-    norm2, fit = Vector(builder, zero), Vector(builder, zero)
-    for p, wi in zip(phi, w):
-        norm2 = norm2 + p * p
-        fit = fit + wi * p
-    # The normalized inner loop of Algs. 1-2 in closed form: n iterations leave q^n r0.
-    r0 = tg - fit
-    a = fabs(r0).value
-    count = count_below(group, r_limits, a)
-    least_lanes = group.splat_value(least)
-    big = builder.fcmp_ordered('>', norm2.value, least_lanes)
-    use = builder.and_(builder.and_(builder.fcmp_ordered('>', a, group.splat_value(r_stop)),
-                                    ok), big)
-    count = builder.select(use, count, count.type(None))
-    q = gathered(group, q_pow, count)
-    denominator = Vector(builder, builder.select(big, norm2.value, least_lanes))
-    gain = (1.0 - q) * r0 / denominator
-    _store_estimate(group, [wi + gain * p for wi, p in zip(w, phi)], phi, ok, weights,
-                    w_limit, d_hat)
-
-
-def _features(group: Group, n, s: Vector, centers, k):
-    """Return Eq. 11's n features exp(k (s - c_i)^2) of the group's seeds."""
-    k_lanes = Vector(group.builder, group.splat_value(k))
-    out = []
-    for i in range(n):
-        d = s - group.splat(centers, i)
-        out.append(exp(k_lanes * d * d))
-    return out
+# The tables a traced estimator may read, in the intrinsics' argument order.
+TABLES = ('centers', 'q_pow', 'r_limits')
 
 
 @intrinsic
-def pinv_step(typingctx, n, slot, window, sigma, target, total, centers, k, rows, normal, reg,
-              weights, w_limit, check, d_hat, b):
+def pinv_step(typingctx, n, slot, window, inputs, reference, model, record, centers, q_pow,
+              r_limits, rows, normal, reg, weights, check, d_hat, b):
     """
     Do Alg. 3's whole step for the seeds b .. b + WIDTH - 1 (kernel_estimators.estimate).
 
-    sigma, target, total (B,): Eq. 5's sigma, the target, and the sample's sum
-    so far (its finiteness test); centers (n,), k: Eq. 11. rows (N, n + 1, B):
-    the window, the entering sample stored at ``slot``; normal (n, n + 1, B):
-    the running sums (the lower triangle and the right-hand side); reg (n, n).
-    weights (n, B): kept where the solution is not finite, then clipped to
-    w_limit. Out: check (B,) 0 where the solution is finite; d_hat (B,) the
-    estimate, NaN for a sample that is not finite. n up to MAX_UNKNOWNS, else
-    nothing is done. B: :func:`padded`.
+    inputs (4, B): the sample's z, z_dot, z_ddot and thrust; reference (2,):
+    z_d, z_dot_d of the tick; model (2,): m and lambda; record: the
+    estimator's floats by name (RUN_VALUES); centers, q_pow, r_limits: its
+    tables (RUN_TABLES). rows (N, n + 1, B): the window, the entering sample
+    stored at ``slot``; normal (n, n + 1, B): the running sums (the lower
+    triangle and the right-hand side); reg (n, n). weights (n, B): kept where
+    the solution is not finite, then clipped. Out: check (B,) 0 where the
+    solution is finite; d_hat (B,) the estimate, NaN for a sample that is not
+    finite. n up to MAX_UNKNOWNS, else nothing is done. B: :func:`padded`.
     """
-    sig = types.void(n, slot, window, sigma, target, total, centers, k, rows, normal, reg,
-                     weights, w_limit, check, d_hat, b)
+    sig = types.void(n, slot, window, inputs, reference, model, record, centers, q_pow,
+                     r_limits, rows, normal, reg, weights, check, d_hat, b)
 
     def codegen(context, builder, signature, args):
-        n_v, slot_v, window_v, sigma_v, target_v, total_v, centers_v, k_v, *rest = args
-        rows_v, normal_v, reg_v, weights_v, w_limit_v, check_v, d_hat_v, b_v = rest
+        n_v, slot_v, window_v, inputs_v, reference_v, model_v, record_v, *rest = args
+        tables = _arrays(TABLES, rest[:3])
+        rows_v, normal_v, reg_v, weights_v, check_v, d_hat_v, b_v = rest[3:]
         group = Group(context, builder, signature.args, args, _VECTOR, b_v)
         per_size(builder, n_v, MAX_UNKNOWNS, lambda size: _emit_pinv(
-            group, size, slot_v, window_v, sigma_v, target_v, total_v, centers_v, k_v, rows_v,
-            normal_v, reg_v, weights_v, w_limit_v, check_v, d_hat_v))
+            group, size, slot_v, window_v, inputs_v, reference_v, model_v, record, record_v,
+            tables, rows_v, normal_v, reg_v, weights_v, check_v, d_hat_v))
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+def traced_kinds():
+    """
+    Return the estimators whose own step the kernel runs on a group of seeds, in id order.
+
+    Every built-in one but INDI (its delay line and thruster model per tick
+    are not traced yet) and the pseudoinverse (:func:`pinv_step`: its window
+    sums are the kernel's).
+    """
+    return tuple(k for k in estimators.ESTIMATORS if k not in ('indi', 'rbf_pinv'))
 
 
 @intrinsic
-def gd_step(typingctx, n, sigma, target, total, centers, k, weights, r_limits, q_pow, r_stop,
-            least, w_limit, d_hat, b):
+def estimator_step(typingctx, est_id, n, inputs, reference, model, record, centers, q_pow,
+                   r_limits, weights, d_hat, b):
     """
-    Do the RBF network's step by gradient descent for the seeds b .. b + WIDTH - 1.
+    Do one step of estimator ``est_id`` (traced_kinds) for the seeds b .. b + WIDTH - 1.
 
-    kernel_estimators.estimate for est_id 2: Eq. 11's features of sigma, the
-    closed form of Algs. 1-2's inner loop (r_limits, q_pow, r_stop, least: the
-    estimator's tables and bounds), the weights (n, B) updated and clipped to
-    w_limit; d_hat (B,) the estimate, NaN for a sample that is not finite. n
-    up to MAX_UNKNOWNS, else nothing is done. B: :func:`padded`.
+    The estimator's own :meth:`~rov_depth_control.core.estimator_base.Estimator.step`
+    on :func:`_sample`'s input, its floats and tables by name
+    (:func:`pinv_step`'s arguments); weights (n, B) updated; d_hat (B,) the
+    estimate. n up to MAX_UNKNOWNS where the network's size varies.
     """
-    sig = types.void(n, sigma, target, total, centers, k, weights, r_limits, q_pow, r_stop,
-                     least, w_limit, d_hat, b)
+    sig = types.void(est_id, n, inputs, reference, model, record, centers, q_pow, r_limits,
+                     weights, d_hat, b)
+    kinds = traced_kinds()
 
     def codegen(context, builder, signature, args):
-        n_v, sigma_v, target_v, total_v, centers_v, k_v, *rest, b_v = args
+        id_v, n_v, inputs_v, reference_v, model_v, record_v, *rest = args
+        tables = _arrays(TABLES, rest[:3])
+        weights_v, d_hat_v, b_v = rest[3:]
         group = Group(context, builder, signature.args, args, _VECTOR, b_v)
 
-        def emit(size):
-            masked = _masked_features(group, size, sigma_v, target_v, total_v, centers_v, k_v)
-            _emit_gd(group, *masked, *rest)
-        per_size(builder, n_v, MAX_UNKNOWNS, emit)
+        def emit(cls, size):
+            est = _traced(cls, group, size, record, record_v, tables, weights_v)
+            _store(group, est, cls.step(est, _sample(group, inputs_v, reference_v, model_v)),
+                   weights_v, d_hat_v)
+
+        end = builder.append_basic_block('estimated')
+        switch = builder.switch(id_v, end)
+        for kind in kinds:
+            cls = estimators.ESTIMATORS[kind]
+            block = builder.append_basic_block(kind)
+            switch.add_case(ir.Constant(id_v.type, ESTIMATOR_IDS[kind]), block)
+            with builder.goto_block(block):
+                if issubclass(cls, estimators.RbfGradientDescent):  # n is the network's
+                    per_size(builder, n_v, MAX_UNKNOWNS, lambda size, c=cls: emit(c, size))
+                else:
+                    emit(cls, cls.n_weights)
+                builder.branch(end)
+        builder.position_at_end(end)
         return context.get_dummy_value()
 
     return sig, codegen
 
 
-@intrinsic
-def perceptron_step(typingctx, phi, target, total, weights, r_limits, q_pow, r_stop, least,
-                    w_limit, d_hat, b):
-    """
-    Do the perceptron's step (Alg. 1) for the seeds b .. b + WIDTH - 1.
-
-    kernel_estimators.estimate for est_id 1: :func:`gd_step` on the features
-    phi (3, B), the rows (1, z, z_dot), instead of Eq. 11's.
-    """
-    sig = types.void(phi, target, total, weights, r_limits, q_pow, r_stop, least, w_limit,
-                     d_hat, b)
-
-    def codegen(context, builder, signature, args):
-        phi_v, target_v, total_v, *rest, b_v = args
-        group = Group(context, builder, signature.args, args, _VECTOR, b_v)
-        features = [group.load(phi_v, i) for i in range(3)]
-        _emit_gd(group, *_masked(group, features, target_v, total_v), *rest)
-        return context.get_dummy_value()
-
-    return sig, codegen
+# The kernel's estimator ids: the traced ones, then the pseudoinverse.
+ESTIMATOR_IDS = {k: i for i, k in enumerate((*traced_kinds(), 'rbf_pinv'))}
 
 
 @inline

@@ -6,7 +6,7 @@ instruction, so that the core's own functions (the solve, the exp's
 polynomial) emit vector code when called on it; :class:`Group` loads and
 stores a group's entries of an array whose last axis is the seeds'. The
 functions below are the kernels' per-seed operations on every lane: exp
-(jit.exp's operations), |x|, isfinite, clip, a table's count below a value
+(the core's exp_with), |x|, isfinite, clip, a table's count below a value
 and its lookup. Every operation is correctly rounded: no fused multiply-add,
 no fast-math flags. :mod:`.lanes` builds the estimators' steps from them.
 """
@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 # jit first: it sets numba's cache (NUMBA_CACHE_DIR, its locator) before numba is imported.
-from . import jit
+from . import jit  # noqa: F401
 from ..core import fpmath
 from llvmlite import ir  # noqa: I100, I201
 from numba.core import cgutils, types  # noqa: I100
@@ -24,15 +24,29 @@ from numba.core import cgutils, types  # noqa: I100
 def _instruction(name: str, reflected: bool = False):
     """Return the operator method emitting IR instruction ``name`` (other first if reflected)."""
     def method(self, other):
-        left, right = self.value, self._lanes(other)
+        vector = self._float() if name.startswith('f') else self
+        left, right = vector.value, vector._lanes(other)
         if reflected:
             left, right = right, left
         return Vector(self.builder, getattr(self.builder, name)(left, right))
     return method
 
 
+def _comparison(op: str):
+    """Return the comparison method emitting ``fcmp_ordered(op)``: a mask (NaN: false)."""
+    def method(self, other):
+        return Vector(self.builder, self.builder.fcmp_ordered(op, self.value, self._lanes(other)))
+    return method
+
+
 class Vector:
-    """Seeds' values of one quantity, in IR: arithmetic emits the instruction."""
+    """
+    Seeds' values of one quantity, in IR: arithmetic emits the instruction.
+
+    A float vector, a mask (a comparison's result: ``&`` combines masks) or
+    an integer vector (a table's index). The other operand may be a Vector, a
+    Python number or an IR double (the same in every lane).
+    """
 
     __slots__ = ('builder', 'value')
 
@@ -40,22 +54,63 @@ class Vector:
         self.builder, self.value = builder, value
 
     def _lanes(self, other):
-        """Return other's IR value; a float constant is put in every lane."""
+        """Return other's IR value; a number or an IR double is put in every lane."""
         if isinstance(other, Vector):
             return other.value
-        return self.value.type([float(other)] * self.value.type.count)
+        ty = self.value.type
+        if isinstance(other, ir.Value):  # an IR double, e.g. a kernel's argument
+            return splat(self.builder, other, ty.count)
+        if isinstance(ty.element, ir.DoubleType):
+            return ty([float(other)] * ty.count)
+        return ty([int(other)] * ty.count)
 
     __add__, __radd__ = _instruction('fadd'), _instruction('fadd', reflected=True)
     __sub__, __rsub__ = _instruction('fsub'), _instruction('fsub', reflected=True)
     __mul__, __rmul__ = _instruction('fmul'), _instruction('fmul', reflected=True)
     __truediv__ = _instruction('fdiv')
+    __rtruediv__ = _instruction('fdiv', reflected=True)
+    __and__ = _instruction('and_')
+    __gt__, __lt__ = _comparison('>'), _comparison('<')
+    __ge__, __le__ = _comparison('>='), _comparison('<=')
+
+    def _float(self) -> 'Vector':
+        """Return this vector as floats (an integer vector converted, as int * 1.0)."""
+        ty = self.value.type
+        if isinstance(ty.element, ir.IntType) and ty.element.width > 1:
+            doubles = ir.VectorType(ir.DoubleType(), ty.count)
+            return Vector(self.builder, self.builder.sitofp(self.value, doubles))
+        return self
+
+    def __neg__(self):
+        return Vector(self.builder, self.builder.fneg(self.value))
+
+    def __abs__(self):
+        return fabs(self)
+
+
+def splat(builder, one, count: int):
+    """Return the IR scalar ``one`` in every one of ``count`` lanes."""
+    ty = ir.VectorType(one.type, count)
+    lanes = builder.insert_element(ty(None), one, ir.Constant(ir.IntType(32), 0))
+    mask = ir.Constant(ir.VectorType(ir.IntType(32), count), [0] * count)
+    return builder.shuffle_vector(lanes, ty(None), mask)
 
 
 class VectorOps:
-    """The ``ops`` of :func:`_ldl_loop` for :class:`Vector` values."""
+    """
+    The core's ``ops`` (core/elementwise.py) for :class:`Vector` values of a group of seeds.
 
-    def __init__(self, builder, vector_type):
-        self.builder, self.type = builder, vector_type
+    The core's estimators called with these emit their own operations as
+    vector code: each lane computes what ArrayOps computes for its seed.
+    Tables (count_below, lookup) are the kernel's array arguments (their ``array``).
+    """
+
+    def __init__(self, builder, vector_type, group=None):
+        self.builder, self.type, self.group = builder, vector_type, group
+
+    def _value(self, x, like):
+        """Return x as an IR value of ``like``'s type (x a Vector or a number)."""
+        return x.value if isinstance(x, Vector) else like._lanes(x)
 
     def reciprocal_positive(self, s):
         """1 / s where s > 0, else NaN (elementwise.reciprocal_positive, per seed)."""
@@ -63,6 +118,71 @@ class VectorOps:
         positive = self.builder.fcmp_ordered('>', s.value, self.type(None))
         nan = self.type([float('nan')] * self.type.count)
         return Vector(self.builder, self.builder.select(positive, inverse, nan))
+
+    def exp_all(self, xs):
+        """[exp(x) for x in xs]."""
+        return [exp(x) for x in xs]
+
+    def isfinite(self, x):
+        """Return a mask: the lanes whose x is finite."""
+        return Vector(self.builder, finite(x))
+
+    def where(self, cond, a, b):
+        """Return a where cond, else b, per lane; a or b may be a number."""
+        like = a if isinstance(a, Vector) else b
+        return Vector(self.builder, self.builder.select(cond.value, self._value(a, like),
+                                                        self._value(b, like)))
+
+    def masked(self, mask, xs):
+        """Each of xs where mask, else 0."""
+        return [self.where(mask, x, 0.0) for x in xs]
+
+    def all_of(self, *masks):
+        """Return the lanes where every mask is true."""
+        out = masks[0]
+        for m in masks[1:]:
+            out = out & m
+        return out
+
+    def count_false(self, mask):
+        """0: a group keeps no count of rejected samples (the numpy engine does)."""
+        return 0
+
+    def clip_all(self, xs, lim):
+        """Each of xs clipped to [-lim, lim] (NaN stays NaN)."""
+        hi = lim if isinstance(lim, Vector) else Vector(self.builder, self.zeros(None)._lanes(lim))
+        lo = -hi
+        return [Vector(self.builder, clip(self.builder, x.value, lo.value, hi.value)) for x in xs]
+
+    def count_below(self, table, a):
+        """How many entries of the ascending table (an array argument) are < a, per lane."""
+        return Vector(self.builder, count_below(self.group, table.array, a.value))
+
+    def lookup(self, table, i):
+        """table[i] per lane (table an array argument, i an integer vector)."""
+        return gathered(self.group, table.array, i.value)
+
+    def floor(self, x):
+        """Return the largest whole number not above x, per lane (llvm.floor)."""
+        ty = x.value.type
+        floor = cgutils.get_or_insert_function(self.builder.module, ir.FunctionType(ty, [ty]),
+                                               f'llvm.floor.v{ty.count}f64')
+        return Vector(self.builder, self.builder.call(floor, [x.value]))
+
+    def pow2(self, n):
+        """Return 2^n per lane for whole n in [-1022, 1023], built from its bits (exact)."""
+        builder, ty = self.builder, n.value.type
+        bits = ir.VectorType(ir.IntType(64), ty.count)
+        power = builder.bitcast((n + _POW2_SHIFT).value, bits)
+        power = builder.shl(builder.sub(power, bits([_POW2_BITS] * ty.count)),
+                            bits([52] * ty.count))
+        return Vector(builder, builder.bitcast(power, ty))
+
+    def ones(self, batch):
+        return Vector(self.builder, self.type([1.0] * self.type.count))
+
+    def zeros(self, batch):
+        return Vector(self.builder, self.type(None))
 
 
 class Group:
@@ -106,9 +226,7 @@ class Group:
 
     def splat_value(self, one):
         """Return the IR float ``one`` in every lane."""
-        lanes = self.builder.insert_element(self.type(None), one, ir.Constant(ir.IntType(32), 0))
-        mask = ir.Constant(ir.VectorType(ir.IntType(32), self.type.count), [0] * self.type.count)
-        return self.builder.shuffle_vector(lanes, self.type(None), mask)
+        return splat(self.builder, one, self.type.count)
 
 
 def count_below(group: Group, table, a):
@@ -192,21 +310,11 @@ def per_size(builder, n, largest: int, emit) -> None:
 
 
 def exp(x: Vector) -> Vector:
-    """Return jit.exp of every lane of x (fpmath.exp's operations)."""
-    builder, ty = x.builder, x.value.type
-    count = ty.count
-    inside = builder.and_(builder.fcmp_ordered('>=', x.value, x._lanes(fpmath._LOW)),
-                          builder.fcmp_ordered('<=', x.value, x._lanes(fpmath._HIGH)))
-    xc = Vector(builder, builder.select(inside, x.value, ty(None)))
-    floor = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ty, [ty]),
-                                           f'llvm.floor.v{count}f64')
-    n = Vector(builder, builder.call(floor, [(xc * fpmath._INV_LN2 + 0.5).value]))
-    r = (xc - n * fpmath._LN2_HI) - n * fpmath._LN2_LO
-    bits = ir.VectorType(ir.IntType(64), count)
-    power = builder.bitcast((n + jit._POW2_SHIFT).value, bits)
-    power = builder.shl(builder.sub(power, bits([jit._POW2_BITS] * count)), bits([52] * count))
-    y = fpmath.polynomial(r) * Vector(builder, builder.bitcast(power, ty))
-    outside = builder.select(builder.fcmp_ordered('<', x.value, ty(None)), ty(None),
-                             x._lanes(float('inf')))
-    outside = builder.select(builder.fcmp_unordered('uno', x.value, x.value), x.value, outside)
-    return Vector(builder, builder.select(inside, y.value, outside))
+    """Return fpmath.exp of every lane of x: the core's :func:`~..core.fpmath.exp_with`."""
+    return fpmath.exp_with(VectorOps(x.builder, x.value.type), x)
+
+
+# 2^52 + 1023: n + this is exact for an integer n in [-1022, 1023], and its low
+# mantissa bits are then n + 1023, the biased exponent of 2^n.
+_POW2_SHIFT = 4503599627371519.0
+_POW2_BITS = 0x4330000000000000  # the bits of 2^52

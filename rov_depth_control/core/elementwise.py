@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import operator
 
 import numpy as np
 
@@ -23,8 +24,25 @@ class ScalarOps:
     exp = staticmethod(fpmath.exp)
 
     @staticmethod
-    def isfinite(x):
-        return math.isfinite(x)
+    def exp_all(xs):
+        """[exp(x) for x in xs]."""
+        exp = fpmath.exp
+        return [exp(x) for x in xs]
+
+    @staticmethod
+    def all_of(*masks):
+        return all(masks)
+
+    @staticmethod
+    def count_false(mask):
+        return 0 if mask else 1
+
+    @staticmethod
+    def masked(mask, xs):
+        """Return xs where mask, else zeros (one vehicle: the list itself or zeros)."""
+        return xs if mask else [0.0] * len(xs)
+
+    isfinite = staticmethod(math.isfinite)
 
     @staticmethod
     def where(cond, a, b):
@@ -59,14 +77,9 @@ class ScalarOps:
     def count(mask):
         return int(bool(mask))
 
-    @staticmethod
-    def count_below(table, a):
-        """How many entries of the ascending ``table`` are < a."""
-        return bisect.bisect_left(table, a)
-
-    @staticmethod
-    def lookup(table, i):
-        return table[int(i)]
+    # How many entries of the ascending table are < a; table[i] (i an int).
+    count_below = staticmethod(bisect.bisect_left)
+    lookup = staticmethod(operator.getitem)
 
     @staticmethod
     def zeros(batch):
@@ -86,6 +99,24 @@ class ArrayOps:
     maximum = staticmethod(np.maximum)
     minimum = staticmethod(np.minimum)
     clip = staticmethod(np.clip)
+
+    @staticmethod
+    def exp_all(xs):
+        """[exp(x) for x in xs], in one call (the same operations per element)."""
+        return list(fpmath.exp_array(np.stack(xs)))
+
+    @staticmethod
+    def all_of(*masks):
+        return np.logical_and.reduce(masks)
+
+    @staticmethod
+    def count_false(mask):
+        return int(np.count_nonzero(~mask))
+
+    @staticmethod
+    def masked(mask, xs):
+        """Each of xs where mask, else 0."""
+        return [np.where(mask, x, 0.0) for x in xs]
 
     @staticmethod
     def reciprocal_positive(x):

@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import math
 import operator
-from typing import Any, List, Mapping, NamedTuple
-
-import numpy as np
+from typing import Any, List, Mapping, NamedTuple, Tuple
 
 from . import elementwise
 
@@ -52,6 +50,11 @@ class Estimator:
     kind = 'abstract'
     n_weights = 0
     OWN_PARAMETERS = ('weight_limit',)  # scenario names this class reads; its bases add theirs
+    # What a step reads of the estimator besides its weights, named (each class adds
+    # its own; :func:`run_values`): floats, and tables (float sequences). The compiled
+    # engine hands the same names to this class's own step on vector values.
+    RUN_VALUES = ('weight_limit',)
+    RUN_TABLES: Tuple[str, ...] = ()
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.batch = batch
@@ -74,29 +77,38 @@ class Estimator:
 
     def step(self, inp: EstimatorInput):
         """Train on this sample, then return d_hat [N] (NaN where the input is not finite)."""
-        phi = self.features(inp)
-        # One test for all inputs: a sum is finite iff every term is (or it overflowed,
-        # which is as absurd an input). Non-finite inputs are not learned from (a NaN
-        # would poison every weight), and bounded weights cannot grow without limit.
-        total = sum(phi, inp.z + inp.z_dot + inp.sigma + inp.target)
-        if self.batch is None:  # one vehicle: the same steps on floats, no masks
-            if not math.isfinite(total):
-                self.rejected += 1
+        if self.batch is None:  # one vehicle: sample() and estimate() on floats, no masks
+            phi = self.features(inp)
+            if not math.isfinite(sum(phi, inp.z + inp.z_dot + inp.sigma + inp.target)):
+                self.rejected += 1  # not trained on, no estimate
                 return math.nan
             self.train(phi, inp.target, True)
             self.weights = w = elementwise.ScalarOps.clip_all(self.weights, self.weight_limit)
             return dot(w, phi)
-        ok = np.isfinite(total)
-        bad = int(np.count_nonzero(~ok))
-        target = inp.target
-        if bad:
-            self.rejected += bad
-            phi = [np.where(ok, p, 0.0) for p in phi]
-            target = np.where(ok, target, 0.0)
+        phi, target, ok = self.sample(inp)
+        self.rejected += self.ops.count_false(ok)
         self.train(phi, target, ok)
-        self.weights = self.ops.clip_all(self.weights, self.weight_limit)
-        d_hat = dot(self.weights, phi)
-        return d_hat if not bad else np.where(ok, d_hat, np.nan)
+        return self.estimate(phi, ok)
+
+    def sample(self, inp: EstimatorInput):
+        """
+        Return the features, the target and ``ok``; where ``ok`` is false, a zero sample.
+
+        One test for all inputs: a sum is finite iff every term is (or it
+        overflowed, which is as absurd an input). Non-finite inputs are not
+        learned from (a NaN would poison every weight): a batch trains on a
+        zero sample there, which changes no weight of Algs. 1-3.
+        """
+        phi = self.features(inp)
+        ops = self.ops
+        ok = ops.isfinite(sum(phi, inp.z + inp.z_dot + inp.sigma + inp.target))
+        return ops.masked(ok, phi), ops.where(ok, inp.target, 0.0), ok
+
+    def estimate(self, phi: List[Any], ok):
+        """Clip the weights to the weight limit; return d_hat = w . phi, NaN where not ``ok``."""
+        ops = self.ops
+        self.weights = w = ops.clip_all(self.weights, self.weight_limit)
+        return ops.where(ok, dot(w, phi), math.nan)
 
 
 def dot(a: List[Any], b: List[Any]):
@@ -110,4 +122,12 @@ class NoEstimator(Estimator):
     kind = 'none'
 
     def step(self, inp):
-        return 0.0 if self.batch is None else np.zeros(self.batch)
+        return self.ops.zeros(self.batch)
+
+
+def run_values(cls) -> Tuple[Tuple[str, ...], Tuple[str, ...]]:
+    """Return the names of the floats and of the tables a step of ``cls`` reads (RUN_VALUES)."""
+    mro = list(reversed(cls.__mro__))
+    floats = [n for c in mro for n in vars(c).get('RUN_VALUES', ())]
+    tables = [n for c in mro for n in vars(c).get('RUN_TABLES', ())]
+    return tuple(dict.fromkeys(floats)), tuple(dict.fromkeys(tables))

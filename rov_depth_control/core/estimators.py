@@ -18,7 +18,6 @@ Both use only correctly rounded operations (``exp`` from :mod:`.fpmath`, no
 
 from __future__ import annotations
 
-import bisect
 import math
 from typing import Any, Callable, Dict, Mapping, Tuple
 
@@ -34,7 +33,7 @@ _RIDGE = 1e-9
 
 # Below this squared feature norm no neuron is active and a sample carries no
 # information about the weights; normalizing by it would blow the step up.
-_MIN_FEATURE_NORM2 = 1e-9
+MIN_FEATURE_NORM2 = 1e-9
 
 
 class _NormalizedInnerLoop(Estimator):
@@ -52,46 +51,34 @@ class _NormalizedInnerLoop(Estimator):
     """
 
     OWN_PARAMETERS = ('learning_rate', 'train_threshold', 'train_max_iterations')
+    RUN_VALUES = ('r_stop',)
+    RUN_TABLES = ('q_pow', 'r_limits')
 
     def __init__(self, values, batch=None):
         self.eta = float(values['learning_rate'])
         self.threshold = float(values['train_threshold'])
         self.max_iterations = int(values['train_max_iterations'])
-        self._r_stop = math.sqrt(2.0 * self.threshold)
+        self.r_stop = math.sqrt(2.0 * self.threshold)
         self._q = 1.0 - self.eta  # residual factor per inner iteration
         q_abs = [abs(self._q) ** n for n in range(self.max_iterations + 1)]
-        self._q_pow = [self._q ** n for n in range(self.max_iterations + 1)]
+        self.q_pow = [self._q ** n for n in range(self.max_iterations + 1)]
         # |q^n r0| <= r_stop  <=>  |r0| <= r_stop / |q|^n: ascending in n.
-        self._r_limits = [self._r_stop / p if p > 0.0 else math.inf for p in q_abs[:-1]]
+        self.r_limits = [self.r_stop / p if p > 0.0 else math.inf for p in q_abs[:-1]]
         super().__init__(values, batch)
         self.last_iterations = self.ops.zeros(batch)
 
-    def iterations_needed(self, r0):
-        """Smallest n >= 0 with ((1-eta)^n r0)^2 / 2 <= threshold, at most the cap."""
-        ops = self.ops
-        a = abs(r0)
-        n = ops.count_below(self._r_limits, a)  # the first n whose limit is >= |r0|
-        return ops.where(a > self._r_stop, n, 0) * 1.0
-
     def train(self, phi, target, ok):
+        ops = self.ops
         norm2 = dot(phi, phi)
         r0 = target - dot(self.weights, phi)
-        if self.batch is None:  # one vehicle: the steps below on floats, without ops' calls
-            a = abs(r0)
-            n = 0.0
-            if ok and norm2 > _MIN_FEATURE_NORM2 and a > self._r_stop:
-                n = float(bisect.bisect_left(self._r_limits, a))  # iterations_needed
-            self.last_iterations = n
-            norm2 = norm2 if norm2 > _MIN_FEATURE_NORM2 else _MIN_FEATURE_NORM2
-            gain = (1.0 - self._q_pow[int(n)]) * r0 / norm2
-            self.weights = [w + gain * p for w, p in zip(self.weights, phi)]
-            return
-        ops = self.ops
-        n = self.iterations_needed(r0)
-        active = ok & (norm2 > _MIN_FEATURE_NORM2)
-        n = ops.where(active, n, 0.0)
-        self.last_iterations = n
-        gain = (1.0 - ops.lookup(self._q_pow, n)) * r0 / ops.maximum(norm2, _MIN_FEATURE_NORM2)
+        a = abs(r0)
+        big = norm2 > MIN_FEATURE_NORM2
+        # n: the first n whose limit is >= |r0| (0 within r_stop); none without an
+        # active neuron (|x|^2 at most the least) or for a rejected sample.
+        n = ops.where(ok & big & (a > self.r_stop), ops.count_below(self.r_limits, a), 0)
+        self.last_iterations = n * 1.0
+        q_n = ops.lookup(self.q_pow, n)
+        gain = (1.0 - q_n) * r0 / ops.where(big, norm2, MIN_FEATURE_NORM2)
         self.weights = [w + gain * p for w, p in zip(self.weights, phi)]
 
 
@@ -109,23 +96,18 @@ class _Rbf:
     """Gaussian RBF layer of Eq. 11 on sigma: phi_i = exp(-(sigma - c_i)^2 / (2 gamma^2))."""
 
     OWN_PARAMETERS = ('rbf_centers', 'rbf_width')
+    RUN_VALUES = ('rbf_k',)
+    RUN_TABLES = ('centers',)
 
     def _init_rbf(self, values):
         self.centers = [float(c) for c in values['rbf_centers']]
         self.width = float(values['rbf_width'])
-        self._k = -0.5 / self.width ** 2
+        self.rbf_k = -0.5 / self.width ** 2
         self.n_weights = len(self.centers)
-        self._center_column = np.asarray(self.centers)[:, None]
 
     def features(self, inp):
-        s, k = inp.sigma, self._k
-        if self.batch is None:
-            exp = self.ops.exp
-            return [exp(k * (s - c) * (s - c)) for c in self.centers]
-        # A batch: all neurons in one call (the same operations per element, far
-        # fewer numpy calls).
-        d = s - self._center_column
-        return list(self.ops.exp(k * d * d))
+        s, k = inp.sigma, self.rbf_k
+        return self.ops.exp_all([k * (s - c) * (s - c) for c in self.centers])
 
 
 class RbfGradientDescent(_Rbf, _NormalizedInnerLoop):
@@ -157,11 +139,11 @@ class RbfPseudoinverse(_Rbf, Estimator):
         self.regularization = float(values['pinv_regularization'])
         self.window = int(values['pinv_window'])
         c = np.asarray(self.centers)
-        self.g_c = fpmath.exp_array(self._k * (c[:, None] - c[None, :]) ** 2)
+        self.g_c = fpmath.exp_array(self.rbf_k * (c[:, None] - c[None, :]) ** 2)
         # phi G_c of Eq. 9, plus a ridge far below any data term (features are <= 1):
         # with phi = 0 or a numerically singular G_c, a rank-deficient G (e.g. a
         # constant sigma) still gives a unique, minimum-norm-like solution.
-        self._reg_g_c = self.regularization * self.g_c + _RIDGE * np.eye(len(c))
+        self.regularizer = self.regularization * self.g_c + _RIDGE * np.eye(len(c))
         super().__init__(values, batch)
 
     def reset(self):
@@ -184,7 +166,7 @@ class RbfPseudoinverse(_Rbf, Estimator):
             self._window_sums = window_sums(n)
             self._slot_products = [[0.0] * self._window_sums.size for _ in range(self.window)]
             self._sums = [0.0] * self._window_sums.size
-            self._reg_lower = self._window_sums.lower(self._reg_g_c.tolist())
+            self._reg_lower = self._window_sums.lower(self.regularizer.tolist())
         self._count = 0
         self.solver_failures = 0
 
@@ -212,7 +194,7 @@ class RbfPseudoinverse(_Rbf, Estimator):
             self._products.sum(axis=-3, out=normal)
         else:
             np.add(normal, np.multiply(column, row_view, out=product), out=normal)
-        lhs = np.add(self._gram, self._reg_g_c, out=self._lhs)  # Eq. 9: G^T G + phi G_c
+        lhs = np.add(self._gram, self.regularizer, out=self._lhs)  # Eq. 9: G^T G + phi G_c
         # Columns of the batch's matrices: the same code as one vehicle's lists.
         w = np.stack(ldl_solve(self.ops, [[lhs[:, i, j] for j in range(n)]
                                           for i in range(n)],
@@ -239,7 +221,7 @@ class RbfPseudoinverse(_Rbf, Estimator):
         if not math.isfinite(sum(w)):
             normal = self._normal
             normal[...] = sums_of.full(self._sums)
-            w = self._fallback(np.add(self._gram, self._reg_g_c, out=self._lhs)).tolist()
+            w = self._fallback(np.add(self._gram, self.regularizer, out=self._lhs)).tolist()
         if math.isfinite(sum(w)):
             self.weights = w
 

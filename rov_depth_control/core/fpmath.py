@@ -59,14 +59,38 @@ def exp(x: float) -> float:
     return math.ldexp(polynomial(r), n)
 
 
+def exp_with(ops, x):
+    """
+    e**x element-wise with ``ops``' functions: :func:`exp`'s operations, branch-free.
+
+    ``ops`` gives ``where``, ``all_of``, ``floor`` and ``pow2`` (2^n for a
+    whole n); :func:`exp_array` runs it on arrays and the compiled engine on
+    vectors of seeds. The scaling by 2^n is exact (the result is a normal float
+    for x in [-708, 709]), so this is ``ldexp`` of :func:`exp`.
+    """
+    inside = ops.all_of(x >= _LOW, x <= _HIGH)
+    xc = ops.where(inside, x, 0.0)
+    n = ops.floor(xc * _INV_LN2 + 0.5)
+    r = (xc - n * _LN2_HI) - n * _LN2_LO
+    y = polynomial(r) * ops.pow2(n)
+    return ops.where(inside, y, ops.where(x < 0.0, 0.0, ops.where(x > 0.0, math.inf, x)))
+
+
+class _Arrays:
+    """The functions :func:`exp_with` needs, on arrays."""
+
+    where = staticmethod(np.where)
+    floor = staticmethod(np.floor)
+
+    @staticmethod
+    def all_of(*masks):
+        return np.logical_and.reduce(masks)
+
+    @staticmethod
+    def pow2(n):
+        return np.ldexp(1.0, n.astype(np.int32))
+
+
 def exp_array(x) -> np.ndarray:
     """e**x element-wise for an array, bit-identical to :func:`exp` on each element."""
-    x = np.asarray(x, dtype=float)
-    inside = (x >= _LOW) & (x <= _HIGH)
-    xc = np.where(inside, x, 0.0)
-    n = np.floor(xc * _INV_LN2 + 0.5)
-    r = (xc - n * _LN2_HI) - n * _LN2_LO
-    out = np.ldexp(polynomial(r), n.astype(np.int32))
-    if not inside.all():
-        out = np.where(inside, out, np.where(x < 0.0, 0.0, np.where(x > 0.0, math.inf, x)))
-    return out
+    return exp_with(_Arrays, np.asarray(x, dtype=float))

@@ -32,10 +32,10 @@ def ldl_solve(ops, a, b) -> List[Any]:
     """
     if ops is ScalarOps:
         return _float_solver(len(b))(a, b)
-    return _ldl_loop(ops, a, b)
+    return ldl_loop(ops, a, b)
 
 
-def _ldl_loop(ops, a, b) -> List[Any]:
+def ldl_loop(ops, a, b) -> List[Any]:
     """:func:`ldl_solve` as loops over the entries, with ``ops``' functions."""
     n = len(b)
     w = [[None] * n for _ in range(n)]  # W = L D, on and below the diagonal (w[j][j] = d_j)
@@ -68,7 +68,7 @@ def _ldl_loop(ops, a, b) -> List[Any]:
 @functools.lru_cache(maxsize=None)
 def _float_solver(n: int) -> Callable[[List[List[float]], List[float]], List[float]]:
     """
-    Return :func:`_ldl_loop` on floats for an n x n system, as straight-line code.
+    Return :func:`ldl_loop` on floats for an n x n system, as straight-line code.
 
     Every entry is one expression of local names in the loop's order: Python
     evaluates ``s - p - q`` as ``(s - p) - q``, and ``1.0 / s if s > 0.0 else

@@ -30,6 +30,7 @@ class ExactModel(Estimator):
     kind = 'exact_model'
 
     OWN_PARAMETERS = ('drag_coefficient', 'plant_drag_scale')
+    RUN_VALUES = ('drag',)
 
     def __init__(self, values, batch=None):
         self.drag = float(values['drag_coefficient']) * float(values['plant_drag_scale'])
@@ -58,9 +59,7 @@ class NaiveIndi(Estimator):
     def step(self, inp):
         """Return the target f [N] (NaN where an input is not finite)."""
         ok = self.ops.isfinite(inp.z + inp.z_dot + inp.sigma + inp.target)
-        if self.batch is None:
-            return inp.target if ok else math.nan
-        return np.where(ok, inp.target, np.nan)
+        return self.ops.where(ok, inp.target, math.nan)
 
 
 class Indi(Estimator):
@@ -185,6 +184,7 @@ class DisturbanceObserver(Estimator):
     n_weights = 1
 
     OWN_PARAMETERS = ('control_rate', 'observer_cutoff')
+    RUN_VALUES = ('gain',)
 
     def __init__(self, values, batch=None):
         tc = 1.0 / float(values['control_rate'])

@@ -98,22 +98,28 @@ def test_a_chunk_is_the_same_whatever_its_other_seeds_and_blocks(monkeypatch):
 
 
 @pytest.mark.parametrize('controller', ['rbf_gd', 'rbf_pinv'])
-@pytest.mark.parametrize('centers', [7, 12])
-def test_the_rbf_cells_in_groups_of_seeds_and_in_loops_equal_the_numpy_engine(centers,
-                                                                              controller):
-    # 19 seeds: three groups of lanes.WIDTH = 8 in registers (the whole step), the
-    # last padded; 12 centres: more than lanes.MAX_UNKNOWNS, the kernel's loops.
-    # 1.5 s at 200 Hz is 15 wraps of the pseudoinverse's window of 20.
-    from rov_depth_control.compare import lanes
-    assert (centers <= lanes.MAX_UNKNOWNS) == (centers == 7)
-    task = ChunkTask('realistic', controller, tuple(range(1, 20)), True,
-                     (('duration', 1.5), ('rbf_centers', tuple(np.linspace(-1.5, 1.5, centers)))))
+def test_the_rbf_cells_in_groups_of_seeds_equal_the_numpy_engine(controller):
+    # 19 seeds: three groups of lanes.WIDTH = 8 (the whole step in registers), the
+    # last padded. 1.5 s at 200 Hz is 15 wraps of the pseudoinverse's window of 20.
+    task = ChunkTask('realistic', controller, tuple(range(1, 20)), True, (('duration', 1.5),))
     a = engine.run_chunk(task)
     metrics, trace, _ = _flown(task)
     for m in a.metrics:
         assert np.array_equal(a.metrics[m], metrics[m], equal_nan=True), m
     assert np.array_equal(a.trace['d_hat'], trace['d_hat'])
     assert np.any(trace['d_hat'] != 0.0)
+
+
+@pytest.mark.parametrize('controller', ['rbf_gd', 'rbf_pinv'])
+def test_a_network_larger_than_the_vector_code_flies_the_numpy_engine(controller):
+    from rov_depth_control.compare import lanes
+    centers = tuple(np.linspace(-1.5, 1.5, lanes.MAX_UNKNOWNS + 1))
+    task = ChunkTask('realistic', controller, (1, 2), True,
+                     (('duration', 0.5), ('rbf_centers', centers)))
+    assert not compiled.supported(engine.chunk_values(task))
+    out = compiled.run_chunk(task)
+    assert np.array_equal(out.trace['d_hat'], engine.run_chunk(task).trace['d_hat'])
+    assert np.any(out.trace['d_hat'] != 0.0)
 
 
 @pytest.mark.filterwarnings('ignore:overflow:RuntimeWarning',

@@ -190,7 +190,7 @@ def test_the_written_out_float_solve_is_the_loops_bit_for_bit(n):
         if trial % 5 == 2:
             a[rng.integers(n), rng.integers(n)] = rng.choice([np.nan, np.inf, 1e308])
         b = rng.normal(0, 1, n)
-        loops = normal_equations._ldl_loop(ScalarOps, a.tolist(), b.tolist())
+        loops = normal_equations.ldl_loop(ScalarOps, a.tolist(), b.tolist())
         written_out = normal_equations.ldl_solve(ScalarOps, a.tolist(), b.tolist())
         assert _bits(written_out) == _bits(loops)
 
