@@ -31,6 +31,16 @@ plant, estimator, controller, then the trajectory; a private ``ROS_DOMAIN_ID``,
 localhost-only discovery), and the window measured is the experiment's:
 ``duration`` seconds from the first reference sample.
 
+The graph runs once per executor of the plant and the controller
+(``--executors``, their ``executor`` parameter): ``own_loop`` (their own
+loops: drained inputs, CDR bytes; :mod:`rov_depth_control.nodes.loops`),
+``events`` (rclpy's EventsExecutor: an rclpy timer, typed subscription
+callbacks, message objects published) and ``single`` (the same on a
+SingleThreadedExecutor). Each run has its figures, and each against the
+first run's: the plant's p99 period and the loop latency's p99 as ratios,
+and whether both are within 10 % (:data:`.report.STANDARD_PATH_MARGIN`);
+CPU per message the plant and the controller take or send.
+
 ``--sched-fifo plant,controller`` (an experiment, root or CAP_SYS_NICE) puts
 every thread of those nodes on SCHED_FIFO once the graph is up: what the
 figures become when CPU contention is taken out of their way.
@@ -43,6 +53,8 @@ Modules: :mod:`.runner` (the run: validation, baselines, graph, bench.json),
 
 from __future__ import annotations
 
-from .runner import BenchError, DEFAULT_DURATION, DEFAULT_ESTIMATOR, prepare, run_bench
+from .runner import (BenchError, DEFAULT_DURATION, DEFAULT_ESTIMATOR, DEFAULT_EXECUTORS, prepare,
+                     run_bench)
 
-__all__ = ['DEFAULT_DURATION', 'DEFAULT_ESTIMATOR', 'BenchError', 'prepare', 'run_bench']
+__all__ = ['DEFAULT_DURATION', 'DEFAULT_ESTIMATOR', 'DEFAULT_EXECUTORS', 'BenchError', 'prepare',
+           'run_bench']

@@ -10,6 +10,10 @@ from typing import Any, Dict, Mapping, Sequence
 
 from .stats import LATE_FACTOR
 
+# The standard path (rclpy's executor) replaces a node's own loop where it holds the
+# plant's p99 period and the loop latency's p99 within this fraction of the own loop's.
+STANDARD_PATH_MARGIN = 0.10
+
 
 def _fmt(stats: Mapping[str, Any], keys: Sequence[str]) -> str:
     if not stats or not stats.get('count'):
@@ -45,7 +49,68 @@ def verdict(doc: Mapping[str, Any]) -> Dict[str, Any]:
         if transport.get('count'):
             out['transport_p99_over_bare_p99'] = round(transport['p99_ms'] / bare['p99_ms'], 3)
             out['transport_p99_within_1.5x_bare'] = transport['p99_ms'] <= 1.5 * bare['p99_ms']
+    graphs = doc.get('graphs', {})
+    if len(graphs) > 1:
+        out['executors'] = compare_executors(graphs, next(iter(graphs)))
     return out
+
+
+def _ratio(a, b):
+    return round(a / b, 3) if a is not None and b else None
+
+
+def compare_executors(graphs: Mapping[str, Mapping[str, Any]], reference: str
+                      ) -> Dict[str, Any]:
+    """
+    Return each other run's plant p99 period and loop p99 against the ``reference`` run's.
+
+    ``holds``: both within :data:`STANDARD_PATH_MARGIN` of the reference's (or better).
+    """
+    ref = graphs[reference]
+    out: Dict[str, Any] = {}
+    for kind, g in graphs.items():
+        if kind == reference:
+            continue
+        period = _ratio(g['timer']['plant'].get('p99_ms'), ref['timer']['plant'].get('p99_ms'))
+        loop = _ratio(g['loop'].get('p99_ms'), ref['loop'].get('p99_ms'))
+        limit = 1 + STANDARD_PATH_MARGIN
+        out[kind] = {'against': reference, 'plant_p99_period_ratio': period,
+                     'loop_p99_ratio': loop,
+                     'holds': period is not None and loop is not None
+                     and period <= limit and loop <= limit}
+    return out
+
+
+def executors_table(doc: Mapping[str, Any]) -> list:
+    """Return the markdown lines comparing the graph runs, one column per executor."""
+    graphs = doc.get('graphs', {})
+    if len(graphs) < 2:
+        return []
+    kinds = list(graphs)
+    per = ('p50_ms', 'p99_ms', 'max_ms')
+    rows = [
+        ('plant period p50 / p99 / max', lambda g: _fmt(g['timer']['plant'], per)),
+        ('plant late ticks', lambda g: _late(g['timer']['plant'])),
+        ('controller period p50 / p99 / max', lambda g: _fmt(g['timer']['controller'], per)),
+        ('loop latency p50 / p99 / max', lambda g: _fmt(g['loop'], per)),
+        ('the two hops p50 / p99 / max', lambda g: _fmt(g['parts']['transport'], per)),
+        ('CPU % of one core: plant / controller',
+         lambda g: f"{g['cpu_percent'].get('plant')} / {g['cpu_percent'].get('controller')}"),
+        ('CPU per message taken or sent [us]: plant / controller',
+         lambda g: ' / '.join(str(g['cpu_us_per_message'].get(n, {}).get('cpu_us'))
+                              for n in ('plant', 'controller'))),
+    ]
+    lines = ['', '| plant and controller on [ms] | ' + ' | '.join(kinds) + ' |',
+             '| --- |' + ' --- |' * len(kinds)]
+    lines += [f'| {name} | ' + ' | '.join(get(graphs[k]) for k in kinds) + ' |'
+              for name, get in rows]
+    ok = {True: 'holds', False: 'does not hold'}
+    for kind, c in doc['verdict'].get('executors', {}).items():
+        lines.append('')
+        lines.append(f"{kind} against {c['against']}: plant p99 period x"
+                     f"{c['plant_p99_period_ratio']}, loop latency p99 x{c['loop_p99_ratio']}; "
+                     f'within {STANDARD_PATH_MARGIN:.0%}: {ok[c["holds"]]}.')
+    return lines
 
 
 def markdown(doc: Mapping[str, Any]) -> str:
@@ -109,4 +174,5 @@ def markdown(doc: Mapping[str, Any]) -> str:
                      f"(ratio {v['loop_p99_over_bare_p99']}); without the wait for the tick: "
                      f"{ok[v.get('transport_p99_within_1.5x_bare', False)]} "
                      f"(ratio {v.get('transport_p99_over_bare_p99')}).")
+    lines += executors_table(doc)
     return '\n'.join(lines) + '\n'

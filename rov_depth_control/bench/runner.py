@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import json
 import os
 from pathlib import Path
@@ -20,6 +20,20 @@ PACKAGE = 'rov_depth_control'
 DEFAULT_DURATION = 20.0
 DEFAULT_ESTIMATOR = 'rbf_pinv'  # Alg. 3, the heaviest estimator
 FIFO_PRIORITY = 10
+# The graph runs once per executor of the plant and the controller (their ``executor``
+# parameter): today's own loops, then rclpy's EventsExecutor with typed callbacks.
+EXECUTORS = ('own_loop', 'events', 'single')
+DEFAULT_EXECUTORS = ('own_loop', 'events')
+# What the plant and the controller take and send, for their CPU per message.
+HANDLED = {
+    'plant': {'in': ('/rov/thrust',),
+              'out': ('/rov/depth', '/rov/velocity', '/rov/acceleration', '/rov/disturbance',
+                      '/rov/thrust_applied')},
+    'controller': {'in': ('/rov/depth', '/rov/velocity', '/rov/reference/depth',
+                          '/rov/reference/velocity', '/rov/reference/acceleration',
+                          '/rov/disturbance_estimate'),
+                   'out': ('/rov/thrust',)},
+}
 
 
 class BenchError(RuntimeError):
@@ -35,6 +49,7 @@ class BenchConfig:
     sil: Any  # sil.SilConfig of the graph run (scenario, executables, bag location)
     timeout: float = 30.0
     fifo: Sequence[str] = ()  # nodes raised to SCHED_FIFO (an experiment; default none)
+    executors: Sequence[str] = DEFAULT_EXECUTORS  # the plant's and controller's, one run each
 
     @property
     def scenario(self) -> Dict[str, Any]:
@@ -55,7 +70,8 @@ class BenchConfig:
 
 def prepare(out: Path, duration: float = DEFAULT_DURATION, estimator: str = DEFAULT_ESTIMATOR,
             params_file: Optional[Path] = None, timeout: float = 30.0,
-            fifo: Sequence[str] = ()) -> BenchConfig:
+            fifo: Sequence[str] = (), executors: Sequence[str] = DEFAULT_EXECUTORS
+            ) -> BenchConfig:
     """
     Validate everything before anything starts.
 
@@ -69,6 +85,10 @@ def prepare(out: Path, duration: float = DEFAULT_DURATION, estimator: str = DEFA
         if name not in NODES:
             raise sil.SilError(f"--sched-fifo: unknown node '{name}' (nodes: "
                                f"{', '.join(NODES)})")
+    if not executors or len(set(executors)) != len(executors) or \
+            not set(executors) <= set(EXECUTORS):
+        raise sil.SilError(f"--executors: {','.join(executors) or 'none'}: distinct names of "
+                           f"{', '.join(EXECUTORS)}")
     if fifo:
         try:  # refused without root / CAP_SYS_NICE: say so before anything starts
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
@@ -82,7 +102,7 @@ def prepare(out: Path, duration: float = DEFAULT_DURATION, estimator: str = DEFA
         if (Path(out) / name).exists():
             raise sil.SilError(f"'{Path(out) / name}' exists already: choose a new --out")
     return BenchConfig(out=Path(out), estimator=estimator, sil=scfg, timeout=timeout,
-                       fifo=tuple(fifo))
+                       fifo=tuple(fifo), executors=tuple(executors))
 
 
 # ------------------------------------------------------------------ baselines
@@ -181,26 +201,35 @@ def set_fifo(pid: int, priority: int = FIFO_PRIORITY) -> int:
     return n
 
 
-def run_graph(cfg: BenchConfig, progress) -> Dict[str, Any]:
+def graph_dir(executor: str) -> str:
+    """Return the directory name of the graph run whose plant and controller use ``executor``."""
+    return 'graph' if executor == EXECUTORS[0] else f'graph-{executor}'
+
+
+def run_graph(cfg: BenchConfig, progress, executor: str = EXECUTORS[0]) -> Dict[str, Any]:
     """
     Run the node graph as ``rov-depth sil`` runs it, with timing logs on.
 
-    The plant's and the controller's timing logs are on; the figures are over the experiment's
-    window.
+    The plant's and the controller's timing logs are on, and their ``executor`` parameter is
+    ``executor``; the figures are over the experiment's window.
     """
     import domain_coordinator
 
     from ..sil.case import CaseRun
     from ..sil.config import write_params_file
-    scfg, case = cfg.sil, cfg.estimator
-    d = cfg.out / 'timing'
+    name = graph_dir(executor)
+    scfg = replace(cfg.sil, out=cfg.out / name, params_file=cfg.out / name / 'logs'
+                   / 'scenario.yaml')
+    case = cfg.estimator
+    d = cfg.out / 'timing' / ('' if executor == EXECUTORS[0] else executor)
     d.mkdir(parents=True, exist_ok=True)
     logs = {'plant': d / 'plant.bin', 'controller': d / 'controller.bin'}
     write_params_file(scfg.params_file, scfg.scenario, scfg.node_values)
-    extra = {name: {'timing_log': str(path)} for name, path in logs.items()}
+    extra = {node: {'timing_log': str(path), 'executor': executor}
+             for node, path in logs.items()}
     with domain_coordinator.domain_id() as dom:
-        progress.line(f'bench: node graph ({case}, {cfg.duration:g} s, with the recorder) '
-                      f'on ROS_DOMAIN_ID {dom}')
+        progress.line(f'bench: node graph ({case}, {cfg.duration:g} s, with the recorder; '
+                      f'plant and controller on {executor}) on ROS_DOMAIN_ID {dom}')
         cr = CaseRun(scfg, case, dom, progress, extra_params=extra)
         with cr:
             cr.start_graph()
@@ -237,6 +266,27 @@ def run_graph(cfg: BenchConfig, progress) -> Dict[str, Any]:
     out['cpu_percent'] = cpu_pct
     out['cpu_window_s'] = cpu['window_s']
     out['topic_rates_hz'] = topic_rates(cr.bag_dir, start, end)
+    out['executor'] = executor
+    out['cpu_us_per_message'] = cpu_per_message(cpu_pct, out['topic_rates_hz'])
+    return out
+
+
+def cpu_per_message(cpu_pct: Mapping[str, float], rates: Mapping[str, Mapping[str, float]]
+                    ) -> Dict[str, Dict[str, float]]:
+    """
+    Return the plant's and the controller's CPU per message they take and send [us].
+
+    CPU (% of one core) over the messages per second of their inputs and outputs (the
+    publishers' rates, from the bag's sequence numbers).
+    """
+    out: Dict[str, Dict[str, float]] = {}
+    for node, handled in HANDLED.items():
+        n_in = sum(rates.get(t, {}).get('published', 0.0) for t in handled['in'])
+        n_out = sum(rates.get(t, {}).get('published', 0.0) for t in handled['out'])
+        if node in cpu_pct and n_in + n_out > 0:
+            out[node] = {'messages_per_s': round(n_in + n_out, 1),
+                         'in_per_s': round(n_in, 1), 'out_per_s': round(n_out, 1),
+                         'cpu_us': round(1e4 * cpu_pct[node] / (n_in + n_out), 1)}
     return out
 
 
@@ -252,7 +302,7 @@ def run_bench(cfg: BenchConfig, progress=None) -> Dict[str, Any]:
     machine['loadavg_before'] = loadavg()
     t0 = time.monotonic()
     baseline = run_baselines(cfg, progress)
-    graph = run_graph(cfg, progress)
+    graphs = {kind: run_graph(cfg, progress, kind) for kind in cfg.executors}
     machine['loadavg_after'] = loadavg()
     sc = cfg.scenario
     doc: Dict[str, Any] = {
@@ -260,10 +310,13 @@ def run_bench(cfg: BenchConfig, progress=None) -> Dict[str, Any]:
         'config': {'estimator': cfg.estimator, 'duration_s': cfg.duration,
                    'plant_rate_hz': sc['plant_rate'], 'control_rate_hz': sc['control_rate'],
                    'late_factor': LATE_FACTOR, 'sched_fifo': list(cfg.fifo),
+                   'executors': list(cfg.executors),
                    'baseline_warmup_s': WARMUP_S,
                    'params_file': str(cfg.sil.source_params_file)
                    if cfg.sil.source_params_file else None},
-        'graph': graph,
+        # The first executor's run (today's own loops by default), and every run by executor.
+        'graph': graphs[cfg.executors[0]],
+        'graphs': graphs,
         'baseline': baseline,
         'wall_time_s': round(time.monotonic() - t0, 1),
     }

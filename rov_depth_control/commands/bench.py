@@ -21,7 +21,7 @@ from ..cli import UsageError
 
 
 def add_arguments(parser) -> None:
-    from ..bench import DEFAULT_DURATION, DEFAULT_ESTIMATOR
+    from ..bench import DEFAULT_DURATION, DEFAULT_ESTIMATOR, DEFAULT_EXECUTORS
     parser.add_argument('--out', required=True, type=Path, metavar='DIR',
                         help='output directory (created if needed)')
     parser.add_argument('--duration', type=float, default=DEFAULT_DURATION, metavar='S',
@@ -34,6 +34,12 @@ def add_arguments(parser) -> None:
     parser.add_argument('--sched-fifo', default='', metavar='NODES',
                         help='experiment: comma-separated nodes whose threads run SCHED_FIFO '
                              '(e.g. plant,controller; needs root or CAP_SYS_NICE)')
+    parser.add_argument('--executors', default=','.join(DEFAULT_EXECUTORS), metavar='KINDS',
+                        help='one graph run per executor of the plant and the controller, in '
+                             'this order: own_loop (their own loops), events (the '
+                             'EventsExecutor of rclpy, typed callbacks), single '
+                             '(SingleThreadedExecutor) '
+                             '(default: %(default)s)')
     parser.add_argument('--timeout', type=float, default=30.0, metavar='S',
                         help='seconds allowed for processes to come up, and without progress '
                              '(default: %(default)s)')
@@ -47,7 +53,9 @@ def run(args) -> int:
     try:
         cfg = bench.prepare(args.out, args.duration, args.estimator, args.params_file,
                             timeout=args.timeout,
-                            fifo=[n.strip() for n in args.sched_fifo.split(',') if n.strip()])
+                            fifo=[n.strip() for n in args.sched_fifo.split(',') if n.strip()],
+                            executors=[n.strip() for n in args.executors.split(',')
+                                       if n.strip()])
     except sil.SilError as exc:
         raise UsageError(str(exc)) from None
     writable_dir(args.out)

@@ -34,7 +34,7 @@ import time
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from .drivers import Lockstep, RealTime, StartGate
+from .drivers import Lockstep, real_time, StartGate
 from .lifecycle import run
 from .messages import msg_type
 from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
@@ -43,7 +43,6 @@ from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
 from .. import timing_log, topics
-from ..cdr import encode
 from ..core import law, modes, plugins, schedule
 from ..core.schedule import NS
 
@@ -125,7 +124,7 @@ class ControllerNode(Node):
             # recorder matched would be missing from its bag); the plant applies zero meanwhile.
             gate = StartGate(self, [self.thrust_publisher], v['wait_for_subscribers'],
                              v['subscriber_wait_timeout'])
-            self.driver = RealTime(self, self.t_c, inputs, self._tick, gate, v['cpu_slice'])
+            self.driver = real_time(self, self.t_c, inputs, self._tick, gate, v['cpu_slice'])
         self.loop = self.driver.loop
 
     def _on_input(self, records, field, t_ns, value, received_ns: int = 0) -> None:
@@ -186,7 +185,7 @@ class ControllerNode(Node):
             # Before the publish: a SIGINT between the two then leaves a logged tick
             # unsent, never a received thrust that the log lacks.
             self.timing.write(timing_log.TICK, t_ns, *self.used)
-        self.thrust_publisher.publish(encode(topics.THRUST, t_ns, u))
+        self.thrust_publisher.publish(self.driver.message(topics.THRUST, t_ns, u))
         self.ticks += 1
         if status == self.status and status.startswith('safe'):
             self._remind(status)

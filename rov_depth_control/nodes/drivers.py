@@ -9,6 +9,9 @@ calls it, and knows nothing of what the tick computes:
   (:class:`.loops.DrainedInputs`: nothing is dispatched between ticks);
 * :class:`Triggered`: ``on_trigger(t_ns, value)`` for each message of one
   topic (:class:`.loops.InputLoop`), the other inputs taken just before;
+* :class:`StandardRealTime`: ``on_tick(scheduled_ns)`` from an rclpy timer, every
+  input a typed subscription callback, spun by an rclpy executor
+  (:class:`.loops.TimerLoop`; the node's ``executor`` parameter picks it);
 * :class:`Lockstep`: step k of n as soon as ``ready(k)`` finds its inputs
   (:class:`.loops.InputLoop`, no timeouts), with a stall warning.
 
@@ -19,12 +22,18 @@ subscribers (:class:`StartGate`). Every driver has a ``loop`` that
 
 from __future__ import annotations
 
+from functools import partial
+import time
 from typing import Any, Callable, Iterable, List, Optional, Sequence, Tuple
 
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 
-from .loops import DrainedInputs, InputLoop, PeriodicLoop
+from .loops import DrainedInputs, EXECUTORS, InputLoop, PeriodicLoop, TimerLoop
+from .messages import make_msg, msg_type, read_msg
 from .qos import CONTROL_QOS, LOCKSTEP_LATCHED_QOS
+from ..cdr import encode
+from ..core.params import ParameterError
 from ..core.schedule import NS
 
 # (topic, handler(t_ns, value[, received_ns])[, qos]): real time takes a QoS per input
@@ -78,8 +87,33 @@ class StartGate:
         return True
 
 
+def declare_executor(node) -> str:
+    """Declare the node's ``executor`` parameter (real time): its value, one of EXECUTORS."""
+    value = node.declare_parameter('executor', EXECUTORS[0], ParameterDescriptor(
+        type=ParameterType.PARAMETER_STRING, read_only=True,
+        additional_constraints='one of ' + ', '.join(EXECUTORS),
+        description="real-time: own_loop (the node's own loop, drained inputs, CDR bytes), "
+                    "events (rclpy's EventsExecutor, a timer, typed callbacks and messages) "
+                    'or single (the same on a SingleThreadedExecutor)')).value
+    if value not in EXECUTORS:
+        raise ParameterError(f"parameter 'executor' = {value!r} is not one of "
+                             f"{', '.join(EXECUTORS)}")
+    return value
+
+
+def real_time(node, period_ns: int, inputs: Inputs, on_tick: Callable[[int], None],
+              gate: Optional['StartGate'] = None, cpu_slice_s: float = 0.0):
+    """Return the real-time driver the node's ``executor`` parameter names."""
+    kind = declare_executor(node)
+    if kind == 'own_loop':
+        return RealTime(node, period_ns, inputs, on_tick, gate, cpu_slice_s)
+    return StandardRealTime(node, period_ns, inputs, on_tick, gate, cpu_slice_s, kind)
+
+
 class RealTime:
     """``on_tick(scheduled_ns)`` every ``period_ns`` of wall time, the inputs taken first."""
+
+    message = staticmethod(encode)  # what the node publishes: CDR bytes
 
     def __init__(self, node, period_ns: int, inputs: Inputs,
                  on_tick: Callable[[int], None], gate: Optional[StartGate] = None,
@@ -96,6 +130,39 @@ class RealTime:
         self._on_tick(scheduled_ns)
 
 
+class StandardRealTime:
+    """
+    ``on_tick(scheduled_ns)`` from an rclpy timer; each input a typed subscription callback.
+
+    The standard path of :class:`RealTime`: ``handler(t_ns, value, received_ns)``
+    is called as each message is dispatched (``received_ns``: the callback's
+    time), the node publishes message objects (:attr:`message`), and
+    :func:`.lifecycle.run` spins the node with the executor named
+    ``executor_kind``.
+    """
+
+    message = staticmethod(make_msg)  # what the node publishes: message objects
+
+    def __init__(self, node, period_ns: int, inputs: Inputs,
+                 on_tick: Callable[[int], None], gate: Optional[StartGate] = None,
+                 cpu_slice_s: float = 0.0, executor_kind: str = 'events'):
+        self._on_tick = on_tick
+        self._gate = gate
+        for topic, handler, *qos in inputs:
+            node.create_subscription(msg_type(topic), topic, partial(_typed, topic, handler),
+                                     qos[0] if qos else CONTROL_QOS)
+        self.loop = TimerLoop(node, period_ns, self._tick, cpu_slice_s, executor_kind)
+
+    def _tick(self, scheduled_ns: int) -> None:
+        if self._gate is not None and self._gate.closed():
+            return
+        self._on_tick(scheduled_ns)
+
+
+def _typed(topic: str, handler, msg) -> None:
+    handler(*read_msg(topic, msg), time.time_ns())
+
+
 class Triggered:
     """
     ``on_trigger(t_ns, value)`` for each message on ``trigger``, the other inputs taken first.
@@ -103,6 +170,8 @@ class Triggered:
     A tick serving stamp t is due one ``deadline_period_ns`` after it: the
     node reports it done with ``loop.tick(t)`` (the deadline record).
     """
+
+    message = staticmethod(encode)
 
     def __init__(self, node, trigger: str, inputs: Inputs,
                  on_trigger: Callable[[int, float], None], deadline_period_ns: int):
@@ -128,6 +197,8 @@ class Lockstep:
     core.simulation's numbers bit for bit. A warning every ``stall_warning``
     of wall time without a step names what step k lacks.
     """
+
+    message = staticmethod(encode)
 
     def __init__(self, node, inputs: Inputs, n_steps: int,
                  ready: Callable[[int], Any], on_step: Callable[[int, Any], None],

@@ -70,8 +70,9 @@ def _spin(node) -> None:
     loop = getattr(node, 'loop', None)  # InputLoop or PeriodicLoop
     if loop is None:
         rclpy.spin(node)
-    else:  # the node's own loop; the executor only for housekeeping
-        executor = rclpy.get_global_executor()
+    else:  # the node's own loop (the executor only for housekeeping), or an rclpy timer's
+        make = getattr(loop, 'make_executor', None)  # TimerLoop: the executor it asks for
+        executor = rclpy.get_global_executor() if make is None else make()
         executor.add_node(node)
         loop.spin(executor)
 

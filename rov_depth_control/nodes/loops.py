@@ -16,6 +16,7 @@ or subscription callbacks with the same handlers, so both give the same steps.
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 import time
 from typing import Any, Callable, Dict, Iterable, List, Optional, Tuple
@@ -337,3 +338,93 @@ class PeriodicLoop:
                 now = time.time_ns()
             if due > now:
                 time.sleep((due - now) / NS)
+
+
+EXECUTORS = ('own_loop', 'events', 'single')
+
+
+def make_executor(kind: str):
+    """Return the rclpy executor ``kind`` names: ``events`` (rclpy's C++ one), ``single``."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
+class TimerLoop:
+    """
+    A node's fixed-rate tick as an rclpy timer, spun by an rclpy executor (the standard path).
+
+    ``on_tick(scheduled_ns)`` gets the timer's scheduled time (from
+    ``time_until_next_call``), the role :class:`PeriodicLoop` plays on the
+    node's own loop; the executor (``executor_kind``: ``events`` or
+    ``single``) dispatches the timer and every subscription. :meth:`align`
+    moves the timer's grid to another phase by replacing the timer.
+    """
+
+    WAIT_PERIOD = 0.05  # [s] longest wait of one spin_once: how soon a signal ends the loop
+
+    def __init__(self, node, period_ns: int, on_tick: Callable[[int], None],
+                 cpu_slice_s: float = 0.0, executor_kind: str = 'events'):
+        self._node = node
+        self._cpu_slice_s = cpu_slice_s
+        self.period_ns = int(period_ns)
+        self.executor_kind = executor_kind
+        self._on_tick = on_tick
+        self.record = deadlines.LoopRecord(self.period_ns)
+        self._report = declare_loop_report(node)
+        self._timer = node.create_timer(self.period_ns / NS, self._on_timer)
+        self._phase = None  # the one-shot timer that starts an aligned grid
+        self._align_ns: Optional[int] = None
+
+    def make_executor(self):
+        """Return the executor :func:`.lifecycle.run` spins the node with."""
+        return make_executor(self.executor_kind)
+
+    def align(self, t_ns: int) -> None:
+        """After the next tick, tick on the grid ``t_ns + n period`` (a new timer)."""
+        self._align_ns = int(t_ns)
+
+    def _on_timer(self) -> None:
+        now = time.time_ns()
+        until_next = self._timer.time_until_next_call()
+        scheduled = now
+        if until_next is not None and 0 <= until_next <= self.period_ns:
+            scheduled = now + until_next - self.period_ns
+        self._run(scheduled, now)
+        if self._align_ns is not None:
+            period = self.period_ns
+            now = time.time_ns()
+            due = self._align_ns - (self._align_ns - now) // period * period  # first >= now
+            self._align_ns = None
+            self._node.destroy_timer(self._timer)
+            self._phase = self._node.create_timer(
+                max(due - now, 1000) / NS, partial(self._start_grid, due))
+
+    def _start_grid(self, due: int) -> None:
+        self._node.destroy_timer(self._phase)
+        self._phase = None
+        self._timer = self._node.create_timer(self.period_ns / NS, self._on_timer)
+        self._run(due, time.time_ns())
+
+    def _run(self, scheduled: int, now: int) -> None:
+        self.record.tick(scheduled, now)
+        self._on_tick(scheduled)
+
+    def finish(self) -> None:
+        """Report the loop's deadline record: a log line, and the JSON file if asked."""
+        report_deadlines(self._node, self.record, self._report)
+
+    def spin(self, executor) -> None:
+        """
+        Spin ``executor`` (the node added) until the context shuts down, as ``rclpy.spin`` does.
+
+        ``spin_once`` in a loop: the EventsExecutor's own ``spin()`` (rclpy 7.1.5) holds
+        the node process without dispatching anything, nor ending on SIGINT.
+        """
+        if self._cpu_slice_s > 0:
+            request_cpu_slice(self._cpu_slice_s)
+        context = self._node.context
+        while context.ok():
+            executor.spin_once(timeout_sec=self.WAIT_PERIOD)

@@ -36,7 +36,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from .drivers import Lockstep, RealTime, StartGate
+from .drivers import Lockstep, real_time, StartGate
 from .lifecycle import run
 from .messages import CLOCK, msg_type
 from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
@@ -45,7 +45,7 @@ from .qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
 from .. import timing_log, topics
-from ..cdr import encode, encode_clock
+from ..cdr import encode_clock
 from ..core import schedule, variations
 from ..core.plant import Plant, PlantParams
 from ..core.schedule import NS
@@ -134,7 +134,7 @@ class PlantNode(Node):
             self._max_catch_up = max(1, int(MAX_CATCH_UP * NS) // self.t_p)
             gate = StartGate(self, list(self._pubs.values()),
                              v['wait_for_subscribers'], v['subscriber_wait_timeout'])
-            self.driver = RealTime(self, self.t_p, inputs, self._tick, gate, v['cpu_slice'])
+            self.driver = real_time(self, self.t_p, inputs, self._tick, gate, v['cpu_slice'])
             if v['hold_until_reference']:
                 self._status(topics.PLANT_STATUS_HOLDING)
         self.loop = self.driver.loop
@@ -261,7 +261,8 @@ class PlantNode(Node):
                 f'thrust {u:.1f} N beyond thrust_limit {self.plant.params.thrust_limit:g} N: '
                 f'saturated ({self.plant.saturated_steps} steps so far)',
                 throttle_duration_sec=1.0)
-        self._pubs[topics.THRUST_APPLIED].publish(encode(topics.THRUST_APPLIED, t_ns, applied))
+        self._pubs[topics.THRUST_APPLIED].publish(
+            self.driver.message(topics.THRUST_APPLIED, t_ns, applied))
 
     def _reading(self):
         """Read the sensors: what they report of the state now, and the true d."""
@@ -278,7 +279,7 @@ class PlantNode(Node):
         if self.held_ns is not None and t_ns <= self.held_ns:
             return 0  # the stamps of a topic never go back (the world started mid-tick)
         for topic, value in zip(SAMPLE_TOPICS, sample):
-            self._pubs[topic].publish(encode(topic, t_ns, value))
+            self._pubs[topic].publish(self.driver.message(topic, t_ns, value))
         return 1
 
     def _status(self, text: str) -> None:

@@ -142,8 +142,24 @@ def test_bench_smoke(tmp_path):
     v = doc['verdict']
     assert v['plant_p99_within_0.5ms'] == (abs(v['plant_p99_period_ms'] - 2.0) <= 0.5)
 
-    # Nothing of the run is left: the graph's children, the baselines'.
-    for marker in (str((out / 'graph').absolute()), str(out.absolute()) + ':bench'):
+    # The same graph again with the plant and the controller on rclpy's EventsExecutor
+    # (a timer, typed callbacks and messages), compared with the first run.
+    assert doc['config']['executors'] == ['own_loop', 'events']
+    assert doc['graphs']['own_loop'] == g
+    events = doc['graphs']['events']
+    assert events['executor'] == 'events'
+    for stats in (events['timer']['plant'], events['timer']['controller'], events['loop']):
+        _ordered(stats)
+    for run in (g, events):
+        assert set(run['cpu_us_per_message']) == {'plant', 'controller'}
+    c = v['executors']['events']
+    assert c['against'] == 'own_loop' and c['holds'] == (
+        c['plant_p99_period_ratio'] <= 1.1 and c['loop_p99_ratio'] <= 1.1)
+    assert '| plant and controller on [ms] | own_loop | events |' in proc.stdout
+
+    # Nothing of the run is left: the graphs' children, the baselines'.
+    for marker in (str((out / 'graph').absolute()), str((out / 'graph-events').absolute()),
+                   str(out.absolute()) + ':bench'):
         assert find_run_processes(marker) == []
 
 
