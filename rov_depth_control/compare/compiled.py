@@ -36,12 +36,13 @@ from typing import Any, Dict, Mapping, Tuple
 import numpy as np
 
 from . import engine, shared_draws
-from .kernels import (ESTIMATORS, fly_block, LAWS, read, standard_normals, STATE, SUMS,
+from .kernels import (ESTIMATORS, fly_block, LAWS, read, RUN, standard_normals, STATE, SUMS,
                       transpose_scaled)
-from .lanes import MAX_UNKNOWNS, padded, TABLES
+from .lanes import LAW_STATE_ROWS, MAX_UNKNOWNS, padded, TABLES
 from .tasks import ChunkResult, ChunkTask
-from ..core import (estimator_base, estimators, law, plant, schedule, sensors, training,
+from ..core import (estimators, law, plant, schedule, sensors, training,
                     trajectory, variations)
+from ..core.elementwise import run_values
 from ..core.simulation import Grid, NS
 
 # Control ticks per kernel call: each stream's block is then ~1 MB per 100 seeds.
@@ -116,38 +117,35 @@ def _drawn(seeds: np.ndarray, std: float, stream: int, total: int, name: str) ->
     return draws
 
 
-def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, np.ndarray, Dict]:
-    """Return the kernel's integer and float parameters, from the core's own objects."""
+def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, Dict]:
+    """Return the kernels' record (RUN) and the estimator's and law's, from the core's objects."""
     grid = Grid(values)
     pp = plant.PlantParams.from_values(values)
     sensor = sensors.DepthSensor(values, 0)  # its constants (its noise is _Streams')
     est = estimators.make_estimator(values['estimator'], values, batch)
     control = law.make_law(values, batch)
     n_w = est.n_weights
-    fp = np.zeros(34)
-    fp[0:4] = grid.dt, values['mass'], values['lambda'], values['thrust_limit']
-    fp[4:8] = (pp.thruster_deadband, pp.thrust_limit, plant.thruster_gain(pp, grid.dt),
-               pp.thruster_rate_limit * grid.dt)
-    fp[8:10] = sensor.bias, sensor.resolution
+    run = np.zeros(1, RUN)  # the kernels' scalars by name
+    r = run[0]
+    r['dt'], r['mass'], r['lam'] = grid.dt, values['mass'], values['lambda']
+    r['thrust_limit'], r['limit_p'] = values['thrust_limit'], pp.thrust_limit
+    r['deadband'], r['gain_p'] = pp.thruster_deadband, plant.thruster_gain(pp, grid.dt)
+    r['max_step'] = pp.thruster_rate_limit * grid.dt
+    r['bias'], r['resolution'] = sensor.bias, sensor.resolution
     if not sensor.exact:
-        fp[10:14] = sensor.g, sensor.h, sensor.k, sensor.period
-    fp[14] = pp.payload_force
-    gains = {
-        'feedback_linearization': lambda c: (),
-        'pid': lambda c: (c.kd, c.kp, c.ki, c.dt),
-        'sliding_mode': lambda c: (c.drag, c.gain, c.boundary),
-        'ardusub_equal': lambda c: (c.kp, c.kv, c.kpa, c.kia, c.kda, c.imax, c.speed_up,
-                                    c.speed_dn, c.accel_max, c.dt, c.accel_limit),
-    }[control.name](control)
-    fp[15:15 + len(gains)] = gains
-    fp[32:34] = engine.SETTLE_TOLERANCE, engine.RECOVERY_TOLERANCE
-    ip = np.zeros(18, dtype=np.int64)
-    ip[0:9] = (LAWS[control.name], ESTIMATORS[est.kind], grid.t_p, grid.t_c,
-               0 if sensor.exact else sensor.every, sensor.delay,
-               training.uses_applied_thrust(values), n_w, getattr(est, 'window', 1))
-    ip[9:14] = (sensor.bias != 0.0, sensor._accel_noise is not None, sensor.resolution != 0.0,
-                pp.payload_force != 0.0, pp.wave_force_amplitude != 0.0)
-    floats, names = estimator_base.run_values(type(est))
+        r['g'], r['h'], r['k'], r['period'] = sensor.g, sensor.h, sensor.k, sensor.period
+        r['every'] = sensor.every
+    r['payload'] = pp.payload_force
+    r['settle_tol'], r['recover_tol'] = engine.SETTLE_TOLERANCE, engine.RECOVERY_TOLERANCE
+    r['law_id'], r['est_id'] = LAWS[control.name], ESTIMATORS[est.kind]
+    r['t_p'], r['t_c'], r['delay'] = grid.t_p, grid.t_c, sensor.delay
+    r['applied'] = training.uses_applied_thrust(values)
+    r['n_w'], r['window'] = n_w, getattr(est, 'window', 1)
+    r['has_bias'] = sensor.bias != 0.0
+    r['has_accel_noise'] = float(values['accelerometer_noise']) != 0.0
+    r['quantized'] = sensor.resolution != 0.0
+    r['payload_on'], r['wave_on'] = pp.payload_force != 0.0, pp.wave_force_amplitude != 0.0
+    floats, names = run_values(type(est))
     record = np.zeros(1, RECORD)  # the estimator's floats by name (RUN_VALUES)
     for name in floats:
         record[name] = getattr(est, name)
@@ -156,12 +154,19 @@ def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, np.ndarr
     tables['regularizer'] = np.asarray(getattr(est, 'regularizer', np.zeros((n_w, n_w))),
                                        dtype=float)
     tables['record'] = record
-    return ip, fp, tables
+    law_record = np.zeros(1, LAW_RECORD)  # the law's floats by name
+    for name in run_values(type(control))[0]:
+        law_record[name] = getattr(control, name)
+    tables['law_record'] = law_record
+    return run, tables
 
 
 # The estimators' floats (RUN_VALUES), one field each: the record the kernel reads them from.
 RECORD = np.dtype([(name, np.float64) for name in dict.fromkeys(
-    n for kind in ESTIMATORS for n in estimator_base.run_values(estimators.ESTIMATORS[kind])[0])])
+    n for kind in ESTIMATORS for n in run_values(estimators.ESTIMATORS[kind])[0])])
+# The laws' floats (RUN_VALUES), likewise.
+LAW_RECORD = np.dtype([(name, np.float64) for name in dict.fromkeys(
+    n for cls in law.LAWS.values() for n in run_values(cls)[0])])
 
 
 # name -> (key, value) of the last one made in this process (_remembered).
@@ -251,7 +256,8 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     B = len(seeds)
     grid = Grid(values)
     obs = engine.MetricsObserver(values, B, keep_trace)
-    ip, fp, tables = _packed(values, B)
+    run, tables = _packed(values, B)
+    r = run[0]
     draws = _remembered('draws', tuple(seeds.tolist()), lambda: variations.unit_draws(seeds))
     world = variations.vehicle(values, seeds, draws)
     pp = plant.PlantParams.from_values(world)
@@ -273,26 +279,26 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     # Plant.__init__'s state: at rest on its initial depth and velocity, unactuated.
     state[0], state[1] = values['initial_depth'], values['initial_velocity']
     state[2] = plant.acceleration(state[1], 0.0, pp)
-    n_w, window = int(ip[7]), int(ip[8])
-    delay = int(ip[5])
+    n_w, window, delay = int(r['n_w']), int(r['window']), int(r['delay'])
     ring = np.zeros((delay + 1, 3, B))  # the sensors' delay line: (slot, z/z_dot/z_ddot, seed)
     weights = np.zeros((n_w, padded(B)))  # whole groups of seeds (lanes.pinv_step)
-    pinv = ip[1] == ESTIMATORS['rbf_pinv']
+    pinv = r['est_id'] == ESTIMATORS['rbf_pinv']
     lanes_p = padded(B)  # whole groups of seeds (lanes.pinv_step)
     rows = np.zeros((window, n_w + 1, lanes_p) if pinv else (1, 1, 1))
     normal = np.zeros((n_w, n_w + 1, lanes_p) if pinv else (1, 1, 1))  # the window's sums
+    law_state = np.zeros((LAW_STATE_ROWS, lanes_p))  # the law's RUN_STATE (lanes.law_step)
     sums = np.zeros((len(SUMS), B))
     n_settle, n_recover = len(obs.events), len(obs.recovery.events)
-    ip[15:18] = keep_trace, n_settle, n_recover
+    r['trace_on'], r['n_settle'], r['n_recover'] = keep_trace, n_settle, n_recover
     last_out = np.full((n_settle + n_recover, B), -math.inf)
     peaks = np.zeros((max(n_recover, 1), B))
     trace = np.zeros((4, n_ticks if keep_trace else 0))
-    every = int(ip[4])
+    every = int(r['every'])
     streams = [_Streams(seeds, pp.noise_std, 0, n_samples - 1),
                _Streams(seeds, float(values['accelerometer_noise']),
-                        sensors._ACCELEROMETER_STREAM, n_samples),
+                        sensors.ACCELEROMETER_STREAM, n_samples),
                _Streams(seeds, float(values['depth_sensor_noise']) if every else 0.0,
-                        sensors._PRESSURE_STREAM, (n_samples - 1) // every + 1 if every else 0)]
+                        sensors.PRESSURE_STREAM, (n_samples - 1) // every + 1 if every else 0)]
     off = np.zeros(3, dtype=np.int64)
 
     def draw(last_step: int, last_sample: int):
@@ -302,15 +308,16 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
         off[:] = [s.offset for s in streams]
 
     draw(0, 0)  # sample 0's reading
-    read(0, state, ring, fp, ip, streams[1].block, streams[2].block, off)
+    read(0, state, ring, run, streams[1].block, streams[2].block, off)
     j = 0
     for k0 in range(0, n_ticks, BLOCK_TICKS):
         k1 = min(n_ticks, k0 + BLOCK_TICKS)
         j_end = schedule.sample_for_tick(k1 - 1, grid.t_p, grid.t_c)
         draw(j_end, j_end)
-        j = fly_block(k0, k1, j, ip, fp, lanes, ticks, flags, timed, state, ring, weights,
+        j = fly_block(k0, k1, j, run, lanes, ticks, flags, timed, state, ring, weights,
                       rows, normal, sums, last_out, peaks, streams[0].block, streams[1].block,
-                      streams[2].block, off, tables['record'][0], tables['centers'],
+                      streams[2].block, off, tables['law_record'][0], law_state,
+                      tables['record'][0], tables['centers'],
                       tables['q_pow'], tables['r_limits'], tables['regularizer'], trace)
         if j < 0:
             return None, None, 0

@@ -1,17 +1,17 @@
 """
 The compiled engine's numba kernels: the core's closed loop and running metrics per seed.
 
-:mod:`.compiled` packs a chunk's parameters and calls :func:`fly_block` once
-per block of control ticks. The kernels perform the core's operations in the
-core's order (no fused multiply-add: numba emits none without fastmath), so
-they give the numpy engine's bits; rk4, exp and quantize are the core's own
-functions, compiled. Per plant step: the thrusters and RK4 of every seed
-(:func:`_plant`), the sensors (:func:`read`); per control tick: the law
-(:func:`_law`), the estimator (:func:`.kernel_estimators.estimate`), the metrics
-(:func:`_metrics`), each a loop over the seeds.
-
-The estimator kernels are :mod:`.kernel_estimators`'; numba's setup,
-cache and the core's compiled scalar functions :mod:`.jit`'s.
+:mod:`.compiled` packs a chunk's scalars into one record (:data:`RUN`, named
+fields) and calls :func:`fly_block` once per block of control ticks. Per
+plant step: the thrusters and RK4 of every seed (:func:`_plant`), the
+sensors (:func:`read`); per control tick: the law (:func:`_law`), the
+estimator (:func:`.kernel_estimators.estimate`), the metrics
+(:func:`_metrics`). The law and the estimator are the core's own classes'
+methods, run on groups of seeds as vector code (:mod:`.lanes`); rk4 and
+quantize are the core's functions, compiled; the thrusters, the sensors and
+the metrics are written here, in the core's operations and order (no fused
+multiply-add: numba emits none without fastmath), so a chunk gives the numpy
+engine's bits.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ import numpy as np
 
 from .jit import clip, inline, jit, maximum, NS_F, quantize, rk4
 from .kernel_estimators import estimate, PINV
-from .lanes import ESTIMATOR_IDS, padded
+from .lanes import ESTIMATOR_IDS, LAW_IDS, law_step, padded, WIDTH
 
-LAWS = {'feedback_linearization': 0, 'pid': 1, 'sliding_mode': 2, 'ardusub_equal': 3}
+LAWS = LAW_IDS
 ESTIMATORS = ESTIMATOR_IDS
 # The kernels' per-seed state, one row each of a (len(STATE), B) array; the kernels
 # index the rows by these positions. With exact sensors the law and the estimator
@@ -32,6 +32,15 @@ ESTIMATORS = ESTIMATOR_IDS
 STATE = ('z', 'z_dot', 'z_ddot', 'command', 'thrust', 'u_cmd', 'cmd_k2', 'cmd_k1',
          'd_hat', 'rep_z', 'rep_z_dot', 'rep_z_ddot', 'f_x', 'f_v', 'f_a', 'f_started',
          'law_integral', 'law_last_error', 'u_last', 'thrust_last')
+# What the kernels read of a chunk besides its arrays, by name: one record (compiled._run).
+_RUN_INTS = ('law_id', 'est_id', 't_p', 't_c', 'every', 'delay', 'applied', 'n_w', 'window',
+             'has_bias', 'has_accel_noise', 'quantized', 'payload_on', 'wave_on',
+             'count',  # the pseudoinverse's samples so far (its window's slot), carried over
+             'trace_on', 'n_settle', 'n_recover')
+_RUN_FLOATS = ('dt', 'mass', 'lam', 'thrust_limit', 'deadband', 'limit_p', 'gain_p', 'max_step',
+               'bias', 'resolution', 'g', 'h', 'k', 'period', 'payload', 'settle_tol',
+               'recover_tol')
+RUN = np.dtype([(n, np.int64) for n in _RUN_INTS] + [(n, np.float64) for n in _RUN_FLOATS])
 # Running metrics (MetricsObserver's arrays), one row each.
 SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', 'sum_du2',
         'sum_power', 'saturated', 'sum_thrust_du2', 'sum_thrust_power')
@@ -63,27 +72,28 @@ def _external_force(f, payload, wave_on, wave):
 
 
 @jit
-def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, weights, rows,
-              normal, sums, last_out, peaks, noise_p, noise_a, noise_s, off, record, centers,
-              q_pow, r_limits, reg, trace):
+def fly_block(k0, k1, j, run, lanes, ticks, tick_flags, timed, state, ring, weights, rows,
+              normal, sums, last_out, peaks, noise_p, noise_a, noise_s, off, law_record,
+              law_state, record, centers, q_pow, r_limits, reg, trace):
     """Fly ticks k0 .. k1-1 of every seed from plant sample j; return the new j (or -1)."""
-    law_id, est_id, t_p, t_c = ip[0], ip[1], ip[2], ip[3]
-    applied, n_w, window, payload_on, wave_on = ip[6], ip[7], ip[8], ip[12], ip[13]
-    count, trace_on, n_settle = ip[14], ip[15], ip[16]
-    dt, m, lam, limit = fp[0], fp[1], fp[2], fp[3]
-    deadband, limit_p, gain_p, max_step = fp[4], fp[5], fp[6], fp[7]
-    payload, c0, c1, c2, c3, c4 = fp[14], fp[15], fp[16], fp[17], fp[18], fp[19]
-    c5, c6, c7, c8, c9, c10 = fp[20], fp[21], fp[22], fp[23], fp[24], fp[25]
-    settle_tol, recover_tol = fp[32], fp[33]
+    p = run[0]
+    law_id, est_id, t_p, t_c = p.law_id, p.est_id, p.t_p, p.t_c
+    applied, n_w, window, payload_on, wave_on = p.applied, p.n_w, p.window, p.payload_on, p.wave_on
+    count, trace_on, n_settle = p.count, p.trace_on, p.n_settle
+    dt, m, lam, limit = p.dt, p.mass, p.lam, p.thrust_limit
+    deadband, limit_p, gain_p, max_step = p.deadband, p.limit_p, p.gain_p, p.max_step
+    payload, settle_tol, recover_tol = p.payload, p.settle_tol, p.recover_tol
     mass, drag, ext = lanes[0], lanes[1], lanes[2]
     n_lanes = state.shape[1]
     n_pad = padded(n_lanes)  # the estimators' arrays: whole groups of seeds
     inputs = np.zeros((4, n_pad))  # the estimator's sample: z, z_dot, z_ddot, thrust
     scratch = np.zeros((2, n_pad))
-    reference = np.zeros(2)  # z_d, z_dot_d of the tick
+    reference = np.zeros(3)  # z_d, z_dot_d, z_ddot_d of the tick
+    law_inputs = np.zeros((4, n_pad))  # the law's: z, z_dot, z_ddot, d_hat
+    law_out = np.zeros(n_pad)
     model = np.array([m, lam])
     S = state
-    rep = _reported(ip)  # the rows of what the sensors report
+    rep = _reported(p)  # the rows of what the sensors report
     c_m = drag / mass  # update()'s c/m, the same quotient every step
     for k in range(k0, k1):
         tk = k * t_c
@@ -97,14 +107,12 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
                    deadband, limit_p, gain_p, max_step)
             j += 1
             if rep != 0:  # exact sensors: nothing to read (_reported)
-                read(j, S, ring, fp, ip, noise_a, noise_s, off)
+                read(j, S, ring, run, noise_a, noise_s, off)
         # Control tick k: the law on what the sensors report (core/law.py), then the
         # estimator on sample j (Algs. 1-3) once a step is behind it; a seed's command
         # uses the d_hat of the tick before, so all laws may run before all estimators.
-        rz, rzd, rzdd = ticks[0, k], ticks[1, k], ticks[2, k]
-        _law(law_id, k, S, rep, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7,
-             c8, c9, c10)
-        reference[0], reference[1] = rz, rzd
+        rz = ticks[0, k]
+        _law(law_id, k, S, rep, ticks, law_inputs, reference, law_record, law_state, law_out)
         if j >= 1 and not estimate(est_id, S, rep, reference, model, applied, weights, rows,
                                    count, window, n_w, inputs, scratch, normal, record, centers,
                                    q_pow, r_limits, reg):
@@ -123,57 +131,22 @@ def fly_block(k0, k1, j, ip, fp, lanes, ticks, tick_flags, timed, state, ring, w
             trace[1, k] = S[7, 0]
             trace[2, k] = drag[0] * v * abs(v) - f
             trace[3, k] = S[8, 0]
-    ip[14] = count
+    p.count = count
     return j
 
 
-@jit
-def _law(law_id, k, S, rep, rz, rzd, rzdd, m, lam, limit, c0, c1, c2, c3, c4, c5, c6, c7, c8,
-         c9, c10):
-    """Write the law's command of every seed at tick k (core/law.py, ardusub.py)."""
-    z_row, zd_row, zdd_row, d_hat, out = S[rep], S[rep + 1], S[rep + 2], S[8], S[3]
-    integral_row, last_row = S[16], S[17]
-    # One loop per law, each storing selects rather than branching per seed, so that
-    # each vectorizes.
-    n = S.shape[1]
-    if law_id == 0:  # Eq. 4
-        for b in range(n):
-            e, e_dot = z_row[b] - rz, zd_row[b] - rzd
-            out[b] = m * (rzdd - 2.0 * lam * e_dot - lam * lam * e) + d_hat[b]
-    elif law_id == 1:  # PID: c0 kd, c1 kp, c2 ki, c3 dt
-        for b in range(n):
-            e, e_dot = z_row[b] - rz, zd_row[b] - rzd
-            pd = m * rzdd - c0 * e_dot - c1 * e
-            integral = integral_row[b] + c2 * c3 * e
-            u = pd - integral
-            hold = abs(u) > limit and e * u < 0.0  # anti-windup: the integral stays
-            out[b] = pd - integral_row[b] if hold else u
-            integral_row[b] = integral_row[b] if hold else integral
-    elif law_id == 2:  # sliding mode: c0 drag, c1 gain, c2 boundary
-        for b in range(n):
-            z_dot = zd_row[b]
-            e, e_dot = z_row[b] - rz, z_dot - rzd
-            s = e_dot + lam * e
-            switching = c1 * clip(s / c2, -1.0, 1.0)
-            out[b] = m * (rzdd - lam * e_dot) + c0 * z_dot * abs(z_dot) - switching
-    else:  # ArduSub: c0 kp, c1 kv, c2 kpa, c3 kia, c4 kda, c5 imax, c6 up, c7 dn,
-        # c8 accel_max, c9 dt, c10 accel_limit
-        derivative = c4 != 0.0 and k > 0
-        for b in range(n):
-            wanted = rzd + c0 * (rz - z_row[b])
-            z_dot_t = clip(wanted, -c6, c7)
-            ff = rzdd if z_dot_t == wanted else 0.0
-            z_ddot_t = clip(ff + c1 * (z_dot_t - zd_row[b]), -c8, c8)
-            a_e = z_ddot_t - zdd_row[b]
-            integral = clip(integral_row[b] + c3 * c9 * a_e, -c5, c5)
-            pd = c2 * a_e
-            if derivative:
-                pd = pd + c4 * (a_e - last_row[b]) / c9
-            last_row[b] = a_e
-            a = pd + integral
-            hold = abs(a) > c10 and a_e * a > 0.0  # anti-windup: the integral stays
-            out[b] = m * (pd + integral_row[b]) if hold else m * a
-            integral_row[b] = integral_row[b] if hold else integral
+@inline
+def _law(law_id, k, S, rep, ticks, inputs, reference, record, law_state, out):
+    """Write the law's command of every seed at tick k: its own control() (lanes.law_step)."""
+    n_lanes = S.shape[1]
+    for b in range(n_lanes):
+        inputs[0, b], inputs[1, b], inputs[2, b] = S[rep, b], S[rep + 1, b], S[rep + 2, b]
+        inputs[3, b] = S[8, b]
+    reference[0], reference[1], reference[2] = ticks[0, k], ticks[1, k], ticks[2, k]
+    for b in range(0, inputs.shape[1], WIDTH):
+        law_step(law_id, k, inputs, reference, record, law_state, out, b)
+    for b in range(n_lanes):
+        S[3, b] = out[b]
 
 
 @jit
@@ -200,18 +173,21 @@ def _plant_seed(S, b, u_cmd, u, w, ext, f_t, wave_on, wave, mass, c_m, dt):
 
 
 @inline
-def _reported(ip):
+def _reported(p):
     """Return the first of the state rows the sensors report: 0 (z, z_dot, z_ddot) if exact."""
-    exact = ip[4] == 0 and ip[5] == 0 and not (ip[9] or ip[10] or ip[11])
+    exact = (p.every == 0 and p.delay == 0
+             and not (p.has_bias or p.has_accel_noise or p.quantized))
     return 0 if exact else 9
 
 
 @jit
-def read(j, S, ring, fp, ip, noise_a, noise_s, off):
+def read(j, S, ring, run, noise_a, noise_s, off):
     """DepthSensor.read of sample j into the reported rows (core/sensors.py)."""
-    every, delay, has_bias, has_accel, resolution_on = ip[4], ip[5], ip[9], ip[10], ip[11]
-    bias, resolution, g_g, g_h, g_k, t = fp[8], fp[9], fp[10], fp[11], fp[12], fp[13]
-    if _reported(ip) == 0:
+    p = run[0]
+    every, delay, has_bias, has_accel = p.every, p.delay, p.has_bias, p.has_accel_noise
+    bias, resolution, resolution_on = p.bias, p.resolution, p.quantized
+    g_g, g_h, g_k, t = p.g, p.h, p.k, p.period
+    if _reported(p) == 0:
         return  # the paper's sensors: the law and the estimator read the state itself
     # Each step is one branch-free pass over the seeds (selects, not branches), so
     # that each vectorizes. What is measured now goes to the delay line's slot for

@@ -34,7 +34,7 @@ from numba.core import cgutils, types  # noqa: I100
 from numba.extending import intrinsic  # noqa: I100
 
 from .vector_ir import Group, per_size, Vector, VectorOps  # noqa: I100
-from ..core import estimator_base, estimators, training  # noqa: I100
+from ..core import elementwise, estimators, law, training  # noqa: I100
 
 # Systems of up to this many unknowns are emitted (the paper's RBF network has 7);
 # each size adds to the kernels' first compile.
@@ -106,6 +106,16 @@ class _Ref(NamedTuple):
     z_dot: Vector
 
 
+def _floats(obj, group: Group, values, record) -> None:
+    """Set obj's RUN_VALUES from the kernel's record: each field in every lane."""
+    builder = group.builder
+    for name in elementwise.run_values(type(obj))[0]:
+        ty, offset = values.fields[name][0], values.offset(name)
+        pointer = cgutils.get_record_member(builder, record, offset,
+                                            group.context.get_data_type(ty))
+        setattr(obj, name, Vector(builder, group.splat_value(builder.load(pointer))))
+
+
 def _traced(cls, group: Group, n: int, values, record, tables, weights):
     """
     Return an estimator of class ``cls`` whose state is the group's vector values.
@@ -116,17 +126,12 @@ def _traced(cls, group: Group, n: int, values, record, tables, weights):
     then emit its operations for every lane.
     """
     est = object.__new__(cls)
-    floats, table_names = estimator_base.run_values(cls)
     builder = group.builder
     est.__dict__.update(ops=VectorOps(builder, group.type, group), batch=group.type.count,
                         rejected=0, n_weights=n,
                         weights=[group.load(weights, i) for i in range(n)])
-    for name in floats:
-        ty, offset = values.fields[name][0], values.offset(name)
-        pointer = cgutils.get_record_member(builder, record, offset,
-                                            group.context.get_data_type(ty))
-        setattr(est, name, Vector(builder, group.splat_value(builder.load(pointer))))
-    for name in table_names:
+    _floats(est, group, values, record)
+    for name in elementwise.run_values(cls)[1]:
         setattr(est, name, Table(group, tables[name], n))
     return est
 
@@ -261,6 +266,103 @@ def estimator_step(typingctx, est_id, n, inputs, reference, model, record, cente
 
     return sig, codegen
 
+
+# Rows of the laws' per-seed state (RUN_STATE) the kernel keeps.
+LAW_STATE_ROWS = 8
+
+
+class _Reference(NamedTuple):
+    """The reference a law reads: z_d, z_dot_d, z_ddot_d (trajectory.Reference's fields)."""
+
+    z: Vector
+    z_dot: Vector
+    z_ddot: Vector
+
+
+def _state_values(value):
+    """Return a state attribute's per-seed values as a list (a tuple's entries, or itself)."""
+    return list(value) if isinstance(value, tuple) else [value]
+
+
+def _emit_law(cls, group: Group, started, inputs, reference, values, record, state, out):
+    """
+    Emit one tick of law ``cls`` for the group: its own reset (first tick) and control.
+
+    At the first tick the law's own reset() gives its state; after it, the
+    state attributes (RUN_STATE) are the group's rows of ``state``, shaped as
+    the first tick left them. Each attribute's values are stored back.
+    """
+    builder = group.builder
+    law_ = object.__new__(cls)
+    law_.__dict__.update(ops=VectorOps(builder, group.type, group), batch=group.type.count)
+    _floats(law_, group, values, record)
+    z, z_dot, z_ddot, d_hat = (group.load(inputs, i) for i in range(4))
+    ref = _Reference(*(group.splat(reference, i) for i in range(3)))
+    names = elementwise.run_state(cls)
+    shapes = {}
+
+    def tick(first: bool):
+        if first:
+            cls.reset(law_)
+        else:
+            row = 0
+            for name in names:
+                size, is_tuple = shapes[name]
+                got = [group.load(state, row + i) for i in range(size)]
+                setattr(law_, name, tuple(got) if is_tuple else got[0])
+                row += size
+        group.store(cls.control(law_, z, z_dot, ref, d_hat, z_ddot), out)
+        row = 0
+        for name in names:
+            value = getattr(law_, name)
+            shapes[name] = (len(_state_values(value)), isinstance(value, tuple))
+            for i, v in enumerate(_state_values(value)):
+                group.store(v, state, row + i)
+            row += len(_state_values(value))
+        if row > LAW_STATE_ROWS:
+            raise ValueError(f'{cls.name} carries {row} state rows, more than {LAW_STATE_ROWS}')
+
+    is_first = builder.icmp_signed('==', started, ir.Constant(started.type, 0))
+    with builder.if_else(is_first) as (first, then):
+        with first:
+            tick(True)  # the first: its shapes for the next
+        with then:
+            tick(False)
+
+
+@intrinsic
+def law_step(typingctx, law_id, started, inputs, reference, record, state, out, b):
+    """
+    Do one control tick of law ``law_id`` (LAW_IDS) for the seeds b .. b + WIDTH - 1.
+
+    The law's own control() (core/law.py, core/ardusub.py) on inputs (4, B):
+    the reported z, z_dot, z_ddot and d_hat; reference (3,): z_d, z_dot_d,
+    z_ddot_d; record: the laws' floats by name (RUN_VALUES); state
+    (LAW_STATE_ROWS, B): its per-seed state (RUN_STATE), read where
+    ``started`` (after the first tick), written always; out (B,): u.
+    """
+    sig = types.void(law_id, started, inputs, reference, record, state, out, b)
+
+    def codegen(context, builder, signature, args):
+        id_v, started_v, inputs_v, reference_v, record_v, state_v, out_v, b_v = args
+        group = Group(context, builder, signature.args, args, _VECTOR, b_v)
+        end = builder.append_basic_block('controlled')
+        switch = builder.switch(id_v, end)
+        for name, cls in law.LAWS.items():
+            block = builder.append_basic_block(name)
+            switch.add_case(ir.Constant(id_v.type, LAW_IDS[name]), block)
+            with builder.goto_block(block):
+                _emit_law(cls, group, started_v, inputs_v, reference_v, record, record_v,
+                          state_v, out_v)
+                builder.branch(end)
+        builder.position_at_end(end)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+# The kernel's law ids: the core's registry's built-in laws, in its order.
+LAW_IDS = {name: i for i, name in enumerate(law.LAWS)}
 
 # The kernel's estimator ids: the traced ones, then the pseudoinverse.
 ESTIMATOR_IDS = {k: i for i, k in enumerate((*traced_kinds(), 'rbf_pinv'))}

@@ -72,6 +72,13 @@ class Vector:
     __and__ = _instruction('and_')
     __gt__, __lt__ = _comparison('>'), _comparison('<')
     __ge__, __le__ = _comparison('>='), _comparison('<=')
+    __eq__ = _comparison('==')
+    __hash__ = None
+
+    def __ne__(self, other):
+        # Python's != of floats: true where either is NaN (unordered or not equal).
+        return Vector(self.builder, self.builder.fcmp_unordered('!=', self.value,
+                                                                self._lanes(other)))
 
     def _float(self) -> 'Vector':
         """Return this vector as floats (an integer vector converted, as int * 1.0)."""
@@ -147,6 +154,11 @@ class VectorOps:
     def count_false(self, mask):
         """0: a group keeps no count of rejected samples (the numpy engine does)."""
         return 0
+
+    def clip(self, x, lo, hi):
+        """Return x clipped to [lo, hi] per lane (np.clip; NaN stays NaN)."""
+        return Vector(self.builder, clip(self.builder, x.value, self._value(lo, x),
+                                         self._value(hi, x)))
 
     def clip_all(self, xs, lim):
         """Each of xs clipped to [-lim, lim] (NaN stays NaN)."""

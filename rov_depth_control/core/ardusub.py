@@ -80,6 +80,10 @@ class ArduSubCascade:
     PARAMETERS = ('mass', 'control_rate', 'thrust_limit', 'psc_posz_p', 'psc_velz_p',
                   'psc_accz_p', 'psc_accz_i', 'psc_accz_d', 'psc_accz_imax', 'pilot_speed_up',
                   'pilot_speed_dn', 'pilot_accel_z')
+    # What control() reads (elementwise.run_values) and carries per vehicle (run_state).
+    RUN_VALUES = ('mass', 'dt', 'kp', 'kv', 'kpa', 'kia', 'kda', 'imax', 'speed_up', 'speed_dn',
+                  'accel_max', 'accel_limit')
+    RUN_STATE = ('integral', 'last_error')
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.mass = float(values['mass'])
@@ -136,8 +140,8 @@ class ArduSubCascade:
         a_e = self.acceleration_error(self.targets(z, z_dot, ref)[1] - z_ddot)
         integral = ops.clip(self.integral + self.kia * self.dt * a_e, -self.imax, self.imax)
         pd = self.kpa * a_e
-        if self.kda and self.last_error is not None:
-            pd = pd + self.kda * (a_e - self.last_error) / self.dt
+        if self.last_error is not None:  # ACC_Z_D's term, where it is not 0
+            pd = ops.where(self.kda != 0.0, pd + self.kda * (a_e - self.last_error) / self.dt, pd)
         self.last_error = a_e
         a = pd + integral
         # The motors' limit stops the integrator in the direction that saturates them.
@@ -196,6 +200,8 @@ class ArduSub(ArduSubCascade):
                   'ardusub_accz_p', 'ardusub_accz_i', 'ardusub_accz_d', 'ardusub_accz_imax',
                   'ardusub_velz_filt_hz', 'ardusub_accz_filt_hz', 'ardusub_nav_time_constant',
                   'pilot_speed_up', 'pilot_speed_dn', 'pilot_accel_z')
+    RUN_VALUES = ('alpha_v', 'alpha_a', 'k1', 'k2', 'k3')
+    RUN_STATE = ('nav', 'v_error', 'a_error')
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         super().__init__(values, batch)

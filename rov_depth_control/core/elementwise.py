@@ -12,6 +12,7 @@ from __future__ import annotations
 import bisect
 import math
 import operator
+from typing import Tuple
 
 import numpy as np
 
@@ -150,3 +151,24 @@ class ArrayOps:
 def ops_for(batch):
     """Return :class:`ScalarOps` for ``batch`` None (one vehicle), else :class:`ArrayOps`."""
     return ScalarOps if batch is None else ArrayOps
+
+
+def run_values(cls) -> Tuple[Tuple[str, ...], Tuple[str, ...]]:
+    """
+    Return the names of the floats and of the tables a step of ``cls`` reads.
+
+    A law's or an estimator's class declares, besides its weights or state,
+    what its step reads (RUN_VALUES: floats; RUN_TABLES: float sequences),
+    each class its own, collected here along its bases. The compiled engine
+    hands values of those names to the class's own methods.
+    """
+    mro = list(reversed(cls.__mro__))
+    floats = [n for c in mro for n in vars(c).get('RUN_VALUES', ())]
+    tables = [n for c in mro for n in vars(c).get('RUN_TABLES', ())]
+    return tuple(dict.fromkeys(floats)), tuple(dict.fromkeys(tables))
+
+
+def run_state(cls) -> Tuple[str, ...]:
+    """Return the names of the per-vehicle state a step of ``cls`` carries on (RUN_STATE)."""
+    mro = list(reversed(cls.__mro__))
+    return tuple(dict.fromkeys(n for c in mro for n in vars(c).get('RUN_STATE', ())))

@@ -17,6 +17,7 @@ import operator
 from typing import Any, List, Mapping, NamedTuple, Tuple
 
 from . import elementwise
+from .elementwise import run_values  # noqa: F401 (the estimators' RUN_VALUES)
 
 
 class EstimatorInput(NamedTuple):
@@ -123,11 +124,3 @@ class NoEstimator(Estimator):
 
     def step(self, inp):
         return self.ops.zeros(self.batch)
-
-
-def run_values(cls) -> Tuple[Tuple[str, ...], Tuple[str, ...]]:
-    """Return the names of the floats and of the tables a step of ``cls`` reads (RUN_VALUES)."""
-    mro = list(reversed(cls.__mro__))
-    floats = [n for c in mro for n in vars(c).get('RUN_VALUES', ())]
-    tables = [n for c in mro for n in vars(c).get('RUN_TABLES', ())]
-    return tuple(dict.fromkeys(floats)), tuple(dict.fromkeys(tables))

@@ -84,16 +84,19 @@ class FeedbackLinearization:
     name = 'feedback_linearization'
     needs_acceleration = False
     PARAMETERS = ('mass', 'lambda')
+    # What control() reads (elementwise.run_values): the compiled engine's names.
+    RUN_VALUES = ('mass', 'lam')
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.params = LawParams.from_values(values)
+        self.mass, self.lam = self.params.mass, self.params.lam
 
     def reset(self) -> None:
         """Nothing to forget: Eq. 4 has no state."""
 
     def control(self, z, z_dot, ref, d_hat, z_ddot=None):
         """Return u of Eq. 4 [N] (``z_ddot``, the measured acceleration, is not used)."""
-        return control(z, z_dot, ref, d_hat, self.params)
+        return control(z, z_dot, ref, d_hat, self)  # self: its mass and lam, as LawParams
 
 
 class Pid:
@@ -113,6 +116,8 @@ class Pid:
     name = 'pid'
     needs_acceleration = False
     PARAMETERS = ('mass', 'pid_bandwidth', 'control_rate', 'thrust_limit')
+    RUN_VALUES = ('mass', 'kd', 'kp', 'ki', 'dt', 'limit')
+    RUN_STATE = ('integral',)  # per vehicle, carried from tick to tick
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         m, w = float(values['mass']), float(values['pid_bandwidth'])
@@ -158,6 +163,7 @@ class SlidingMode:
     name = 'sliding_mode'
     needs_acceleration = False
     PARAMETERS = ('mass', 'drag_coefficient', 'lambda', 'smc_gain', 'smc_boundary')
+    RUN_VALUES = ('mass', 'drag', 'lam', 'gain', 'boundary')
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.mass, self.drag = float(values['mass']), float(values['drag_coefficient'])

@@ -49,7 +49,7 @@ from . import schedule
 from .plant import NoiseSource
 
 # Noise streams per seed: 0 the plant's, 1 the pressure sensor's, 2 the accelerometer's.
-_PRESSURE_STREAM, _ACCELEROMETER_STREAM = 1, 2
+PRESSURE_STREAM, ACCELEROMETER_STREAM = 1, 2
 
 
 def delay_samples(values: Mapping[str, Any], name: str = 'measurement_delay'):
@@ -97,7 +97,7 @@ class DepthSensor:
         self.bias = float(bias) if np.ndim(bias) == 0 else np.asarray(bias, dtype=float)
         self._biased = bool(np.any(self.bias != 0.0))
         noise = float(values['accelerometer_noise'])
-        self._accel_noise = (NoiseSource(seed, noise, stream=_ACCELEROMETER_STREAM)
+        self._accel_noise = (NoiseSource(seed, noise, stream=ACCELEROMETER_STREAM)
                              if noise else None)
         self.delay = delay_samples(values)  # of every sample
         self.depth_delay = self.delay + delay_samples(values, 'depth_sensor_delay')
@@ -118,7 +118,7 @@ class DepthSensor:
         self.h = 1.5 * (1.0 - theta * theta) * (1.0 - theta)
         self.k = 0.5 * (1.0 - theta) ** 3
         self._noise = NoiseSource(seed, float(values['depth_sensor_noise']),
-                                  stream=_PRESSURE_STREAM)
+                                  stream=PRESSURE_STREAM)
 
     @property
     def reports_true_state(self) -> bool:

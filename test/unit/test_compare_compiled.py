@@ -28,7 +28,7 @@ KERNEL_SCENARIOS = [s for s in params.scenario_names() if s not in SIGNAL_PATH]
 
 
 def test_only_the_named_controllers_fall_back_to_the_numpy_engine():
-    assert sorted(set(controllers.BUILTIN_CONTROLLERS) - set(KERNEL)) == ['ardusub', 'indi']
+    assert sorted(set(controllers.BUILTIN_CONTROLLERS) - set(KERNEL)) == ['indi']
 
 
 def test_only_the_named_scenarios_fall_back_to_the_numpy_engine():
