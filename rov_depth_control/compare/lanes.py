@@ -159,8 +159,9 @@ def _emit_pinv(group: Group, n, slot, window, inputs, reference, model, values, 
         sum_zero = sum_zero + xi * 0.0
     group.store(sum_zero, check)
     solved = builder.fcmp_ordered('==', sum_zero.value, zero)
-    est.weights = [Vector(builder, builder.select(solved, xi.value, wi.value))
-                   for xi, wi in zip(x, est.weights)]
+    # The old weights loaded here, after the solve's branches, not kept live across them.
+    est.weights = [Vector(builder, builder.select(solved, xi.value, group.load(weights, i).value))
+                   for i, xi in enumerate(x)]
     _store(group, est, est.estimate(phi, ok), weights, d_hat)
 
 

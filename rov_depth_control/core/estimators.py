@@ -107,7 +107,7 @@ class _Rbf:
 
     def features(self, inp):
         s, k = inp.sigma, self.rbf_k
-        return self.ops.exp_all([k * (s - c) * (s - c) for c in self.centers])
+        return self.ops.exp_all([k * (d := s - c) * d for c in self.centers])
 
 
 class RbfGradientDescent(_Rbf, _NormalizedInnerLoop):
