@@ -27,6 +27,7 @@ from launch.actions import DeclareLaunchArgument, GroupAction, SetEnvironmentVar
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
+from rov_depth_control import graph
 from rov_depth_control.sil.dds import loopback_environment
 
 PACKAGE = 'rov_depth_control'
@@ -58,11 +59,17 @@ def generate_launch_description():
     # The estimator kind and the law are part of the scenario: every node gets the same.
     scenario = [params_file, {'estimator': LaunchConfiguration('estimator'),
                               'law': LaunchConfiguration('law')}]
-    # t = 0 once the controller, the estimator and the recorder hear the reference and
-    # the simulated plant hears the experiment's start (latched): the world starts with it.
-    start = PythonExpression(["2 if '", LaunchConfiguration('use_plant'), "' == 'true' else 1"])
+    # t = 0 once every node that subscribes to the reference hears it and the simulated
+    # plant (and the recorder) hear the experiment's start: the world starts with it. The
+    # counts are the graph's (rov_depth_control/graph.py), with the plant or without.
+    waits = {}
+    for param in graph.NODES['trajectory'].waits:
+        with_plant = graph.subscriber_wait('trajectory', param, NODES)
+        without = graph.subscriber_wait('trajectory', param, [n for n in NODES if n != 'plant'])
+        waits[param] = with_plant if with_plant == without else PythonExpression([
+            f"{with_plant} if '", LaunchConfiguration('use_plant'), f"' == 'true' else {without}"])
     own = {'recorder': [{'bag_path': LaunchConfiguration('bag_path')}],
-           'trajectory': [{'wait_for_subscribers': 3, 'wait_for_start_subscribers': start}]}
+           'trajectory': [waits]}
     nodes = [
         Node(package=PACKAGE, executable=name, name=name, output='screen',
              parameters=scenario + own.get(name, []),

@@ -1,5 +1,5 @@
 """
-Topic names, message types and frames of the node graph, defined once (no ROS import).
+Topic names, message types and frames of the node graph: one table (no ROS import).
 
 Depth z is positive down (NED). Every message's ``header.stamp`` is the time
 of the sample (the plant's or the control tick's), not of publication.
@@ -9,27 +9,14 @@ from __future__ import annotations
 
 import importlib
 import re
-from typing import Dict, Optional, Tuple
+from typing import Dict, NamedTuple, Optional, Tuple
 
 # frame_id of positions and the reference: a world frame, z down.
 WORLD_FRAME = 'world_ned'
 # frame_id of velocities, accelerations and forces: the vehicle, forward-right-down.
 BODY_FRAME = 'base_link_frd'
 
-# topic -> (ROS type name, field holding the value). The field path is what the
-# analysis reads, so a real vehicle's driver only has to fill these.
-TOPICS = {
-    '/rov/depth': ('geometry_msgs/msg/PointStamped', 'point.z'),
-    '/rov/velocity': ('geometry_msgs/msg/TwistStamped', 'twist.linear.z'),
-    '/rov/acceleration': ('geometry_msgs/msg/AccelStamped', 'accel.linear.z'),
-    '/rov/disturbance': ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z'),
-    '/rov/reference/depth': ('geometry_msgs/msg/PointStamped', 'point.z'),
-    '/rov/reference/velocity': ('geometry_msgs/msg/TwistStamped', 'twist.linear.z'),
-    '/rov/reference/acceleration': ('geometry_msgs/msg/AccelStamped', 'accel.linear.z'),
-    '/rov/thrust': ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z'),
-    '/rov/disturbance_estimate': ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z'),
-}
-
+# The topics' names, each written here once; what each is follows in TABLE.
 DEPTH = '/rov/depth'
 VELOCITY = '/rov/velocity'
 ACCELERATION = '/rov/acceleration'
@@ -39,30 +26,63 @@ REF_VELOCITY = '/rov/reference/velocity'
 REF_ACCELERATION = '/rov/reference/acceleration'
 THRUST = '/rov/thrust'
 DISTURBANCE_ESTIMATE = '/rov/disturbance_estimate'
+THRUST_APPLIED = '/rov/thrust_applied'
+REFERENCE_START = '/rov/reference/start'
+CONTROLLER_STATUS = '/rov/controller/status'
+PLANT_STATUS = '/rov/plant/status'
+# The simulated time of the lockstep graph (rosgraph_msgs/Clock, the ROS convention's name).
+CLOCK = '/clock'
+
+_POINT = 'geometry_msgs/msg/PointStamped'
+_TWIST = 'geometry_msgs/msg/TwistStamped'
+_ACCEL = 'geometry_msgs/msg/AccelStamped'
+_WRENCH = 'geometry_msgs/msg/WrenchStamped'
+_STRING = 'std_msgs/msg/String'
+
+
+class Topic(NamedTuple):
+    """A topic of the graph: one row of :data:`TABLE`."""
+
+    name: str
+    type_name: str  # ROS type name, e.g. 'geometry_msgs/msg/PointStamped'
+    field: Optional[str]  # a stamped float's value (what a vehicle's driver fills); None: not one
+    frame: Optional[str]  # header.frame_id; None: no header
+    latched: bool = False  # published transient local: a late subscriber gets the last one
+    analysed: bool = False  # read by the analysis (Table 1, Figure 3, the checks)
+
+
+TABLE: Tuple[Topic, ...] = (
+    Topic(DEPTH, _POINT, 'point.z', WORLD_FRAME, analysed=True),
+    Topic(VELOCITY, _TWIST, 'twist.linear.z', BODY_FRAME, analysed=True),
+    Topic(ACCELERATION, _ACCEL, 'accel.linear.z', BODY_FRAME, analysed=True),
+    Topic(DISTURBANCE, _WRENCH, 'wrench.force.z', BODY_FRAME, analysed=True),
+    Topic(REF_DEPTH, _POINT, 'point.z', WORLD_FRAME, analysed=True),
+    Topic(REF_VELOCITY, _TWIST, 'twist.linear.z', WORLD_FRAME, analysed=True),
+    Topic(REF_ACCELERATION, _ACCEL, 'accel.linear.z', WORLD_FRAME, analysed=True),
+    Topic(THRUST, _WRENCH, 'wrench.force.z', BODY_FRAME, analysed=True),
+    Topic(DISTURBANCE_ESTIMATE, _WRENCH, 'wrench.force.z', BODY_FRAME, analysed=True),
+    # the thrust the plant applied over the step starting at the stamp (after saturation)
+    Topic(THRUST_APPLIED, _WRENCH, 'wrench.force.z', BODY_FRAME),
+    # the experiment's start: stamped with the reference's t = 0 (point.z = z_d(0)); the
+    # simulated plant starts its world there (a node that joins late still learns it)
+    Topic(REFERENCE_START, _POINT, 'point.z', WORLD_FRAME, latched=True),
+    # the controller's mode, published on change
+    Topic(CONTROLLER_STATUS, _STRING, None, None, latched=True),
+    # the simulated plant's world: 'holding' (the vehicle held at its initial state, the
+    # world's clock not started) until /rov/reference/start, then 'running: ...' naming
+    # the start instant and how long the world was held
+    Topic(PLANT_STATUS, _STRING, None, None, latched=True),
+    Topic(CLOCK, 'rosgraph_msgs/msg/Clock', None, None),
+)
+BY_NAME: Dict[str, Topic] = {t.name: t for t in TABLE}
 
 # The state the controller uses, the plant's whole sample, the reference.
 STATE_TOPICS = (DEPTH, VELOCITY)
 SAMPLE_TOPICS = (DEPTH, VELOCITY, ACCELERATION)
 REFERENCE_TOPICS = (REF_DEPTH, REF_VELOCITY, REF_ACCELERATION)
 
-# Not analysed, but part of the graph's interface:
-# the thrust the plant applied over the step starting at the stamp (after saturation)
-THRUST_APPLIED = '/rov/thrust_applied'
-THRUST_APPLIED_TYPE = ('geometry_msgs/msg/WrenchStamped', 'wrench.force.z')
-# the experiment's start, latched: stamped with the reference's t = 0 (point.z = z_d(0));
-# the simulated plant starts its world there (a node that joins late still learns it)
-REFERENCE_START = '/rov/reference/start'
-REFERENCE_START_TYPE = ('geometry_msgs/msg/PointStamped', 'point.z')
-# the controller's mode, std_msgs/String, latched, published on change
-CONTROLLER_STATUS = '/rov/controller/status'
-CONTROLLER_STATUS_TYPE = 'std_msgs/msg/String'
 # The mode of a controller with nothing to report (any other text is an episode worth naming).
 STATUS_OK = 'ok'
-# the simulated plant's world, std_msgs/String, latched: 'holding' (the vehicle held at
-# its initial state, the world's clock not started) until /rov/reference/start, then
-# 'running: ...' naming the start instant and how long the world was held
-PLANT_STATUS = '/rov/plant/status'
-PLANT_STATUS_TYPE = 'std_msgs/msg/String'
 PLANT_STATUS_HOLDING = 'holding'
 PLANT_STATUS_RUNNING = 'running'
 
@@ -92,27 +112,24 @@ def parse_plant_running_status(text: str) -> Optional[Tuple[int, float]]:
 # What the analysis needs to compute Table 1 and Figure 3 from a bag.
 REQUIRED_FOR_TABLE1 = (DEPTH, REF_DEPTH, THRUST)
 
-# Every stamped topic of the graph: the analysed ones and /rov/thrust_applied.
-GRAPH_TOPICS = dict(TOPICS, **{THRUST_APPLIED: THRUST_APPLIED_TYPE})
-# Every topic whose message is a stamped float: the graph's, and the experiment's start.
-STAMPED_TOPICS = dict(GRAPH_TOPICS, **{REFERENCE_START: REFERENCE_START_TYPE})
-
-# Every topic of the graph -> ROS type: what the recorder records by default, as
-# `ros2 bag record --all` of the running graph would.
-RECORDED_TOPICS = dict({t: typ for t, (typ, _) in STAMPED_TOPICS.items()},
-                       **{CONTROLLER_STATUS: CONTROLLER_STATUS_TYPE,
-                          PLANT_STATUS: PLANT_STATUS_TYPE})
+# Views of TABLE. topic -> (ROS type, value field): the analysed topics; every stamped
+# float of the loop (those and /rov/thrust_applied); every stamped float (and the start).
+TOPICS = {t.name: (t.type_name, t.field) for t in TABLE if t.analysed}
+GRAPH_TOPICS = {t.name: (t.type_name, t.field) for t in TABLE if t.field and not t.latched}
+STAMPED_TOPICS = {t.name: (t.type_name, t.field) for t in TABLE if t.field}
+REFERENCE_START_TYPE = STAMPED_TOPICS[REFERENCE_START]
+CONTROLLER_STATUS_TYPE = BY_NAME[CONTROLLER_STATUS].type_name
+PLANT_STATUS_TYPE = BY_NAME[PLANT_STATUS].type_name
+# Every topic of the graph but /clock -> ROS type: what the recorder records by
+# default, as `ros2 bag record --all` of the running graph would.
+RECORDED_TOPICS = {t.name: t.type_name for t in TABLE if t.name != CLOCK}
 # Published transient local: a subscription must be too, to get the state already latched.
-LATCHED_TOPICS = (CONTROLLER_STATUS, PLANT_STATUS, REFERENCE_START)
-
-# Positions and the whole reference are in the world frame; velocities,
-# accelerations and forces of the vehicle in its body frame.
-_WORLD_TOPICS = (DEPTH, REFERENCE_START) + REFERENCE_TOPICS
+LATCHED_TOPICS = tuple(t.name for t in TABLE if t.latched)
 
 
 def frame_id(topic: str) -> str:
-    """Return the ``header.frame_id`` of a topic of the graph."""
-    return WORLD_FRAME if topic in _WORLD_TOPICS else BODY_FRAME
+    """Return the ``header.frame_id`` of a stamped topic of the graph."""
+    return BY_NAME[topic].frame
 
 
 _MESSAGE_CLASSES: Dict[str, type] = {}

@@ -24,16 +24,6 @@ FIFO_PRIORITY = 10
 # parameter): today's own loops, then rclpy's EventsExecutor with typed callbacks.
 EXECUTORS = ('own_loop', 'events', 'single')
 DEFAULT_EXECUTORS = ('own_loop', 'events')
-# What the plant and the controller take and send, for their CPU per message.
-HANDLED = {
-    'plant': {'in': ('/rov/thrust',),
-              'out': ('/rov/depth', '/rov/velocity', '/rov/acceleration', '/rov/disturbance',
-                      '/rov/thrust_applied')},
-    'controller': {'in': ('/rov/depth', '/rov/velocity', '/rov/reference/depth',
-                          '/rov/reference/velocity', '/rov/reference/acceleration',
-                          '/rov/disturbance_estimate'),
-                   'out': ('/rov/thrust',)},
-}
 
 
 class BenchError(RuntimeError):
@@ -276,13 +266,15 @@ def cpu_per_message(cpu_pct: Mapping[str, float], rates: Mapping[str, Mapping[st
     """
     Return the plant's and the controller's CPU per message they take and send [us].
 
-    CPU (% of one core) over the messages per second of their inputs and outputs (the
-    publishers' rates, from the bag's sequence numbers).
+    CPU (% of one core) over the messages per second of their subscriptions and
+    publications (rov_depth_control/graph.py; the publishers' rates, from the bag's
+    sequence numbers).
     """
+    from .. import graph
     out: Dict[str, Dict[str, float]] = {}
-    for node, handled in HANDLED.items():
-        n_in = sum(rates.get(t, {}).get('published', 0.0) for t in handled['in'])
-        n_out = sum(rates.get(t, {}).get('published', 0.0) for t in handled['out'])
+    for node in ('plant', 'controller'):
+        n_in = sum(rates.get(t, {}).get('published', 0.0) for t in graph.subscriptions(node))
+        n_out = sum(rates.get(t, {}).get('published', 0.0) for t in graph.publications(node))
         if node in cpu_pct and n_in + n_out > 0:
             out[node] = {'messages_per_s': round(n_in + n_out, 1),
                          'in_per_s': round(n_in, 1), 'out_per_s': round(n_out, 1),

@@ -14,6 +14,7 @@ from typing import Any, Dict, FrozenSet, Tuple
 import yaml
 
 from .params import ParameterError, SPECS, validate
+from ..graph import node_parameters
 
 
 def read_params_document(path: Path | str) -> Dict[str, Dict[str, Any]]:
@@ -46,25 +47,10 @@ def read_params_document(path: Path | str) -> Dict[str, Dict[str, Any]]:
 
 
 # Parameters the nodes declare besides the scenario's (and rclpy's use_sim_time), by
-# node: a params file may set them under ``/**`` (every node that declares one takes
-# it, as ROS 2 does) or in the node's own section. test/nodes/test_node_parameters.py
-# checks this table against what each node declares.
-NODE_PARAMETERS: Dict[str, FrozenSet[str]] = {
-    'plant': frozenset({'lockstep', 'thrust_timeout', 'stall_warning', 'cpu_slice',
-                        'wait_for_subscribers', 'subscriber_wait_timeout', 'clock_period',
-                        'timing_log', 'loop_report', 'hold_until_reference', 'executor'}),
-    'trajectory': frozenset({'lockstep', 'stall_warning', 'cpu_slice', 'wait_for_subscribers',
-                             'subscriber_wait_timeout', 'wait_for_start_subscribers',
-                             'loop_report'}),
-    'controller': frozenset({'lockstep', 'state_timeout', 'estimate_timeout',
-                             'reference_timeout', 'stall_warning', 'cpu_slice',
-                             'wait_for_subscribers', 'subscriber_wait_timeout', 'timing_log',
-                             'loop_report', 'executor'}),
-    'estimator': frozenset({'lockstep', 'target_limit', 'state_timeout', 'stall_warning',
-                            'loop_report'}),
-    'recorder': frozenset({'bag_path', 'flush_interval', 'drain_period', 'latched', 'topics',
-                           'queue_depth', 'if_exists', 'keep_free'}),
-}
+# node (rov_depth_control/graph.py): a params file may set them under ``/**`` (every node
+# that declares one takes it, as ROS 2 does) or in the node's own section.
+# test/nodes/test_node_parameters.py checks them against what each node declares.
+NODE_PARAMETERS: Dict[str, FrozenSet[str]] = node_parameters()
 EVERY_NODE = '/**'
 
 

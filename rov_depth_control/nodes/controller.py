@@ -3,9 +3,9 @@ Controller node: the feedback-linearization law of Eq. 4 (or a baseline law) on 
 
 ==========  ===================================================================
 subscribes  /rov/depth, /rov/velocity (the state; and /rov/acceleration for a law
-            that closes a loop on it: ardusub), /rov/reference/depth,
-            velocity, acceleration (the reference), /rov/disturbance_estimate
-            (d_hat)
+            that closes a loop on it: ardusub),
+            /rov/reference/{depth,velocity,acceleration} (the reference),
+            /rov/disturbance_estimate (d_hat)
 computes    u = m (z_ddot_d - 2 lam e_dot - lam^2 e) + d_hat (core.law; the
             ``law`` parameter, read at start, picks a baseline instead: pid,
             sliding_mode, ardusub), in the mode core.modes.decide gives for

@@ -3,7 +3,7 @@ Estimator node: the online disturbance estimate d_hat of Algs. 1-3 on topics.
 
 ==========  ===================================================================
 subscribes  /rov/depth, /rov/velocity, /rov/acceleration (the plant sample),
-            /rov/reference/depth, velocity, acceleration, the thrust over each
+            /rov/reference/{depth,velocity,acceleration}, the thrust over each
             plant step (``estimator_thrust``: /rov/thrust_applied, after the
             thrusters; or /rov/thrust, commanded); /rov/thrust in real time
             (the tick)

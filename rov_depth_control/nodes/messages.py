@@ -16,9 +16,6 @@ from builtin_interfaces.msg import Time
 from ..core.schedule import NS
 from ..topics import frame_id, message_class, STAMPED_TOPICS
 
-# The simulated time of the lockstep graph (rosgraph_msgs/Clock, the ROS convention's name).
-CLOCK = '/clock'
-
 
 def stamp_to_ns(stamp: Time) -> int:
     """builtin_interfaces/Time -> integer nanoseconds."""

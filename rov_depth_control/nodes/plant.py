@@ -38,7 +38,7 @@ from std_msgs.msg import String
 
 from .drivers import Lockstep, real_time, StartGate
 from .lifecycle import run
-from .messages import CLOCK, msg_type
+from .messages import msg_type
 from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
                      SUBSCRIBER_WAIT_TIMEOUT)
 from .qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
@@ -115,7 +115,7 @@ class PlantNode(Node):
                       for t in SAMPLE_TOPICS + (topics.THRUST_APPLIED,)}
         self._status_pub = self.create_publisher(String, topics.PLANT_STATUS, STATUS_QOS)
         if lockstep:
-            self._clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
+            self._clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
             self._clock_due_ns = 0
             n_ticks = schedule.n_ticks(v['duration'], self.t_c)
             n_samples = schedule.sample_for_tick(n_ticks - 1, self.t_p, self.t_c) + 1

@@ -18,11 +18,11 @@ from .checks import stalled_nodes
 from .config import node_arguments, SilConfig
 from .dds import child_env, use_fastdds_profile
 from .errors import SilError, UnavailableError
-from .graph import GRAPH_NODES, LOOP_NODES, PUBLISHES, STOP_ORDER
-from .probe import GraphProbe, TopicWatch
+from .graph import GRAPH_NODES, LOOP_NODES, NODES, PUBLISHES, STOP_ORDER
+from .probe import GraphProbe, TopicWatch, WATCHED
 from .processes import Child, Supervisor
 from .progress import Progress
-from .. import topics
+from .. import graph, topics
 from ..core import schedule
 from ..core.controllers import CONTROLLERS
 
@@ -80,20 +80,14 @@ class CaseRun:
                 over['latched'] = True
         if name in LOOP_NODES and not self.cfg.lockstep:
             over['loop_report'] = str(self.log_dir / f'{name}.loop.json')
-        if name == 'plant' and not self.cfg.lockstep:
-            # The recorder (started first) hears the very first sample.
-            over['wait_for_subscribers'] = 1
-        if name == 'controller' and not self.cfg.lockstep:
-            # ... and the first command: plant, estimator, recorder and this probe
-            # subscribe to /rov/thrust before the controller starts.
-            over['wait_for_subscribers'] = 4
-        if name == 'trajectory':
-            # t = 0 only once controller, estimator and recorder hear every reference
-            # topic (a sample sent before they match would be lost to them).
-            over['wait_for_subscribers'] = 3
-            if not self.cfg.lockstep:
-                # ... and the plant and the recorder hear t = 0 (latched) when it is sent.
-                over['wait_for_start_subscribers'] = 2
+        # The first output waits for the subscribers already there (graph.py): the nodes
+        # started before it (the recorder first, the trajectory's t = 0 last) and this
+        # probe, on the topics it must hear from their first message.
+        mode = graph.LOCKSTEP if self.cfg.lockstep else graph.REAL_TIME
+        started = NODES[:NODES.index(name)]
+        for param, wait in graph.NODES[name].waits.items():
+            if mode in wait.modes:
+                over[param] = graph.subscriber_wait(name, param, started, WATCHED)
         over.update(self.extra_params.get(name, {}))
         return over
 

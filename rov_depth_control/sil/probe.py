@@ -19,6 +19,9 @@ from .. import cdr, topics
 # Samples of each watched topic a run's probe keeps: the run needs the first and the
 # last, the tests all (they make their own probes).
 RUN_KEEP = 1000
+# The topics a probe watches from their first message (volatile, unlike the start's
+# watch): the nodes publishing them wait for its subscription too (sil/case.py).
+WATCHED = (topics.DEPTH, topics.REF_DEPTH, topics.THRUST, topics.DISTURBANCE_ESTIMATE)
 # A watched topic outside the graph's analysed ones is read as a stamped wrench.
 _OTHER_TOPIC_TYPE = 'geometry_msgs/msg/WrenchStamped'
 
@@ -95,8 +98,7 @@ class GraphProbe:
     """
 
     def __init__(self, domain_id: int,
-                 watch: Iterable[str] = (topics.DEPTH, topics.REF_DEPTH, topics.THRUST,
-                                         topics.DISTURBANCE_ESTIMATE),
+                 watch: Iterable[str] = WATCHED,
                  status_topics: Iterable[str] = (topics.CONTROLLER_STATUS,),
                  name: str = 'sil_probe', latched: bool = False, keep: Optional[int] = None):
         # LOCALHOST here, whatever the children get: this process's Fast DDS may have

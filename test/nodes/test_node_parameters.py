@@ -9,6 +9,7 @@ compared with the table and the scenario's names.
 
 from node_harness import graph
 import pytest
+from rov_depth_control import graph as spec
 from rov_depth_control.core import params, params_file
 from rov_depth_control.nodes.controller import ControllerNode
 from rov_depth_control.nodes.estimator import EstimatorNode
@@ -18,8 +19,9 @@ from rov_depth_control.nodes.trajectory import TrajectoryNode
 
 NODES = {'plant': PlantNode, 'trajectory': TrajectoryNode, 'controller': ControllerNode,
          'estimator': EstimatorNode, 'recorder': Recorder}
-# Declared by rclpy itself, or by the harness (not parameters of ours).
+# Declared by rclpy itself, or by the harness (not parameters of ours); rclpy's topics.
 RCLPY = {'use_sim_time', 'start_type_description_service'}
+RCLPY_TOPICS = {'/rosout', '/parameter_events'}
 
 
 def _declared(name, tmp_path, lockstep):
@@ -28,14 +30,21 @@ def _declared(name, tmp_path, lockstep):
         extra['lockstep'] = lockstep
     with graph() as g:
         node = g.add(NODES[name], **extra)
-        return set(node.list_parameters([], 0).names) - RCLPY
+        return (set(node.list_parameters([], 0).names) - RCLPY,
+                {s.topic_name for s in node.subscriptions} - RCLPY_TOPICS,
+                {p.topic_name for p in node.publishers} - RCLPY_TOPICS)
 
 
 @pytest.mark.parametrize('name', sorted(NODES))
 def test_each_node_declares_its_table_entry_and_scenario_names(name, tmp_path):
-    declared = _declared(name, tmp_path, False) | _declared(name, tmp_path, True)
-    own = declared - set(params.SPECS)
+    real_time, lockstep = _declared(name, tmp_path, False), _declared(name, tmp_path, True)
+    own = (real_time[0] | lockstep[0]) - set(params.SPECS)
     assert own == params_file.NODE_PARAMETERS[name]
+    # ... and has the subscriptions and publications of graph.py (default parameters).
+    for mode, (_, subscribed, published) in ((spec.REAL_TIME, real_time),
+                                             (spec.LOCKSTEP, lockstep)):
+        assert subscribed == set(spec.subscriptions(name, mode)), mode
+        assert published == set(spec.publications(name, mode)), mode
 
 
 def test_the_run_params_file_reaches_each_node(tmp_path):

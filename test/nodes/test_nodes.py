@@ -15,7 +15,7 @@ from rov_depth_control.core import params, simulation
 from rov_depth_control.core.schedule import NS, period_ns
 from rov_depth_control.nodes.controller import ControllerNode
 from rov_depth_control.nodes.estimator import EstimatorNode
-from rov_depth_control.nodes.messages import CLOCK, make_msg, msg_type, stamp_to_ns
+from rov_depth_control.nodes.messages import make_msg, msg_type, stamp_to_ns
 from rov_depth_control.nodes.plant import PlantNode
 from rov_depth_control.nodes.qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from rov_depth_control.nodes.trajectory import TrajectoryNode
@@ -157,7 +157,7 @@ def test_lockstep_equals_the_in_process_simulation(kind, limit):
         probe = g.probe(LOCKSTEP_LATCHED_QOS, (topics.DEPTH, topics.THRUST,
                                                topics.DISTURBANCE_ESTIMATE))
         clock = []
-        probe.create_subscription(Clock, CLOCK,
+        probe.create_subscription(Clock, topics.CLOCK,
                                   lambda m: clock.append(stamp_to_ns(m.clock)), CLOCK_QOS)
         # Plant and trajectory first: their first messages precede the controller and
         # estimator, which must still receive them (startup is loss-free).

@@ -21,6 +21,7 @@ import sys
 import numpy as np
 import pytest
 
+from rov_depth_control import topics
 from rov_depth_control.sil.graph import NODES
 from rov_depth_control.sil.processes import find_run_processes
 from rov_depth_control.timing_log import read_log, rows, THRUST_IN, TICK, TIMER
@@ -101,7 +102,7 @@ def test_bench_smoke(tmp_path):
     assert np.all(held_after_t0 < start + int(late_ms * 1e6) + t_p), (late_ms, held_after_t0)
     withheld = (int(stamps[first]) - start) // t_p  # world samples not published
     in_window = int(((stamps >= start) & (stamps < end)).sum())
-    assert round(rates['/rov/depth']['published'] * g['window_s']) == in_window, rates
+    assert round(rates[topics.DEPTH]['published'] * g['window_s']) == in_window, rates
     # That is every grid point of the window, less the withheld, plus the held samples
     # after t = 0, unless the plant fell more than 0.1 s behind and skipped the lost
     # time (which it logs).
@@ -109,7 +110,7 @@ def test_bench_smoke(tmp_path):
         assert in_window == round(1000 * g['window_s'] / 2.0) - withheld + held_after_t0.size
     # One thrust per controller tick that ran (a tick later than a period is skipped, not
     # sent twice): the thrusts of the window, by sequence number, are its ticks.
-    assert round(rates['/rov/thrust']['published'] * g['window_s']) == \
+    assert round(rates[topics.THRUST]['published'] * g['window_s']) == \
         g['timer']['controller']['count'] + 1, rates
 
     # What the plant received is what the controller sent, each once (best effort may
