@@ -38,7 +38,7 @@ import numpy as np
 from . import engine, shared_draws
 from .kernels import (ESTIMATORS, fly_block, LAWS, read, RUN, standard_normals, STATE, SUMS,
                       transpose_scaled)
-from .lanes import LAW_STATE_ROWS, MAX_UNKNOWNS, padded, TABLES
+from .lanes import LAW_STATE_ROWS, MAX_UNKNOWNS, padded, sized, TABLES
 from .tasks import ChunkResult, ChunkTask
 from ..core import (estimators, law, plant, schedule, sensors, training,
                     trajectory, variations)
@@ -163,7 +163,7 @@ def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, Dict]:
 
 # The estimators' floats (RUN_VALUES), one field each: the record the kernel reads them from.
 RECORD = np.dtype([(name, np.float64) for name in dict.fromkeys(
-    n for kind in ESTIMATORS for n in run_values(estimators.ESTIMATORS[kind])[0])])
+    n for kind in ESTIMATORS for n in run_values(estimators.registry()[kind])[0])])
 # The laws' floats (RUN_VALUES), likewise.
 LAW_RECORD = np.dtype([(name, np.float64) for name in dict.fromkeys(
     n for cls in law.LAWS.values() for n in run_values(cls)[0])])
@@ -226,10 +226,10 @@ _NUMPY_ONLY_SPREADS = ('accelerometer_bias', 'measurement_delay', 'depth_sensor_
 def supported(values: Mapping[str, Any]) -> bool:
     """Whether the kernel flies this scenario's law, estimator, sensors and thrusters."""
     spread = variations.spreads(values)
-    networks = ('rbf_gd', 'rbf_pinv')  # their size is the vector code's, at most MAX_UNKNOWNS
-    return (values['law'] in LAWS and values['estimator'] in ESTIMATORS
-            and (values['estimator'] not in networks
-                 or len(values['rbf_centers']) <= MAX_UNKNOWNS)
+    kind = values['estimator']
+    return (values['law'] in LAWS and kind in ESTIMATORS
+            and (not (sized(estimators.registry()[kind]) or kind == 'rbf_pinv')
+                 or estimators.make_estimator(kind, values).n_weights <= MAX_UNKNOWNS)
             and all(values[n] == off for n, off in _NUMPY_ONLY)
             and not any(n in spread for n in _NUMPY_ONLY_SPREADS))
 

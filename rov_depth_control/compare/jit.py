@@ -24,12 +24,23 @@ _SOURCES = ('jit.py', 'kernels.py', 'kernel_estimators.py', 'lanes.py', 'vector_
 
 
 def _sources_digest() -> str:
-    """Return a hash of the compiled files and the core they repeat: a name per version."""
+    """Return a hash of the compiled files, the core and the traced plugins: a name per version."""
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for path in sorted([*(here / n for n in _SOURCES), *(here.parent / 'core').glob('*.py')]):
         digest.update(path.read_bytes())
+    for name, path in _plugin_sources():  # their steps are traced into the kernels
+        digest.update(name.encode() + b'\0' + Path(path).read_bytes())
     return digest.hexdigest()[:16]
+
+
+def _plugin_sources():
+    """Return (name, source file) of each installed estimator plugin the kernels run (COMPILED)."""
+    import inspect
+    from ..core import plugins
+    found = plugins.registry().estimators
+    return sorted((name, inspect.getsourcefile(p.cls)) for name, p in found.items()
+                  if p.cls.COMPILED)
 
 
 _DIGEST = _sources_digest()

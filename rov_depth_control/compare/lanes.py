@@ -34,7 +34,7 @@ from numba.core import cgutils, types  # noqa: I100
 from numba.extending import intrinsic  # noqa: I100
 
 from .vector_ir import Group, per_size, Vector, VectorOps  # noqa: I100
-from ..core import elementwise, estimators, law, training  # noqa: I100
+from ..core import elementwise, estimator_base, estimators, law, training  # noqa: I100
 
 # Systems of up to this many unknowns are emitted (the paper's RBF network has 7);
 # each size adds to the kernels' first compile.
@@ -217,11 +217,19 @@ def traced_kinds():
     """
     Return the estimators whose own step the kernel runs on a group of seeds, in id order.
 
-    Every built-in one but INDI (its delay line and thruster model per tick
-    are not traced yet) and the pseudoinverse (:func:`pinv_step`: its window
-    sums are the kernel's).
+    Every estimator whose class declares itself COMPILED (the built-in ones
+    but INDI, whose delay line and thruster model are not written in that
+    subset), installed plugins' included, but the pseudoinverse
+    (:func:`pinv_step`: its window sums are the kernel's).
     """
-    return tuple(k for k in estimators.ESTIMATORS if k not in ('indi', 'rbf_pinv'))
+    return tuple(k for k, cls in estimators.registry().items()
+                 if cls.COMPILED and k != 'rbf_pinv')
+
+
+def sized(cls) -> bool:
+    """Whether the network's size is the instance's (1 to MAX_UNKNOWNS), not its class's."""
+    return not any('n_weights' in vars(c) for c in cls.__mro__
+                   if c is not estimator_base.Estimator)
 
 
 @intrinsic
@@ -253,11 +261,11 @@ def estimator_step(typingctx, est_id, n, inputs, reference, model, record, cente
         end = builder.append_basic_block('estimated')
         switch = builder.switch(id_v, end)
         for kind in kinds:
-            cls = estimators.ESTIMATORS[kind]
+            cls = estimators.registry()[kind]
             block = builder.append_basic_block(kind)
             switch.add_case(ir.Constant(id_v.type, ESTIMATOR_IDS[kind]), block)
             with builder.goto_block(block):
-                if issubclass(cls, estimators.RbfGradientDescent):  # n is the network's
+                if sized(cls):  # n is the instance's: each size
                     per_size(builder, n_v, MAX_UNKNOWNS, lambda size, c=cls: emit(c, size))
                 else:
                     emit(cls, cls.n_weights)

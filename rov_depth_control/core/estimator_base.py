@@ -56,6 +56,11 @@ class Estimator:
     # engine hands the same names to this class's own step on vector values.
     RUN_VALUES = ('weight_limit',)
     RUN_TABLES: Tuple[str, ...] = ()
+    # True: the step uses only ``self.ops``, arithmetic and comparisons on its inputs,
+    # weights, RUN_VALUES and RUN_TABLES (no numpy call, no branch on a value), so the
+    # compiled engine runs it on vectors of seeds (compare/lanes.py). A class that
+    # sets n_weights as a class attribute has that many; else the instance's, 1 to 8.
+    COMPILED = False
 
     def __init__(self, values: Mapping[str, Any], batch=None):
         self.batch = batch
@@ -121,6 +126,8 @@ class NoEstimator(Estimator):
     """Conventional FL: d_hat = 0."""
 
     kind = 'none'
+    n_weights = 0
+    COMPILED = True
 
     def step(self, inp):
         return self.ops.zeros(self.batch)

@@ -86,6 +86,7 @@ class Perceptron(_NormalizedInnerLoop):
     """Rosenblatt's perceptron, Eq. 5 and Alg. 1: d_hat = b + w1 z + w2 z_dot."""
 
     kind = 'perceptron'
+    COMPILED = True
     n_weights = 3
 
     def features(self, inp):
@@ -114,6 +115,7 @@ class RbfGradientDescent(_Rbf, _NormalizedInnerLoop):
     """RBF network of Eq. 6 trained by gradient descent (delta rule), Eq. 7 and Alg. 2."""
 
     kind = 'rbf_gd'
+    COMPILED = True
 
     def __init__(self, values, batch=None):
         self._init_rbf(values)

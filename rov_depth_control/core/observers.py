@@ -28,6 +28,8 @@ class ExactModel(Estimator):
     """
 
     kind = 'exact_model'
+    n_weights = 0
+    COMPILED = True
 
     OWN_PARAMETERS = ('drag_coefficient', 'plant_drag_scale')
     RUN_VALUES = ('drag',)
@@ -55,6 +57,8 @@ class NaiveIndi(Estimator):
     """
 
     kind = 'indi_naive'
+    n_weights = 0
+    COMPILED = True
 
     def step(self, inp):
         """Return the target f [N] (NaN where an input is not finite)."""
@@ -181,6 +185,7 @@ class DisturbanceObserver(Estimator):
     """
 
     kind = 'disturbance_observer'
+    COMPILED = True
     n_weights = 1
 
     OWN_PARAMETERS = ('control_rate', 'observer_cutoff')

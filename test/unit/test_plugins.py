@@ -124,12 +124,38 @@ def test_simulate_and_compare_fly_the_installed_example(example_dir, tmp_path):
                        capture_output=True, text=True, timeout=180, env=env)
     assert r.returncode == 0, r.stderr
     line = next(x for x in r.stderr.splitlines() if x.startswith('lowpass_observer: '))
-    assert line.startswith('lowpass_observer: numpy engine (not compiled), ')
+    # Its step is in the compiled subset (COMPILED): the kernels run it.
+    assert line.startswith('lowpass_observer: compiled in 1 of 1 scenarios, ')
     assert line.endswith(" s per cell (estimator plugin 'lowpass_observer' (distribution "
                          'rov-lowpass-observer 0.1.0))')
     doc = json.loads((out / 'compare.json').read_text())
-    assert doc['meta']['plugins']['lowpass_observer']['compiled_cells'] == 0
+    assert doc['meta']['plugins']['lowpass_observer']['compiled_cells'] == 1
     assert doc['stats']['paper']['lowpass_observer']['z_err_mse']['n'] == 2
+
+
+_COMPILED_EQUALS_NUMPY = """
+import numpy as np
+from rov_depth_control.compare import compiled, engine
+from rov_depth_control.compare.tasks import ChunkTask
+for order in (1, 3):
+    task = ChunkTask('realistic', 'lowpass_observer', tuple(range(1, 12)), True,
+                     (('duration', 1.0), ('lowpass_order', order)))
+    values = engine.chunk_values(task)
+    assert compiled.supported(values)
+    a = engine.run_chunk(task)
+    metrics, trace, _ = compiled.fly(values, np.asarray(task.seeds), True)
+    assert all(np.array_equal(a.metrics[m], metrics[m], equal_nan=True) for m in a.metrics)
+    assert np.array_equal(a.trace['d_hat'], trace['d_hat'])
+    assert np.any(trace['d_hat'] != 0.0)
+print('equal')
+"""
+
+
+def test_the_example_flies_compiled_as_the_numpy_engine_flies_it_bit_for_bit(example_dir):
+    # Its own step traced into the kernels' vector code: 11 seeds, two groups of 8.
+    r = subprocess.run([sys.executable, '-c', _COMPILED_EQUALS_NUMPY], capture_output=True,
+                       text=True, timeout=300, env=plugin_install.env(example_dir))
+    assert r.returncode == 0 and r.stdout.strip() == 'equal', r.stdout + r.stderr
 
 
 def test_the_example_passes_its_own_tests(example_dir):

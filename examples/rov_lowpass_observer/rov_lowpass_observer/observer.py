@@ -34,6 +34,11 @@ class LowPassObserver(Estimator):
                   'lowpass_observer: number of identical first-order stages [-]', 1, 8),
     )
 
+    # Its step is written with self.ops and arithmetic only (the compiled subset), and
+    # reads, besides its weights, its gain: rov-depth compare flies it compiled.
+    COMPILED = True
+    RUN_VALUES = ('gain',)
+
     def __init__(self, values, batch=None):
         tc = 1.0 / float(values['control_rate'])
         # fpmath.exp: the package's correctly rounded exp, so one vehicle and a batch agree.
