@@ -32,7 +32,7 @@ def publisher(n: int, readers: int, burst: int) -> None:
     import rclpy
     from geometry_msgs.msg import PointStamped
 
-    from rov_depth_control import cdr
+    from rov_depth_control import cdr, topics
     from rov_depth_control.nodes.qos import LOCKSTEP_LATCHED_QOS
     rclpy.init()
     node = rclpy.create_node('bench_dds_pub')
@@ -43,7 +43,7 @@ def publisher(n: int, readers: int, burst: int) -> None:
             raise SystemExit('bench_dds: subscribers did not match within 30 s')
         time.sleep(0.01)
     time.sleep(0.5)
-    data = [cdr.encode('/rov/depth', i, float(i)) for i in range(n)]
+    data = [cdr.encode(topics.DEPTH, i, float(i)) for i in range(n)]  # a PointStamped
     c0, t0 = time.process_time(), time.monotonic()
     for i, msg in enumerate(data):
         pub.publish(msg)
