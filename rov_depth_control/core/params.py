@@ -10,7 +10,6 @@ Default values are not written here: they live in ``config/default.yaml``
 from __future__ import annotations
 
 from collections.abc import Mapping as _Mapping
-from dataclasses import dataclass
 import math
 from pathlib import Path
 from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
@@ -19,31 +18,11 @@ from . import variations
 from .estimators import ESTIMATORS
 from .law import LAWS as LAW_REGISTRY
 from .training import ESTIMATOR_THRUSTS
+from ..param_spec import ParamSpec
 
 
 class ParameterError(ValueError):
     """A scenario value is missing, unknown, of the wrong type or out of range."""
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One parameter: type (``float``, ``int``, ``str``, ``float_array``), range, meaning."""
-
-    name: str
-    type: str  # noqa: A003 (the spec's public field, read as spec.type across the nodes)
-    description: str
-    low: Optional[float] = None
-    high: Optional[float] = None
-    low_open: bool = False
-    choices: Optional[Tuple[str, ...]] = None
-
-    def range_text(self) -> str:
-        if self.choices is not None:
-            return 'one of ' + ', '.join(self.choices)
-        if self.low is None and self.high is None:
-            return 'any finite value'
-        lo = '(' if self.low_open else '['
-        return f'{lo}{self.low}, {self.high}]'
 
 
 # The registries' names: the parameters accept exactly what the registries build.

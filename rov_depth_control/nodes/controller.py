@@ -37,12 +37,11 @@ from std_msgs.msg import String
 from .drivers import Lockstep, real_time, StartGate
 from .lifecycle import run
 from .messages import msg_type
-from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
-                     SUBSCRIBER_WAIT_TIMEOUT)
+from .params import NodeParameters
 from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
-from .. import timing_log, topics
+from .. import graph, timing_log, topics
 from ..core import law, modes, plugins, schedule
 from ..core.schedule import NS
 
@@ -61,24 +60,7 @@ def scenario_parameters():
     return restart, tuple(dict.fromkeys(restart + ('control_rate', 'plant_rate', 'duration')))
 
 
-STATE_TIMEOUT = node_param(
-    'state_timeout', 'float',
-    'watchdog: with no finite state sample newer than this, command zero thrust [s]',
-    0.0, 3600.0, True)
-ESTIMATE_TIMEOUT = node_param(
-    'estimate_timeout', 'float',
-    'a disturbance estimate older than this is not used (conventional FL, d_hat = 0) [s]',
-    0.0, 3600.0, True)
-REFERENCE_TIMEOUT = node_param(
-    'reference_timeout', 'float',
-    'with a reference older than this, hold the last desired depth [s]', 0.0, 3600.0, True)
-WAIT_FOR_SUBSCRIBERS = node_param(
-    'wait_for_subscribers', 'int',
-    'real-time: send the first command only once /rov/thrust has this many matched '
-    'subscriptions (0: at once); the plant applies zero thrust meanwhile', 0, 1000)
-EXTRA = [(LOCKSTEP, False), (STATE_TIMEOUT, 0.1), (ESTIMATE_TIMEOUT, 0.1),
-         (REFERENCE_TIMEOUT, 0.5), (STALL_WARNING, 2.0), (CPU_SLICE, 1e-4),
-         (WAIT_FOR_SUBSCRIBERS, 0), (SUBSCRIBER_WAIT_TIMEOUT, 5.0)]
+EXTRA = graph.NODES['controller'].parameters  # the node's own, with their ranges
 OK = modes.OK
 
 

@@ -46,10 +46,10 @@ from std_srvs.srv import Trigger
 from .drivers import Lockstep, Triggered
 from .lifecycle import run
 from .messages import msg_type
-from .params import LOCKSTEP, node_param, NodeParameters, STALL_WARNING
+from .params import NodeParameters
 from .qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from .records import StampedRecords
-from .. import topics
+from .. import graph, topics
 from ..cdr import encode
 from ..core import estimators, plugins, schedule, training
 from ..core.schedule import NS
@@ -69,15 +69,7 @@ def scenario_parameters():
     return restart, tuple(dict.fromkeys(restart + _OTHERS))
 
 
-TARGET_LIMIT = node_param(
-    'target_limit', 'float',
-    'sanity bound: a training target |f| = |u - m z_ddot| above this is not learned from [N]',
-    0.0, 1e12, True)
-STATE_TIMEOUT = node_param(
-    'state_timeout', 'float',
-    'real-time: no estimate from a plant sample older than this at the control tick [s]',
-    0.0, 3600.0, True)
-EXTRA = [(LOCKSTEP, False), (TARGET_LIMIT, 1e5), (STATE_TIMEOUT, 0.1), (STALL_WARNING, 2.0)]
+EXTRA = graph.NODES['estimator'].parameters  # the node's own, with their ranges
 
 
 def _store(records, field, t_ns, value, _received_ns=0) -> None:

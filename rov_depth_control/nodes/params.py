@@ -3,7 +3,8 @@ A node's parameters: declared with descriptors, validated, kept, changed at run 
 
 Scenario parameters (mass, rates, ...) have their specs and checks in the
 ROS-free :mod:`rov_depth_control.core.params` and their defaults in
-config/default.yaml; node-specific ones are made with :func:`node_param`.
+config/default.yaml; each node's own are in :mod:`rov_depth_control.graph`, with
+the node's endpoints.
 """
 
 from __future__ import annotations
@@ -19,12 +20,6 @@ from rclpy.parameter import Parameter
 from .rclpy_private import parameter_overrides
 from ..core import params as core_params, plugins
 from ..core.params import ParameterError, ParamSpec
-
-
-def node_param(name: str, type_: str, description: str, low=None, high=None,
-               low_open: bool = False) -> ParamSpec:
-    """Spec of a node-specific parameter (not a scenario value of core/params.py)."""
-    return ParamSpec(name, type_, description, low, high, low_open)
 
 
 def _descriptor(spec: ParamSpec, read_only: bool) -> ParameterDescriptor:
@@ -185,23 +180,3 @@ class NodeParameters:
 def _type_text(spec: ParamSpec) -> str:
     return {'float': 'a floating-point number', 'int': 'an integer', 'str': 'a string',
             'float_array': 'a list of numbers', 'bool': 'true or false'}.get(spec.type, spec.type)
-
-
-# Parameters every node has.
-LOCKSTEP = node_param('lockstep', 'bool',
-                      'lockstep mode: step on messages (deterministic, equals the in-process '
-                      'simulation) instead of wall-clock timers')
-SUBSCRIBER_WAIT_TIMEOUT = node_param(
-    'subscriber_wait_timeout', 'float',
-    'real-time: the longest wait_for_subscribers may hold back the first output; then '
-    'start anyway, with a warning (a missing recorder must not keep a vehicle idle) [s]',
-    0.0, 3600.0, True)
-CPU_SLICE = node_param(
-    'cpu_slice', 'float',
-    "real-time: CPU time slice the node's loop asks of Linux's fair scheduler "
-    '(sched_setattr, no privilege needed; EEVDF, kernel >= 6.12, clamps it to '
-    '0.1-100 ms; older kernels ignore it): a short slice lets the loop preempt a busy '
-    'core sooner when its tick is due. 0: the default slice [s]', 0.0, 0.1)
-STALL_WARNING = node_param('stall_warning', 'float',
-                           'lockstep: warn when no step was possible for this long (wall) [s]',
-                           0.0, 3600.0, True)

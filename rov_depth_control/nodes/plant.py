@@ -39,12 +39,11 @@ from std_msgs.msg import String
 from .drivers import Lockstep, real_time, StartGate
 from .lifecycle import run
 from .messages import msg_type
-from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
-                     SUBSCRIBER_WAIT_TIMEOUT)
+from .params import NodeParameters
 from .qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
-from .. import timing_log, topics
+from .. import graph, timing_log, topics
 from ..cdr import encode_clock
 from ..core import schedule, variations
 from ..core.plant import Plant, PlantParams
@@ -61,26 +60,7 @@ SCENARIO = ('mass', 'drag_coefficient', 'plant_mass_scale', 'plant_drag_scale',
             'depth_sensor_delay', 'depth_sensor_conversions', 'command_delay',
             'thruster_curve', 'thruster_reverse_ratio') + tuple(
                 variations.spread_name(n) for n in variations.VARIED)
-THRUST_TIMEOUT = node_param(
-    'thrust_timeout', 'float',
-    'real-time: zero thrust once the command in effect is older than this (by its stamp) [s]',
-    0.0, 3600.0, True)
-WAIT_FOR_SUBSCRIBERS = node_param(
-    'wait_for_subscribers', 'int',
-    'real-time: publish the first sample only once every sample topic has this many '
-    'matched subscriptions, e.g. 1 for a recorder started first (0: at once)', 0, 1000)
-CLOCK_PERIOD = node_param(
-    'clock_period', 'float',
-    'lockstep: publish /clock every this much simulated time, and at the last sample '
-    '(every subscriber of /clock - each node under use_sim_time - takes each one) [s]',
-    0.0, 3600.0, True)
-HOLD_UNTIL_REFERENCE = node_param(
-    'hold_until_reference', 'bool',
-    'real-time: hold the vehicle at its initial state until /rov/reference/start, whose '
-    "stamp is the world's t = 0 (false: the world starts with the node)")
-EXTRA = [(LOCKSTEP, False), (THRUST_TIMEOUT, 0.5), (STALL_WARNING, 2.0), (CPU_SLICE, 1e-4),
-         (WAIT_FOR_SUBSCRIBERS, 0), (SUBSCRIBER_WAIT_TIMEOUT, 5.0), (CLOCK_PERIOD, 0.02),
-         (HOLD_UNTIL_REFERENCE, True)]
+EXTRA = graph.NODES['plant'].parameters  # the node's own, with their ranges
 SAMPLE_TOPICS = topics.SAMPLE_TOPICS + (topics.DISTURBANCE,)
 MAX_CATCH_UP = 0.1  # [s] real time further behind (a suspended process): skip the lost time
 

@@ -27,10 +27,9 @@ from rclpy.node import Node
 from .drivers import Lockstep, RealTime, StartGate
 from .lifecycle import run
 from .messages import msg_type
-from .params import (CPU_SLICE, LOCKSTEP, node_param, NodeParameters, STALL_WARNING,
-                     SUBSCRIBER_WAIT_TIMEOUT)
+from .params import NodeParameters
 from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
-from .. import topics
+from .. import graph, topics
 from ..cdr import encode
 from ..core import schedule
 from ..core.schedule import LOCKSTEP_REFERENCE_AHEAD, NS
@@ -38,17 +37,7 @@ from ..core.trajectory import reference, TrajectoryParams
 
 SCENARIO = ('trajectory', 'trajectory_amplitude', 'trajectory_period', 'setpoint_times',
             'setpoint_depths', 'reference_bandwidth', 'control_rate', 'duration')
-WAIT_FOR_SUBSCRIBERS = node_param(
-    'wait_for_subscribers', 'int',
-    'start t = 0 (lockstep: publish ref(t_0)) only once each reference topic has this '
-    'many matched subscriptions (0: start at once)', 0, 1000)
-WAIT_FOR_START_SUBSCRIBERS = node_param(
-    'wait_for_start_subscribers', 'int',
-    'real-time: start t = 0 only once /rov/reference/start has this many matched '
-    "subscriptions (the simulated plant's, the recorder's), so that its latched t = 0 "
-    'reaches them at once (0: do not wait)', 0, 1000)
-EXTRA = [(LOCKSTEP, False), (STALL_WARNING, 2.0), (CPU_SLICE, 1e-4), (WAIT_FOR_SUBSCRIBERS, 0),
-         (SUBSCRIBER_WAIT_TIMEOUT, 5.0), (WAIT_FOR_START_SUBSCRIBERS, 0)]
+EXTRA = graph.NODES['trajectory'].parameters  # the node's own, with their ranges
 
 
 class TrajectoryNode(Node):

@@ -65,6 +65,19 @@ def test_every_endpoint_is_a_topic_of_the_table_and_the_recorder_takes_every_one
     assert PUBLISHES['plant'] == graph.publications('plant')  # /clock: lockstep only
 
 
+def test_each_own_parameter_has_a_range_its_default_is_in():
+    for name, spec in graph.NODES.items():
+        names = [p.spec.name for p in spec.parameters]
+        assert len(names) == len(set(names)) and not set(names) & spec.declared, name
+        for p in spec.parameters:
+            if p.spec.type == 'bool':
+                assert isinstance(p.default, bool), (name, p)
+                continue
+            assert p.spec.type in ('int', 'float') and p.spec.high is not None, (name, p)
+            assert p.spec.low <= p.default <= p.spec.high, (name, p)
+            assert not (p.spec.low_open and p.default == p.spec.low), (name, p)
+
+
 def test_sil_waits_are_the_spec_counts(tmp_path):
     for lockstep in (False, True):
         cfg = prepare(tmp_path / f'sil{lockstep}', ['none'], lockstep=lockstep)
