@@ -28,12 +28,20 @@ class BagFullError(BagWriteError):
     The bag's filesystem is nearly full: the writer takes no more messages.
 
     Raised before the space runs out, while there is still room to finalize
-    the bag: closing it then gives a complete bag of what it holds.
+    the bag: closing it then gives a complete bag of what it holds. With
+    ``filled_up`` another process took the free space between two checks, and
+    the bag is finalized in the room the writer held for it.
     """
+
+    def __init__(self, message: str, filled_up: bool = False):
+        super().__init__(message)
+        self.filled_up = filled_up
 
 
 # The exit code of a recorder that stopped so, its bag finalized (not 1, a failure).
 FULL_EXIT_CODE = 4
+# Its bag's metadata.yaml says why (custom_data, JSON {reason, filled_up}).
+STOPPED_KEY = 'rov_depth_control.recorder.disk_full'
 
 
 # The public API, after the exceptions that the submodules import from here.
@@ -42,4 +50,5 @@ from .repair import repair_bag, RepairReport  # noqa: E402
 from .writer import BagWriter  # noqa: E402
 
 __all__ = ['BagError', 'BagFullError', 'BagInfo', 'BagWriteError', 'BagWriter',
-           'FULL_EXIT_CODE', 'RepairReport', 'read_info', 'read_series', 'repair_bag']
+           'FULL_EXIT_CODE', 'RepairReport', 'STOPPED_KEY', 'read_info', 'read_series',
+           'repair_bag']

@@ -6,10 +6,11 @@ Its file and topic entries, the mapping, and writing it atomically.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
-from typing import List, Mapping, Optional, Sequence, Union
+from typing import BinaryIO, List, Mapping, Optional, Sequence, Union
 
 import yaml
 
@@ -92,18 +93,30 @@ def fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def write_metadata(bag_dir: PathLike, info: dict) -> Path:
-    """Write ``metadata.yaml`` atomically (temporary file, fsync, rename)."""
+def write_metadata(bag_dir: PathLike, info: dict, reserved: Optional[BinaryIO] = None) -> Path:
+    """
+    Write ``metadata.yaml`` atomically (temporary file, fsync, rename).
+
+    ``reserved`` is the temporary file (``metadata.yaml.tmp``) already open,
+    its room held by the writer (blocks allocated ahead): written from its
+    start and truncated, it needs no free space. A write that fails leaves no
+    temporary file.
+    """
     bag_dir = Path(bag_dir)
     path = bag_dir / METADATA_FILE
     tmp = bag_dir / f'{METADATA_FILE}.tmp'
+    data = dump_yaml({'rosbag2_bagfile_information': info}).encode('utf-8')
     try:
-        with open(tmp, 'w', encoding='utf-8') as f:
-            f.write(dump_yaml({'rosbag2_bagfile_information': info}))
+        with (reserved if reserved is not None else open(tmp, 'wb')) as f:
+            f.seek(0)
+            f.write(data)
+            f.truncate()  # and gives back the room not written into
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
         fsync_dir(bag_dir)
     except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
         raise BagWriteError(f'cannot write {path}: {exc.strerror or exc}') from None
     return path

@@ -19,13 +19,29 @@ needs (the open chunk, the summary, the metadata copy and metadata.yaml,
 doubled), two flushes' growth and ``keep_free`` no longer fit, it takes no
 more messages (:class:`~rov_depth_control.bag.BagFullError`), so that
 :meth:`BagWriter.close` still has the room to finalize the bag. A bag stopped
-so is complete and readable; one that meets a full disk anyway (another
-process took the room) is left for ``bag-repair``.
+so is complete and readable.
+
+That room is held, not only seen free: another process may fill the disk
+between two checks, and then the summary, footer and metadata.yaml would meet
+ENOSPC. So at every check (and every ``HOLD_STEP`` of the open chunk) the
+writer allocates the room past the end of the .mcap (``fallocate`` with
+``FALLOC_FL_KEEP_SIZE``: the file's size and content unchanged, its blocks
+taken), and the room for metadata.yaml in its temporary file,
+``metadata.yaml.tmp``. Blocks held by a file cannot be taken by another
+process, as those of a deleted reserve file could be the moment it is
+deleted. A check that cannot hold the room (the disk filled up since the last
+one) stops the bag as a nearly full disk does, and closing it writes into
+the room held; the room left over is released (truncated) on close. Where
+the filesystem cannot allocate ahead (``EOPNOTSUPP``), the free space is only
+watched, and a bag that meets a full disk anyway is left for ``bag-repair``.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 from dataclasses import dataclass
+import errno
 import json
 import os
 from pathlib import Path
@@ -39,7 +55,7 @@ from mcap.writer import Writer as McapWriter
 from . import BagFullError, BagWriteError
 from .definitions import is_header_stamped, message_definition, rihs01_hash
 from .metadata import (dump_yaml, FileSummary, fsync_dir, MESSAGE_ENCODING, metadata_dict,
-                       PathLike, TopicSummary, write_metadata)
+                       METADATA_FILE, PathLike, TopicSummary, write_metadata)
 from .qos import dump_qos_profiles, qos_dict  # noqa: F401 (qos_dict: imported from here)
 from ..cdr import header_stamp_ns
 
@@ -61,6 +77,11 @@ _CHUNK_INDEX_PER_CHANNEL = 10
 # copy, the flush record) or a file's last block can take beyond its size.
 _BLOCK = 4096
 
+# The open chunk may grow by this much between two holds of the room past the file's end.
+HOLD_STEP = 64 * 1024  # [bytes]
+# metadata.yaml's room beside twice its estimate: what close adds (the losses per topic).
+_METADATA_SLACK = 32 * 1024  # [bytes]
+
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE}
 
@@ -75,7 +96,65 @@ def _write_flush_record(bag_dir: Path, counts: Mapping[str, int]) -> None:
         tmp.write_text(json.dumps(dict(counts)))
         tmp.replace(bag_dir / FLUSH_RECORD)
     except OSError:  # a record, not the data: the bag itself is what counts
-        pass
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)  # a full disk: nothing half-written left
+
+
+_FALLOC_FL_KEEP_SIZE = 1  # linux/falloc.h
+
+
+def _fallocate():
+    """Return libc's ``fallocate(fd, mode, offset, len)``, or None where there is none."""
+    try:
+        function = ctypes.CDLL(None, use_errno=True).fallocate
+    except (OSError, AttributeError):
+        return None
+    function.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64]
+    function.restype = ctypes.c_int
+    return function
+
+
+class _Room:
+    """
+    Blocks allocated past the end of an open file, its size unchanged: room to write later.
+
+    :meth:`hold` raises OSError (ENOSPC) when the filesystem has not the room;
+    on a filesystem that cannot allocate ahead, ``supported`` turns False and
+    nothing is held.
+    """
+
+    _call = None
+
+    def __init__(self, fd: int):
+        self.fd = fd
+        self.end = 0  # the offset up to which blocks are held
+        if _Room._call is None:
+            _Room._call = _fallocate() or False
+        self.supported = bool(_Room._call)
+
+    def hold(self, end: int) -> None:
+        """Hold the blocks up to offset ``end`` (those held already stay)."""
+        if not self.supported or end <= self.end:
+            return
+        start = max(self.end, os.fstat(self.fd).st_size)
+        if end > start and _Room._call(self.fd, _FALLOC_FL_KEEP_SIZE, start, end - start):
+            err = ctypes.get_errno()
+            if err in (errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+                self.supported = False
+                return
+            raise OSError(err, os.strerror(err))
+        self.end = end
+
+    def unused(self, position: int) -> int:
+        """Return the bytes held past ``position`` (where the file's next write goes)."""
+        return max(0, self.end - position)
+
+    def release(self) -> None:
+        """Give back what was not written into (truncated at the file's size)."""
+        if self.supported and self.end:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self.fd, os.fstat(self.fd).st_size)
+        self.end = 0
 
 
 def read_flush_record(bag_dir: PathLike) -> Optional[Dict[str, int]]:
@@ -173,6 +252,10 @@ class BagWriter:
         self._written_bytes = 0  # the file's size at the last flush
         self._yaml_key: Optional[Tuple[int, int]] = None
         self._yaml_bytes = 0
+        self._room: Optional[_Room] = None  # held past the end of the .mcap
+        self._metadata_file = None  # metadata.yaml.tmp, its room held
+        self._metadata_room: Optional[_Room] = None
+        self._held_pending = 0  # how much of the open chunk the room held covers
         if keep_free is not None:
             self._check_space()
             if self._full is not None:  # not even the room to start: no file is created
@@ -186,10 +269,18 @@ class BagWriter:
                                     compression=_COMPRESSION[compression])
             self._mcap.start(profile=PROFILE, library=f'rov_depth_control; {LIBRARY_IDENTIFIER}')
             self._sync()
+            if keep_free is not None:
+                self._room = _Room(self._file.fileno())
+                self._metadata_file = open(self.path / f'{METADATA_FILE}.tmp', 'xb')
+                self._metadata_room = _Room(self._metadata_file.fileno())
+                self._check_space()  # now holding the room
             fsync_dir(self.path)
         except OSError as exc:
-            self._file.close()
+            self._abandon()
             raise BagWriteError(f'cannot write {self.mcap_path}: {exc.strerror or exc}') from None
+        if self._full is not None:  # the room to finish cannot be held: no file is left
+            self._abandon()
+            raise self._full
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
         if flush_interval is not None:
@@ -264,12 +355,16 @@ class BagWriter:
         with self._lock:
             self._check_open()
             size = len(data) + _MESSAGE_OVERHEAD
-            if self.keep_free is not None and \
-                    self._pending_bytes + size > self._chunk_size:
-                # The mcap writer is about to write a chunk by itself: the space first.
-                self._check_space()
-                self._pending_bytes = 0
-                self._chunks += 1
+            if self.keep_free is not None:
+                if self._pending_bytes + size > self._chunk_size:
+                    # The mcap writer is about to write a chunk by itself: the space first.
+                    self._check_space()
+                    self._pending_bytes = 0
+                    self._chunks += 1
+                    self._held_pending = 0  # the chunk takes room held: counted again next
+                elif self._pending_bytes + size > self._held_pending:
+                    self._check_space()  # the room for the chunk as it grows
+                    self._check_open()  # the filesystem filled up: the chunk fits, not this
             try:
                 self._mcap.add_message(entry.channel_id, int(log_time_ns), bytes(data),
                                        int(publish_time_ns), int(sequence) & 0xFFFFFFFF)
@@ -313,6 +408,7 @@ class BagWriter:
             self._written_bytes = size
             self._unflushed = 0
             self._pending_bytes = 0
+            self._held_pending = 0  # the chunk took room held: counted again at the next write
             self._chunks += 1
             on_disk = self.counts
         if self._fsync:  # outside the lock: writers go on while the disk syncs
@@ -428,20 +524,30 @@ class BagWriter:
                     # rosbag2 keeps a copy of metadata.yaml inside the MCAP file too.
                     self._mcap.add_metadata('rosbag2',
                                             {'serialized_metadata': dump_yaml(info).strip()})
-                    self._mcap.finish()
+                    self._mcap.finish()  # into the room held, if the disk filled up
+                    self._file.flush()
+                    if self._room is not None:
+                        self._room.release()  # what finishing did not take
                     self._sync()
             except OSError as exc:
                 self._error = self._error_for(exc)
             finally:
+                if self._room is not None:
+                    self._room.release()
                 try:
                     self._file.close()
                 except OSError as exc:
                     self._error = self._error or self._error_for(exc)
             if self._error is not None:
+                self._drop_metadata_file()
                 raise self._error
         if write_metadata_file:
-            write_metadata(self.path, info)
-        (self.path / FLUSH_RECORD).unlink(missing_ok=True)
+            reserved, self._metadata_file = self._metadata_file, None
+            write_metadata(self.path, info, reserved=reserved)
+        else:
+            self._drop_metadata_file()
+        for name in (FLUSH_RECORD, FLUSH_RECORD + '.tmp'):
+            (self.path / name).unlink(missing_ok=True)
 
     def __enter__(self) -> 'BagWriter':
         return self
@@ -464,27 +570,93 @@ class BagWriter:
         if self._closed:
             raise BagWriteError(f'bag {self.path} is already closed')
 
+    def _held_bytes(self) -> int:
+        """Return the room [bytes] held in the bag's files and not written into yet."""
+        held = 0
+        if self._room is not None:
+            held += self._room.unused(self._file.tell())
+        if self._metadata_room is not None:
+            held += self._metadata_room.unused(0)
+        return held
+
+    def _hold(self, finish: int) -> None:
+        """Hold the room for the open chunk, ``HOLD_STEP`` more and finishing (``finish``)."""
+        position = self._file.tell()
+        self._room.hold(position + self._pending_bytes + HOLD_STEP + finish + 2 * self._growth)
+        yaml_room = 2 * self._yaml_bytes + _METADATA_SLACK
+        self._metadata_room.hold(-(-yaml_room // _BLOCK) * _BLOCK)
+        if self._room.supported:
+            # The chunk may grow to this before the room held no longer covers it.
+            self._held_pending = self._room.end - position - finish
+        else:
+            self._held_pending = self._pending_bytes + HOLD_STEP
+
     def _check_space(self) -> None:
         """
-        Stop taking messages (BagFullError) unless the room to go on is free.
+        Stop taking messages (BagFullError) unless the room to go on is free; hold it.
 
         The room is what finishing needs with the open chunk, two flushes' growth
-        (what may come before the next check) and ``keep_free``.
+        (what may come before the next check) and ``keep_free``. Once the file is
+        open, the room to finish with the open chunk and ``HOLD_STEP`` more is
+        also held in the bag's files (counted as free here: it is the bag's).
         """
         try:
             free = self.free_bytes()
         except OSError:  # no statvfs here: the space cannot be watched
+            self._held_pending = self._pending_bytes + HOLD_STEP
             return
-        need = self._pending_bytes + self.finish_bytes()
+        finish = self.finish_bytes()
+        need = self._pending_bytes + finish
+        held = self._held_bytes() if self._room is not None else 0
         room = need + 2 * self._growth + self.keep_free
-        if free >= room:
-            return
+        unheld = False
+        if free + held >= room:
+            if self._room is None:
+                return
+            try:
+                self._hold(finish)
+                return
+            except OSError as exc:
+                if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+                    # Not a full disk: the room cannot be held here; watched only.
+                    self._room.supported = self._metadata_room.supported = False
+                    self._held_pending = self._pending_bytes + HOLD_STEP
+                    return
+                unheld = True  # filled up between the look and the hold
         kib = 1024
         what = 'stopped recording' if self._count else 'cannot record'
-        self._full = BagFullError(
-            f'{what} {self.path}: {free // kib} KiB free on its filesystem, and the '
-            f'writer keeps {self.keep_free // kib} KiB free beside {need // kib} KiB to '
-            'finalize the bag')
+        if self._room is not None and (unheld or 2 * free < self.keep_free):
+            # Far below what the writer keeps free: another process took it.
+            self._full = BagFullError(
+                f'{what} {self.path}: its filesystem filled up between two checks of the '
+                f'free space ({free // kib} KiB free: another process writes to it); the '
+                f'writer holds {held // kib} KiB in the bag to finalize it, '
+                f'{need // kib} KiB needed', filled_up=True)
+        else:
+            held_text = f' beside {held // kib} KiB held in the bag' if held else ''
+            self._full = BagFullError(
+                f'{what} {self.path}: {free // kib} KiB free on its filesystem{held_text}, '
+                f'and the writer keeps {self.keep_free // kib} KiB free beside '
+                f'{need // kib} KiB to finalize the bag')
+
+    def _abandon(self) -> None:
+        """Close and remove the files of a bag that could not start (no file left behind)."""
+        for f in (getattr(self, '_file', None), self._metadata_file):
+            if f is not None:
+                with contextlib.suppress(OSError):
+                    f.close()
+                with contextlib.suppress(OSError):
+                    Path(f.name).unlink(missing_ok=True)
+        self._metadata_file = None
+
+    def _drop_metadata_file(self) -> None:
+        """Close and remove metadata.yaml.tmp (its room) unwritten."""
+        if self._metadata_file is not None:
+            with contextlib.suppress(OSError):
+                self._metadata_file.close()
+            with contextlib.suppress(OSError):
+                Path(self._metadata_file.name).unlink(missing_ok=True)
+            self._metadata_file = None
 
     def _error_for(self, exc: BaseException) -> BagWriteError:
         reason = getattr(exc, 'strerror', None) or str(exc)

@@ -58,9 +58,12 @@ The bag's filesystem is watched (:mod:`rov_depth_control.bag.writer`): once
 only ``keep_free`` bytes beside the room to finalize the bag would be left,
 the recorder stops taking messages, finalizes the bag (a complete bag of what
 it holds) and exits with code 4, rather than meeting a full disk with half a
-chunk written. Exit codes: 0 recorded and finalized; 1 the bag could not be
-written or finalized, or it holds no message at all; 2 bad parameters; 4
-stopped for lack of disk space, the bag finalized.
+chunk written. The writer holds that room in the bag's files, so a disk that
+another process fills up between two checks ends the same way; why it
+stopped is in the bag too (``STOPPED_KEY``), since the log may be on that disk.
+Exit codes: 0 recorded and finalized; 1 the bag could not be written or
+finalized, or it holds no message at all; 2 bad parameters; 4 stopped for
+lack of disk space, the bag finalized.
 """
 
 from __future__ import annotations
@@ -84,7 +87,7 @@ from .rclpy_private import parameter_overrides, RCLError, take_raw
 from .recording import (declare_parameters, HeldSignals, message_class_of, next_bag_path,
                         plain, PolledEvents, qos_profile_dict, subscription_qos)
 from ..analysis.losses import loss_phrases, LOSSES_KEY, StampTally, topic_losses
-from ..bag import BagWriteError, FULL_EXIT_CODE
+from ..bag import BagWriteError, FULL_EXIT_CODE, STOPPED_KEY
 from ..bag.reader import SCENARIO_KEY
 from ..bag.writer import BagWriter
 from ..core import params as core_params
@@ -305,6 +308,10 @@ class Recorder(Node):
         self.bag.set_custom_data(CUSTOM_PREFIX + 'sequence_gaps', json.dumps(self.sequence_gaps))
         self.bag.set_custom_data(CUSTOM_PREFIX + 'message_lost_events',
                                  json.dumps(self.lost_events))
+        if self.bag.full is not None:
+            # Why it stopped, in the bag: its log may be on the disk that filled up.
+            self.bag.set_custom_data(STOPPED_KEY, json.dumps({
+                'reason': str(self.bag.full), 'filled_up': self.bag.full.filled_up}))
         try:
             self.bag.close()
         except BagWriteError as exc:

@@ -45,18 +45,26 @@ def _write_json(path: Path, doc: Mapping[str, Any]) -> str:
 
 def _disk_full(cfg: SilConfig, case: str, rec_line: str) -> str:
     """Say that the recorder stopped for lack of space, and what its (finalized) bag holds."""
-    from ..bag import BagError, read_series
+    from ..bag import BagError, read_info, read_series, STOPPED_KEY
     from ..commands.analyze_bags import coverage
 
     bag = cfg.out / case
     reason = rec_line.split('[recorder]: ', 1)[-1].split('; the bag is finalized')[0]
+    filled_up = False
+    try:  # the bag says why: the recorder's log may be on the disk that filled up
+        stopped = json.loads(read_info(bag).custom_data.get(STOPPED_KEY) or 'null')
+        if isinstance(stopped, dict) and stopped.get('reason'):
+            reason, filled_up = str(stopped['reason']), bool(stopped.get('filled_up'))
+    except (BagError, OSError, ValueError):
+        pass
     try:
         cov = coverage(read_series(bag), cfg.scenario['duration'])
         held = (f"{bag} holds {cov['covered_s']:.1f} of the run's "
                 f"{cfg.scenario['duration']:g} s, finalized: `rov-depth analyze {bag}` reads it")
     except (BagError, OSError) as exc:
         held = f'its bag {bag} is unreadable: {exc}'
-    return f"case '{case}' stopped: the recorder's disk is nearly full ({reason}); {held}"
+    state = 'full' if filled_up else 'nearly full'
+    return f"case '{case}' stopped: the recorder's disk is {state} ({reason}); {held}"
 
 
 def _new_run_doc(cfg: SilConfig) -> Dict[str, Any]:

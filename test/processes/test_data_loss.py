@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 import subprocess
 import sys
+import time
 
 from mcap.reader import make_reader
 import pytest
@@ -83,6 +84,69 @@ def test_a_full_disk_stops_sil_in_one_line_with_a_finalized_partial_bag(tmp_path
             'coverage']
         assert cov['partial'] and 0 < cov['covered_s'] < 20, cov
         assert f"holds {cov['covered_s']:.1f} of the run's 20 s" in errors[0]  # sil agrees
+
+
+def take_all_space(fs, stop):
+    """Take every free block of ``fs``, and any freed later, until ``stop`` is set."""
+    with open(fs / 'other', 'wb', buffering=0) as f:
+        while not stop.is_set():
+            try:
+                f.write(b'\xa5' * 4096)
+            except OSError:
+                stop.wait(0.002)
+
+
+def test_a_disk_another_process_fills_up_still_ends_sil_with_a_finalized_bag(tmp_path):
+    # Between two checks of the free space another process takes all of it (and any
+    # block freed later): the recorder finalizes the bag in the room it holds.
+    import threading
+
+    from rov_depth_control import topics
+    from rov_depth_control.sil.bags import recorded_topics
+
+    with small_filesystem(tmp_path / 'fs', 8192 * KIB) as fs:
+        out = fs / 'out'
+        bag = out / 'none'
+        proc = subprocess.Popen([str(ROV_DEPTH), 'sil', '--controllers', 'none', '--duration',
+                                 '20', '--out', str(out)], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+        stop = threading.Event()
+        other = threading.Thread(target=take_all_space, args=(fs, stop))
+        try:
+            deadline = time.monotonic() + 120
+            while recorded_topics(bag).get(topics.REF_DEPTH, 0) < 400:  # 2 s of the run
+                assert proc.poll() is None and time.monotonic() < deadline, proc.poll()
+                time.sleep(0.05)
+            other.start()
+            _, err = proc.communicate(timeout=120)
+        finally:
+            stop.set()
+            if other.is_alive():
+                other.join()
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+        assert proc.returncode == 1, err
+        errors = [ln for ln in err.splitlines() if not ln.startswith('sil none: ')]
+        assert len(errors) == 1, err
+        assert errors[0].startswith("rov-depth sil: error: case 'none' stopped: the recorder's "
+                                    f'disk is full (stopped recording {bag}: its filesystem '
+                                    'filled up between two checks of the free space'), errors
+        assert 'Traceback' not in err
+        print(errors[0])
+        # The bag complete for both readers, nothing half-written in it.
+        assert sorted(p.name for p in bag.iterdir()) == ['metadata.yaml', 'none_0.mcap']
+        assert mcap_is_complete(bag / 'none_0.mcap')
+        counts = read_info(bag).counts
+        assert counts == mcap_counts(bag / 'none_0.mcap') and counts[topics.REF_DEPTH] >= 400
+        ana = subprocess.run([str(ROV_DEPTH), 'analyze', str(bag), '--out',
+                              str(tmp_path / 'analysis')], capture_output=True, text=True,
+                             timeout=120)
+        assert ana.returncode == 0, ana.stderr
+        cov = json.loads((tmp_path / 'analysis' / 'table1.json').read_text())['bags']['none'][
+            'coverage']
+        assert cov['partial'] and 2.0 <= cov['covered_s'] < 20, cov
+        assert f"holds {cov['covered_s']:.1f} of the run's 20 s" in errors[0]
 
 
 def test_a_restarted_recorder_writes_a_second_bag_and_analyze_names_the_gap(tmp_path):

@@ -1,6 +1,7 @@
 """The bag writer on a nearly full filesystem: it stops in time and the bag stays complete."""
 
 import contextlib
+import errno
 import os
 import subprocess
 
@@ -85,3 +86,59 @@ def test_refuses_to_start_without_the_room_to_finish(tmp_path):
         with pytest.raises(BagFullError, match=r'^cannot record .*KiB free on its filesystem'):
             BagWriter(fs / 'bag', flush_interval=None, keep_free=64 * KIB)
         assert list((fs / 'bag').iterdir()) == []  # no file left behind
+
+
+def fill_up(fs):
+    """Write a file on ``fs`` until it is full, as another process would; return its size."""
+    n = 0
+    with open(fs / 'other', 'wb', buffering=0) as f:
+        for size in (64 * KIB, 4 * KIB, 512):
+            try:
+                while True:
+                    n += f.write(b'\xa5' * size)
+            except OSError as exc:
+                assert exc.errno == errno.ENOSPC
+    return n
+
+
+def test_a_disk_filled_up_between_two_checks_still_finalizes_the_bag(tmp_path):
+    # Another process takes every free block between two checks of the free space:
+    # the summary, the footer and metadata.yaml go into the room the writer holds.
+    with small_filesystem(tmp_path / 'fs', 1024 * KIB) as fs:
+        bag = BagWriter(fs / 'bag', flush_interval=None, keep_free=64 * KIB)
+        for topic, (msgtype, _) in topics.TOPICS.items():
+            bag.add_topic(topic, msgtype)
+        written = dict.fromkeys(topics.TOPICS, 0)
+        k = 0
+        while os.path.getsize(fs / 'bag' / 'bag_0.mcap') < 200 * KIB:
+            for topic in topics.TOPICS:
+                bag.write(topic, cdr.encode(topic, k * 2_000_000, k * 7919 % 100003 / 3.0),
+                          k * 2_000_000)
+                written[topic] += 1
+            k += 1
+            if k % 100 == 0:
+                bag.flush()
+        assert fill_up(fs) > 100 * KIB and os.statvfs(fs).f_bavail == 0
+        with pytest.raises(BagFullError) as stop:
+            while True:  # on, until the writer's next check of the space stops it
+                for topic in topics.TOPICS:
+                    bag.write(topic, cdr.encode(topic, k * 2_000_000, k * 0.5), k * 2_000_000)
+                    written[topic] += 1
+                k += 1
+        bag.close()
+        assert bag.full is stop.value
+        assert str(stop.value).startswith(f'stopped recording {fs / "bag"}: its filesystem '
+                                          'filled up between two checks of the free space')
+        mcap = fs / 'bag' / 'bag_0.mcap'
+        assert mcap_is_complete(mcap)
+        with open(mcap, 'rb') as f:
+            counts = {}
+            for _, channel, _ in make_reader(f).iter_messages():
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        assert counts == written
+        assert read_info(fs / 'bag').counts == written
+        assert {t: len(s.stamp_ns) for t, s in read_series(fs / 'bag').items()} == written
+        assert sorted(p.name for p in (fs / 'bag').iterdir()) == ['bag_0.mcap', 'metadata.yaml']
+        # What the writer held and did not need is given back.
+        st = os.stat(mcap)
+        assert st.st_blocks * 512 < st.st_size + 4 * KIB
