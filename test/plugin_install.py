@@ -48,9 +48,20 @@ FAULTY = '''
 
 import math
 
+import numpy as np
+
 from rov_depth_control.core.estimator_base import Estimator
 from rov_depth_control.core.law import FeedbackLinearization
 from rov_depth_control.core.plugins import Parameter
+
+
+class ClaimsCompiled(Estimator):
+    kind = 'claims_compiled'
+    COMPILED = True  # but its step calls numpy: it flies the numpy engine
+    n_weights = 0
+
+    def step(self, inp):
+        return np.where(np.isfinite(inp.z), inp.z * 0.0, 0.0)
 
 
 class Raises(Estimator):
@@ -113,6 +124,7 @@ FAULTY_ESTIMATORS = {
     'bad_default': 'faulty_plugins:BadDefault', 'reads_unknown': 'faulty_plugins:ReadsUnknown',
     'perceptron': 'faulty_plugins:Perceptron', 'wrong_kind': 'faulty_plugins:WrongKind',
     'refuses_values': 'faulty_plugins:RefusesValues',
+    'claims_compiled': 'faulty_plugins:ClaimsCompiled',
     'not_importable': 'no_such_module:Estimator', 'not_a_class': 'faulty_plugins:math',
 }
 

@@ -38,7 +38,8 @@ import numpy as np
 from . import engine, shared_draws
 from .kernels import (ESTIMATORS, fly_block, LAWS, read, RUN, standard_normals, STATE, SUMS,
                       transpose_scaled)
-from .lanes import LAW_STATE_ROWS, MAX_UNKNOWNS, padded, sized, TABLES
+from .lanes import LAW_STATE_ROWS, MAX_UNKNOWNS, padded, TABLES
+from .subset import sized
 from .tasks import ChunkResult, ChunkTask
 from ..core import (estimators, law, plant, schedule, sensors, training,
                     trajectory, variations)

@@ -20,7 +20,8 @@ from ..core import plant
 from ..core.simulation import NS
 
 # The files whose functions are compiled: a change of any names a new cache.
-_SOURCES = ('jit.py', 'kernels.py', 'kernel_estimators.py', 'lanes.py', 'vector_ir.py')
+_SOURCES = ('jit.py', 'kernels.py', 'kernel_estimators.py', 'lanes.py', 'subset.py',
+            'vector_ir.py')
 
 
 def _sources_digest() -> str:
@@ -35,12 +36,10 @@ def _sources_digest() -> str:
 
 
 def _plugin_sources():
-    """Return (name, source file) of each installed estimator plugin the kernels run (COMPILED)."""
+    """Return (name, source file) of each installed estimator plugin the kernels run."""
     import inspect
-    from ..core import plugins
-    found = plugins.registry().estimators
-    return sorted((name, inspect.getsourcefile(p.cls)) for name, p in found.items()
-                  if p.cls.COMPILED)
+    from .subset import compiled_plugins
+    return sorted((name, inspect.getsourcefile(p.cls)) for name, p in compiled_plugins().items())
 
 
 _DIGEST = _sources_digest()

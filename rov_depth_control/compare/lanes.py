@@ -34,7 +34,9 @@ from numba.core import cgutils, types  # noqa: I100
 from numba.extending import intrinsic  # noqa: I100
 
 from .vector_ir import Group, per_size, Vector, VectorOps  # noqa: I100
-from ..core import elementwise, estimator_base, estimators, law, training  # noqa: I100
+from . import subset  # noqa: I100
+from ..core import elementwise, estimators, law, training  # noqa: I100
+from .subset import sized  # noqa: I100
 
 # Systems of up to this many unknowns are emitted (the paper's RBF network has 7);
 # each size adds to the kernels' first compile.
@@ -219,17 +221,11 @@ def traced_kinds():
 
     Every estimator whose class declares itself COMPILED (the built-in ones
     but INDI, whose delay line and thruster model are not written in that
-    subset), installed plugins' included, but the pseudoinverse
-    (:func:`pinv_step`: its window sums are the kernel's).
+    subset), installed plugins' included where their step passes
+    :func:`.subset.refusal`, but the pseudoinverse (:func:`pinv_step`: its
+    window sums are the kernel's).
     """
-    return tuple(k for k, cls in estimators.registry().items()
-                 if cls.COMPILED and k != 'rbf_pinv')
-
-
-def sized(cls) -> bool:
-    """Whether the network's size is the instance's (1 to MAX_UNKNOWNS), not its class's."""
-    return not any('n_weights' in vars(c) for c in cls.__mro__
-                   if c is not estimator_base.Estimator)
+    return tuple(k for k in subset.compiled_kinds() if k != 'rbf_pinv')
 
 
 @intrinsic

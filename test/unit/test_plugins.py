@@ -188,7 +188,8 @@ def test_faulty_plugins_are_left_out_with_one_line_each(faulty):
     }
     assert {n: reg.problem('estimator', n) for n in expected} == expected
     assert sorted(warned) == sorted(expected.values())
-    assert sorted(reg.estimators) == ['nan_estimate', 'raises_after', 'refuses_values']
+    assert sorted(reg.estimators) == ['claims_compiled', 'nan_estimate', 'raises_after',
+                                      'refuses_values']
     assert sorted(reg.laws) == ['raising_law']
     # The built-in keeps its name; asking for a plugin left out gives its reason.
     assert estimators.registry()['perceptron'] is estimators.ESTIMATORS['perceptron']
@@ -238,3 +239,30 @@ def test_compare_names_a_plugin_that_raises(faulty, tmp_path, capsys):
         "rov-depth simulate: error: controller 'raises_after': estimator plugin 'raises_after' "
         '(distribution rov-faulty-plugins 0.0.1) failed: ZeroDivisionError: the estimate '
         'divided by zero')
+
+
+def test_a_plugin_claiming_the_compiled_subset_wrongly_flies_the_numpy_engine(faulty):
+    # Its step calls numpy on the values: a dry run on stand-ins finds it before the
+    # kernels compile (a compile error would stop every cell), with one line naming it.
+    from rov_depth_control.compare import subset
+    reg, _ = faulty
+    why = subset.refusal(reg.estimators['claims_compiled'].cls)
+    assert why is not None and 'numpy' in why
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        assert 'claims_compiled' not in subset.compiled_plugins()
+    lines = [str(w.message) for w in caught if w.category is plugins.PluginWarning]
+    assert lines == ["estimator plugin 'claims_compiled' (distribution rov-faulty-plugins "
+                     '0.0.1) sets COMPILED but its step is not in the compiled subset '
+                     f'({why}): it flies the numpy engine']
+    assert 'claims_compiled' not in subset.compiled_kinds()
+
+
+def test_the_built_in_compiled_estimators_and_the_example_pass_the_dry_run(example):
+    from rov_depth_control.compare import subset
+    compiled = [k for k, cls in estimators.registry().items() if cls.COMPILED]
+    assert 'lowpass_observer' in compiled and 'indi' not in compiled
+    assert {k: subset.refusal(estimators.registry()[k]) for k in compiled} == \
+        dict.fromkeys(compiled)
+    # INDI's step has numpy calls and branches on values: the dry run says so.
+    assert subset.refusal(estimators.ESTIMATORS['indi']) is not None
