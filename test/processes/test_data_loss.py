@@ -89,6 +89,9 @@ def test_a_full_disk_stops_sil_in_one_line_with_a_finalized_partial_bag(tmp_path
 def take_all_space(fs, stop):
     """Take every free block of ``fs``, and any freed later, until ``stop`` is set."""
     with open(fs / 'other', 'wb', buffering=0) as f:
+        st = os.statvfs(fs)
+        with contextlib.suppress(OSError):
+            f.write(bytes(st.f_bavail * st.f_frsize))  # at once: one write, not a slope
         while not stop.is_set():
             try:
                 f.write(b'\xa5' * 4096)
