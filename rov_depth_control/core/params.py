@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping as _Mapping
 import math
 from pathlib import Path
-from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
+from typing import Any, Dict, Mapping, Optional, Tuple
 
 from . import variations
 from .estimators import ESTIMATORS
@@ -413,7 +413,3 @@ def check_consistency(values: Mapping[str, Any]) -> None:
     if has('payload_pickup_time', 'payload_drop_time') and (
             values['payload_drop_time'] < values['payload_pickup_time']):
         raise ParameterError('payload_drop_time must not be before payload_pickup_time')
-
-
-def subset(values: Mapping[str, Any], names: Iterable[str]) -> Dict[str, Any]:
-    return {n: values[n] for n in names}

@@ -88,7 +88,6 @@ class ControllerNode(Node):
         self.nonfinite_states = 0
         self.status = None
         self._reminded_ns = 0
-        self.ticks = 0
 
         self.thrust_publisher = self.create_publisher(
             msg_type(topics.THRUST), topics.THRUST,
@@ -168,7 +167,6 @@ class ControllerNode(Node):
             # unsent, never a received thrust that the log lacks.
             self.timing.write(timing_log.TICK, t_ns, *self.used)
         self.thrust_publisher.publish(self.driver.message(topics.THRUST, t_ns, u))
-        self.ticks += 1
         if status == self.status and status.startswith('safe'):
             self._remind(status)
         self._set_status(status)

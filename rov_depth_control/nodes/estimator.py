@@ -91,7 +91,6 @@ class EstimatorNode(Node):
         self.failures = 0            # steps the estimator raised in
         self.d_hat = 0.0             # last finite estimate (the initial weights give 0)
         self.last_sample_ns = None   # the sample last learned from
-        self.steps = 0               # samples trained on
         self.rejected_targets = 0    # targets refused by the sanity bound
         self.unpaired = 0            # samples not learned from: their applied thrust unknown
 
@@ -192,7 +191,6 @@ class EstimatorNode(Node):
                 f'{p["target_limit"]:g} N not learned from ({self.rejected_targets} so far)',
                 throttle_duration_sec=1.0)
         d_hat = self._step(screened)
-        self.steps += 1
         self.last_sample_ns = t_j
         if math.isfinite(d_hat):
             self.d_hat = d_hat

@@ -2,9 +2,10 @@
 The graph's messages and the core's numbers: stamps, message classes, stamped values.
 
 Every stream of the graph is a stamped message carrying one float in a field
-named by :data:`rov_depth_control.topics.STAMPED_TOPICS`; the nodes send and
-take them as CDR bytes (:mod:`rov_depth_control.cdr`), the classes below serve
-the tests and tools that want rclpy messages.
+named by :data:`rov_depth_control.topics.STAMPED_TOPICS`. On their own loops the
+nodes send and take them as CDR bytes (:mod:`rov_depth_control.cdr`); the
+message objects below serve the standard path (:class:`.drivers.StandardRealTime`)
+and the tests and tools that want rclpy messages.
 """
 
 from __future__ import annotations

@@ -105,8 +105,9 @@ def test_swapping_the_estimator_kind_changes_only_d_hat():
     with graph() as g:
         probe = g.probe(STREAM_QOS, (topics.DISTURBANCE_ESTIMATE, topics.THRUST))
         probe.listen_status()
-        plant, ctl, est = _start_loop(g, 'perceptron')
-        assert g.spin_until(lambda: ctl.ticks >= 100 and probe.last_status() == 'ok', 8.0)
+        plant, _, est = _start_loop(g, 'perceptron')
+        assert g.spin_until(
+            lambda: probe.count(topics.THRUST) >= 100 and probe.last_status() == 'ok', 8.0)
         before = _graph_shape(probe)
         _, d_before = probe.series(topics.DISTURBANCE_ESTIMATE)
         assert np.abs(d_before[-20:]).min() > 1.0  # it learnt the 20 N force
