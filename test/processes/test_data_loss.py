@@ -164,7 +164,7 @@ def test_a_restarted_recorder_writes_a_second_bag_and_analyze_names_the_gap(tmp_
     from rov_depth_control.sil.case import CaseRun
     from rov_depth_control.sil.config import prepare, write_params_file
 
-    duration, kill_at = 6.0, 2.0
+    duration, kill_at = 9.0, 2.0  # a restart under load takes up to about 5 s of it
     out = tmp_path / 'out'
     out.mkdir()
     params = out / 'low.yaml'  # low rates: the graph, a restart and the test fit 2 cores
