@@ -243,7 +243,7 @@ class Group:
 
 def count_below(group: Group, table, a):
     """Return per lane how many entries of the ascending table are < a (np.searchsorted)."""
-    # Entry by entry, until no lane is above the entry (kernel_estimators._count_below).
+    # Entry by entry, until no lane is above the entry: as many passes as the largest count.
     builder = group.builder
     width = group.type.count
     counts_type = ir.VectorType(ir.IntType(64), width)

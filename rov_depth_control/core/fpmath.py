@@ -37,8 +37,8 @@ _COEFFS = tuple(1.0 / math.factorial(k) for k in range(14))
 
 def polynomial(r):
     """e**r for |r| <= ln2 / 2: the Taylor polynomial of degree 13; floats or arrays."""
-    # Arithmetic operators only: the compiled engine (compare/jit.py, lanes.py)
-    # compiles this very function, and exp_array runs it on arrays.
+    # Arithmetic operators only: exp_with runs it on arrays and, in the compiled
+    # engine, on vectors of seeds (compare/vector_ir.py).
     r2 = r * r
     r4 = r2 * r2
     low = (_C2 + _C3 * r) + (_C4 + _C5 * r) * r2  # degrees 2-5, over r^2
