@@ -30,11 +30,12 @@ from __future__ import annotations
 from functools import partial
 import math
 import time
+from typing import Union
 
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from .drivers import Lockstep, real_time, StartGate
+from .drivers import Lacking, Lockstep, Ready, real_time, StartGate
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
@@ -98,7 +99,7 @@ class ControllerNode(Node):
                   for field, topic in records.topics.items()]
         if self.lockstep:
             self.driver = Lockstep(self, inputs, schedule.n_ticks(v['duration'], self.t_c),
-                                   self._lockstep_inputs, self._lockstep_tick,
+                                   self._lockstep_ready, self._lockstep_step,
                                    v['stall_warning'], what='control tick')
         else:
             # The first command waits for its subscribers (a command sent before the
@@ -133,7 +134,7 @@ class ControllerNode(Node):
             self.used = (state[0], estimate[0] if mode.estimate_used else -1)
         self._command(now, state and state[1], mode)
 
-    def _lockstep_inputs(self, k: int):
+    def _lockstep_ready(self, k: int) -> Union[Ready, Lacking]:
         """Tick k's inputs (the schedule's), or the topics still lacking."""
         t_k = k * self.t_c
         t_j = schedule.sample_for_tick(k, self.t_p, self.t_c) * self.t_p
@@ -141,11 +142,12 @@ class ControllerNode(Node):
         est = (0.0,) if k == 0 else self.estimates.get(t_k - self.t_c)  # initial weights: 0
         if ref is None or state is None or est is None:
             # In the order they usually come: refs (ahead), d_hat, then the sample.
-            return (self.refs.lacking(t_k) + (self.estimates.lacking(t_k - self.t_c) if k else [])
-                    + self.states.lacking(t_j))
-        return t_k, (t_j, state), (t_k, ref), (t_k - self.t_c, est)
+            return Lacking(tuple(
+                self.refs.lacking(t_k) + (self.estimates.lacking(t_k - self.t_c) if k else [])
+                + self.states.lacking(t_j)))
+        return Ready((t_k, (t_j, state), (t_k, ref), (t_k - self.t_c, est)))
 
-    def _lockstep_tick(self, _k: int, inputs) -> None:
+    def _lockstep_step(self, _k: int, inputs) -> None:
         t_k, state, ref, est = inputs
         self._command(t_k, state[1], modes.decide(t_k, state, ref, est))
         self.states.prune(state[0])

@@ -13,7 +13,10 @@ calls it, and knows nothing of what the tick computes:
   input a typed subscription callback, spun by an rclpy executor
   (:class:`.loops.TimerLoop`; the node's ``executor`` parameter picks it);
 * :class:`Lockstep`: step k of n as soon as ``ready(k)`` finds its inputs
-  (:class:`.loops.InputLoop`, no timeouts), with a stall warning.
+  (:class:`.loops.InputLoop`, no timeouts), with a stall warning. Every node
+  hands it the same two hooks, ``_lockstep_ready(k)`` (:class:`Ready` with the
+  step's inputs, or :class:`Lacking` with the topics still missing) and
+  ``_lockstep_step(k, inputs)``.
 
 Each may hold the node's first output back until its publishers have their
 subscribers (:class:`StartGate`). Every driver has a ``loop`` that
@@ -24,7 +27,7 @@ from __future__ import annotations
 
 from functools import partial
 import time
-from typing import Any, Callable, Iterable, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Iterable, List, NamedTuple, Optional, Sequence, Tuple, Union
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
@@ -186,22 +189,36 @@ class Triggered:
         self._on_trigger(t_ns, value)
 
 
+class Ready(NamedTuple):
+    """A lockstep step's inputs, all in: what the node's ``_lockstep_step`` gets."""
+
+    inputs: Any = None
+
+
+class Lacking(NamedTuple):
+    """A lockstep step not ready: the topics it still lacks, the one expected last at the end."""
+
+    topics: Tuple[str, ...]
+
+
 class Lockstep:
     """
     Step k = 0 .. n-1 in order, each as soon as its inputs are in; then done.
 
-    ``ready(k)`` returns the step's inputs, or the list of topics it still
-    lacks (the one expected last at the end: the loop wakes for that one);
-    ``on_step(k, inputs)`` does the step. No timeouts: a step waits for
-    exactly what core/schedule.py says it uses, so the graph gives
-    core.simulation's numbers bit for bit. A warning every ``stall_warning``
-    of wall time without a step names what step k lacks.
+    ``ready(k)`` returns :class:`Ready` with the step's inputs, or
+    :class:`Lacking` with the topics it still lacks (the one expected last at
+    the end: the loop wakes for that one); ``on_step(k, inputs)`` does the
+    step. No timeouts: a step waits for exactly what core/schedule.py says it
+    uses, so the graph gives core.simulation's numbers bit for bit. A warning
+    every ``stall_warning`` of wall time without a step names what step k
+    lacks.
     """
 
     message = staticmethod(encode)
 
     def __init__(self, node, inputs: Inputs, n_steps: int,
-                 ready: Callable[[int], Any], on_step: Callable[[int, Any], None],
+                 ready: Callable[[int], Union[Ready, Lacking]],
+                 on_step: Callable[[int, Any], None],
                  stall_warning_s: float, gate: Optional[StartGate] = None,
                  what: str = 'step'):
         self._node = node
@@ -224,16 +241,19 @@ class Lockstep:
         node.create_timer(stall_warning_s, self._check_stall,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def advance(self) -> Optional[List[str]]:
+    def advance(self) -> Optional[Tuple[str, ...]]:
         """Every step whose inputs are in; returns the topics the next one lacks."""
         if self._gate_timer is not None:
             return None  # not started: the subscribers are not all there yet
         while self.k < self.n_steps:
             got = self._ready(self.k)
-            if isinstance(got, list):
-                self._lacking = got
-                return got
-            self._on_step(self.k, got)
+            if isinstance(got, Lacking):
+                self._lacking = list(got.topics)
+                return got.topics
+            if not isinstance(got, Ready):
+                raise TypeError(f'lockstep: ready({self.k}) returned {got!r}, '
+                                'neither Ready nor Lacking')
+            self._on_step(self.k, got.inputs)
             self.k += 1
         if not self.done:
             self.done = True

@@ -39,11 +39,12 @@ from __future__ import annotations
 
 from functools import partial
 import math
+from typing import Union
 
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from .drivers import Lockstep, Triggered
+from .drivers import Lacking, Lockstep, Ready, Triggered
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
@@ -112,7 +113,7 @@ class EstimatorNode(Node):
                   if self.lockstep or topic != topics.THRUST]  # real time: /rov/thrust ticks
         if self.lockstep:
             self.driver = Lockstep(self, inputs, schedule.n_ticks(v['duration'], self.t_c),
-                                   self._lockstep_inputs, self._lockstep_tick,
+                                   self._lockstep_ready, self._lockstep_step,
                                    v['stall_warning'], what='estimator tick')
         else:
             # d_hat of tick k is due before tick k+1: one control period after t_k.
@@ -147,7 +148,7 @@ class EstimatorNode(Node):
         self._publish(t_k, d_hat)
         self.loop.tick(t_k)
 
-    def _lockstep_inputs(self, k: int):
+    def _lockstep_ready(self, k: int) -> Union[Ready, Lacking]:
         """Tick k's sample, reference (the controller's) and applied thrust, or what lacks."""
         t_k = k * self.t_c
         t_j = schedule.sample_for_tick(k, self.t_p, self.t_c) * self.t_p
@@ -156,12 +157,13 @@ class EstimatorNode(Node):
         if sample is None or ref is None or (behind and self._thrust_for(t_j) is None):
             # In the order they usually come: refs (ahead), the thrust (published
             # with the step or before it), then the sample's depth, velocity, accel.
-            return (self.refs.lacking(t_k)
-                    + (self.thrusts.lacking(self._thrust_stamp(t_j)) if behind else [])
-                    + self.samples.lacking(t_j))
-        return t_k, t_j, sample, ref
+            return Lacking(tuple(
+                self.refs.lacking(t_k)
+                + (self.thrusts.lacking(self._thrust_stamp(t_j)) if behind else [])
+                + self.samples.lacking(t_j)))
+        return Ready((t_k, t_j, sample, ref))
 
-    def _lockstep_tick(self, _k: int, inputs) -> None:
+    def _lockstep_step(self, _k: int, inputs) -> None:
         t_k, t_j, sample, ref = inputs
         self._publish(t_k, self.estimate(t_j, sample, ref))
         self.samples.prune(t_j)

@@ -31,12 +31,13 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Union
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from .drivers import Lockstep, real_time, StartGate
+from .drivers import Lacking, Lockstep, Ready, real_time, StartGate
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
@@ -199,9 +200,9 @@ class PlantNode(Node):
             return
         self._thrusts[k] = u
 
-    def _lockstep_ready(self, j: int):
+    def _lockstep_ready(self, j: int) -> Union[Ready, Lacking]:
         k = schedule.tick_for_step(j, self.t_p, self.t_c)
-        return self._thrusts[k] if k in self._thrusts else [topics.THRUST]
+        return Ready(self._thrusts[k]) if k in self._thrusts else Lacking((topics.THRUST,))
 
     def _lockstep_step(self, j: int, u: float) -> None:
         self.thrust.accept(u)

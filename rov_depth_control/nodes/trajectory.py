@@ -22,9 +22,11 @@ published before a subscriber matched is lost to it).
 
 from __future__ import annotations
 
+from typing import Union
+
 from rclpy.node import Node
 
-from .drivers import Lockstep, RealTime, StartGate
+from .drivers import Lacking, Lockstep, Ready, RealTime, StartGate
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
@@ -61,7 +63,7 @@ class TrajectoryNode(Node):
             gate = StartGate(self, self._pubs.values(), v['wait_for_subscribers'])
             self.driver = Lockstep(self, [(topics.THRUST, self._on_thrust)],
                                    schedule.n_ticks(v['duration'], self.t_c),
-                                   self._lockstep_ready, self._lockstep_tick,
+                                   self._lockstep_ready, self._lockstep_step,
                                    v['stall_warning'], gate, what='reference')
             self.driver.advance()
         else:
@@ -93,11 +95,12 @@ class TrajectoryNode(Node):
             return
         self._thrust_k = max(self._thrust_k, k)
 
-    def _lockstep_ready(self, k: int):
+    def _lockstep_ready(self, k: int) -> Union[Ready, Lacking]:
         # ref(t_0) .. ref(t_W) at start, then up to ref(t_{k'+1+W}) once the thrust of k' is in.
-        return None if k <= self._thrust_k + 1 + LOCKSTEP_REFERENCE_AHEAD else [topics.THRUST]
+        ahead = k <= self._thrust_k + 1 + LOCKSTEP_REFERENCE_AHEAD
+        return Ready() if ahead else Lacking((topics.THRUST,))
 
-    def _lockstep_tick(self, k: int, _inputs) -> None:
+    def _lockstep_step(self, k: int, _inputs) -> None:
         if k == 0:
             self._start(0)
         t_k = k * self.t_c
