@@ -257,8 +257,12 @@ class LoopRecord:
         doc = dict(asdict(self), node=node)
         doc['late'] = sorted((t, n, *rest) for n, t, *rest in self.late)
         tmp = path.with_name(path.name + '.tmp')
-        tmp.write_text(json.dumps(doc) + '\n')
-        tmp.replace(path)
+        try:
+            tmp.write_text(json.dumps(doc) + '\n')
+            tmp.replace(path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)  # a full disk leaves no empty .tmp behind
+            raise
 
 
 def blocked_ns(late_ns: int, cpu_wait_ns: int, on_cpu_ns: int, input_late_ns: int = 0,

@@ -137,7 +137,9 @@ def test_a_disk_another_process_fills_up_still_ends_sil_with_a_finalized_bag(tmp
                                     'filled up between two checks of the free space'), errors
         assert 'Traceback' not in err
         print(errors[0])
-        # The bag complete for both readers, nothing half-written in it.
+        # Nothing half-written: no temporary file (the loop reports and sil_run.json could
+        # not be written), the bag complete for both readers.
+        assert not [p for p in out.rglob('*') if p.name.endswith('.tmp')]
         assert sorted(p.name for p in bag.iterdir()) == ['metadata.yaml', 'none_0.mcap']
         assert mcap_is_complete(bag / 'none_0.mcap')
         counts = read_info(bag).counts

@@ -142,3 +142,19 @@ def test_a_disk_filled_up_between_two_checks_still_finalizes_the_bag(tmp_path):
         # What the writer held and did not need is given back.
         st = os.stat(mcap)
         assert st.st_blocks * 512 < st.st_size + 4 * KIB
+
+
+def test_a_loop_report_on_a_full_disk_leaves_no_half_written_file(tmp_path):
+    from rov_depth_control import deadlines
+    rec = deadlines.LoopRecord(2_000_000)
+    for k in range(2000):
+        rec.tick(k * 2_000_000, k * 2_000_000 + (k % 7) * 3_000_000)  # many late ticks
+    with small_filesystem(tmp_path / 'fs', 64 * KIB) as fs:
+        with open(fs / 'filler', 'wb', buffering=0) as f:  # every free block taken
+            with contextlib.suppress(OSError):
+                while True:
+                    f.write(b'\0' * 4096)
+        with pytest.raises(OSError) as err:
+            rec.write(fs / 'plant.loop.json', 'plant')
+        assert err.value.errno == errno.ENOSPC
+        assert sorted(p.name for p in fs.iterdir()) == ['filler']
