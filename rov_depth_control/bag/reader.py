@@ -334,9 +334,12 @@ def read_statuses(bag_dir: Union[str, os.PathLike], topic: str = topics.CONTROLL
     Returns
     -------
     list of (int, str)
-        (receive (log) time [ns], text) of each message, in receive order; each
-        starts an episode lasting until the next one. Empty when the bag does
-        not have the topic (a bag recorded without it).
+        (time [ns], text) of each message in time order; each starts an episode
+        lasting until the next one. The time is the MCAP publish time (the
+        writer's send time, as rosbag2 records it: the status history a
+        transient-local subscriber is sent when it joins keeps the times the
+        modes began) where the bag has one, else the receive (log) time. Empty
+        when the bag does not have the topic (a bag recorded without it).
 
     Raises
     ------
@@ -356,13 +359,27 @@ def read_statuses(bag_dir: Union[str, os.PathLike], topic: str = topics.CONTROLL
         typestore = jazzy_typestore()
         out = []
         try:
-            for conn, log_time, raw in reader.messages(connections=conns):
+            if _storage_id(bag.path) == 'mcap':
+                messages = _mcap_messages(bag.path, topic)
+            else:
+                messages = ((log_time, 0, raw)
+                            for _, log_time, raw in reader.messages(connections=conns))
+            for log_time, publish_time, raw in messages:
                 msg = typestore.deserialize_cdr(raw, topics.CONTROLLER_STATUS_TYPE)
-                out.append((int(log_time), str(msg.data)))
-        except Exception as exc:  # rosbags raises various types on corrupt data
+                out.append((int(publish_time if publish_time > 0 else log_time), str(msg.data)))
+        except Exception as exc:  # rosbags and mcap raise various types on corrupt data
             raise BagError(f'cannot read messages of {bag.path}: {_one_line(exc)}') from None
     out.sort(key=lambda m: m[0])  # stable: equal times keep the bag's order
     return out
+
+
+def _mcap_messages(bag_dir: Path, topic: str):
+    """(log time, publish time, data) of ``topic`` in the bag's MCAP files."""
+    from mcap.reader import make_reader
+    for path in storage_files(bag_dir):
+        with open(path, 'rb') as f:
+            for _, _, message in make_reader(f).iter_messages(topics=[topic]):
+                yield message.log_time, message.publish_time, message.data
 
 
 def read_scenario(info: BagInfo) -> Dict[str, object]:

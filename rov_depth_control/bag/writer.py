@@ -333,22 +333,24 @@ class BagWriter:
         return name in self._topics
 
     def write(self, topic: str, data: bytes, log_time_ns: int,
-              publish_time_ns: Optional[int] = None, sequence: Optional[int] = None
-              ) -> Optional[int]:
+              publish_time_ns: Optional[int] = None, sequence: Optional[int] = None,
+              send_time_ns: Optional[int] = None) -> Optional[int]:
         """
         Append one serialized message; return its header stamp (None: not a stamped type).
 
         ``log_time_ns`` is the receive time; ``publish_time_ns`` defaults to the
-        header stamp for stamped types (the log time otherwise).
+        header stamp for stamped types, else to ``send_time_ns`` (when the writer
+        sent it, as rosbag2 records it: a transient-local history sample keeps
+        the time it was first published, not the time a late recorder got it),
+        else to the log time.
         """
         entry = self._topics.get(topic)
         if entry is None:
             raise ValueError(f'topic {topic} was not added to the bag')
         stamp = header_stamp_ns(data) if entry.stamped else None
         if publish_time_ns is None:
-            publish_time_ns = stamp
-            if publish_time_ns is None or publish_time_ns < 0:
-                publish_time_ns = log_time_ns
+            publish_time_ns = next((t for t in (stamp, send_time_ns) if t is not None and t > 0),
+                                   log_time_ns)
         summary = entry.summary
         if sequence is None:
             sequence = summary.message_count + 1

@@ -122,6 +122,7 @@ class Recorder(Node):
                  if name in core_params.SPECS}
         if given:
             self.bag.set_custom_data(SCENARIO_KEY, json.dumps(given, sort_keys=True))
+        self.driver = None  # lifecycle.run spins the executor: it runs the drain timer
         self.failed = False
         self._last_seq: Dict[str, Optional[int]] = dict.fromkeys(self.types)
         self.sequence_gaps: Dict[str, int] = dict.fromkeys(self.types, 0)
@@ -183,10 +184,13 @@ class Recorder(Node):
         clock = self.get_clock()
         # Log time = receive time: the middleware's (system clock), which the time a message
         # waits in the queue does not delay; under use_sim_time, ROS time when taken.
+        # The send time is the middleware's too: kept where it is the same clock.
         if clock.ros_time_is_active:
             log_time = sim_now if sim_now is not None else clock.now().nanoseconds
+            sent = None
         else:
             log_time = info.get('received_timestamp') or clock.now().nanoseconds
+            sent = info.get('source_timestamp')
         if not self.bag.has_topic(topic):
             self._add_topic(topic)
         seq = info.get('publication_sequence_number')
@@ -195,7 +199,7 @@ class Recorder(Node):
         self._count_gap(topic, seq)
         self.received[topic] += 1
         try:
-            stamp = self.bag.write(topic, data, log_time, sequence=seq)
+            stamp = self.bag.write(topic, data, log_time, sequence=seq, send_time_ns=sent)
         except BagWriteError:
             self.failed = True
             raise  # ends spin; main reports it in one line

@@ -218,3 +218,7 @@ def test_a_restarted_recorder_writes_a_second_bag_and_analyze_names_the_gap(tmp_
     assert max(g['gap_s'] for g in gaps.values()) == pytest.approx(b['from_s'], abs=0.03)
     assert 'degraded: ' in status['none.1'] and 's at t = 0.00 s' in status['none.1']
     assert 'degraded' not in status['none']
+    # The status history the new recorder is sent on joining keeps its send times: no
+    # episode of zero length at the restart.
+    modes = doc['bags']['none.1']['controller_modes']
+    assert modes is not None and all(m['duration_s'] > 0 for m in modes), modes

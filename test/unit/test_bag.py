@@ -535,3 +535,22 @@ def test_flush_record_says_what_is_on_disk_and_goes_on_close(tmp_path):
     assert read_flush_record(bag) == {topics.DEPTH: 5}  # the sixth is not on disk yet
     w.close()
     assert not (bag / FLUSH_RECORD).exists()
+
+
+def test_status_times_are_send_times_so_a_replayed_history_keeps_its_episodes(tmp_path):
+    # A recorder that joins late is sent the transient-local status history in one burst:
+    # the episodes begin at the writer's send times, not all at the receive time.
+    from rov_depth_control.commands.analyze_bags import mode_episodes
+    sent = [(1 * NS, 'safe: no state'), (2 * NS, 'fallback: no estimate'), (5 * NS, 'ok')]
+    bag_dir = tmp_path / 'late'
+    with BagWriter(bag_dir) as bag:
+        bag.add_topic(topics.CONTROLLER_STATUS, topics.CONTROLLER_STATUS_TYPE)
+        for i, (t, text) in enumerate(sent):
+            bag.write(topics.CONTROLLER_STATUS, make_cdr(None, 0, text,
+                                                         msgtype='std_msgs/msg/String'),
+                      9 * NS + i, send_time_ns=t)
+    assert read_statuses(bag_dir) == sent
+    assert mode_episodes(read_statuses(bag_dir), 0, 10 * NS) == [
+        {'status': 'safe: no state', 'start_s': 1.0, 'duration_s': 1.0, 'until_end': False},
+        {'status': 'fallback: no estimate', 'start_s': 2.0, 'duration_s': 3.0,
+         'until_end': False}]
