@@ -136,7 +136,6 @@ def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, Dict]:
     if not sensor.exact:
         r['g'], r['h'], r['k'], r['period'] = sensor.g, sensor.h, sensor.k, sensor.period
         r['every'] = sensor.every
-    r['payload'] = pp.payload_force
     r['settle_tol'], r['recover_tol'] = engine.SETTLE_TOLERANCE, engine.RECOVERY_TOLERANCE
     r['law_id'], r['est_id'] = LAWS[control.name], ESTIMATORS[est.kind]
     r['t_p'], r['t_c'], r['delay'] = grid.t_p, grid.t_c, sensor.delay
@@ -145,7 +144,6 @@ def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, Dict]:
     r['has_bias'] = sensor.bias != 0.0
     r['has_accel_noise'] = float(values['accelerometer_noise']) != 0.0
     r['quantized'] = sensor.resolution != 0.0
-    r['payload_on'], r['wave_on'] = pp.payload_force != 0.0, pp.wave_force_amplitude != 0.0
     floats, names = run_values(type(est))
     record = np.zeros(1, RECORD)  # the estimator's floats by name (RUN_VALUES)
     for name in floats:
@@ -207,13 +205,12 @@ def _tick_flags(obs, grid: Grid) -> np.ndarray:
 
 
 def _timed_force(pp, grid: Grid) -> np.ndarray:
-    """Return F_ext's timed parts at every plant sample: the payload (on/off), the waves [N]."""
+    """Return F_ext's timed parts at every plant sample: the payload's, the waves' [N]."""
     timed = np.zeros((2, grid.n_samples))
     for j in range(grid.n_samples):
         t = j * grid.dt
-        timed[0, j] = pp.payload_force and pp.payload_pickup_time <= t < pp.payload_drop_time
-        if pp.wave_force_amplitude:
-            timed[1, j] = pp.wave_force_amplitude * math.sin(2.0 * math.pi * t / pp.wave_period)
+        timed[0, j] = plant.payload_force(t, pp)
+        timed[1, j] = plant.wave_force(t, pp)
     return timed
 
 

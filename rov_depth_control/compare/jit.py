@@ -16,7 +16,7 @@ import math
 import os
 from pathlib import Path
 
-from ..core import plant
+from ..core import plant, sensors
 from ..core.simulation import NS
 
 # The files whose functions are compiled: a change of any names a new cache.
@@ -84,7 +84,13 @@ jit = numba.njit(cache=True, nogil=True, error_model='numpy')
 # reference counts, several times per seed and step).
 inline = numba.njit(cache=True, nogil=True, error_model='numpy', inline='always')
 NS_F = float(NS)
+# The core's functions the kernels run, compiled (their floats' branch).
 rk4 = inline(plant.rk4)
+dead_zone = inline(plant.dead_zone)
+saturate = inline(plant.saturate)
+thruster_response = inline(plant.thruster_response)
+force_sum = inline(plant.force_sum)
+ghk_step = inline(sensors.ghk_step)
 
 
 @inline

@@ -7,11 +7,12 @@ plant step: the thrusters and RK4 of every seed (:func:`_plant`), the
 sensors (:func:`read`); per control tick: the law (:func:`_law`), the
 estimator (:func:`.kernel_estimators.estimate`), the metrics
 (:func:`_metrics`). The law and the estimator are the core's own classes'
-methods, run on groups of seeds as vector code (:mod:`.lanes`); rk4 and
-quantize are the core's functions, compiled; the thrusters, the sensors and
-the metrics are written here, in the core's operations and order (no fused
-multiply-add: numba emits none without fastmath), so a chunk gives the numpy
-engine's bits.
+methods, run on groups of seeds as vector code (:mod:`.lanes`); the
+thrusters (dead zone, saturation, response), F_ext's sum, RK4 and the g-h-k
+filter's step are the core's functions, compiled (:mod:`.jit`). What is
+written here is their order per seed and sample, the sensors' delay line and
+the metrics, in the core's operations and order (no fused multiply-add:
+numba emits none without fastmath), so a chunk gives the numpy engine's bits.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ import math
 
 import numpy as np
 
-from .jit import clip, inline, jit, maximum, NS_F, quantize, rk4
+from .jit import dead_zone, force_sum, inline, jit, maximum, NS_F, quantize, rk4, saturate
+from .jit import ghk_step, thruster_response
 from .kernel_estimators import estimate, PINV
 from .lanes import ESTIMATOR_IDS, LAW_IDS, law_step, padded, WIDTH
 
@@ -34,41 +36,16 @@ STATE = ('z', 'z_dot', 'z_ddot', 'command', 'thrust', 'u_cmd', 'cmd_k2', 'cmd_k1
          'law_integral', 'law_last_error', 'u_last', 'thrust_last')
 # What the kernels read of a chunk besides its arrays, by name: one record (compiled._run).
 _RUN_INTS = ('law_id', 'est_id', 't_p', 't_c', 'every', 'delay', 'applied', 'n_w', 'window',
-             'has_bias', 'has_accel_noise', 'quantized', 'payload_on', 'wave_on',
+             'has_bias', 'has_accel_noise', 'quantized',
              'count',  # the pseudoinverse's samples so far (its window's slot), carried over
              'trace_on', 'n_settle', 'n_recover')
 _RUN_FLOATS = ('dt', 'mass', 'lam', 'thrust_limit', 'deadband', 'limit_p', 'gain_p', 'max_step',
-               'bias', 'resolution', 'g', 'h', 'k', 'period', 'payload', 'settle_tol',
+               'bias', 'resolution', 'g', 'h', 'k', 'period', 'settle_tol',
                'recover_tol')
 RUN = np.dtype([(n, np.int64) for n in _RUN_INTS] + [(n, np.float64) for n in _RUN_FLOATS])
 # Running metrics (MetricsObserver's arrays), one row each.
 SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', 'sum_du2',
         'sum_power', 'saturated', 'sum_thrust_du2', 'sum_thrust_power')
-
-
-@inline
-def _thrusters(u, thrust, deadband, limit, gain, max_step):
-    """Plant.step's thrusters on one seed: dead zone, saturation, lag and rate limit."""
-    # Written with selects, no branch per seed, so that the seeds' loop vectorizes.
-    x = abs(u) - deadband
-    x = 0.0 if x < 0.0 else x
-    dead = -x if u < 0.0 else x
-    u = clip(dead if deadband != 0.0 else u, -limit, limit)
-    step = u - thrust if gain == 1.0 else gain * (u - thrust)
-    limited = thrust + clip(step, -max_step, max_step)
-    if max_step != 0.0 and abs(step) > max_step:
-        return limited
-    return thrust + step if gain != 1.0 else u
-
-
-@inline
-def _external_force(f, payload, wave_on, wave):
-    """plant.external_force of one seed: its constant f, the payload's force, the waves'."""
-    if payload != 0.0:
-        f = f + payload
-    if wave_on:
-        f = f + wave
-    return f
 
 
 @jit
@@ -78,11 +55,11 @@ def fly_block(k0, k1, j, run, lanes, ticks, tick_flags, timed, state, ring, weig
     """Fly ticks k0 .. k1-1 of every seed from plant sample j; return the new j (or -1)."""
     p = run[0]
     law_id, est_id, t_p, t_c = p.law_id, p.est_id, p.t_p, p.t_c
-    applied, n_w, window, payload_on, wave_on = p.applied, p.n_w, p.window, p.payload_on, p.wave_on
+    applied, n_w, window = p.applied, p.n_w, p.window
     count, trace_on, n_settle = p.count, p.trace_on, p.n_settle
     dt, m, lam, limit = p.dt, p.mass, p.lam, p.thrust_limit
     deadband, limit_p, gain_p, max_step = p.deadband, p.limit_p, p.gain_p, p.max_step
-    payload, settle_tol, recover_tol = p.payload, p.settle_tol, p.recover_tol
+    settle_tol, recover_tol = p.settle_tol, p.recover_tol
     mass, drag, ext = lanes[0], lanes[1], lanes[2]
     n_lanes = state.shape[1]
     n_pad = padded(n_lanes)  # the estimators' arrays: whole groups of seeds
@@ -100,10 +77,7 @@ def fly_block(k0, k1, j, run, lanes, ticks, tick_flags, timed, state, ring, weig
         while (j + 1) * t_p <= tk:
             # ZOH: the command of tick k-2 (row 6) or k-1 (row 7)
             cmd = S[6 + (j * t_p) // t_c - k + 2]
-            f_t = 0.0  # F_ext's timed part at t_j, added as external_force adds it
-            if payload_on and timed[0, j] != 0.0:
-                f_t = payload
-            _plant(S, cmd, noise_p[j - off[0]], ext, f_t, wave_on, timed[1, j], mass, c_m, dt,
+            _plant(S, cmd, noise_p[j - off[0]], ext, timed[0, j], timed[1, j], mass, c_m, dt,
                    deadband, limit_p, gain_p, max_step)
             j += 1
             if rep != 0:  # exact sensors: nothing to read (_reported)
@@ -124,8 +98,7 @@ def fly_block(k0, k1, j, run, lanes, ticks, tick_flags, timed, state, ring, weig
         if j >= 1 and est_id == PINV:
             count += 1
         if trace_on:  # seed 0's true d = c z_dot|z_dot| - F_ext(t_j) (plant.disturbance)
-            f = _external_force(ext[0], payload if payload_on and timed[0, j] != 0.0 else 0.0,
-                                wave_on, timed[1, j])
+            f = force_sum(ext[0], timed[0, j], timed[1, j])
             v = S[1, 0]
             trace[0, k] = S[0, 0]
             trace[1, k] = S[7, 0]
@@ -150,25 +123,27 @@ def _law(law_id, k, S, rep, ticks, inputs, reference, record, law_state, out):
 
 
 @jit
-def _plant(S, cmd, w, ext, f_t, wave_on, wave, mass, c_m, dt, deadband, limit, gain, max_step):
+def _plant(S, cmd, w, ext, payload, wave, mass, c_m, dt, deadband, limit, gain, max_step):
     """Plant.step of every seed: the thrusters, then update()'s RK4 with F_ext and the noise."""
     if deadband == 0.0 and gain == 1.0 and max_step == 0.0:
-        # Saturation only (_thrusters with these parameters): the leaner loop.
+        # Saturation only: the leaner loop.
         for b in range(S.shape[1]):
-            _plant_seed(S, b, cmd[b], clip(cmd[b], -limit, limit), w, ext, f_t, wave_on,
-                        wave, mass, c_m, dt)
+            _plant_seed(S, b, cmd[b], saturate(cmd[b], limit), w, ext, payload, wave, mass,
+                        c_m, dt)
     else:
         for b in range(S.shape[1]):
-            u = _thrusters(cmd[b], S[4, b], deadband, limit, gain, max_step)
-            _plant_seed(S, b, cmd[b], u, w, ext, f_t, wave_on, wave, mass, c_m, dt)
+            # Plant.step's thrusters: dead zone, saturation, lag and rate limit.
+            u = saturate(dead_zone(cmd[b], deadband) if deadband != 0.0 else cmd[b], limit)
+            u = thruster_response(S[4, b], u, gain, max_step)
+            _plant_seed(S, b, cmd[b], u, w, ext, payload, wave, mass, c_m, dt)
 
 
 @inline
-def _plant_seed(S, b, u_cmd, u, w, ext, f_t, wave_on, wave, mass, c_m, dt):
+def _plant_seed(S, b, u_cmd, u, w, ext, payload, wave, mass, c_m, dt):
     """Seed b's plant step with the thrust u of its command u_cmd."""
     S[4, b] = u
     S[5, b] = u_cmd
-    f = _external_force(ext[b], f_t, wave_on, wave)
+    f = force_sum(ext[b], payload, wave)
     S[0, b], S[1, b], S[2, b] = rk4(S[0, b], S[1, b], (u + f) / mass[b] + w[b], c_m[b], dt)
 
 
@@ -207,14 +182,11 @@ def read(j, S, ring, run, noise_a, noise_s, off):
                 y = z_[b] + noise[b]
                 if resolution_on:
                     y = quantize(y, resolution)
-                x, v, a = f_x[b], f_v[b], f_a[b]
-                xp = x + t * v + 0.5 * t * t * a
-                vp = v + t * a
-                r = y - xp
-                first = started[b] == 0.0
-                f_x[b] = y if first else xp + g_g * r
-                f_v[b] = 0.0 if first else vp + g_h / t * r
-                f_a[b] = 0.0 if first else a + 2.0 * g_k / (t * t) * r
+                x, v, a = ghk_step(f_x[b], f_v[b], f_a[b], y, t, g_g, g_h, g_k)
+                first = started[b] == 0.0  # the first reading: at rest (DepthSensor._update)
+                f_x[b] = y if first else x
+                f_v[b] = 0.0 if first else v
+                f_a[b] = 0.0 if first else a
                 started[b] = 1.0
         for b in range(S.shape[1]):
             mz[b] = f_x[b]

@@ -120,7 +120,7 @@ class Indi(Estimator):
         if self.model is None:
             return u
         p, a, max_step = self.model
-        x = plant.saturate(u, p)
+        x = plant.saturate(u, p.thrust_limit)
         if a != 1.0 or max_step:
             x = plant.thruster_response(self.thrust, x, a, max_step)
         return x

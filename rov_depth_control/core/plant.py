@@ -92,12 +92,36 @@ class PlantParams:
 
 def external_force(t: float, params: PlantParams) -> float:
     """Return F_ext(t) [N] at time ``t`` [s]: constant + payload step + sinusoid."""
-    f = params.external_force
-    # f = f + ..., not f += ...: a spread force is the params' own array, never to be changed.
+    return force_sum(params.external_force, payload_force(t, params), wave_force(t, params))
+
+
+def payload_force(t: float, params: PlantParams) -> float:
+    """Return the payload's part of F_ext at time ``t`` [N]: its force while carried, else 0."""
     if params.payload_force and params.payload_pickup_time <= t < params.payload_drop_time:
-        f = f + params.payload_force
+        return float(params.payload_force)
+    return 0.0
+
+
+def wave_force(t: float, params: PlantParams) -> float:
+    """Return the waves' part of F_ext at time ``t`` [N]: a sinusoid (0 without waves)."""
     if params.wave_force_amplitude:
-        f = f + params.wave_force_amplitude * math.sin(2.0 * math.pi * t / params.wave_period)
+        return params.wave_force_amplitude * math.sin(2.0 * math.pi * t / params.wave_period)
+    return 0.0
+
+
+def force_sum(constant, payload: float, wave: float):
+    """
+    Return F_ext [N]: the constant force (a float, or an array of seeds') plus the timed parts.
+
+    A part that is 0 is not added (the sum's bits are those of the parts
+    present). Arithmetic and comparisons only: the compiled engine compiles it.
+    """
+    f = constant
+    # f = f + ..., not f += ...: a spread force is the params' own array, never to be changed.
+    if payload != 0.0:
+        f = f + payload
+    if wave != 0.0:
+        f = f + wave
     return f
 
 
@@ -159,30 +183,29 @@ def rk4(z, v, b, c_m, dt: float):
     return z_new, v_new, b - c_m * v_new * abs(v_new)
 
 
-def dead_zone(u, params: PlantParams):
+def dead_zone(u, deadband: float):
     """
     Return the thrust of command ``u`` through the thrusters' dead zone d [N].
 
     sign(u) max(|u| - d, 0): the controller maps thrust to the ESC's PWM
     linearly through neutral, and the ESC gives no thrust within its deadband
-    around neutral, so the first d newtons of every command are lost.
+    around neutral, so the first d newtons of every command are lost. Floats
+    or arrays; the compiled engine compiles the floats' branch.
     """
-    d = params.thruster_deadband
-    x = abs(u) - d
     if isinstance(u, float):
+        x = abs(u) - deadband
         if x < 0.0:  # NaN stays NaN, as in the arrays
             x = 0.0
         return -x if u < 0.0 else x
-    x = np.maximum(x, 0.0)
+    x = np.maximum(np.abs(u) - deadband, 0.0)
     return np.where(u < 0.0, -x, x)
 
 
-def saturate(u, params: PlantParams):
-    """Clamp the commanded thrust to the actuator limit (returns the applied thrust)."""
-    lim = params.thrust_limit
+def saturate(u, limit: float):
+    """Clamp the commanded thrust to the actuator limit [N] (floats, arrays, compiled)."""
     if isinstance(u, float):
-        return -lim if u < -lim else (lim if u > lim else u)
-    return u.clip(-lim, lim)
+        return -limit if u < -limit else (limit if u > limit else u)
+    return u.clip(-limit, limit)
 
 
 def thrust_curve(u, params: PlantParams):
@@ -224,7 +247,7 @@ def thruster_response(thrust, u, gain: float, max_step: float):
     arrays.
     """
     step = u - thrust if gain == 1.0 else gain * (u - thrust)
-    if max_step:
+    if max_step:  # the compiled engine compiles the floats' branch
         if isinstance(step, float):
             if abs(step) > max_step:
                 return thrust + (max_step if step > 0.0 else -max_step)
@@ -372,7 +395,7 @@ class Plant:
         if self._single:
             u = float(u_cmd)
             if p.thruster_deadband:
-                u = dead_zone(u, p)
+                u = dead_zone(u, p.thruster_deadband)
             lim = p.thrust_limit
             u_sat = -lim if u < -lim else (lim if u > lim else u)  # saturate() of a float
             if u_sat != u:  # a NaN command counts too (NaN != NaN)
@@ -380,8 +403,8 @@ class Plant:
         else:
             u = u_cmd
             if p.thruster_deadband:
-                u = dead_zone(u, p)
-            u_sat = saturate(u, p)
+                u = dead_zone(u, p.thruster_deadband)
+            u_sat = saturate(u, p.thrust_limit)
         u = u_sat
         if curved:
             u = thrust_curve(u, p)

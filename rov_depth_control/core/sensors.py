@@ -72,6 +72,19 @@ def quantize(z, resolution: float):
     return (math.floor(x) if isinstance(x, float) else np.floor(x)) * resolution
 
 
+def ghk_step(x, v, a, y, t: float, g: float, h: float, k: float):
+    """
+    Return the g-h-k filter's (z, z_dot, z_ddot) after reading ``y`` [m], ``t`` [s] on.
+
+    Predict over one reading period, then correct by the residual. Arithmetic
+    only: floats, arrays, and the compiled engine compiles this very function.
+    """
+    xp = x + t * v + 0.5 * t * t * a
+    vp = v + t * a
+    r = y - xp
+    return xp + g * r, vp + h / t * r, a + 2.0 * k / (t * t) * r
+
+
 class DepthSensor:
     """
     The state the vehicle reports at each plant sample: ``read(j, z, z_dot, z_ddot)``.
@@ -164,13 +177,7 @@ class DepthSensor:
             zero = 0.0 if self._single else np.zeros_like(y)
             self.estimate = (y, zero, zero)
             return
-        x, v, a = self.estimate
-        t = self.period
-        # Predict over one reading period, then correct by the residual.
-        xp = x + t * v + 0.5 * t * t * a
-        vp = v + t * a
-        r = y - xp
-        self.estimate = (xp + self.g * r, vp + self.h / t * r, a + 2.0 * self.k / (t * t) * r)
+        self.estimate = ghk_step(*self.estimate, y, self.period, self.g, self.h, self.k)
 
 
 class _DelayLine:
