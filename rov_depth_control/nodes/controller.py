@@ -35,7 +35,7 @@ from typing import Union
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from .drivers import Lacking, Lockstep, Ready, real_time, StartGate
+from .drivers import Driver, Lacking, Lockstep, Ready, real_time, StartGate
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
@@ -67,6 +67,9 @@ OK = modes.OK
 
 class ControllerNode(Node):
     """Eq. 4 at ``control_rate`` with a state watchdog and the conventional-FL fallback."""
+
+    driver: Driver  # when the tick runs (real time, lockstep); lifecycle.run spins it
+    failed = False  # lifecycle.run's exit code: the node's end is never a failure
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
@@ -107,7 +110,6 @@ class ControllerNode(Node):
             gate = StartGate(self, [self.thrust_publisher], v['wait_for_subscribers'],
                              v['subscriber_wait_timeout'])
             self.driver = real_time(self, self.t_c, inputs, self._tick, gate, v['cpu_slice'])
-        self.loop = self.driver.loop
 
     def _on_input(self, records, field, t_ns, value, received_ns: int = 0) -> None:
         if self.timing is not None and records is self.states:

@@ -19,8 +19,10 @@ calls it, and knows nothing of what the tick computes:
   ``_lockstep_step(k, inputs)``.
 
 Each may hold the node's first output back until its publishers have their
-subscribers (:class:`StartGate`). Every driver has a ``loop`` that
-:func:`.lifecycle.run` spins instead of the executor.
+subscribers (:class:`StartGate`). Every driver owns its loop: the node talks
+to the driver only (``message``, and ``align``, ``skip`` or ``tick`` where its
+driver has them), :func:`.lifecycle.run` spins the driver (:meth:`Driver.spin`)
+instead of the executor and finishes it (:meth:`Driver.finish`).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import time
 from typing import Any, Callable, Iterable, List, NamedTuple, Optional, Sequence, Tuple, Union
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+import rclpy
 from rclpy.clock import Clock, ClockType
 
 from .loops import DrainedInputs, EXECUTORS, InputLoop, PeriodicLoop, TimerLoop
@@ -113,18 +116,58 @@ def real_time(node, period_ns: int, inputs: Inputs, on_tick: Callable[[int], Non
     return StandardRealTime(node, period_ns, inputs, on_tick, gate, cpu_slice_s, kind)
 
 
-class RealTime:
-    """``on_tick(scheduled_ns)`` every ``period_ns`` of wall time, the inputs taken first."""
+class Driver:
+    """
+    What every driver gives its node and :func:`.lifecycle.run`: it owns the node's loop.
+
+    ``message(topic, t_ns, value)`` is what the node publishes (CDR bytes on
+    the own loops); :meth:`spin` runs the node until its context shuts down,
+    :meth:`finish` reports the loop's deadline record, if it keeps one.
+    """
 
     message = staticmethod(encode)  # what the node publishes: CDR bytes
+
+    def __init__(self, node, loop):
+        self._node = node
+        self._loop = loop  # InputLoop, PeriodicLoop or TimerLoop
+
+    def make_executor(self):
+        """Return the executor that serves the rest of the node: rclpy's global one."""
+        return rclpy.get_global_executor()
+
+    def spin(self) -> None:
+        """Run the node on its loop, the executor serving the rest of it, until shutdown."""
+        executor = self.make_executor()
+        executor.add_node(self._node)
+        self._loop.spin(executor)
+
+    def finish(self) -> None:
+        """Report the loop's deadline record, if it keeps one (at the node's end)."""
+        self._loop.finish()
+
+
+class _Periodic(Driver):
+    """A driver on a fixed-rate loop: its grid may move, and time lost be skipped."""
+
+    def align(self, t_ns: int) -> None:
+        """From the next tick on, tick on the grid ``t_ns + n period``."""
+        self._loop.align(t_ns)
+
+    def skip(self, t_ns: int, lost_ns: int) -> None:
+        """Record ``lost_ns`` of the node's time skipped at ``t_ns`` (the deadline record)."""
+        self._loop.record.skip(t_ns, lost_ns)
+
+
+class RealTime(_Periodic):
+    """``on_tick(scheduled_ns)`` every ``period_ns`` of wall time, the inputs taken first."""
 
     def __init__(self, node, period_ns: int, inputs: Inputs,
                  on_tick: Callable[[int], None], gate: Optional[StartGate] = None,
                  cpu_slice_s: float = 0.0):
+        super().__init__(node, PeriodicLoop(node, period_ns, self._tick, cpu_slice_s))
         self.inputs = DrainedInputs(node, CONTROL_QOS, inputs)
         self._on_tick = on_tick
         self._gate = gate
-        self.loop = PeriodicLoop(node, period_ns, self._tick, cpu_slice_s)
 
     def _tick(self, scheduled_ns: int) -> None:
         self.inputs.drain()
@@ -133,15 +176,14 @@ class RealTime:
         self._on_tick(scheduled_ns)
 
 
-class StandardRealTime:
+class StandardRealTime(_Periodic):
     """
     ``on_tick(scheduled_ns)`` from an rclpy timer; each input a typed subscription callback.
 
     The standard path of :class:`RealTime`: ``handler(t_ns, value, received_ns)``
     is called as each message is dispatched (``received_ns``: the callback's
     time), the node publishes message objects (:attr:`message`), and
-    :func:`.lifecycle.run` spins the node with the executor named
-    ``executor_kind``.
+    :meth:`spin` spins the node with the executor named ``executor_kind``.
     """
 
     message = staticmethod(make_msg)  # what the node publishes: message objects
@@ -149,12 +191,17 @@ class StandardRealTime:
     def __init__(self, node, period_ns: int, inputs: Inputs,
                  on_tick: Callable[[int], None], gate: Optional[StartGate] = None,
                  cpu_slice_s: float = 0.0, executor_kind: str = 'events'):
+        super().__init__(node, TimerLoop(node, period_ns, self._tick, cpu_slice_s,
+                                         executor_kind))
         self._on_tick = on_tick
         self._gate = gate
         for topic, handler, *qos in inputs:
             node.create_subscription(msg_type(topic), topic, partial(_typed, topic, handler),
                                      qos[0] if qos else CONTROL_QOS)
-        self.loop = TimerLoop(node, period_ns, self._tick, cpu_slice_s, executor_kind)
+
+    def make_executor(self):
+        """Return the executor the node's ``executor`` parameter names: it runs the timer."""
+        return self._loop.make_executor()
 
     def _tick(self, scheduled_ns: int) -> None:
         if self._gate is not None and self._gate.closed():
@@ -166,23 +213,25 @@ def _typed(topic: str, handler, msg) -> None:
     handler(*read_msg(topic, msg), time.time_ns())
 
 
-class Triggered:
+class Triggered(Driver):
     """
     ``on_trigger(t_ns, value)`` for each message on ``trigger``, the other inputs taken first.
 
     A tick serving stamp t is due one ``deadline_period_ns`` after it: the
-    node reports it done with ``loop.tick(t)`` (the deadline record).
+    node reports it done with :meth:`tick` (the deadline record).
     """
-
-    message = staticmethod(encode)
 
     def __init__(self, node, trigger: str, inputs: Inputs,
                  on_trigger: Callable[[int, float], None], deadline_period_ns: int):
+        super().__init__(node, InputLoop(node, CONTROL_QOS, lambda: None,
+                                         deadline_period_ns=deadline_period_ns))
         self.inputs = DrainedInputs(node, CONTROL_QOS, inputs)
         self._on_trigger = on_trigger
-        self.loop = InputLoop(node, CONTROL_QOS, lambda: None,
-                              deadline_period_ns=deadline_period_ns)
-        self.loop.add(trigger, self._triggered)
+        self._loop.add(trigger, self._triggered)
+
+    def tick(self, t_ns: int) -> None:
+        """Record the tick serving stamp ``t_ns`` as done now (called from ``on_trigger``)."""
+        self._loop.tick(t_ns)
 
     def _triggered(self, t_ns: int, value: float) -> None:
         self.inputs.drain()
@@ -201,7 +250,7 @@ class Lacking(NamedTuple):
     topics: Tuple[str, ...]
 
 
-class Lockstep:
+class Lockstep(Driver):
     """
     Step k = 0 .. n-1 in order, each as soon as its inputs are in; then done.
 
@@ -212,16 +261,17 @@ class Lockstep:
     uses, so the graph gives core.simulation's numbers bit for bit. A warning
     every ``stall_warning`` of wall time without a step names what step k
     lacks.
-    """
 
-    message = staticmethod(encode)
+    The first steps run once the node is spun (a step needs no message to come
+    first: the trajectory's first references need none) and ``gate`` is open.
+    """
 
     def __init__(self, node, inputs: Inputs, n_steps: int,
                  ready: Callable[[int], Union[Ready, Lacking]],
                  on_step: Callable[[int, Any], None],
                  stall_warning_s: float, gate: Optional[StartGate] = None,
                  what: str = 'step'):
-        self._node = node
+        super().__init__(node, InputLoop(node, LOCKSTEP_LATCHED_QOS, self._advance))
         self._ready = ready
         self._on_step = on_step
         self._what = what
@@ -229,22 +279,21 @@ class Lockstep:
         self.k = 0  # the next step
         self.done = False
         self._lacking: List[str] = []
-        self.loop = InputLoop(node, LOCKSTEP_LATCHED_QOS, self.advance)
         for topic, handler in inputs:
-            self.loop.add(topic, handler)
+            self._loop.add(topic, handler)
         self._gate = gate
-        self._gate_timer = None
-        if gate is not None and gate.closed():  # poll the matching (steady: no /clock yet)
-            self._gate_timer = node.create_timer(
-                0.01, self._poll_gate, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # Polls the gate until it opens (steady: no /clock yet), then starts the steps;
+        # without a gate it starts them at its first call, once the node is spun.
+        self._start_timer = node.create_timer(
+            0.01, self._start, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._stalled_at: Optional[Tuple[int, Tuple[str, ...]]] = None
         node.create_timer(stall_warning_s, self._check_stall,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def advance(self) -> Optional[Tuple[str, ...]]:
+    def _advance(self) -> Optional[Tuple[str, ...]]:
         """Every step whose inputs are in; returns the topics the next one lacks."""
-        if self._gate_timer is not None:
-            return None  # not started: the subscribers are not all there yet
+        if self._start_timer is not None:
+            return None  # not started: not spun yet, or the subscribers not all there
         while self.k < self.n_steps:
             got = self._ready(self.k)
             if isinstance(got, Lacking):
@@ -260,12 +309,12 @@ class Lockstep:
             self._node.get_logger().info(f'lockstep: done after {self.n_steps} {self._what}s')
         return None
 
-    def _poll_gate(self) -> None:
-        if self._gate.closed():
+    def _start(self) -> None:
+        if self._gate is not None and self._gate.closed():
             return
-        self._node.destroy_timer(self._gate_timer)
-        self._gate_timer = None
-        self.advance()
+        self._node.destroy_timer(self._start_timer)
+        self._start_timer = None
+        self._advance()
 
     def _check_stall(self) -> None:
         # The same step lacking the same inputs at two checks in a row: no progress.
@@ -273,7 +322,7 @@ class Lockstep:
             return
         now = (self.k, tuple(self._lacking))
         if now == self._stalled_at:
-            what = ('the subscribers of its outputs' if self._gate_timer is not None
+            what = ('the subscribers of its outputs' if self._start_timer is not None
                     else ', '.join(self._lacking) or 'its inputs')
             self._node.get_logger().warning(
                 f'lockstep: no {self._what} for the last check period, waiting for '

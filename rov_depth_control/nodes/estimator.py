@@ -44,7 +44,7 @@ from typing import Union
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from .drivers import Lacking, Lockstep, Ready, Triggered
+from .drivers import Driver, Lacking, Lockstep, Ready, Triggered
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
@@ -79,6 +79,9 @@ def _store(records, field, t_ns, value, _received_ns=0) -> None:
 
 class EstimatorNode(Node):
     """d_hat for the FL law, from a core estimator chosen by the ``estimator`` parameter."""
+
+    driver: Driver  # when the tick runs (real time, lockstep); lifecycle.run spins it
+    failed = False  # lifecycle.run's exit code: the node's end is never a failure
 
     def __init__(self, **kwargs):
         super().__init__('estimator', **kwargs)
@@ -118,7 +121,6 @@ class EstimatorNode(Node):
         else:
             # d_hat of tick k is due before tick k+1: one control period after t_k.
             self.driver = Triggered(self, topics.THRUST, inputs, self._on_thrust, self.t_c)
-        self.loop = self.driver.loop
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.get_logger().info(f"estimator: {v['estimator']}")
 
@@ -146,7 +148,7 @@ class EstimatorNode(Node):
         else:
             d_hat = self.estimate(*sample, ref[1])
         self._publish(t_k, d_hat)
-        self.loop.tick(t_k)
+        self.driver.tick(t_k)
 
     def _lockstep_ready(self, k: int) -> Union[Ready, Lacking]:
         """Tick k's sample, reference (the controller's) and applied thrust, or what lacks."""

@@ -12,16 +12,30 @@ from __future__ import annotations
 
 import signal
 import sys
-from typing import Any, Callable, List, Optional, Sequence, Tuple, Type
+from typing import Any, Callable, List, Optional, Protocol, Sequence, Tuple, Type, \
+    TYPE_CHECKING
 
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
 from ..core.params import ParameterError
 from ..core.params_file import read_params_document
 
+if TYPE_CHECKING:
+    from .drivers import Driver
+
 # What a refused parameter raises: ours (NodeParameters), or rclpy's for a node that
 # declares its parameters itself (the recorder).
 REFUSED = (ParameterError, InvalidParameterValueException, InvalidParameterTypeException)
+
+
+class RunNode(Protocol):
+    """What :func:`run` needs of a node: every node executable's node declares both."""
+
+    driver: Optional['Driver']  # spun and finished by run(); None: rclpy.spin
+    failed: bool           # read after the node's destruction: exit code 1 if true
+
+    def destroy_node(self) -> None:
+        ...
 
 
 def _params_files(argv: Sequence[str]) -> List[str]:
@@ -65,16 +79,12 @@ def _end_on_signals() -> List[int]:
     return received
 
 
-def _spin(node) -> None:
-    import rclpy
-    loop = getattr(node, 'loop', None)  # InputLoop or PeriodicLoop
-    if loop is None:
+def _spin(node: 'RunNode') -> None:
+    if node.driver is None:
+        import rclpy
         rclpy.spin(node)
     else:  # the node's own loop (the executor only for housekeeping), or an rclpy timer's
-        make = getattr(loop, 'make_executor', None)  # TimerLoop: the executor it asks for
-        executor = rclpy.get_global_executor() if make is None else make()
-        executor.add_node(node)
-        loop.spin(executor)
+        node.driver.spin()
 
 
 def _ignore_signals() -> None:
@@ -83,16 +93,15 @@ def _ignore_signals() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
-def _destroy(node) -> bool:
-    """Finish the node's loop, destroy the node; whether it failed (``node.failed``)."""
-    finish = getattr(getattr(node, 'loop', None), 'finish', None)
-    if finish is not None:
-        finish()
+def _destroy(node: 'RunNode') -> bool:
+    """Finish the node's driver, destroy the node; whether it failed (``node.failed``)."""
+    if node.driver is not None:
+        node.driver.finish()
     node.destroy_node()
-    return bool(getattr(node, 'failed', False))
+    return node.failed
 
 
-def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
+def run(node_factory: Callable[[], 'RunNode'], args: Optional[List[str]] = None,
         name: str = 'node', fatal: Tuple[Type[BaseException], ...] = ()) -> int:
     """
     Entry point of a node executable: the Jazzy life cycle around ``node_factory``.
@@ -100,9 +109,9 @@ def run(node_factory: Callable[[], Any], args: Optional[List[str]] = None,
     Parameters
     ----------
     node_factory : callable
-        Makes the node (after ``rclpy.init``); a ``loop`` attribute (InputLoop,
-        PeriodicLoop) is spun instead of the executor, a true ``failed``
-        attribute after destruction makes the exit code 1.
+        Makes the node (after ``rclpy.init``), a :class:`RunNode`: its
+        ``driver`` is spun instead of the executor (None: ``rclpy.spin``), a
+        true ``failed`` after destruction makes the exit code 1.
     args : list of str, optional
         The command line (default ``sys.argv``).
     name : str

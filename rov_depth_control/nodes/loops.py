@@ -146,9 +146,9 @@ class InputLoop:
 
     Every lockstep step is a message (and the real-time estimator's tick is
     one), and rclpy's executor costs ~0.6 ms of CPU per dispatched message
-    here: :func:`.lifecycle.run` spins such a node with :meth:`spin` instead: one wait
-    set over these subscriptions, every queue taken raw at each wake-up and
-    ``on_ready()`` called once after; the executor only serves the node's
+    here: the node's driver (:meth:`.drivers.Driver.spin`) runs :meth:`spin`
+    instead: one wait set over these subscriptions, every queue taken raw at
+    each wake-up and ``on_ready()`` called once after; the executor only serves the node's
     timers, services and /clock in between (every ``HOUSEKEEPING_PERIOD`` of
     wall time). Under a plain executor (in-process tests) the same
     subscriptions are dispatched one message at a time to the same handlers,
@@ -253,8 +253,8 @@ class PeriodicLoop:
     A node's fixed-rate loop on the wall clock, bypassing the executor.
 
     rclpy dispatches a timer callback for ~0.5 ms of CPU here (a bare 500 Hz
-    timer alone takes ~20 % of a core): :func:`.lifecycle.run` spins a real-time node
-    with :meth:`spin` instead, which sleeps to each deadline of the grid
+    timer alone takes ~20 % of a core): a real-time node's driver runs it with
+    :meth:`spin` instead, which sleeps to each deadline of the grid
     ``t_0 + n period`` (system clock, as the node's ROS clock) and calls
     ``on_tick(scheduled_ns)``; the executor serves timers, services and
     parameters in the slack after a tick. Under a plain executor (in-process
@@ -379,7 +379,7 @@ class TimerLoop:
         self._align_ns: Optional[int] = None
 
     def make_executor(self):
-        """Return the executor :func:`.lifecycle.run` spins the node with."""
+        """Return the executor the node's driver spins it with."""
         return make_executor(self.executor_kind)
 
     def align(self, t_ns: int) -> None:

@@ -37,7 +37,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from .drivers import Lacking, Lockstep, Ready, real_time, StartGate
+from .drivers import Driver, Lacking, Lockstep, Ready, real_time, StartGate
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
@@ -68,6 +68,9 @@ MAX_CATCH_UP = 0.1  # [s] real time further behind (a suspended process): skip t
 
 class PlantNode(Node):
     """Eq. 2 integrated at ``plant_rate`` (real-time loop) or one step per command (lockstep)."""
+
+    driver: Driver  # when the tick runs (real time, lockstep); lifecycle.run spins it
+    failed = False  # lifecycle.run's exit code: the node's end is never a failure
 
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
@@ -118,7 +121,6 @@ class PlantNode(Node):
             self.driver = real_time(self, self.t_p, inputs, self._tick, gate, v['cpu_slice'])
             if v['hold_until_reference']:
                 self._status(topics.PLANT_STATUS_HOLDING)
-        self.loop = self.driver.loop
 
     # -- real time: a tick every plant period on the wall clock ------------------------
 
@@ -185,7 +187,7 @@ class PlantNode(Node):
             self.get_logger().warning(f'plant {(due - self.j) * self.t_p / NS:.3f} s behind '
                                       'the clock: skipping the lost time',
                                       throttle_duration_sec=1.0)
-            self.loop.record.skip(self.t0_ns + self.j * self.t_p, lost)
+            self.driver.skip(self.t0_ns + self.j * self.t_p, lost)
             self.t0_ns += lost
             due = self.j + 1
         return due
@@ -227,7 +229,7 @@ class PlantNode(Node):
         self.t0_ns = t0_ns
         if not self.params['lockstep']:
             self._sample0_due = True  # published by the next tick, which catches up from t0
-            self.loop.align(t0_ns)  # each sample published by the tick scheduled at its stamp
+            self.driver.align(t0_ns)  # each sample published by the tick scheduled at its stamp
         if self.hold_since_ns is not None:
             self.commands.prune(t0_ns)  # a command sent while held is not the experiment's
         held = 0.0 if self.hold_since_ns is None else max(0, t0_ns - self.hold_since_ns) / NS

@@ -26,7 +26,7 @@ from typing import Union
 
 from rclpy.node import Node
 
-from .drivers import Lacking, Lockstep, Ready, RealTime, StartGate
+from .drivers import Driver, Lacking, Lockstep, Ready, RealTime, StartGate
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
@@ -44,6 +44,9 @@ EXTRA = graph.NODES['trajectory'].parameters  # the node's own, with their range
 
 class TrajectoryNode(Node):
     """Publishes the reference of the paper's "Numerical results" section."""
+
+    driver: Driver  # when the tick runs (real time, lockstep); lifecycle.run spins it
+    failed = False  # lifecycle.run's exit code: the node's end is never a failure
 
     def __init__(self, **kwargs):
         super().__init__('trajectory', **kwargs)
@@ -65,13 +68,11 @@ class TrajectoryNode(Node):
                                    schedule.n_ticks(v['duration'], self.t_c),
                                    self._lockstep_ready, self._lockstep_step,
                                    v['stall_warning'], gate, what='reference')
-            self.driver.advance()
         else:
             gate = StartGate(self, [*self._pubs.values(), self._start_pub],
                              [v['wait_for_subscribers']] * len(self._pubs)
                              + [v['wait_for_start_subscribers']], v['subscriber_wait_timeout'])
             self.driver = RealTime(self, self.t_c, [], self._tick, gate, v['cpu_slice'])
-        self.loop = self.driver.loop
 
     def _tick(self, _scheduled_ns: int) -> None:
         """Real time: the reference now, stamped now; the first one is t = 0."""
