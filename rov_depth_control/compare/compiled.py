@@ -132,16 +132,16 @@ def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, Dict]:
     r['thrust_limit'], r['limit_p'] = values['thrust_limit'], pp.thrust_limit
     r['deadband'], r['gain_p'] = pp.thruster_deadband, plant.thruster_gain(pp, grid.dt)
     r['max_step'] = pp.thruster_rate_limit * grid.dt
-    r['bias'], r['resolution'] = sensor.bias, sensor.resolution
+    r['resolution'] = sensor.resolution
     if not sensor.exact:
         r['g'], r['h'], r['k'], r['period'] = sensor.g, sensor.h, sensor.k, sensor.period
-        r['every'] = sensor.every
+        r['every'], r['conversions'] = sensor.every, sensor.conversions
+        r['spacing'] = sensor.every // sensor.conversions  # DepthSensor's conversions apart
     r['settle_tol'], r['recover_tol'] = engine.SETTLE_TOLERANCE, engine.RECOVERY_TOLERANCE
     r['law_id'], r['est_id'] = LAWS[control.name], ESTIMATORS[est.kind]
-    r['t_p'], r['t_c'], r['delay'] = grid.t_p, grid.t_c, sensor.delay
+    r['t_p'], r['t_c'] = grid.t_p, grid.t_c
     r['applied'] = training.uses_applied_thrust(values)
     r['n_w'], r['window'] = n_w, getattr(est, 'window', 1)
-    r['has_bias'] = sensor.bias != 0.0
     r['has_accel_noise'] = float(values['accelerometer_noise']) != 0.0
     r['quantized'] = sensor.resolution != 0.0
     floats, names = run_values(type(est))
@@ -214,22 +214,12 @@ def _timed_force(pp, grid: Grid) -> np.ndarray:
     return timed
 
 
-# The world the kernel does not model: these on the numpy engine (their values off).
-_NUMPY_ONLY = (('depth_sensor_delay', 0.0), ('depth_sensor_conversions', 1),
-               ('command_delay', 0.0), ('thruster_curve', 0.0), ('thruster_reverse_ratio', 1.0))
-_NUMPY_ONLY_SPREADS = ('accelerometer_bias', 'measurement_delay', 'depth_sensor_delay',
-                       'command_delay', 'thruster_reverse_ratio')
-
-
 def supported(values: Mapping[str, Any]) -> bool:
-    """Whether the kernel flies this scenario's law, estimator, sensors and thrusters."""
-    spread = variations.spreads(values)
+    """Whether the kernel flies this scenario's law and estimator (it flies every world)."""
     kind = values['estimator']
     return (values['law'] in LAWS and kind in ESTIMATORS
             and (not (sized(estimators.registry()[kind]) or kind == 'rbf_pinv')
-                 or estimators.make_estimator(kind, values).n_weights <= MAX_UNKNOWNS)
-            and all(values[n] == off for n, off in _NUMPY_ONLY)
-            and not any(n in spread for n in _NUMPY_ONLY_SPREADS))
+                 or estimators.make_estimator(kind, values).n_weights <= MAX_UNKNOWNS))
 
 
 def run_chunk(task: ChunkTask) -> ChunkResult:
@@ -260,7 +250,17 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     world = variations.vehicle(values, seeds, draws)
     pp = plant.PlantParams.from_values(world)
     lanes = np.stack([np.broadcast_to(np.asarray(x, dtype=float), (B,))
-                      for x in (pp.mass, pp.drag_coefficient, pp.external_force)])
+                      for x in (pp.mass, pp.drag_coefficient, pp.external_force,
+                                world['accelerometer_bias'], pp.thruster_reverse_ratio)])
+    # The seeds' latencies (the sensors' and the command's), in plant samples.
+    delays = np.stack([np.broadcast_to(np.asarray(x, dtype=np.int64), (B,))
+                       for x in (*sensors.delays(world), plant.command_delay_steps(pp, grid.dt))])
+    r['has_bias'] = bool(np.any(lanes[3] != 0.0))
+    r['delay'] = int(delays[:2].max())
+    r['uniform_delay'] = bool(np.all(delays[:2] == r['delay']))
+    r['command_slots'] = int(delays[2].max()) + 1
+    r['curve'] = pp.thruster_curve
+    r['curved'] = bool(pp.thruster_curve) or bool(np.any(lanes[4] != 1.0))
     n_ticks, n_samples = grid.n_ticks, grid.n_samples
     t_c_s = grid.t_c / NS
     tp_ = trajectory.TrajectoryParams.from_values(values)
@@ -279,6 +279,7 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     state[2] = plant.acceleration(state[1], 0.0, pp)
     n_w, window, delay = int(r['n_w']), int(r['window']), int(r['delay'])
     ring = np.zeros((delay + 1, 3, B))  # the sensors' delay line: (slot, z/z_dot/z_ddot, seed)
+    commands = np.zeros((int(r['command_slots']), B))  # the command line: (slot, seed)
     weights = np.zeros((n_w, padded(B)))  # whole groups of seeds (lanes.pinv_step)
     pinv = r['est_id'] == ESTIMATORS['rbf_pinv']
     lanes_p = padded(B)  # whole groups of seeds (lanes.pinv_step)
@@ -291,7 +292,8 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     last_out = np.full((n_settle + n_recover, B), -math.inf)
     peaks = np.zeros((max(n_recover, 1), B))
     trace = np.zeros((4, n_ticks if keep_trace else 0))
-    every = int(r['every'])
+    # The pressure sensor draws once per conversion (one per reading without averaging).
+    every = int(r['every']) if int(r['conversions']) <= 1 else int(r['spacing'])
     streams = [_Streams(seeds, pp.noise_std, 0, n_samples - 1),
                _Streams(seeds, float(values['accelerometer_noise']),
                         sensors.ACCELEROMETER_STREAM, n_samples),
@@ -306,14 +308,15 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
         off[:] = [s.offset for s in streams]
 
     draw(0, 0)  # sample 0's reading
-    read(0, state, ring, run, streams[1].block, streams[2].block, off)
+    read(0, state, ring, run, lanes, delays, streams[1].block, streams[2].block, off)
     j = 0
     for k0 in range(0, n_ticks, BLOCK_TICKS):
         k1 = min(n_ticks, k0 + BLOCK_TICKS)
         j_end = schedule.sample_for_tick(k1 - 1, grid.t_p, grid.t_c)
         draw(j_end, j_end)
-        j = fly_block(k0, k1, j, run, lanes, ticks, flags, timed, state, ring, weights,
-                      rows, normal, sums, last_out, peaks, streams[0].block, streams[1].block,
+        j = fly_block(k0, k1, j, run, lanes, delays, ticks, flags, timed, state, ring,
+                      commands, weights, rows, normal, sums, last_out, peaks,
+                      streams[0].block, streams[1].block,
                       streams[2].block, off, tables['law_record'][0], law_state,
                       tables['record'][0], tables['centers'],
                       tables['q_pow'], tables['r_limits'], tables['regularizer'], trace)

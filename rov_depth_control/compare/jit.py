@@ -89,6 +89,7 @@ rk4 = inline(plant.rk4)
 dead_zone = inline(plant.dead_zone)
 saturate = inline(plant.saturate)
 thruster_response = inline(plant.thruster_response)
+thrust_curve = inline(plant.thrust_curve)
 force_sum = inline(plant.force_sum)
 ghk_step = inline(sensors.ghk_step)
 

@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from .jit import dead_zone, force_sum, inline, jit, maximum, NS_F, quantize, rk4, saturate
-from .jit import ghk_step, thruster_response
+from .jit import ghk_step, thrust_curve, thruster_response
 from .kernel_estimators import estimate, PINV
 from .lanes import ESTIMATOR_IDS, LAW_IDS, law_step, padded, WIDTH
 
@@ -33,15 +33,21 @@ ESTIMATORS = ESTIMATOR_IDS
 # read z, z_dot, z_ddot themselves, not the rep_ rows (_reported).
 STATE = ('z', 'z_dot', 'z_ddot', 'command', 'thrust', 'u_cmd', 'cmd_k2', 'cmd_k1',
          'd_hat', 'rep_z', 'rep_z_dot', 'rep_z_ddot', 'f_x', 'f_v', 'f_a', 'f_started',
-         'law_integral', 'law_last_error', 'u_last', 'thrust_last')
+         'law_integral', 'law_last_error', 'u_last', 'thrust_last', 'conv_sum', 'conv_count')
+# The per-seed floats of a chunk's vehicles (variations.vehicle), one row each of `lanes`,
+# and their latencies in plant samples, one row each of `delays` (ints).
+LANES = ('mass', 'drag', 'external_force', 'accelerometer_bias', 'reverse_ratio')
+DELAYS = ('imu', 'depth', 'command')
 # What the kernels read of a chunk besides its arrays, by name: one record (compiled._run).
-_RUN_INTS = ('law_id', 'est_id', 't_p', 't_c', 'every', 'delay', 'applied', 'n_w', 'window',
-             'has_bias', 'has_accel_noise', 'quantized',
+_RUN_INTS = ('law_id', 'est_id', 't_p', 't_c', 'every', 'conversions', 'spacing',
+             'delay',  # the sensors' longest latency (their delay line: delay + 1 slots)
+             'uniform_delay',  # 1: every seed's IMU and depth latency are `delay`
+             'command_slots',  # the command line's slots (its longest latency + 1)
+             'curved', 'applied', 'n_w', 'window', 'has_bias', 'has_accel_noise', 'quantized',
              'count',  # the pseudoinverse's samples so far (its window's slot), carried over
              'trace_on', 'n_settle', 'n_recover')
 _RUN_FLOATS = ('dt', 'mass', 'lam', 'thrust_limit', 'deadband', 'limit_p', 'gain_p', 'max_step',
-               'bias', 'resolution', 'g', 'h', 'k', 'period', 'settle_tol',
-               'recover_tol')
+               'curve', 'resolution', 'g', 'h', 'k', 'period', 'settle_tol', 'recover_tol')
 RUN = np.dtype([(n, np.int64) for n in _RUN_INTS] + [(n, np.float64) for n in _RUN_FLOATS])
 # Running metrics (MetricsObserver's arrays), one row each.
 SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', 'sum_du2',
@@ -49,9 +55,9 @@ SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', '
 
 
 @jit
-def fly_block(k0, k1, j, run, lanes, ticks, tick_flags, timed, state, ring, weights, rows,
-              normal, sums, last_out, peaks, noise_p, noise_a, noise_s, off, law_record,
-              law_state, record, centers, q_pow, r_limits, reg, trace):
+def fly_block(k0, k1, j, run, lanes, delays, ticks, tick_flags, timed, state, ring, commands,
+              weights, rows, normal, sums, last_out, peaks, noise_p, noise_a, noise_s, off,
+              law_record, law_state, record, centers, q_pow, r_limits, reg, trace):
     """Fly ticks k0 .. k1-1 of every seed from plant sample j; return the new j (or -1)."""
     p = run[0]
     law_id, est_id, t_p, t_c = p.law_id, p.est_id, p.t_p, p.t_c
@@ -60,8 +66,11 @@ def fly_block(k0, k1, j, run, lanes, ticks, tick_flags, timed, state, ring, weig
     dt, m, lam, limit = p.dt, p.mass, p.lam, p.thrust_limit
     deadband, limit_p, gain_p, max_step = p.deadband, p.limit_p, p.gain_p, p.max_step
     settle_tol, recover_tol = p.settle_tol, p.recover_tol
-    mass, drag, ext = lanes[0], lanes[1], lanes[2]
+    curved, curve, n_c = p.curved, p.curve, p.command_slots
+    mass, drag, ext, reverse = lanes[0], lanes[1], lanes[2], lanes[4]
+    d_c = delays[2]
     n_lanes = state.shape[1]
+    delayed = np.zeros(n_lanes)  # the commands reaching the thrusters (a command latency)
     n_pad = padded(n_lanes)  # the estimators' arrays: whole groups of seeds
     inputs = np.zeros((4, n_pad))  # the estimator's sample: z, z_dot, z_ddot, thrust
     scratch = np.zeros((2, n_pad))
@@ -77,11 +86,18 @@ def fly_block(k0, k1, j, run, lanes, ticks, tick_flags, timed, state, ring, weig
         while (j + 1) * t_p <= tk:
             # ZOH: the command of tick k-2 (row 6) or k-1 (row 7)
             cmd = S[6 + (j * t_p) // t_c - k + 2]
-            _plant(S, cmd, noise_p[j - off[0]], ext, timed[0, j], timed[1, j], mass, c_m, dt,
-                   deadband, limit_p, gain_p, max_step)
+            u_in = cmd
+            if n_c > 1:  # Plant's command line: step j's command, out d_c steps later
+                slot = j % n_c
+                for b in range(n_lanes):
+                    commands[slot, b] = cmd[b]
+                    delayed[b] = commands[(j - d_c[b] + n_c) % n_c, b]  # zeros before
+                u_in = delayed
+            _plant(S, cmd, u_in, noise_p[j - off[0]], ext, timed[0, j], timed[1, j], mass, c_m,
+                   dt, deadband, limit_p, gain_p, max_step, curved, curve, reverse)
             j += 1
             if rep != 0:  # exact sensors: nothing to read (_reported)
-                read(j, S, ring, run, noise_a, noise_s, off)
+                read(j, S, ring, run, lanes, delays, noise_a, noise_s, off)
         # Control tick k: the law on what the sensors report (core/law.py), then the
         # estimator on sample j (Algs. 1-3) once a step is behind it; a seed's command
         # uses the d_hat of the tick before, so all laws may run before all estimators.
@@ -123,17 +139,20 @@ def _law(law_id, k, S, rep, ticks, inputs, reference, record, law_state, out):
 
 
 @jit
-def _plant(S, cmd, w, ext, payload, wave, mass, c_m, dt, deadband, limit, gain, max_step):
+def _plant(S, cmd, u_in, w, ext, payload, wave, mass, c_m, dt, deadband, limit, gain, max_step,
+           curved, curve, reverse):
     """Plant.step of every seed: the thrusters, then update()'s RK4 with F_ext and the noise."""
-    if deadband == 0.0 and gain == 1.0 and max_step == 0.0:
+    if deadband == 0.0 and gain == 1.0 and max_step == 0.0 and not curved:
         # Saturation only: the leaner loop.
         for b in range(S.shape[1]):
-            _plant_seed(S, b, cmd[b], saturate(cmd[b], limit), w, ext, payload, wave, mass,
+            _plant_seed(S, b, cmd[b], saturate(u_in[b], limit), w, ext, payload, wave, mass,
                         c_m, dt)
     else:
         for b in range(S.shape[1]):
-            # Plant.step's thrusters: dead zone, saturation, lag and rate limit.
-            u = saturate(dead_zone(cmd[b], deadband) if deadband != 0.0 else cmd[b], limit)
+            # Plant.step's thrusters: dead zone, saturation, curve, lag and rate limit.
+            u = saturate(dead_zone(u_in[b], deadband) if deadband != 0.0 else u_in[b], limit)
+            if curved:
+                u = thrust_curve(u, curve, reverse[b], limit)
             u = thruster_response(S[4, b], u, gain, max_step)
             _plant_seed(S, b, cmd[b], u, w, ext, payload, wave, mass, c_m, dt)
 
@@ -156,11 +175,12 @@ def _reported(p):
 
 
 @jit
-def read(j, S, ring, run, noise_a, noise_s, off):
+def read(j, S, ring, run, lanes, delays, noise_a, noise_s, off):
     """DepthSensor.read of sample j into the reported rows (core/sensors.py)."""
     p = run[0]
     every, delay, has_bias, has_accel = p.every, p.delay, p.has_bias, p.has_accel_noise
-    bias, resolution, resolution_on = p.bias, p.resolution, p.quantized
+    conversions, spacing = p.conversions, p.spacing
+    bias, resolution, resolution_on = lanes[3], p.resolution, p.quantized
     g_g, g_h, g_k, t = p.g, p.h, p.k, p.period
     if _reported(p) == 0:
         return  # the paper's sensors: the law and the estimator read the state itself
@@ -176,31 +196,59 @@ def read(j, S, ring, run, noise_a, noise_s, off):
             mv[b] = v_[b]
     else:
         f_x, f_v, f_a, started = S[12], S[13], S[14], S[15]
-        if j % every == 0:  # a pressure sample: the g-h-k filter's step
-            noise = noise_s[j // every - off[2]]
+        if conversions == 1:
+            if j % every == 0:  # a pressure sample: the g-h-k filter's step
+                noise = noise_s[j // every - off[2]]
+                for b in range(S.shape[1]):
+                    y = z_[b] + noise[b]
+                    if resolution_on:
+                        y = quantize(y, resolution)
+                    _filter(f_x, f_v, f_a, started, b, y, t, g_g, g_h, g_k)
+        elif j % spacing == 0:  # a conversion (DepthSensor._convert); a reading their mean
+            noise = noise_s[j // spacing - off[2]]
+            total, count = S[20], S[21]
             for b in range(S.shape[1]):
                 y = z_[b] + noise[b]
-                if resolution_on:
-                    y = quantize(y, resolution)
-                x, v, a = ghk_step(f_x[b], f_v[b], f_a[b], y, t, g_g, g_h, g_k)
-                first = started[b] == 0.0  # the first reading: at rest (DepthSensor._update)
-                f_x[b] = y if first else x
-                f_v[b] = 0.0 if first else v
-                f_a[b] = 0.0 if first else a
-                started[b] = 1.0
+                total[b] = total[b] + (quantize(y, resolution) if resolution_on else y)
+                count[b] = count[b] + 1.0
+            if j % every == 0:
+                for b in range(S.shape[1]):
+                    _filter(f_x, f_v, f_a, started, b, total[b] / count[b], t, g_g, g_h, g_k)
+                    total[b] = 0.0
+                    count[b] = 0.0
         for b in range(S.shape[1]):
             mz[b] = f_x[b]
             mv[b] = f_v[b]
     for b in range(S.shape[1]):
-        ma[b] = a_[b] + bias if has_bias else a_[b]
+        ma[b] = a_[b] + bias[b] if has_bias else a_[b]
     if has_accel:
         noise = noise_a[j - off[1]]
         for b in range(S.shape[1]):
             ma[b] = ma[b] + noise[b]
-    old = ring[max(0, j - delay) % (delay + 1)]
-    S[9, :] = old[0]
-    S[10, :] = old[1]
-    S[11, :] = old[2]
+    n = delay + 1
+    if p.uniform_delay:
+        old = ring[max(0, j - delay) % n]
+        S[9, :] = old[0]
+        S[10, :] = old[1]
+        S[11, :] = old[2]
+    else:  # _DelayLine per seed: the depth's (z, z_dot) D_z samples old, the IMU's D_a
+        d_a, d_z = delays[0], delays[1]
+        for b in range(S.shape[1]):
+            s_z, s_a = max(0, j - d_z[b]) % n, max(0, j - d_a[b]) % n
+            S[9, b] = ring[s_z, 0, b]
+            S[10, b] = ring[s_z, 1, b]
+            S[11, b] = ring[s_a, 2, b]
+
+
+@inline
+def _filter(f_x, f_v, f_a, started, b, y, t, g, h, k):
+    """DepthSensor._update of seed b's reading y: the g-h-k filter's step, at rest first."""
+    x, v, a = ghk_step(f_x[b], f_v[b], f_a[b], y, t, g, h, k)
+    first = started[b] == 0.0
+    f_x[b] = y if first else x
+    f_v[b] = 0.0 if first else v
+    f_a[b] = 0.0 if first else a
+    started[b] = 1.0
 
 
 @inline

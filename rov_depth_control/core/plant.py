@@ -208,22 +208,27 @@ def saturate(u, limit: float):
     return u.clip(-limit, limit)
 
 
-def thrust_curve(u, params: PlantParams):
+def thrust_curve(u, curve: float, reverse_ratio, limit: float):
     """
     Return the thrust of the saturated command ``u`` through the thrusters' curve [N].
 
-    u ((1 - q) + q |u| / L), then times the reverse ratio where negative
-    (PlantParams.thruster_curve, thruster_reverse_ratio). A float for one
-    vehicle (its ratio a float), arrays for a batch (the ratio per seed or one).
+    u ((1 - q) + q |u| / L), then times the reverse ratio r where negative
+    (PlantParams.thruster_curve q, thruster_reverse_ratio r, thrust_limit L).
+    A float for one vehicle (its ratio a float), arrays for a batch (the
+    ratio per seed or one); the compiled engine compiles the floats' branch.
     """
-    q, r = params.thruster_curve, params.thruster_reverse_ratio
+    q, r = curve, reverse_ratio
+    # x, not u again: numba's isinstance needs u assigned once.
     if isinstance(u, float):
-        if q:
-            u = u * ((1.0 - q) + q * abs(u) / params.thrust_limit)
-        return u * r if u < 0.0 else u
-    if q:
-        u = u * ((1.0 - q) + q * np.abs(u) / params.thrust_limit)
-    return np.where(u < 0.0, u * r, u) if np.any(np.asarray(r) != 1.0) else u
+        x = u * ((1.0 - q) + q * abs(u) / limit) if q else u
+        return x * r if x < 0.0 else x
+    x = u * ((1.0 - q) + q * np.abs(u) / limit) if q else u
+    return np.where(x < 0.0, x * r, x) if np.any(np.asarray(r) != 1.0) else x
+
+
+def command_delay_steps(params: PlantParams, dt: float):
+    """Return the command's latency in steps of ``dt`` [s]: an int array (one or per seed)."""
+    return np.rint(np.asarray(params.command_delay, dtype=float) / dt).astype(np.int64)
 
 
 def thruster_gain(params: PlantParams, dt: float) -> float:
@@ -361,7 +366,7 @@ class Plant:
         self.steps = 0
         self.saturated_steps = 0
         # The command's latency, fixed for the run (the plant node's is read-only).
-        delay = np.rint(np.asarray(params.command_delay, dtype=float) / dt).astype(np.int64)
+        delay = command_delay_steps(params, dt)
         self._commands = _CommandLine(delay, shape) if np.any(delay) else None
 
     @property
@@ -407,7 +412,7 @@ class Plant:
             u_sat = saturate(u, p.thrust_limit)
         u = u_sat
         if curved:
-            u = thrust_curve(u, p)
+            u = thrust_curve(u, p.thruster_curve, p.thruster_reverse_ratio, p.thrust_limit)
         if lagged:
             u = thruster_response(self.thrust, u, a, max_step)
         self.thrust = u

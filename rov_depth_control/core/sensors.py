@@ -66,6 +66,17 @@ def delay_samples(values: Mapping[str, Any], name: str = 'measurement_delay'):
     return np.rint(np.asarray(d, dtype=float) * rate).astype(np.int64)
 
 
+def delays(values: Mapping[str, Any]):
+    """
+    Return the IMU's and the depth's latency in plant samples, (D_a, D_z).
+
+    D_a is ``measurement_delay``'s, D_z that plus ``depth_sensor_delay``'s:
+    ints, or int arrays of one per seed.
+    """
+    imu = delay_samples(values)
+    return imu, imu + delay_samples(values, 'depth_sensor_delay')
+
+
 def quantize(z, resolution: float):
     """Return z rounded to the nearest multiple of ``resolution`` [m], half up (floats, arrays)."""
     x = z / resolution + 0.5
@@ -112,8 +123,7 @@ class DepthSensor:
         noise = float(values['accelerometer_noise'])
         self._accel_noise = (NoiseSource(seed, noise, stream=ACCELEROMETER_STREAM)
                              if noise else None)
-        self.delay = delay_samples(values)  # of every sample
-        self.depth_delay = self.delay + delay_samples(values, 'depth_sensor_delay')
+        self.delay, self.depth_delay = delays(values)  # of every sample; the depth's
         self._delay_line = _DelayLine(self.delay, self.depth_delay)
         rate = float(values['depth_sensor_rate'])
         self.exact = rate == 0.0

@@ -20,21 +20,19 @@ KERNEL = [c for c in controllers.BUILTIN_CONTROLLERS
           if compiled.supported(controllers.configure(params.load_scenario(), c))]
 
 
-# The scenarios with a BlueROV2's signal path (averaged conversions, latencies and the
-# thrusters' curve, drawn per seed), which the kernel does not model.
-SIGNAL_PATH = ['bluerov2_steps', 'hold_heavy', 'hold_light', 'payload_pickup', 'pilot_steps',
-               'topside_hold', 'waves_hold']
-KERNEL_SCENARIOS = [s for s in params.scenario_names() if s not in SIGNAL_PATH]
+# Every scenario, the BlueROV2's signal path included (averaged conversions, latencies
+# and the thrusters' curve, drawn per seed).
+KERNEL_SCENARIOS = params.scenario_names()
 
 
 def test_only_the_named_controllers_fall_back_to_the_numpy_engine():
     assert sorted(set(controllers.BUILTIN_CONTROLLERS) - set(KERNEL)) == ['indi']
 
 
-def test_only_the_named_scenarios_fall_back_to_the_numpy_engine():
+def test_no_scenario_falls_back_to_the_numpy_engine():
     refused = [s for s in params.scenario_names()
                if not compiled.supported(params.load_scenario(params.scenario_file(s)))]
-    assert refused == SIGNAL_PATH
+    assert refused == []
 
 
 def _overrides(scenario: str):

@@ -72,15 +72,15 @@ def test_the_command_reaches_the_thrusters_its_delay_later():
 @pytest.mark.parametrize('q, r', [(0.0, 0.78), (0.43, 1.0), (0.43, 0.78)])
 def test_the_thrust_curve(q, r):
     lim = 100.0
-    p = plant.PlantParams(50.0, 10.0, thrust_limit=lim, thruster_curve=q,
-                          thruster_reverse_ratio=r)
     u = np.array([-100.0, -50.0, 0.0, 25.0, 50.0, 100.0])
     x = np.abs(u) / lim
     want = np.sign(u) * lim * ((1 - q) * x + q * x * x) * np.where(u < 0, r, 1.0)
-    assert_allclose(plant.thrust_curve(u, p), want, rtol=1e-15)
-    assert [plant.thrust_curve(float(w), p) for w in u] == list(plant.thrust_curve(u, p))
+    assert_allclose(plant.thrust_curve(u, q, r, lim), want, rtol=1e-15)
+    assert ([plant.thrust_curve(float(w), q, r, lim) for w in u]
+            == list(plant.thrust_curve(u, q, r, lim)))
     # Full command both ways: the limit down, r times it up.
-    assert plant.thrust_curve(100.0, p) == lim and plant.thrust_curve(-100.0, p) == -r * lim
+    assert plant.thrust_curve(100.0, q, r, lim) == lim
+    assert plant.thrust_curve(-100.0, q, r, lim) == -r * lim
 
 
 SPREADS = {'accelerometer_bias_spread': 0.03, 'measurement_delay_spread': 0.01,
