@@ -29,7 +29,6 @@ from __future__ import annotations
 
 from functools import partial
 import math
-import time
 from typing import Union
 
 from rclpy.node import Node
@@ -111,9 +110,9 @@ class ControllerNode(Node):
                              v['subscriber_wait_timeout'])
             self.driver = real_time(self, self.t_c, inputs, self._tick, gate, v['cpu_slice'])
 
-    def _on_input(self, records, field, t_ns, value, received_ns: int = 0) -> None:
+    def _on_input(self, records, field, t_ns: int, value: float, received_ns: int) -> None:
         if self.timing is not None and records is self.states:
-            self.timing.write(timing_log.STATE_IN, t_ns, received_ns or time.time_ns(),
+            self.timing.write(timing_log.STATE_IN, t_ns, received_ns,
                               0 if field == 'z' else 1)
         if records is self.states and not math.isfinite(value):
             self.nonfinite_states += 1

@@ -42,7 +42,8 @@ from ..cdr import encode
 from ..core.params import ParameterError
 from ..core.schedule import NS
 
-# (topic, handler(t_ns, value[, received_ns])[, qos]): real time takes a QoS per input
+# (topic, handler(t_ns, value, received_ns)[, qos]): real time takes a QoS per input;
+# every driver calls every handler so (received_ns: the arrival, loops.received_ns)
 Inputs = Iterable[Tuple]
 
 
@@ -227,13 +228,15 @@ class Triggered(Driver):
                                          deadline_period_ns=deadline_period_ns))
         self.inputs = DrainedInputs(node, CONTROL_QOS, inputs)
         self._on_trigger = on_trigger
+        self._received_ns = 0  # the arrival of the trigger being handled
         self._loop.add(trigger, self._triggered)
 
     def tick(self, t_ns: int) -> None:
         """Record the tick serving stamp ``t_ns`` as done now (called from ``on_trigger``)."""
-        self._loop.tick(t_ns)
+        self._loop.tick(t_ns, self._received_ns)
 
-    def _triggered(self, t_ns: int, value: float) -> None:
+    def _triggered(self, t_ns: int, value: float, received_ns: int) -> None:
+        self._received_ns = received_ns
         self.inputs.drain()
         self._on_trigger(t_ns, value)
 

@@ -73,7 +73,7 @@ def scenario_parameters():
 EXTRA = graph.NODES['estimator'].parameters  # the node's own, with their ranges
 
 
-def _store(records, field, t_ns, value, _received_ns=0) -> None:
+def _store(records, field, t_ns: int, value: float, _received_ns: int) -> None:
     records.put(t_ns, field, value)
 
 
@@ -120,11 +120,11 @@ class EstimatorNode(Node):
                                    v['stall_warning'], what='estimator tick')
         else:
             # d_hat of tick k is due before tick k+1: one control period after t_k.
-            self.driver = Triggered(self, topics.THRUST, inputs, self._on_thrust, self.t_c)
+            self.driver = Triggered(self, topics.THRUST, inputs, self._tick, self.t_c)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.get_logger().info(f"estimator: {v['estimator']}")
 
-    def _on_thrust(self, t_k: int, u_k: float) -> None:
+    def _tick(self, t_k: int, u_k: float) -> None:
         """Real time: the tick of u_k, on the newest sample and reference at or before t_k."""
         if not math.isfinite(u_k):
             # The plant holds its last valid command, so the thrust history skips it too.

@@ -66,7 +66,8 @@ class DrainedInputs:
     a control loop that only needs the newest samples at its own tick takes what
     queued since the last one instead (one raw take per message, no wait set).
     ``handler(t_ns, value, received_ns)`` gets each message in arrival order per
-    topic; ``received_ns`` is the middleware's reception time (system clock).
+    topic; ``received_ns`` is the middleware's reception time (system clock), as
+    for every input of every driver (:func:`received_ns`).
     """
 
     def __init__(self, node, qos, inputs=()):
@@ -91,9 +92,19 @@ class DrainedInputs:
         n = 0
         for sub, handler in self._subs:
             for data, info in take_raw(sub):
-                handler(*decode(data), info.get('received_timestamp', 0))
+                handler(*decode(data), received_ns(info))
                 n += 1
         return n
+
+
+def received_ns(info: dict) -> int:
+    """
+    Return a message's arrival [ns, system clock]: the middleware's, or now if it has none.
+
+    Every input handler of every driver gets it as its third argument:
+    ``handler(t_ns, value, received_ns)``.
+    """
+    return info.get('received_timestamp') or time.time_ns()
 
 
 def _never_dispatched(msg) -> None:
@@ -148,17 +159,18 @@ class InputLoop:
     one), and rclpy's executor costs ~0.6 ms of CPU per dispatched message
     here: the node's driver (:meth:`.drivers.Driver.spin`) runs :meth:`spin`
     instead: one wait set over these subscriptions, every queue taken raw at
-    each wake-up and ``on_ready()`` called once after; the executor only serves the node's
-    timers, services and /clock in between (every ``HOUSEKEEPING_PERIOD`` of
-    wall time). Under a plain executor (in-process tests) the same
-    subscriptions are dispatched one message at a time to the same handlers,
-    so both give the same steps. No QoS event handlers: the loop would not
-    run them.
+    each wake-up and ``on_ready()`` called once after; the executor only
+    serves the node's timers, services and /clock in between (every
+    ``HOUSEKEEPING_PERIOD`` of wall time). Under a plain executor (in-process
+    tests) the same subscriptions are dispatched one message at a time to the
+    same handlers, so both give the same steps. No QoS event handlers: the
+    loop would not run them.
 
-    ``handler(t_ns, value)`` gets each message in arrival order per topic.
-    ``on_ready()`` returns the topics the node's next step still lacks, the one
-    expected last at the end: the loop wakes only for that one and takes the
-    others along (an input that is normally early, such as a reference
+    ``handler(t_ns, value, received_ns)`` gets each message in arrival order
+    per topic (dispatched: ``received_ns`` is the callback's time).
+    ``on_ready()`` returns the topics the node's next step still lacks, the
+    one expected last at the end: the loop wakes only for that one and takes
+    the others along (an input that is normally early, such as a reference
     published ahead, costs no wake-up; a plant sample's topics cost one, not
     three). Waiting for any one lacking input cannot deadlock: it is needed,
     so it comes, and the rest is re-evaluated then. None or empty: wake for
@@ -180,14 +192,13 @@ class InputLoop:
         self._report = declare_loop_report(node) if self.record is not None else ''
         self._times = deadlines.ThreadTimes()  # the node's thread runs the loop too
         self._cpu, self._wait = self._times.read()
-        self._received_ns = 0  # arrival [ns, system clock] of the message being handled
         self._group = GatedGroup()
-        self._subs: List[Tuple[Any, Callable[[int, float], None]]] = []
+        self._subs: List[Tuple[Any, Callable[[int, float, int], None]]] = []
         self._by_topic: Dict[str, Any] = {}
 
-    def add(self, topic: str, handler: Callable[[int, float], None]) -> None:
+    def add(self, topic: str, handler: Callable[[int, float, int], None]) -> None:
         def dispatched(data: bytes) -> None:
-            handler(*decode(data))
+            handler(*decode(data), time.time_ns())
             self._on_ready()
         sub = self._node.create_subscription(
             msg_type(topic), topic, dispatched, self._qos, callback_group=self._group,
@@ -200,26 +211,22 @@ class InputLoop:
         n = 0
         for sub, handler in self._subs:
             for data, info in take_raw(sub):
-                # A handler may drain again (the estimator takes the samples along):
-                # tick() sees the arrival of the message its own handler got.
-                outer, self._received_ns = self._received_ns, info.get('received_timestamp', 0)
-                handler(*decode(data))
-                self._received_ns = outer
+                handler(*decode(data), received_ns(info))
                 n += 1
         return n
 
-    def tick(self, scheduled_ns: int) -> None:
+    def tick(self, scheduled_ns: int, arrived_ns: int) -> None:
         """
         Record a real-time step due at ``scheduled_ns`` as done now (its deadline record).
 
-        Called from the handler of the message that completed the step: the time
-        that message arrived after ``scheduled_ns`` is its publisher's lateness.
+        ``arrived_ns``: the arrival of the message that completed the step; the
+        time it arrived after ``scheduled_ns`` is its publisher's lateness.
         """
         if self.record is None:
             return
         now = time.time_ns()
         cpu, wait = self._times.read()
-        arrived = min(max(0, self._received_ns - scheduled_ns), now - scheduled_ns)
+        arrived = min(max(0, arrived_ns - scheduled_ns), now - scheduled_ns)
         self.record.tick(scheduled_ns, now, wait - self._wait, cpu - self._cpu, arrived)
         self._cpu, self._wait = cpu, wait
 

@@ -30,7 +30,6 @@ handled by ``thrust_timeout`` (real time).
 from __future__ import annotations
 
 import math
-import time
 from typing import Union
 
 from rclpy.node import Node
@@ -150,14 +149,14 @@ class PlantNode(Node):
         if self.timing is not None:  # callback time, samples published, newest stamp
             self.timing.write(timing_log.TIMER, now, published, self.t0_ns + self.j * self.t_p)
 
-    def _on_reference_start(self, t_ns: int, _z_d: float, received_ns: int = 0) -> None:
+    def _on_reference_start(self, t_ns: int, _z_d: float, received_ns: int) -> None:
         if self.t0_ns is None:
-            late = max(0, (received_ns or time.time_ns()) - t_ns) / 1e6
+            late = max(0, received_ns - t_ns) / 1e6
             self._start_world(t_ns, f'reference start, received {late:.1f} ms after it')
 
-    def _on_thrust(self, t_ns: int, u: float, received_ns: int = 0) -> None:
+    def _on_thrust(self, t_ns: int, u: float, received_ns: int) -> None:
         if self.timing is not None:
-            self.timing.write(timing_log.THRUST_IN, t_ns, received_ns or time.time_ns())
+            self.timing.write(timing_log.THRUST_IN, t_ns, received_ns)
         if self.thrust.accept(u):
             self.commands.put(t_ns, 'u', u)
 
@@ -194,7 +193,7 @@ class PlantNode(Node):
 
     # -- lockstep: step j -> j+1 once the thrust of tick_for_step(j) is in -------------
 
-    def _on_lockstep_thrust(self, t_ns: int, u: float) -> None:
+    def _on_lockstep_thrust(self, t_ns: int, u: float, _received_ns: int) -> None:
         k, rem = divmod(t_ns, self.t_c)
         if rem or k in self._thrusts:
             self.get_logger().warning(f'lockstep: ignored thrust stamped {t_ns} ns (not a new '

@@ -88,7 +88,7 @@ class TrajectoryNode(Node):
         self._start_pub.publish(encode(topics.REFERENCE_START, t0_ns, z_d0))
         self.get_logger().info(f't = 0 at stamp {topics.stamp_text(t0_ns)} s')
 
-    def _on_thrust(self, t_ns: int, _u: float) -> None:
+    def _on_thrust(self, t_ns: int, _u: float, _received_ns: int) -> None:
         k, rem = divmod(t_ns, self.t_c)
         if rem:
             self.get_logger().warning(f'lockstep: ignored thrust stamped {t_ns} ns '
