@@ -34,11 +34,11 @@ from typing import Union
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from .drivers import Driver, Lacking, Lockstep, Ready, real_time, StartGate
+from .drivers import Driver, Lacking, Lockstep, Ready, real_time
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
-from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
+from .qos import STATUS_QOS
 from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
 from .. import graph, timing_log, topics
@@ -92,10 +92,6 @@ class ControllerNode(Node):
         self.status = None
         self._reminded_ns = 0
 
-        self.thrust_publisher = self.create_publisher(
-            msg_type(topics.THRUST), topics.THRUST,
-            LOCKSTEP_LATCHED_QOS if self.lockstep else STREAM_QOS)
-        self._status_pub = self.create_publisher(String, topics.CONTROLLER_STATUS, STATUS_QOS)
         inputs = [(topic, partial(self._on_input, records, field))
                   for records in (self.states, self.refs, self.estimates)
                   for field, topic in records.topics.items()]
@@ -104,11 +100,15 @@ class ControllerNode(Node):
                                    self._lockstep_ready, self._lockstep_step,
                                    v['stall_warning'], what='control tick')
         else:
+            self.driver = real_time(self, self.t_c, inputs, self._tick, v['cpu_slice'])
+        self.thrust_publisher = self.create_publisher(
+            msg_type(topics.THRUST), topics.THRUST, self.driver.stream_qos)
+        self._status_pub = self.create_publisher(String, topics.CONTROLLER_STATUS, STATUS_QOS)
+        if not self.lockstep:
             # The first command waits for its subscribers (a command sent before the
             # recorder matched would be missing from its bag); the plant applies zero meanwhile.
-            gate = StartGate(self, [self.thrust_publisher], v['wait_for_subscribers'],
-                             v['subscriber_wait_timeout'])
-            self.driver = real_time(self, self.t_c, inputs, self._tick, gate, v['cpu_slice'])
+            self.driver.wait_for_subscribers([self.thrust_publisher], v['wait_for_subscribers'],
+                                             v['subscriber_wait_timeout'])
 
     def _on_input(self, records, field, t_ns: int, value: float, received_ns: int) -> None:
         if self.timing is not None and records is self.states:

@@ -19,10 +19,12 @@ calls it, and knows nothing of what the tick computes:
   ``_lockstep_step(k, inputs)``.
 
 Each may hold the node's first output back until its publishers have their
-subscribers (:class:`StartGate`). Every driver owns its loop: the node talks
-to the driver only (``message``, and ``align``, ``skip`` or ``tick`` where its
-driver has them), :func:`.lifecycle.run` spins the driver (:meth:`Driver.spin`)
-instead of the executor and finishes it (:meth:`Driver.finish`).
+subscribers (:meth:`Driver.wait_for_subscribers`, a :class:`StartGate`). Every
+driver owns its loop: the node talks to the driver only (``stream_qos`` for
+its streams' publishers, ``message``, and ``align``, ``skip`` or ``tick`` where
+its driver has them), :func:`.lifecycle.run` spins the driver
+(:meth:`Driver.spin`) instead of the executor and finishes it
+(:meth:`Driver.finish`).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from rclpy.clock import Clock, ClockType
 
 from .loops import DrainedInputs, EXECUTORS, InputLoop, PeriodicLoop, TimerLoop
 from .messages import make_msg, msg_type, read_msg
-from .qos import CONTROL_QOS, LOCKSTEP_LATCHED_QOS
+from .qos import CONTROL_QOS, LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from ..cdr import encode
 from ..core.params import ParameterError
 from ..core.schedule import NS
@@ -109,28 +111,41 @@ def declare_executor(node) -> str:
 
 
 def real_time(node, period_ns: int, inputs: Inputs, on_tick: Callable[[int], None],
-              gate: Optional['StartGate'] = None, cpu_slice_s: float = 0.0):
+              cpu_slice_s: float = 0.0):
     """Return the real-time driver the node's ``executor`` parameter names."""
     kind = declare_executor(node)
     if kind == 'own_loop':
-        return RealTime(node, period_ns, inputs, on_tick, gate, cpu_slice_s)
-    return StandardRealTime(node, period_ns, inputs, on_tick, gate, cpu_slice_s, kind)
+        return RealTime(node, period_ns, inputs, on_tick, cpu_slice_s)
+    return StandardRealTime(node, period_ns, inputs, on_tick, cpu_slice_s, kind)
 
 
 class Driver:
     """
     What every driver gives its node and :func:`.lifecycle.run`: it owns the node's loop.
 
-    ``message(topic, t_ns, value)`` is what the node publishes (CDR bytes on
-    the own loops); :meth:`spin` runs the node until its context shuts down,
-    :meth:`finish` reports the loop's deadline record, if it keeps one.
+    ``stream_qos`` is the QoS of the node's stream publishers (the driver's
+    mode: real time or lockstep), ``message(topic, t_ns, value)`` what the
+    node publishes (CDR bytes on the own loops); :meth:`spin` runs the node
+    until its context shuts down, :meth:`finish` reports the loop's deadline
+    record, if it keeps one.
     """
 
     message = staticmethod(encode)  # what the node publishes: CDR bytes
+    stream_qos = STREAM_QOS         # real time: reliable, volatile
 
     def __init__(self, node, loop):
         self._node = node
         self._loop = loop  # InputLoop, PeriodicLoop or TimerLoop
+        self._gate: Optional[StartGate] = None
+
+    def wait_for_subscribers(self, publishers: Sequence[Any], wanted,
+                             timeout_s: Optional[float] = None) -> None:
+        """Hold the node's first output until ``publishers`` are matched (:class:`StartGate`)."""
+        self._gate = StartGate(self._node, publishers, wanted, timeout_s)
+
+    def _held(self) -> bool:
+        """Whether the output is held still (the gate closed)."""
+        return self._gate is not None and self._gate.closed()
 
     def make_executor(self):
         """Return the executor that serves the rest of the node: rclpy's global one."""
@@ -163,16 +178,14 @@ class RealTime(_Periodic):
     """``on_tick(scheduled_ns)`` every ``period_ns`` of wall time, the inputs taken first."""
 
     def __init__(self, node, period_ns: int, inputs: Inputs,
-                 on_tick: Callable[[int], None], gate: Optional[StartGate] = None,
-                 cpu_slice_s: float = 0.0):
+                 on_tick: Callable[[int], None], cpu_slice_s: float = 0.0):
         super().__init__(node, PeriodicLoop(node, period_ns, self._tick, cpu_slice_s))
         self.inputs = DrainedInputs(node, CONTROL_QOS, inputs)
         self._on_tick = on_tick
-        self._gate = gate
 
     def _tick(self, scheduled_ns: int) -> None:
         self.inputs.drain()
-        if self._gate is not None and self._gate.closed():
+        if self._held():
             return
         self._on_tick(scheduled_ns)
 
@@ -190,12 +203,11 @@ class StandardRealTime(_Periodic):
     message = staticmethod(make_msg)  # what the node publishes: message objects
 
     def __init__(self, node, period_ns: int, inputs: Inputs,
-                 on_tick: Callable[[int], None], gate: Optional[StartGate] = None,
-                 cpu_slice_s: float = 0.0, executor_kind: str = 'events'):
+                 on_tick: Callable[[int], None], cpu_slice_s: float = 0.0,
+                 executor_kind: str = 'events'):
         super().__init__(node, TimerLoop(node, period_ns, self._tick, cpu_slice_s,
                                          executor_kind))
         self._on_tick = on_tick
-        self._gate = gate
         for topic, handler, *qos in inputs:
             node.create_subscription(msg_type(topic), topic, partial(_typed, topic, handler),
                                      qos[0] if qos else CONTROL_QOS)
@@ -205,7 +217,7 @@ class StandardRealTime(_Periodic):
         return self._loop.make_executor()
 
     def _tick(self, scheduled_ns: int) -> None:
-        if self._gate is not None and self._gate.closed():
+        if self._held():
             return
         self._on_tick(scheduled_ns)
 
@@ -238,6 +250,8 @@ class Triggered(Driver):
     def _triggered(self, t_ns: int, value: float, received_ns: int) -> None:
         self._received_ns = received_ns
         self.inputs.drain()
+        if self._held():
+            return
         self._on_trigger(t_ns, value)
 
 
@@ -266,14 +280,18 @@ class Lockstep(Driver):
     lacks.
 
     The first steps run once the node is spun (a step needs no message to come
-    first: the trajectory's first references need none) and ``gate`` is open.
+    first: the trajectory's first references need none) and its subscribers
+    are matched (:meth:`~Driver.wait_for_subscribers`, no timeout: the loop
+    cannot run without them). Its streams are latched
+    (``LOCKSTEP_LATCHED_QOS``): a node that joins late still gets every step.
     """
+
+    stream_qos = LOCKSTEP_LATCHED_QOS
 
     def __init__(self, node, inputs: Inputs, n_steps: int,
                  ready: Callable[[int], Union[Ready, Lacking]],
                  on_step: Callable[[int, Any], None],
-                 stall_warning_s: float, gate: Optional[StartGate] = None,
-                 what: str = 'step'):
+                 stall_warning_s: float, what: str = 'step'):
         super().__init__(node, InputLoop(node, LOCKSTEP_LATCHED_QOS, self._advance))
         self._ready = ready
         self._on_step = on_step
@@ -284,7 +302,6 @@ class Lockstep(Driver):
         self._lacking: List[str] = []
         for topic, handler in inputs:
             self._loop.add(topic, handler)
-        self._gate = gate
         # Polls the gate until it opens (steady: no /clock yet), then starts the steps;
         # without a gate it starts them at its first call, once the node is spun.
         self._start_timer = node.create_timer(
@@ -313,7 +330,7 @@ class Lockstep(Driver):
         return None
 
     def _start(self) -> None:
-        if self._gate is not None and self._gate.closed():
+        if self._held():
             return
         self._node.destroy_timer(self._start_timer)
         self._start_timer = None

@@ -48,7 +48,6 @@ from .drivers import Driver, Lacking, Lockstep, Ready, Triggered
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
-from .qos import LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from .records import StampedRecords
 from .. import graph, topics
 from ..cdr import encode
@@ -107,9 +106,6 @@ class EstimatorNode(Node):
         self.uses_applied = training.uses_applied_thrust(v)
         self.thrusts = StampedRecords(('u',), topics=(
             topics.THRUST_APPLIED if self.uses_applied else topics.THRUST,))
-        self._pub = self.create_publisher(
-            msg_type(topics.DISTURBANCE_ESTIMATE), topics.DISTURBANCE_ESTIMATE,
-            LOCKSTEP_LATCHED_QOS if self.lockstep else STREAM_QOS)
         inputs = [(topic, partial(_store, records, field))
                   for records in (self.samples, self.refs, self.thrusts)
                   for field, topic in records.topics.items()
@@ -121,6 +117,9 @@ class EstimatorNode(Node):
         else:
             # d_hat of tick k is due before tick k+1: one control period after t_k.
             self.driver = Triggered(self, topics.THRUST, inputs, self._tick, self.t_c)
+        self._pub = self.create_publisher(
+            msg_type(topics.DISTURBANCE_ESTIMATE), topics.DISTURBANCE_ESTIMATE,
+            self.driver.stream_qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.get_logger().info(f"estimator: {v['estimator']}")
 

@@ -36,11 +36,11 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from .drivers import Driver, Lacking, Lockstep, Ready, real_time, StartGate
+from .drivers import Driver, Lacking, Lockstep, Ready, real_time
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
-from .qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
+from .qos import CLOCK_QOS, STATUS_QOS
 from .records import StampedRecords
 from .timing import timing_log as declare_timing_log
 from .. import graph, timing_log, topics
@@ -92,32 +92,32 @@ class PlantNode(Node):
         self._sample0_due = False  # real time: sample 0 of the world not published yet
         self._timed_out = False
 
-        lockstep = v['lockstep']
-        qos = LOCKSTEP_LATCHED_QOS if lockstep else STREAM_QOS
-        self._pubs = {t: self.create_publisher(msg_type(t), t, qos)
-                      for t in SAMPLE_TOPICS + (topics.THRUST_APPLIED,)}
-        self._status_pub = self.create_publisher(String, topics.PLANT_STATUS, STATUS_QOS)
-        if lockstep:
-            self._clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
-            self._clock_due_ns = 0
+        if v['lockstep']:
             n_ticks = schedule.n_ticks(v['duration'], self.t_c)
-            n_samples = schedule.sample_for_tick(n_ticks - 1, self.t_p, self.t_c) + 1
-            self._n_steps = n_samples - 1
+            self._n_steps = schedule.sample_for_tick(n_ticks - 1, self.t_p, self.t_c)
             self._thrusts = {}  # lockstep: tick index -> commanded thrust
             self.driver = Lockstep(self, [(topics.THRUST, self._on_lockstep_thrust)],
                                    self._n_steps, self._lockstep_ready, self._lockstep_step,
                                    v['stall_warning'], what='plant step')
-            self._start_world(0, 'lockstep')
-            self._lockstep_sample(0)
-            self.get_logger().info(f'lockstep: {n_samples} samples at {v["plant_rate"]:g} Hz')
         else:
             inputs = [(topics.THRUST, self._on_thrust)]
             if v['hold_until_reference']:  # latched: a plant that joins late learns t = 0 too
                 inputs.append((topics.REFERENCE_START, self._on_reference_start, STATUS_QOS))
             self._max_catch_up = max(1, int(MAX_CATCH_UP * NS) // self.t_p)
-            gate = StartGate(self, list(self._pubs.values()),
-                             v['wait_for_subscribers'], v['subscriber_wait_timeout'])
-            self.driver = real_time(self, self.t_p, inputs, self._tick, gate, v['cpu_slice'])
+            self.driver = real_time(self, self.t_p, inputs, self._tick, v['cpu_slice'])
+        self._pubs = {t: self.create_publisher(msg_type(t), t, self.driver.stream_qos)
+                      for t in SAMPLE_TOPICS + (topics.THRUST_APPLIED,)}
+        self._status_pub = self.create_publisher(String, topics.PLANT_STATUS, STATUS_QOS)
+        if v['lockstep']:
+            self._clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
+            self._clock_due_ns = 0
+            self._start_world(0, 'lockstep')
+            self._lockstep_sample(0)
+            self.get_logger().info(
+                f'lockstep: {self._n_steps + 1} samples at {v["plant_rate"]:g} Hz')
+        else:
+            self.driver.wait_for_subscribers(list(self._pubs.values()), v['wait_for_subscribers'],
+                                             v['subscriber_wait_timeout'])
             if v['hold_until_reference']:
                 self._status(topics.PLANT_STATUS_HOLDING)
 

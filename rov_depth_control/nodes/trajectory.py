@@ -26,11 +26,11 @@ from typing import Union
 
 from rclpy.node import Node
 
-from .drivers import Driver, Lacking, Lockstep, Ready, RealTime, StartGate
+from .drivers import Driver, Lacking, Lockstep, Ready, RealTime
 from .lifecycle import run
 from .messages import msg_type
 from .params import NodeParameters
-from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
+from .qos import STATUS_QOS
 from .. import graph, topics
 from ..cdr import encode
 from ..core import schedule
@@ -57,22 +57,24 @@ class TrajectoryNode(Node):
         self.lockstep = v['lockstep']
         self.t0_ns = None  # real time: the stamp of t = 0 (None: not started)
         self._thrust_k = -1  # lockstep: the newest tick whose thrust is in
-        self._pubs = {t: self.create_publisher(
-            msg_type(t), t, LOCKSTEP_LATCHED_QOS if self.lockstep else STREAM_QOS)
-            for t in topics.REFERENCE_TOPICS}
-        self._start_pub = self.create_publisher(
-            msg_type(topics.REFERENCE_START), topics.REFERENCE_START, STATUS_QOS)
-        if self.lockstep:  # the loop cannot run without its subscribers: no timeout
-            gate = StartGate(self, self._pubs.values(), v['wait_for_subscribers'])
+        if self.lockstep:
             self.driver = Lockstep(self, [(topics.THRUST, self._on_thrust)],
                                    schedule.n_ticks(v['duration'], self.t_c),
                                    self._lockstep_ready, self._lockstep_step,
-                                   v['stall_warning'], gate, what='reference')
+                                   v['stall_warning'], what='reference')
         else:
-            gate = StartGate(self, [*self._pubs.values(), self._start_pub],
-                             [v['wait_for_subscribers']] * len(self._pubs)
-                             + [v['wait_for_start_subscribers']], v['subscriber_wait_timeout'])
-            self.driver = RealTime(self, self.t_c, [], self._tick, gate, v['cpu_slice'])
+            self.driver = RealTime(self, self.t_c, [], self._tick, v['cpu_slice'])
+        self._pubs = {t: self.create_publisher(msg_type(t), t, self.driver.stream_qos)
+                      for t in topics.REFERENCE_TOPICS}
+        self._start_pub = self.create_publisher(
+            msg_type(topics.REFERENCE_START), topics.REFERENCE_START, STATUS_QOS)
+        if self.lockstep:  # the loop cannot run without its subscribers: no timeout
+            self.driver.wait_for_subscribers(list(self._pubs.values()), v['wait_for_subscribers'])
+        else:
+            self.driver.wait_for_subscribers(
+                [*self._pubs.values(), self._start_pub],
+                [v['wait_for_subscribers']] * len(self._pubs) + [v['wait_for_start_subscribers']],
+                v['subscriber_wait_timeout'])
 
     def _tick(self, _scheduled_ns: int) -> None:
         """Real time: the reference now, stamped now; the first one is t = 0."""
