@@ -11,7 +11,7 @@ defaults, which the node declares. What derives from it:
   (:func:`subscriber_wait`): ``rov-depth sil``'s (sil/case.py) and the launch
   file's;
 * the publishers ``rov-depth sil`` waits to see (``sil.graph.PUBLISHES``);
-* the parameters each node declares (``nodes/params.NodeParameters``) and the
+* the parameters each node declares (``ros/node_parameters.NodeParameters``) and the
   names a params file may set (``core.params_file.NODE_PARAMETERS``);
 * the ``subscribes`` and ``publishes`` rows of each node's docstring table,
   which test/unit/test_graph_spec.py checks against it.
@@ -66,7 +66,7 @@ class NodeSpec(NamedTuple):
     publishes: Tuple[Endpoint, ...]
     waits: Dict[str, Wait]  # wait parameter -> what it counts
     # Its parameters besides the scenario's (core/params.py) and rclpy's use_sim_time:
-    # those nodes/params.NodeParameters declares, in order, with their ranges ...
+    # those ros/node_parameters.NodeParameters declares, in order, with their ranges ...
     parameters: Tuple[Param, ...]
     # ... and the strings the node declares itself (file names, the recorder's own)
     declared: FrozenSet[str] = frozenset()

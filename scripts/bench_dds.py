@@ -33,7 +33,7 @@ def publisher(n: int, readers: int, burst: int) -> None:
     from geometry_msgs.msg import PointStamped
 
     from rov_depth_control import cdr, topics
-    from rov_depth_control.nodes.qos import LOCKSTEP_LATCHED_QOS
+    from rov_depth_control.ros.qos import LOCKSTEP_LATCHED_QOS
     rclpy.init()
     node = rclpy.create_node('bench_dds_pub')
     pub = node.create_publisher(PointStamped, TOPIC, LOCKSTEP_LATCHED_QOS)
@@ -59,8 +59,8 @@ def publisher(n: int, readers: int, burst: int) -> None:
 def subscriber(n: int) -> None:
     from geometry_msgs.msg import PointStamped
     import rclpy
-    from rov_depth_control.nodes.qos import LOCKSTEP_LATCHED_QOS
-    from rov_depth_control.nodes.rclpy_private import SubscriptionWaitSet, take_raw
+    from rov_depth_control.ros.qos import LOCKSTEP_LATCHED_QOS
+    from rov_depth_control.ros.rclpy_private import SubscriptionWaitSet, take_raw
     rclpy.init()
     node = rclpy.create_node('bench_dds_sub')
     sub = node.create_subscription(PointStamped, TOPIC, lambda m: None, LOCKSTEP_LATCHED_QOS,

@@ -70,8 +70,8 @@ def one_round(out: Path, domain: int, args) -> dict:
     from rov_depth_control.analysis.losses import grid_losses, LOSSES_KEY
     from rov_depth_control.bag import read_info, read_series
     from rov_depth_control.core.params import load_scenario
-    from rov_depth_control.nodes.messages import msg_type
-    from rov_depth_control.nodes.qos import STREAM_QOS
+    from rov_depth_control.ros.messages import msg_type
+    from rov_depth_control.ros.qos import STREAM_QOS
     from rov_depth_control.sil.graph import PUBLISHES
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -153,8 +153,8 @@ def stop_round(out: Path, domain: int, args) -> dict:
     from rclpy.duration import Duration
     from rov_depth_control import cdr, topics
     from rov_depth_control.bag import read_info
-    from rov_depth_control.nodes.messages import msg_type
-    from rov_depth_control.nodes.qos import STREAM_QOS
+    from rov_depth_control.ros.messages import msg_type
+    from rov_depth_control.ros.qos import STREAM_QOS
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     names = list(topics.TOPICS)

@@ -117,7 +117,7 @@ def baseline_echo(out: Path) -> int:
     from geometry_msgs.msg import PointStamped, WrenchStamped
     from rclpy.executors import ExternalShutdownException
 
-    from ..nodes.qos import CONTROL_QOS, STREAM_QOS
+    from ..ros.qos import CONTROL_QOS, STREAM_QOS
     rclpy, node, executor = _init_node('bench_echo')
     pub = node.create_publisher(WrenchStamped, RT_BACK_TOPIC, STREAM_QOS)
     window = _CpuWindow()
@@ -153,8 +153,8 @@ def baseline_rt_source(rate: float, duration: float, out: Path, connect_timeout:
     from geometry_msgs.msg import PointStamped, WrenchStamped
     from rclpy.executors import ExternalShutdownException
 
-    from ..nodes.messages import ns_to_stamp
-    from ..nodes.qos import CONTROL_QOS, STREAM_QOS
+    from ..ros.messages import ns_to_stamp
+    from ..ros.qos import CONTROL_QOS, STREAM_QOS
     rclpy, node, executor = _init_node('bench_rt_source')
     pub = node.create_publisher(PointStamped, RT_OUT_TOPIC, STREAM_QOS)
     data: List[tuple] = []

@@ -34,16 +34,16 @@ from typing import Union
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from .drivers import Driver, Lacking, Lockstep, Ready, real_time
-from .lifecycle import run
-from .messages import msg_type
-from .params import NodeParameters
-from .qos import STATUS_QOS
-from .records import StampedRecords
-from .timing import timing_log as declare_timing_log
+from .input_buffers import StampedRecords
 from .. import graph, timing_log, topics
 from ..core import law, modes, plugins, schedule
 from ..core.schedule import NS
+from ..ros.drivers import Driver, Lacking, Lockstep, Ready, real_time
+from ..ros.lifecycle import run
+from ..ros.messages import msg_type
+from ..ros.node_parameters import NodeParameters
+from ..ros.qos import STATUS_QOS
+from ..ros.timing_log_param import timing_log as declare_timing_log
 
 # The status of a tick whose law raised: zero thrust, as for a non-finite command.
 SAFE_LAW_FAILED = 'safe: law failed'

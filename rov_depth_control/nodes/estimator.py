@@ -44,16 +44,16 @@ from typing import Union
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from .drivers import Driver, Lacking, Lockstep, Ready, Triggered
-from .lifecycle import run
-from .messages import msg_type
-from .params import NodeParameters
-from .records import StampedRecords
+from .input_buffers import StampedRecords
 from .. import graph, topics
 from ..cdr import encode
 from ..core import estimators, plugins, schedule, training
 from ..core.schedule import NS
 from ..core.trajectory import Reference
+from ..ros.drivers import Driver, Lacking, Lockstep, Ready, Triggered
+from ..ros.lifecycle import run
+from ..ros.messages import msg_type
+from ..ros.node_parameters import NodeParameters
 
 _OTHERS = ('estimator_thrust', 'mass', 'lambda', 'plant_rate', 'control_rate', 'duration')
 

@@ -36,19 +36,19 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from .drivers import Driver, Lacking, Lockstep, Ready, real_time
-from .lifecycle import run
-from .messages import msg_type
-from .params import NodeParameters
-from .qos import CLOCK_QOS, STATUS_QOS
-from .records import StampedRecords
-from .timing import timing_log as declare_timing_log
+from .input_buffers import StampedRecords
 from .. import graph, timing_log, topics
 from ..cdr import encode_clock
 from ..core import schedule, variations
 from ..core.plant import Plant, PlantParams
 from ..core.schedule import NS
 from ..core.sensors import DepthSensor
+from ..ros.drivers import Driver, Lacking, Lockstep, Ready, real_time
+from ..ros.lifecycle import run
+from ..ros.messages import msg_type
+from ..ros.node_parameters import NodeParameters
+from ..ros.qos import CLOCK_QOS, STATUS_QOS
+from ..ros.timing_log_param import timing_log as declare_timing_log
 
 SCENARIO = ('mass', 'drag_coefficient', 'plant_mass_scale', 'plant_drag_scale',
             'external_force', 'payload_force', 'payload_pickup_time', 'payload_drop_time',

@@ -49,10 +49,11 @@ beside it, ``<bag_path>.1``, ``.2``, ...; the one before is never touched (a
 killed recorder's is made readable by ``rov-depth bag-repair``).
 
 The bag is finalized on SIGINT and SIGTERM (they end ``spin``; the node's
-destruction in :func:`.lifecycle.run`'s ``finally`` closes the bag), after
-taking what is still queued. A signal that comes while a drain takes and
-writes messages is handled when the drain ends (:class:`.recording.HeldSignals`):
-raised between a take and its write, it would lose the message taken.
+destruction in :func:`rov_depth_control.ros.lifecycle.run`'s ``finally``
+closes the bag), after taking what is still queued. A signal that comes while
+a drain takes and writes messages is handled when the drain ends
+(:class:`.recorder_setup.HeldSignals`): raised between a take and its write,
+it would lose the message taken.
 
 The bag's filesystem is watched (:mod:`rov_depth_control.bag.writer`): once
 only ``keep_free`` bytes beside the room to finalize the bag would be left,
@@ -80,17 +81,17 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import qos_policy_name_from_kind
 
-from .lifecycle import run
-from .loops import DrainedGroup
-from .qos import STREAM_QOS
-from .rclpy_private import parameter_overrides, RCLError, take_raw
-from .recording import (declare_parameters, HeldSignals, message_class_of, next_bag_path,
-                        plain, PolledEvents, qos_profile_dict, subscription_qos)
+from .recorder_setup import (declare_parameters, HeldSignals, message_class_of, next_bag_path,
+                             plain, PolledEvents, qos_profile_dict, subscription_qos)
 from ..analysis.losses import loss_phrases, LOSSES_KEY, StampTally, topic_losses
 from ..bag import BagWriteError, FULL_EXIT_CODE, STOPPED_KEY
 from ..bag.reader import SCENARIO_KEY
 from ..bag.writer import BagWriter
 from ..core import params as core_params
+from ..ros.lifecycle import run
+from ..ros.loops import DrainedGroup
+from ..ros.qos import STREAM_QOS
+from ..ros.rclpy_private import parameter_overrides, RCLError, take_raw
 
 # What asking the graph raises once the context is shut down (SIGINT/SIGTERM).
 _GRAPH_ERRORS = (RCLError, InvalidHandle)

@@ -16,11 +16,11 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 from rclpy.event_handler import QoSSubscriptionEventType, UnsupportedEventTypeError
 from rclpy.qos import QoSProfile
 
-from .qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
-from .rclpy_private import destroy_event, subscription_event, take_event
 from .. import topics
 from ..bag.writer import DEFAULT_FLUSH_INTERVAL, DEFAULT_KEEP_FREE, qos_dict
 from ..core.params import ParameterError
+from ..ros.qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
+from ..ros.rclpy_private import destroy_event, subscription_event, take_event
 
 DEFAULT_DRAIN_PERIOD = 0.05  # [s]
 # The recorder's queue per stream in real time: 20 s of the 500 Hz stream. A reader's
@@ -156,10 +156,10 @@ class HeldSignals:
     """
     SIGINT and SIGTERM held while the recorder takes messages and writes them.
 
-    The node's life cycle (:func:`.lifecycle.run`) turns them into
-    KeyboardInterrupt, which Python raises wherever it runs: between a take
-    and the write of the message it took, that message is gone (taken from
-    the middleware, so acknowledged to its writer and counted nowhere), and
+    The node's life cycle (:func:`rov_depth_control.ros.lifecycle.run`) turns
+    them into KeyboardInterrupt, which Python raises wherever it runs: between
+    a take and the write of the message it took, that message is gone (taken
+    from the middleware, so acknowledged to its writer and counted nowhere), and
     the final drain records the rest: one message missing in the middle of
     the stream. Held, the signal's handler runs once the drain has written all
     it took. Installed from the main thread only (elsewhere Python refuses

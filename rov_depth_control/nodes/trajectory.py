@@ -26,16 +26,16 @@ from typing import Union
 
 from rclpy.node import Node
 
-from .drivers import Driver, Lacking, Lockstep, Ready, RealTime
-from .lifecycle import run
-from .messages import msg_type
-from .params import NodeParameters
-from .qos import STATUS_QOS
 from .. import graph, topics
 from ..cdr import encode
 from ..core import schedule
 from ..core.schedule import LOCKSTEP_REFERENCE_AHEAD, NS
 from ..core.trajectory import reference, TrajectoryParams
+from ..ros.drivers import Driver, Lacking, Lockstep, Ready, RealTime
+from ..ros.lifecycle import run
+from ..ros.messages import msg_type
+from ..ros.node_parameters import NodeParameters
+from ..ros.qos import STATUS_QOS
 
 SCENARIO = ('trajectory', 'trajectory_amplitude', 'trajectory_period', 'setpoint_times',
             'setpoint_depths', 'reference_bandwidth', 'control_rate', 'duration')

@@ -4,8 +4,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 # The graph's streams: publishers offer reliable delivery with 4 s of the 500 Hz
 # stream in their history, and the recorder subscribes with this profile (its queue
-# deeper: nodes/recording.py), so that it misses nothing even when it is held up by a
-# process start-up, and a message its transport dropped is still there when Fast DDS's
+# deeper: nodes/recorder_setup.py), so that it misses nothing even when it is held up
+# by a process start-up, and a message its transport dropped is still there when Fast DDS's
 # default heartbeat (every 3 s, outside `rov-depth sil`'s profile) asks for it again.
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                         reliability=ReliabilityPolicy.RELIABLE,

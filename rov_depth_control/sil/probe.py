@@ -109,7 +109,7 @@ class GraphProbe:
         from rclpy.context import Context
         from rclpy.signals import SignalHandlerOptions
 
-        from ..nodes.qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
+        from ..ros.qos import LOCKSTEP_LATCHED_QOS, STATUS_QOS, STREAM_QOS
 
         self.domain_id = domain_id
         self.keep = keep  # samples each watch keeps (None: all)
@@ -131,7 +131,7 @@ class GraphProbe:
 
     def add_watch(self, topic: str, qos=None) -> TopicWatch:
         """Watch a stamped topic: its stamps, values and sequence numbers."""
-        from ..nodes.qos import STREAM_QOS
+        from ..ros.qos import STREAM_QOS
         known = topics.STAMPED_TOPICS
         type_name = known[topic][0] if topic in known else _OTHER_TOPIC_TYPE
         w = self.watches[topic] = TopicWatch(self.keep)
@@ -148,7 +148,7 @@ class GraphProbe:
         """Log a std_msgs/String topic as (time.monotonic(), text) in ``statuses[topic]``."""
         from rclpy.qos import QoSProfile
 
-        from ..nodes.qos import STATUS_QOS
+        from ..ros.qos import STATUS_QOS
 
         # Latched like the publisher, but a deep queue: no status change is missed
         # between two polls.
@@ -165,7 +165,7 @@ class GraphProbe:
 
     def poll(self) -> int:
         """Take every message waiting on every subscription; returns how many."""
-        from ..nodes.rclpy_private import take_raw
+        from ..ros.rclpy_private import take_raw
         n = 0
         for sub, handle in self._subs:
             for data, info in take_raw(sub):

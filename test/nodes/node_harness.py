@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from rov_depth_control import topics
-from rov_depth_control.nodes.messages import make_msg, msg_type, read_msg
+from rov_depth_control.ros.messages import make_msg, msg_type, read_msg
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 DEADLINE_SLACK = 3.0
@@ -124,7 +124,7 @@ class Probe(Node):
 
     def listen_status(self, topic: str = topics.CONTROLLER_STATUS) -> None:
         from std_msgs.msg import String
-        from rov_depth_control.nodes.qos import STATUS_QOS
+        from rov_depth_control.ros.qos import STATUS_QOS
         self.create_subscription(String, topic,
                                  lambda msg: self.status.append((time.monotonic(), msg.data)),
                                  STATUS_QOS)
@@ -141,7 +141,7 @@ class Probe(Node):
     def publish(self, topic: str, t_ns: int, value: float) -> None:
         pub = self._pubs.get(topic)
         if pub is None:
-            from rov_depth_control.nodes.qos import STREAM_QOS
+            from rov_depth_control.ros.qos import STREAM_QOS
             pub = self._pubs[topic] = self.create_publisher(msg_type(topic), topic,
                                                             STREAM_QOS)
         pub.publish(make_msg(topic, t_ns, value))

@@ -1,4 +1,4 @@
-"""The nodes' own loops (nodes/loops.py): PeriodicLoop's timing contract."""
+"""The nodes' own loops (ros/loops.py): PeriodicLoop's timing contract."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from node_harness import graph
 import numpy as np
 import rclpy
 
-from rov_depth_control.nodes.loops import PeriodicLoop
+from rov_depth_control.ros.loops import PeriodicLoop
 
 PERIOD = 5_000_000  # [ns], the controller's 200 Hz
 

@@ -17,8 +17,8 @@ from rov_depth_control.core.trajectory import Reference
 from rov_depth_control.nodes.controller import ControllerNode
 from rov_depth_control.nodes.estimator import EstimatorNode
 from rov_depth_control.nodes.plant import PlantNode
-from rov_depth_control.nodes.qos import STREAM_QOS
 from rov_depth_control.nodes.trajectory import TrajectoryNode
+from rov_depth_control.ros.qos import STREAM_QOS
 from std_srvs.srv import Trigger
 
 # Rates below the paper's keep the shared single-threaded executor ahead of the clock.

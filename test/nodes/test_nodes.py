@@ -15,10 +15,10 @@ from rov_depth_control.core import params, simulation
 from rov_depth_control.core.schedule import NS, period_ns
 from rov_depth_control.nodes.controller import ControllerNode
 from rov_depth_control.nodes.estimator import EstimatorNode
-from rov_depth_control.nodes.messages import make_msg, msg_type, stamp_to_ns
 from rov_depth_control.nodes.plant import PlantNode
-from rov_depth_control.nodes.qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, STREAM_QOS
 from rov_depth_control.nodes.trajectory import TrajectoryNode
+from rov_depth_control.ros.messages import make_msg, msg_type, stamp_to_ns
+from rov_depth_control.ros.qos import CLOCK_QOS, LOCKSTEP_LATCHED_QOS, STREAM_QOS
 
 # Real-time runs share one Python executor between all nodes: rates below the
 # paper's 500/200 Hz keep it ahead of the wall clock on a loaded 2-core machine.

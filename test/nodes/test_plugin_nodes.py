@@ -19,7 +19,7 @@ from rov_depth_control.core.estimators import make_estimator
 from rov_depth_control.core.trajectory import Reference
 from rov_depth_control.nodes.controller import ControllerNode, SAFE_LAW_FAILED
 from rov_depth_control.nodes.estimator import EstimatorNode
-from rov_depth_control.nodes.qos import STREAM_QOS
+from rov_depth_control.ros.qos import STREAM_QOS
 
 RATES = {'plant_rate': 50.0, 'control_rate': 25.0}
 T0, TC = 10**9, 40_000_000  # ticks at 25 Hz

@@ -1,5 +1,5 @@
 """
-The rclpy internals of nodes/rclpy_private.py still there and still working.
+The rclpy internals of ros/rclpy_private.py still there and still working.
 
 Each test uses one of them for real, in a context and domain of its own
 (node_harness.graph): when an rclpy release moves or changes one, a test here
@@ -19,10 +19,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from rov_depth_control import topics
 from rov_depth_control.cdr import decode, encode
-from rov_depth_control.nodes import rclpy_private
-from rov_depth_control.nodes.loops import DrainedGroup
-from rov_depth_control.nodes.messages import msg_type
-from rov_depth_control.nodes.qos import STREAM_QOS
+from rov_depth_control.ros import rclpy_private
+from rov_depth_control.ros.loops import DrainedGroup
+from rov_depth_control.ros.messages import msg_type
+from rov_depth_control.ros.qos import STREAM_QOS
 from rov_depth_control.sil.processes import wait_until
 
 TOPIC = topics.DEPTH

@@ -28,9 +28,9 @@ from rov_depth_control.bag import read_info, read_series
 from rov_depth_control.bag.reader import read_scenario, read_statuses, SCENARIO_KEY
 from rov_depth_control.bag.repair import scan_mcap, ScanResult
 from rov_depth_control.core.params import load_scenario
-from rov_depth_control.nodes.messages import make_msg, msg_type, ns_to_stamp
-from rov_depth_control.nodes.qos import STREAM_QOS
 from rov_depth_control.nodes.recorder import CUSTOM_PREFIX, Recorder
+from rov_depth_control.ros.messages import make_msg, msg_type, ns_to_stamp
+from rov_depth_control.ros.qos import STREAM_QOS
 from rov_depth_control.sil.bags import bag_sequences
 from rov_depth_control.sil.dds import loopback_environment
 from rov_depth_control.sil.graph import PUBLISHES
@@ -148,7 +148,7 @@ def test_records_exactly_what_was_published(tmp_path):
 
 def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
     from std_msgs.msg import String
-    from rov_depth_control.nodes.qos import STATUS_QOS
+    from rov_depth_control.ros.qos import STATUS_QOS
     from rclpy.qos import DurabilityPolicy
     n, t0 = 5, 9 * NS
     bag_dir = tmp_path / 'bag'
@@ -171,7 +171,7 @@ def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
         assert rec._subs[topics.THRUST_APPLIED].qos_profile.durability == \
             DurabilityPolicy.VOLATILE
         # 20 s of the 500 Hz stream before a starved recorder's queue drops its oldest.
-        from rov_depth_control.nodes.recording import RECORD_QUEUE_DEPTH
+        from rov_depth_control.nodes.recorder_setup import RECORD_QUEUE_DEPTH
         assert rec._subs[topics.DEPTH].qos_profile.depth == RECORD_QUEUE_DEPTH == 10000
         assert g.spin_until(lambda: rec.bag.counts.get(topics.CONTROLLER_STATUS) == 1, 15), \
             'the latched status was not recorded'
@@ -200,7 +200,7 @@ def test_records_the_whole_graph_by_default_the_latched_status_too(tmp_path):
 
 def test_log_time_is_ros_time_under_use_sim_time(tmp_path):
     from rosgraph_msgs.msg import Clock
-    from rov_depth_control.nodes.qos import CLOCK_QOS
+    from rov_depth_control.ros.qos import CLOCK_QOS
     n, sim_ns = 5, 1000 * NS + 250
     bag_dir = tmp_path / 'bag'
     with graph() as g:
@@ -364,8 +364,8 @@ import json, time
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rov_depth_control import topics
-from rov_depth_control.nodes.messages import msg_type
-from rov_depth_control.nodes.qos import STREAM_QOS
+from rov_depth_control.ros.messages import msg_type
+from rov_depth_control.ros.qos import STREAM_QOS
 rclpy.init()
 node = rclpy.create_node('dispatching_subscriber')
 seen = []
@@ -475,9 +475,9 @@ from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 from rov_depth_control import topics
-from rov_depth_control.nodes.messages import make_msg, msg_type
-from rov_depth_control.nodes.qos import STATUS_QOS, STREAM_QOS
-from rov_depth_control.nodes.rclpy_private import take_raw
+from rov_depth_control.ros.messages import make_msg, msg_type
+from rov_depth_control.ros.qos import STATUS_QOS, STREAM_QOS
+from rov_depth_control.ros.rclpy_private import take_raw
 recorder, changes, n = map(int, sys.argv[1:])
 rclpy.init()
 node = rclpy.create_node('status_talker')

@@ -12,10 +12,10 @@ from rov_depth_control import topics
 from rov_depth_control.core.plant import Plant, PlantParams
 from rov_depth_control.core.schedule import NS, period_ns
 from rov_depth_control.core.sensors import DepthSensor
-from rov_depth_control.nodes.params import scenario_defaults
 from rov_depth_control.nodes.plant import PlantNode
-from rov_depth_control.nodes.qos import STREAM_QOS
 from rov_depth_control.nodes.trajectory import TrajectoryNode
+from rov_depth_control.ros.node_parameters import scenario_defaults
+from rov_depth_control.ros.qos import STREAM_QOS
 
 # Low rates keep one Python executor ahead of the wall clock on a loaded machine;
 # a 2 s wave makes any offset between the world's clock and t = 0 show in d.

@@ -91,7 +91,7 @@ def foreign_node(domain_id):
 def test_nonfinite_thrust_leaves_the_plant_finite(graph):
     from geometry_msgs.msg import WrenchStamped
 
-    from rov_depth_control.nodes.qos import STREAM_QOS
+    from rov_depth_control.ros.qos import STREAM_QOS
     cr = graph
     probe = cr.probe
     watched = [probe.watches[t] for t in (topics.DEPTH, topics.VELOCITY, topics.ACCELERATION,

@@ -18,8 +18,8 @@ from rclpy.node import Node
 
 from rov_depth_control import topics
 from rov_depth_control.core.params import SPECS
-from rov_depth_control.nodes.messages import msg_type
-from rov_depth_control.nodes.qos import STREAM_QOS
+from rov_depth_control.ros.messages import msg_type
+from rov_depth_control.ros.qos import STREAM_QOS
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent

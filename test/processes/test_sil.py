@@ -195,7 +195,7 @@ def test_grid_check_finds_gaps_and_duplicates():
 def test_probe_parses_what_rclpy_serializes(topic, frame):
     from rclpy.serialization import serialize_message
 
-    from rov_depth_control.nodes.messages import make_msg
+    from rov_depth_control.ros.messages import make_msg
     msg = make_msg(topic, 12 * 10**9 + 345, -0.125)
     msg.header.frame_id = frame
     assert cdr.decode(serialize_message(msg)) == (12 * 10**9 + 345, -0.125)

@@ -10,7 +10,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 
 from rov_depth_control import cdr, topics
-from rov_depth_control.nodes.messages import make_msg, msg_type, ns_to_stamp
+from rov_depth_control.ros.messages import make_msg, msg_type, ns_to_stamp
 
 STAMPS_VALUES = [(0, 0.0), (12 * 10**9 + 345, -0.125), (2**31 * 10**9 - 1, 1e300),
                  (5, math.inf), (7 * 10**9, -math.inf)]

@@ -11,7 +11,9 @@ import pytest
 from rov_depth_control import topics
 
 ROOT = Path(__file__).resolve().parents[2]
-NODE_MODULES = sorted((ROOT / 'rov_depth_control' / 'nodes').glob('*.py'))
+# The nodes and the plumbing they run on (ros/: the QoS, loops and drivers name topics too).
+NODE_MODULES = sorted([*(ROOT / 'rov_depth_control' / 'nodes').glob('*.py'),
+                       *(ROOT / 'rov_depth_control' / 'ros').glob('*.py')])
 DOCS = [ROOT / 'README.md', *sorted((ROOT / 'docs').glob('*.md'))]
 
 # A name: path characters, '*' patterns and {a,b} groups; a comma outside braces ends it.
