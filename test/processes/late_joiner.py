@@ -20,6 +20,8 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
+from rov_depth_control import topics
+
 # How long a blinking subscriber waits for its first message. A joiner's initial
 # announcements reach only the first few participant ids (Fast DDS's default
 # initial peers); a graph participant beyond them discovers the joiner from its own
@@ -60,8 +62,8 @@ def _subscriber(node, executor):
 
     def on_msg(_msg):
         count[0] += 1
-    node.create_subscription(PointStamped, '/rov/depth', on_msg, 10)
-    node.create_subscription(WrenchStamped, '/rov/thrust', on_msg, 10)
+    node.create_subscription(PointStamped, topics.DEPTH, on_msg, 10)
+    node.create_subscription(WrenchStamped, topics.THRUST, on_msg, 10)
     return lambda: count[0]
 
 

@@ -29,7 +29,7 @@ import time
 
 import pytest
 
-from rov_depth_control import deadlines
+from rov_depth_control import deadlines, topics
 from rov_depth_control.sil.dds import PROFILE_ENV
 from rov_depth_control.sil.graph import PUBLISHES
 from rov_depth_control.sil.processes import find_run_processes
@@ -211,7 +211,7 @@ def test_a_stalled_plant_makes_the_case_degraded_exit_3(tmp_path):
         'deadlines']['loops_in_window']['plant']
     machine_ns = plant_rec['largest_late_cpu_wait_ns'] + plant_rec['largest_late_steal_ns']
     assert plant_rec['largest_blocked_ns'] >= 0.25 * deadlines.NS - machine_ns, plant_rec
-    assert '/rov/depth lost 0.' in status, status
+    assert f'{topics.DEPTH} lost 0.' in status, status
     md = (out / 'table1.md').read_text()
     assert '†' in md and f'† Conventional FL: {status}' in md
     assert 'rov-depth sil: degraded' in text

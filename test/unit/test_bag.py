@@ -184,14 +184,15 @@ FULL_DISK_CHILD = textwrap.dedent("""
     import resource, signal, sys, time
     sys.path[:0] = [sys.argv[2]]
     from test_bag import make_cdr
+    from rov_depth_control import topics
     from rov_depth_control.bag import BagWriteError, BagWriter
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # the write fails with EFBIG instead
     resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
     bag = BagWriter(sys.argv[1], flush_interval=0.05, compression='none')
-    bag.add_topic('/rov/depth', 'geometry_msgs/msg/PointStamped')
+    bag.add_topic(topics.DEPTH, 'geometry_msgs/msg/PointStamped')
     try:
         for i in range(100000):
-            bag.write('/rov/depth', make_cdr('/rov/depth', i, float(i)), time.time_ns())
+            bag.write(topics.DEPTH, make_cdr(topics.DEPTH, i, float(i)), time.time_ns())
             if i % 500 == 0:
                 bag.flush()
         bag.close()
@@ -216,14 +217,15 @@ CRASH_CHILD = textwrap.dedent("""
     import os, sys, time
     sys.path[:0] = [sys.argv[4]]
     from test_bag import make_cdr
+    from rov_depth_control import topics
     from rov_depth_control.bag import BagWriter
     bag_dir, interval, counter = sys.argv[1], float(sys.argv[2]), sys.argv[3]
     fd = os.open(counter, os.O_WRONLY | os.O_CREAT)
     bag = BagWriter(bag_dir, flush_interval=interval)
-    bag.add_topic('/rov/depth', 'geometry_msgs/msg/PointStamped')
+    bag.add_topic(topics.DEPTH, 'geometry_msgs/msg/PointStamped')
     i = 0
     while True:
-        bag.write('/rov/depth', make_cdr('/rov/depth', i * 1_000_000, float(i)), time.time_ns())
+        bag.write(topics.DEPTH, make_cdr(topics.DEPTH, i * 1_000_000, float(i)), time.time_ns())
         i += 1
         os.pwrite(fd, b'%12d' % i, 0)  # messages handed to the writer (survives SIGKILL)
         if i == 400:

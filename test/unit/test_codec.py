@@ -30,7 +30,7 @@ def test_encode_is_the_message_rclpy_would_send(topic, t_ns, value):
 
 
 def test_decode_reads_nan_any_frame_and_big_endian():
-    msg = make_msg('/rov/thrust', 3 * 10**9 + 7, math.nan)
+    msg = make_msg(topics.THRUST, 3 * 10**9 + 7, math.nan)
     msg.header.frame_id = 'a_much_longer_frame_id_of_a_real_vehicle'
     t_ns, value = cdr.decode(serialize_message(msg))
     assert t_ns == 3 * 10**9 + 7 and math.isnan(value)

@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from rov_depth_control import deadlines
+from rov_depth_control import deadlines, topics
 
 MS = 1_000_000
 PERIOD = 2 * MS  # the plant's 500 Hz
@@ -119,8 +119,8 @@ def test_sil_summary_says_how_much_of_the_latest_tick_was_steal():
     from rov_depth_control.sil.checks import deadline_summary
     loops = {'plant': {'largest_late_ns': 6_900 * MS, 'largest_late_steal_ns': 6_850 * MS}}
     run_doc = {'cases': {'none': {'status': 'ok', 'deadlines': {
-        'streams': {'/rov/depth': {'gap_s': 0.002, 'at_s': 0.0, 'periods': 1.0}},
+        'streams': {topics.DEPTH: {'gap_s': 0.002, 'at_s': 0.0, 'periods': 1.0}},
         'loops': loops}}}}
     assert deadline_summary(run_doc) == [
-        'sil none: largest gap /rov/depth 2.0 ms (1.0 periods) at t = 0.00 s, latest tick '
+        f'sil none: largest gap {topics.DEPTH} 2.0 ms (1.0 periods) at t = 0.00 s, latest tick '
         "plant 6900.0 ms late (6850.0 ms of it the hypervisor's steal)"]

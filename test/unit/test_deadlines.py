@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from rov_depth_control import deadlines
+from rov_depth_control import deadlines, topics
 from rov_depth_control.analysis.report import markdown
 from rov_depth_control.analysis.series import Series
 
@@ -49,43 +49,45 @@ def test_stream_gaps_include_the_window_edges():
 
 def test_verdict_names_what_was_late():
     start = 10 * 1_000_000_000
-    gaps = {'/rov/depth': {'gap_s': 0.336, 'at_s': 0.0, 'periods': 168, 'count': 1},
-            '/rov/thrust': {'gap_s': 0.02, 'at_s': 3.0, 'periods': 4, 'count': 1}}
+    gaps = {topics.DEPTH: {'gap_s': 0.336, 'at_s': 0.0, 'periods': 168, 'count': 1},
+            topics.THRUST: {'gap_s': 0.02, 'at_s': 3.0, 'periods': 4, 'count': 1}}
     loops = {'plant': {'largest_late_ns': 120 * MS, 'largest_late_at_ns': start + 3_100 * MS,
                        'skips': [(start, 336 * MS)]},
              'controller': {'largest_late_ns': 12 * MS, 'largest_late_at_ns': start, 'skips': []},
              'trajectory': None}
     assert deadlines.verdict(gaps, loops, start) == [
-        '/rov/depth lost 0.336 s at t = 0.00 s', 'plant loop 0.120 s late at t = 3.10 s',
+        f'{topics.DEPTH} lost 0.336 s at t = 0.00 s', 'plant loop 0.120 s late at t = 3.10 s',
         'plant skipped 0.336 s at t = 0.00 s']
-    assert deadlines.verdict({'/rov/thrust': gaps['/rov/thrust']}, {}, start) == []
+    assert deadlines.verdict({topics.THRUST: gaps[topics.THRUST]}, {}, start) == []
 
 
 def test_table_marks_every_cell_of_a_degraded_case():
     result = {'cases': {'none': {'u_mse': 13.4, 'z_err_mse': 0.0109},
                         'perceptron': {'u_mse': 20.6, 'z_err_mse': 0.0078}},
               'paper': {}, 'source': 'sil',
-              'case_status': {'none': 'ok', 'perceptron': 'degraded: /rov/depth lost 0.336 s'}}
+              'case_status': {'none': 'ok',
+                              'perceptron': f'degraded: {topics.DEPTH} lost 0.336 s'}}
     md = markdown(result)
     rows = [line for line in md.splitlines() if line.startswith('| Control') or
             line.startswith('| Position')]
     assert all(r.count('†') == 1 and '20.6 †' in r or '0.0078 †' in r for r in rows)
-    assert "† Rosenblatt's perceptron: degraded: /rov/depth lost 0.336 s" in md
+    assert f"† Rosenblatt's perceptron: degraded: {topics.DEPTH} lost 0.336 s" in md
 
 
 def test_sil_states_each_cases_largest_gap_and_latest_tick():
     from rov_depth_control.sil.checks import deadline_summary
     run_doc = {'cases': {'none': {'status': 'ok', 'deadlines': {
-        'streams': {'/rov/depth': {'gap_s': 0.002, 'at_s': 0.0, 'periods': 1.0},
-                    '/rov/thrust': {'gap_s': 0.0123, 'at_s': 3.25, 'periods': 2.46}},
+        'streams': {topics.DEPTH: {'gap_s': 0.002, 'at_s': 0.0, 'periods': 1.0},
+                    topics.THRUST: {'gap_s': 0.0123, 'at_s': 3.25, 'periods': 2.46}},
         'loops': {'plant': {'largest_late_ns': 4_100_000}, 'controller': None}}},
         'rbf_gd': {'status': 'degraded: x', 'deadlines': {
-            'streams': {'/rov/depth': {'gap_s': 0.336, 'at_s': 0.0, 'periods': 168.0}},
+            'streams': {topics.DEPTH: {'gap_s': 0.336, 'at_s': 0.0, 'periods': 168.0}},
             'loops': {}}}}}
     assert deadline_summary(run_doc) == [
-        'sil none: largest gap /rov/thrust 12.3 ms (2.5 periods) at t = 3.25 s, latest tick '
+        f'sil none: largest gap {topics.THRUST} 12.3 ms (2.5 periods) at t = 3.25 s, latest tick '
         'plant 4.1 ms late',
-        'sil rbf_gd: largest gap /rov/depth 336.0 ms (168.0 periods) at t = 0.00 s - degraded: x']
+        f'sil rbf_gd: largest gap {topics.DEPTH} 336.0 ms (168.0 periods) at t = 0.00 s '
+        '- degraded: x']
     # The window's records when present, and a window with no tick late by a period.
     run_doc['cases']['none']['deadlines']['loops_in_window'] = {
         'plant': {'largest_late_ns': 0}, 'controller': None}

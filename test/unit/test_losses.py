@@ -98,5 +98,5 @@ def test_a_sil_case_with_a_message_lost_is_not_ok(tmp_path):
     losses = case_losses(read_series(tmp_path / 'bag'), read_info(tmp_path / 'bag').custom_data,
                          0, 100 * 2_000_000)
     assert loss_phrases(losses, grid=False) == [
-        '/rov/depth lost 1 message (sequence gaps 1)']
+        f'{topics.DEPTH} lost 1 message (sequence gaps 1)']
     assert losses[topics.DEPTH]['grid']['gaps'] == [{'at_s': 0.1, 'missing': 1}]
