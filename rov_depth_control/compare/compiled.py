@@ -28,15 +28,14 @@ cache (about 0.8 s with numba's import).
 from __future__ import annotations
 
 import hashlib
-import math
 import resource
 import time
 from typing import Any, Dict, Mapping, Tuple
 
 import numpy as np
 
-from . import engine, shared_draws
-from .kernels import (ESTIMATORS, fly_block, LAWS, read, RUN, standard_normals, STATE, SUMS,
+from . import engine, metrics, shared_draws
+from .kernels import (ESTIMATORS, fly_block, LAWS, read, RUN, standard_normals, STATE,
                       transpose_scaled)
 from .lanes import LAW_STATE_ROWS, MAX_UNKNOWNS, padded, TABLES
 from .subset import sized
@@ -190,20 +189,6 @@ def _references(tp_, grid: Grid) -> np.ndarray:
         [trajectory.reference(k * grid.t_c / NS, tp_) for k in range(grid.n_ticks)]).T)
 
 
-def _tick_flags(obs, grid: Grid) -> np.ndarray:
-    """Return the metrics' per-tick flags: interval, settled, recovery interval, in its window."""
-    t_c_s = grid.t_c / NS
-    flags = np.zeros((4, grid.n_ticks), dtype=np.int64)
-    for k in range(grid.n_ticks):
-        t = k * t_c_s
-        i = obs.settling.index(t)
-        flags[0, k], flags[1, k] = i, t >= obs.events[i] + engine.SETTLE_WINDOW
-        r = obs.recovery.index(t)
-        flags[2, k] = r
-        flags[3, k] = r >= 0 and t < obs.recovery.events[r] + engine.SETTLE_WINDOW
-    return flags
-
-
 def _timed_force(pp, grid: Grid) -> np.ndarray:
     """Return F_ext's timed parts at every plant sample: the payload's, the waves' [N]."""
     timed = np.zeros((2, grid.n_samples))
@@ -243,7 +228,6 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     """(metrics, trace, plant steps) of ``values`` on ``seeds``; metrics None: refused."""
     B = len(seeds)
     grid = Grid(values)
-    obs = engine.MetricsObserver(values, B, keep_trace)
     run, tables = _packed(values, B)
     r = run[0]
     draws = _remembered('draws', tuple(seeds.tolist()), lambda: variations.unit_draws(seeds))
@@ -265,11 +249,11 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     t_c_s = grid.t_c / NS
     tp_ = trajectory.TrajectoryParams.from_values(values)
     ticks = _remembered('ticks', (tp_, grid.t_c, n_ticks), lambda: _references(tp_, grid))
-    flags = _remembered('flags', (obs.events, obs.recovery.events, grid.t_c, n_ticks),
-                        lambda: _tick_flags(obs, grid))
-    obs.settled_ticks = int(flags[1].sum())
-    obs.recovery.ticks_in_window = [int(((flags[2] == i) & (flags[3] == 1)).sum())
-                                    for i in range(len(obs.recovery.events))]
+    events = tp_.events()
+    steps = engine.disturbance_steps(values)
+    flags = _remembered('flags', (events, steps, grid.t_c, n_ticks), lambda: metrics.tick_flags(
+        events, steps, engine.SETTLE_WINDOW, t_c_s, n_ticks))
+    obs = engine.MetricsObserver(values, B, keep_trace, flags)
     timed = _remembered('timed', (pp.payload_force, pp.payload_pickup_time, pp.payload_drop_time,
                                   pp.wave_force_amplitude, pp.wave_period, grid.dt, n_samples),
                         lambda: _timed_force(pp, grid))
@@ -286,11 +270,8 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     rows = np.zeros((window, n_w + 1, lanes_p) if pinv else (1, 1, 1))
     normal = np.zeros((n_w, n_w + 1, lanes_p) if pinv else (1, 1, 1))  # the window's sums
     law_state = np.zeros((LAW_STATE_ROWS, lanes_p))  # the law's RUN_STATE (lanes.law_step)
-    sums = np.zeros((len(SUMS), B))
     n_settle, n_recover = len(obs.events), len(obs.recovery.events)
     r['trace_on'], r['n_settle'], r['n_recover'] = keep_trace, n_settle, n_recover
-    last_out = np.full((n_settle + n_recover, B), -math.inf)
-    peaks = np.zeros((max(n_recover, 1), B))
     trace = np.zeros((4, n_ticks if keep_trace else 0))
     # The pressure sensor draws once per conversion (one per reading without averaging).
     every = int(r['every']) if int(r['conversions']) <= 1 else int(r['spacing'])
@@ -315,18 +296,13 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
         j_end = schedule.sample_for_tick(k1 - 1, grid.t_p, grid.t_c)
         draw(j_end, j_end)
         j = fly_block(k0, k1, j, run, lanes, delays, ticks, flags, timed, state, ring,
-                      commands, weights, rows, normal, sums, last_out, peaks,
+                      commands, weights, rows, normal, obs.sums, obs.last_out, obs.peaks,
                       streams[0].block, streams[1].block,
                       streams[2].block, off, tables['law_record'][0], law_state,
                       tables['record'][0], tables['centers'],
                       tables['q_pow'], tables['r_limits'], tables['regularizer'], trace)
         if j < 0:
             return None, None, 0
-    for name, row in zip(SUMS, sums):
-        setattr(obs, name, row)
-    obs.settling.last_out = list(last_out[:n_settle])
-    obs.recovery.last_out = list(last_out[n_settle:])
-    obs.recovery.peak = list(peaks[:n_recover])
     out_trace = None
     if keep_trace:
         t = np.arange(n_ticks) * t_c_s

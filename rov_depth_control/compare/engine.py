@@ -26,6 +26,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from . import metrics
 from .tasks import ChunkResult, ChunkTask
 from ..core import controllers, params, plant, trajectory
 from ..core.simulation import closed_loop, Grid, NS
@@ -83,24 +84,12 @@ def disturbance_steps(values: Mapping[str, Any]) -> Tuple[float, ...]:
 class _Intervals:
     """Per interval [t_i, t_i+1) of event times: the last tick |e| was beyond a tolerance."""
 
-    def __init__(self, events: Sequence[float], batch: int, tolerance: float):
-        self.events, self.tolerance, self.batch = tuple(events), tolerance, batch
-        self.last_out = [np.full(batch, -math.inf) for _ in self.events]
-        self.peak = [np.zeros(batch) for _ in self.events]  # within SETTLE_WINDOW of each
+    def __init__(self, events: Sequence[float], last_out: np.ndarray, peak: np.ndarray):
+        self.events = tuple(events)
+        self.batch = last_out.shape[1]
+        self.last_out = list(last_out)  # rows of the metrics' arrays (metrics.tick fills them)
+        self.peak = list(peak[:len(self.events)])  # within SETTLE_WINDOW of each
         self.ticks_in_window = [0 for _ in self.events]
-
-    def index(self, t: float) -> int:
-        """Return the interval of tick time ``t``; -1 before the first event."""
-        i = -1
-        while i + 1 < len(self.events) and t >= self.events[i + 1]:
-            i += 1
-        return i
-
-    def tick(self, i: int, t: float, abs_e: np.ndarray, peak: bool) -> None:
-        np.copyto(self.last_out[i], t, where=abs_e > self.tolerance)
-        if peak and t < self.events[i] + SETTLE_WINDOW:
-            np.maximum(self.peak[i], abs_e, out=self.peak[i])
-            self.ticks_in_window[i] += 1
 
     def times(self, last_tick: float, t_c: float) -> np.ndarray:
         """Return the largest time to stay within the tolerance after an event (NaN: never)."""
@@ -124,21 +113,30 @@ class _Intervals:
 class MetricsObserver:
     """Observer of closed_loop: running sums and extremes per seed, one seed's trace if asked."""
 
-    def __init__(self, values: Mapping[str, Any], batch: int, trace: bool):
+    def __init__(self, values: Mapping[str, Any], batch: int, trace: bool,
+                 flags: Optional[np.ndarray] = None):
         self.grid = Grid(values)
         self.t_c = self.grid.t_c / NS
         self.limit = float(values['thrust_limit'])
         self.events = trajectory.TrajectoryParams.from_values(values).events()
-        self.settling = _Intervals(self.events, batch, SETTLE_TOLERANCE)
-        self.recovery = _Intervals(disturbance_steps(values), batch, RECOVERY_TOLERANCE)
-        zeros = functools.partial(np.zeros, batch)
-        self.sum_e2, self.sum_u2, self.peak_e, self.peak_u = zeros(), zeros(), zeros(), zeros()
-        self.sum_abs_e, self.sum_settled_e2, self.sum_du2 = zeros(), zeros(), zeros()
-        self.sum_power, self.saturated = zeros(), zeros()
-        self.sum_thrust_du2, self.sum_thrust_power = zeros(), zeros()
-        self.u_last = self.thrust_last = None
-        self.thrust = zeros()  # what the thrusters applied over the latest step
-        self.settled_ticks = 0  # ticks outside every SETTLE_WINDOW: what peak_e is over
+        steps = disturbance_steps(values)
+        # The arrays metrics.tick updates: the running sums (one row per metrics.SUMS
+        # name, also each by its name), the intervals' last ticks out, the peaks.
+        self.sums = np.zeros((len(metrics.SUMS), batch))
+        for name, row in zip(metrics.SUMS, self.sums):
+            setattr(self, name, row)
+        self.last_out = np.full((len(self.events) + len(steps), batch), -math.inf)
+        self.peaks = np.zeros((max(len(steps), 1), batch))
+        self.settling = _Intervals(self.events, self.last_out[:len(self.events)], self.peaks)
+        self.recovery = _Intervals(steps, self.last_out[len(self.events):], self.peaks)
+        # The ticks' intervals (metrics.tick_flags), given by a caller that has them.
+        self.flags = (metrics.tick_flags(self.events, steps, SETTLE_WINDOW, self.t_c,
+                                         self.grid.n_ticks) if flags is None else flags)
+        self.settled_ticks = int(self.flags[1].sum())  # ticks peak_e is over
+        self.recovery.ticks_in_window = [int(((self.flags[2] == i) & (self.flags[3] == 1)).sum())
+                                         for i in range(len(steps))]
+        self.u_last, self.thrust_last = np.zeros(batch), np.zeros(batch)
+        self.thrust = np.zeros(batch)  # what the thrusters applied over the latest step
         self.z = None
         self.trace: Optional[Dict[str, List[float]]] = (
             {f: [] for f in TRACE_FIELDS} if trace else None)
@@ -154,37 +152,11 @@ class MetricsObserver:
             self._d0 = float(plant.disturbance(pl.z_dot[0], self._lane0[1], pl.t))
 
     def tick(self, k, ref, u, d_hat):
-        t = k * self.t_c
-        e = self.z - ref.z
-        e2 = e * e
-        abs_e = np.abs(e)
-        abs_u = np.abs(u)
-        self.sum_e2 += e2
-        self.sum_abs_e += abs_e
-        self.sum_u2 += u * u
-        np.maximum(self.peak_u, abs_u, out=self.peak_u)
-        self.saturated += abs_u > self.limit
-        applied = np.minimum(abs_u, self.limit)
-        self.sum_power += applied * np.sqrt(applied)
-        f = np.abs(self.thrust)
-        self.sum_thrust_power += f * np.sqrt(f)
-        if self.u_last is not None:
-            du = u - self.u_last
-            self.sum_du2 += du * du
-            df = self.thrust - self.thrust_last
-            self.sum_thrust_du2 += df * df
-        self.u_last = u
-        self.thrust_last = self.thrust
-        i = self.settling.index(t)
-        self.settling.tick(i, t, abs_e, peak=False)
-        if t >= self.events[i] + SETTLE_WINDOW:
-            np.maximum(self.peak_e, abs_e, out=self.peak_e)
-            self.sum_settled_e2 += e2
-            self.settled_ticks += 1
-        i = self.recovery.index(t)
-        if i >= 0:
-            self.recovery.tick(i, t, abs_e, peak=True)
+        metrics.observe(k, u, self.z, ref.z, self.sums, self.last_out, self.peaks, self.flags,
+                        self.limit, SETTLE_TOLERANCE, RECOVERY_TOLERANCE, len(self.events),
+                        self.t_c, self.u_last, self.thrust, self.thrust_last)
         if self.trace is not None:
+            t = k * self.t_c
             for f, x in zip(TRACE_FIELDS, (t, self.z[0], ref.z, u[0], self._d0, d_hat[0])):
                 self.trace[f].append(float(x))
 

@@ -6,25 +6,25 @@ fields) and calls :func:`fly_block` once per block of control ticks. Per
 plant step: the thrusters and RK4 of every seed (:func:`_plant`), the
 sensors (:func:`read`); per control tick: the law (:func:`_law`), the
 estimator (:func:`.kernel_estimators.estimate`), the metrics
-(:func:`_metrics`). The law and the estimator are the core's own classes'
-methods, run on groups of seeds as vector code (:mod:`.lanes`); the
+(:func:`.metrics.tick`, the numpy engine's too). The law and the estimator
+are the core's own classes' methods, run on groups of seeds as vector code
+(:mod:`.lanes`); the
 thrusters (dead zone, saturation, response), F_ext's sum, RK4 and the g-h-k
 filter's step are the core's functions, compiled (:mod:`.jit`). What is
-written here is their order per seed and sample, the sensors' delay line and
-the metrics, in the core's operations and order (no fused multiply-add:
-numba emits none without fastmath), so a chunk gives the numpy engine's bits.
+written here is their order per seed and sample and the sensors' delay line,
+in the core's operations and order (no fused multiply-add: numba emits none
+without fastmath), so a chunk gives the numpy engine's bits.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from .jit import dead_zone, force_sum, inline, jit, maximum, NS_F, quantize, rk4, saturate
+from .jit import dead_zone, force_sum, inline, jit, NS_F, quantize, rk4, saturate
 from .jit import ghk_step, thrust_curve, thruster_response
 from .kernel_estimators import estimate, PINV
 from .lanes import ESTIMATOR_IDS, LAW_IDS, law_step, padded, WIDTH
+from .metrics import tick as metrics_tick
 
 LAWS = LAW_IDS
 ESTIMATORS = ESTIMATOR_IDS
@@ -49,9 +49,6 @@ _RUN_INTS = ('law_id', 'est_id', 't_p', 't_c', 'every', 'conversions', 'spacing'
 _RUN_FLOATS = ('dt', 'mass', 'lam', 'thrust_limit', 'deadband', 'limit_p', 'gain_p', 'max_step',
                'curve', 'resolution', 'g', 'h', 'k', 'period', 'settle_tol', 'recover_tol')
 RUN = np.dtype([(n, np.int64) for n in _RUN_INTS] + [(n, np.float64) for n in _RUN_FLOATS])
-# Running metrics (MetricsObserver's arrays), one row each.
-SUMS = ('sum_e2', 'sum_u2', 'peak_e', 'peak_u', 'sum_abs_e', 'sum_settled_e2', 'sum_du2',
-        'sum_power', 'saturated', 'sum_thrust_du2', 'sum_thrust_power')
 
 
 @jit
@@ -109,8 +106,8 @@ def fly_block(k0, k1, j, run, lanes, delays, ticks, tick_flags, timed, state, ri
             return -1  # a non-finite solve: the numpy engine's fallback is needed
         S[6, :] = S[7]
         S[7, :] = S[3]
-        _metrics(k, S[7], S[0], rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
-                 recover_tol, n_settle, t_c / NS_F, S[18], S[4], S[19])
+        metrics_tick(k, S[7], S[0], rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
+                     recover_tol, n_settle, t_c / NS_F, S[18], S[4], S[19])
         if j >= 1 and est_id == PINV:
             count += 1
         if trace_on:  # seed 0's true d = c z_dot|z_dot| - F_ext(t_j) (plant.disturbance)
@@ -249,56 +246,6 @@ def _filter(f_x, f_v, f_a, started, b, y, t, g, h, k):
     f_v[b] = 0.0 if first else v
     f_a[b] = 0.0 if first else a
     started[b] = 1.0
-
-
-@inline
-def _metrics(k, commands, z, rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
-             recover_tol, n_settle, t_c_s, u_last, thrust, thrust_last):
-    """MetricsObserver.tick over the seeds: running sums, extremes, the last tick out."""
-    t = k * t_c_s
-    sum_e2, sum_u2, peak_e, peak_u, sum_abs_e = sums[0], sums[1], sums[2], sums[3], sums[4]
-    sum_settled_e2, sum_du2, sum_power, saturated = sums[5], sums[6], sums[7], sums[8]
-    sum_thrust_du2, sum_thrust_power = sums[9], sums[10]
-    i_settle, settled, i_recover, in_window = (tick_flags[0, k], tick_flags[1, k],
-                                               tick_flags[2, k], tick_flags[3, k])
-    settle_out = last_out[i_settle]
-    recover_out = last_out[n_settle + max(i_recover, 0)]
-    peak_r = peaks[max(i_recover, 0)]
-    # Passes of a few sums each, with no branch inside: each vectorizes.
-    n = commands.shape[0]
-    for b in range(n):
-        u, e = commands[b], z[b] - rz
-        abs_u = abs(u)
-        sum_e2[b] = sum_e2[b] + e * e
-        sum_abs_e[b] = sum_abs_e[b] + abs(e)
-        sum_u2[b] = sum_u2[b] + u * u
-        peak_u[b] = maximum(peak_u[b], abs_u)
-        saturated[b] = saturated[b] + (1.0 if abs_u > limit else 0.0)
-        applied = abs_u if abs_u < limit or abs_u != abs_u else limit
-        sum_power[b] = sum_power[b] + applied * math.sqrt(applied)
-        f = abs(thrust[b])
-        sum_thrust_power[b] = sum_thrust_power[b] + f * math.sqrt(f)
-    if k > 0:
-        for b in range(n):
-            du = commands[b] - u_last[b]
-            sum_du2[b] = sum_du2[b] + du * du
-            df = thrust[b] - thrust_last[b]
-            sum_thrust_du2[b] = sum_thrust_du2[b] + df * df
-    for b in range(n):
-        u_last[b] = commands[b]
-        thrust_last[b] = thrust[b]
-        settle_out[b] = t if abs(z[b] - rz) > settle_tol else settle_out[b]
-    if settled:
-        for b in range(n):
-            e = z[b] - rz
-            peak_e[b] = maximum(peak_e[b], abs(e))
-            sum_settled_e2[b] = sum_settled_e2[b] + e * e
-    if i_recover >= 0:
-        for b in range(n):
-            abs_e = abs(z[b] - rz)
-            recover_out[b] = t if abs_e > recover_tol else recover_out[b]
-            if in_window:
-                peak_r[b] = maximum(peak_r[b], abs_e)
 
 
 @jit
