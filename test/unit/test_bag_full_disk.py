@@ -31,6 +31,15 @@ def small_filesystem(path, size):
         subprocess.run(['umount', '-l', str(path)], check=True)
 
 
+def mcap_counts(mcap):
+    """Messages per topic, read with the mcap library (not the package's reader)."""
+    counts = {}
+    with open(mcap, 'rb') as f:
+        for _, channel, _ in make_reader(f).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return counts
+
+
 def fill(bag, chunk_flush):
     """Write the graph's stamped topics at 2 ms until the writer stops; return what it took."""
     written = dict.fromkeys(topics.TOPICS, 0)
@@ -70,11 +79,7 @@ def test_stops_before_the_disk_is_full_and_the_bag_is_complete(tmp_path, compres
         assert sum(written.values()) > 1000  # and it did fill the disk first
         mcap = fs / 'bag' / 'bag_0.mcap'
         assert mcap_is_complete(mcap)
-        with open(mcap, 'rb') as f:
-            counts = {}
-            for _, channel, _ in make_reader(f).iter_messages():
-                counts[channel.topic] = counts.get(channel.topic, 0) + 1
-        assert counts == written
+        assert mcap_counts(mcap) == written
         assert read_info(fs / 'bag').counts == written
         series = read_series(fs / 'bag')
         assert {t: len(s.stamp_ns) for t, s in series.items()} == written
@@ -131,11 +136,7 @@ def test_a_disk_filled_up_between_two_checks_still_finalizes_the_bag(tmp_path):
                                           'filled up between two checks of the free space')
         mcap = fs / 'bag' / 'bag_0.mcap'
         assert mcap_is_complete(mcap)
-        with open(mcap, 'rb') as f:
-            counts = {}
-            for _, channel, _ in make_reader(f).iter_messages():
-                counts[channel.topic] = counts.get(channel.topic, 0) + 1
-        assert counts == written
+        assert mcap_counts(mcap) == written
         assert read_info(fs / 'bag').counts == written
         assert {t: len(s.stamp_ns) for t, s in read_series(fs / 'bag').items()} == written
         assert sorted(p.name for p in (fs / 'bag').iterdir()) == ['bag_0.mcap', 'metadata.yaml']
