@@ -125,6 +125,14 @@ def housekeep(executor, own: GatedGroup) -> None:
         own.is_open = True
 
 
+def scheduled_ns(timer, period_ns: int, now: int) -> int:
+    """Return when the rclpy timer's tick running at ``now`` was due: next call less a period."""
+    until_next = timer.time_until_next_call()
+    if until_next is not None and 0 <= until_next <= period_ns:
+        return now + until_next - period_ns
+    return now
+
+
 def declare_loop_report(node) -> str:
     """Declare the loop's ``loop_report`` parameter; its value."""
     return node.declare_parameter('loop_report', '', ParameterDescriptor(
@@ -297,10 +305,7 @@ class PeriodicLoop:
 
     def _on_timer(self) -> None:
         now = time.time_ns()
-        until_next = self._timer.time_until_next_call()
-        scheduled = now
-        if until_next is not None and 0 <= until_next <= self.period_ns:
-            scheduled = now + until_next - self.period_ns
+        scheduled = scheduled_ns(self._timer, self.period_ns, now)
         self.record.tick(scheduled, now)
         self._on_tick(scheduled)
 
@@ -395,10 +400,7 @@ class TimerLoop:
 
     def _on_timer(self) -> None:
         now = time.time_ns()
-        until_next = self._timer.time_until_next_call()
-        scheduled = now
-        if until_next is not None and 0 <= until_next <= self.period_ns:
-            scheduled = now + until_next - self.period_ns
+        scheduled = scheduled_ns(self._timer, self.period_ns, now)
         self._run(scheduled, now)
         if self._align_ns is not None:
             period = self.period_ns
