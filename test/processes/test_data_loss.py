@@ -13,40 +13,23 @@ import subprocess
 import sys
 import time
 
-from mcap.reader import make_reader
 import pytest
 
 from rov_depth_control.analysis.losses import LOSSES_KEY
 from rov_depth_control.bag import read_info
 from rov_depth_control.bag.reader import mcap_is_complete
+from small_disk import mcap_counts, small_filesystem
 
 ROV_DEPTH = Path(sys.executable).parent / 'rov-depth'
 KIB = 1024
 
 
-@contextlib.contextmanager
-def small_filesystem(path, size):
-    """Mount a tmpfs of ``size`` bytes at ``path`` for the block (root only)."""
-    if os.geteuid() != 0:
-        pytest.skip('mounting a tmpfs needs root')
-    path.mkdir()
-    proc = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size}', 'tmpfs', str(path)],
-                          capture_output=True, text=True)
-    if proc.returncode:
-        pytest.skip(f'cannot mount a tmpfs: {proc.stderr.strip()}')
-    try:
-        yield path
-    finally:
-        subprocess.run(['umount', '-l', str(path)], check=True)
-
-
-def mcap_counts(mcap):
-    """Messages per topic, read with the mcap library (not rosbags)."""
-    counts = {}
-    with open(mcap, 'rb') as f:
-        for _, channel, _ in make_reader(f).iter_messages():
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
-    return counts
+def analyzed(out, *bags):
+    """Run ``rov-depth analyze`` of ``bags`` into ``out``; return its table1.json."""
+    ana = subprocess.run([str(ROV_DEPTH), 'analyze', *map(str, bags), '--out', str(out)],
+                         capture_output=True, text=True, timeout=120)
+    assert ana.returncode == 0, ana.stderr
+    return json.loads((out / 'table1.json').read_text())
 
 
 def test_a_full_disk_stops_sil_in_one_line_with_a_finalized_partial_bag(tmp_path):
@@ -76,12 +59,7 @@ def test_a_full_disk_stops_sil_in_one_line_with_a_finalized_partial_bag(tmp_path
         run = json.loads((out / 'sil_run.json').read_text())
         assert run['status'] == 'failed' and run['cases']['none']['exit_codes']['recorder'] == 4
         # analyze reads it and calls it partial, with its coverage.
-        ana = subprocess.run([str(ROV_DEPTH), 'analyze', str(bag), '--out',
-                              str(tmp_path / 'analysis')], capture_output=True, text=True,
-                             timeout=120)
-        assert ana.returncode == 0, ana.stderr
-        cov = json.loads((tmp_path / 'analysis' / 'table1.json').read_text())['bags']['none'][
-            'coverage']
+        cov = analyzed(tmp_path / 'analysis', bag)['bags']['none']['coverage']
         assert cov['partial'] and 0 < cov['covered_s'] < 20, cov
         assert f"holds {cov['covered_s']:.1f} of the run's 20 s" in errors[0]  # sil agrees
 
@@ -144,12 +122,7 @@ def test_a_disk_another_process_fills_up_still_ends_sil_with_a_finalized_bag(tmp
         assert mcap_is_complete(bag / 'none_0.mcap')
         counts = read_info(bag).counts
         assert counts == mcap_counts(bag / 'none_0.mcap') and counts[topics.REF_DEPTH] >= 400
-        ana = subprocess.run([str(ROV_DEPTH), 'analyze', str(bag), '--out',
-                              str(tmp_path / 'analysis')], capture_output=True, text=True,
-                             timeout=120)
-        assert ana.returncode == 0, ana.stderr
-        cov = json.loads((tmp_path / 'analysis' / 'table1.json').read_text())['bags']['none'][
-            'coverage']
+        cov = analyzed(tmp_path / 'analysis', bag)['bags']['none']['coverage']
         assert cov['partial'] and 2.0 <= cov['covered_s'] < 20, cov
         assert f"holds {cov['covered_s']:.1f} of the run's 20 s" in errors[0]
 
@@ -195,11 +168,7 @@ def test_a_restarted_recorder_writes_a_second_bag_and_analyze_names_the_gap(tmp_
     assert (first / 'none_0.mcap').read_bytes() == left
     repair_bag(first)
     assert (first / f'none_0.mcap{BACKUP_SUFFIX}').read_bytes() == left
-    ana = subprocess.run([str(ROV_DEPTH), 'analyze', str(first), str(second), '--out',
-                          str(tmp_path / 'analysis')], capture_output=True, text=True,
-                         timeout=120)
-    assert ana.returncode == 0, ana.stderr
-    doc = json.loads((tmp_path / 'analysis' / 'table1.json').read_text())
+    doc = analyzed(tmp_path / 'analysis', first, second)
     a, b = doc['bags']['none']['coverage'], doc['bags']['none.1']['coverage']
     assert a['start_ns'] == b['start_ns'] == cr.t0_ns  # one experiment, one t = 0
     # The first covers t = 0 to the kill, less what was not flushed yet (0.2 s); the
