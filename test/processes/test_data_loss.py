@@ -180,11 +180,14 @@ def test_a_restarted_recorder_writes_a_second_bag_and_analyze_names_the_gap(tmp_
     assert status['none'].startswith(f"partial: covers {a['covered_s']:.1f} of {duration:g} s")
     assert status['none.1'].startswith(f"partial: covers t = {b['from_s']:.1f} to "
                                        f'{duration:.1f} s of {duration:g} s')
-    # ... and the second bag's streams start with that gap, named at t = 0 (each stream
-    # from when the new recorder matched its publisher; the last of them begins the cover).
+    # ... and the second bag's streams start with that gap, named at t = 0, their only
+    # gap: each stream from when the new recorder matched its publisher. The cover begins
+    # with the last of the streams Table 1 needs; one it does not need (conventional FL's
+    # d_hat) may be matched later, each publisher being discovered on its own.
     gaps = doc['bags']['none.1']['stream_gaps']
-    assert all(g['at_s'] == 0.0 and g['gap_s'] <= b['from_s'] + 0.03 for g in gaps.values())
-    assert max(g['gap_s'] for g in gaps.values()) == pytest.approx(b['from_s'], abs=0.03)
+    assert all(g['at_s'] == 0.0 for g in gaps.values()), gaps
+    needed = [gaps[t]['gap_s'] for t in topics.REQUIRED_FOR_TABLE1]
+    assert max(needed) == pytest.approx(b['from_s'], abs=0.03), (gaps, b)
     assert 'degraded: ' in status['none.1'] and 's at t = 0.00 s' in status['none.1']
     assert 'degraded' not in status['none']
     # The status history the new recorder is sent on joining keeps its send times: no
