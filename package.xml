@@ -18,6 +18,10 @@
   <!-- rov-depth compare: progress bar; Dask only with a scheduler address -->
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <!-- The live node (nodes/live.py) serves with the Foxglove SDK, which comes from PyPI only
+       (foxglove-sdk in requirements.txt; no rosdep key); websockets is its client's
+       (live/client.py: the bench's live run, the tests). -->
+  <exec_depend>python3-websockets</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

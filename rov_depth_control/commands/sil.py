@@ -15,6 +15,7 @@ import sys
 from .common import (add_scenario_arguments, controller_list, scenario_overrides,
                      terminate_like_ctrl_c as _terminate, writable_dir)
 from ..cli import UsageError
+from ..live import DEFAULT_ADDRESS as DEFAULT_LIVE
 
 
 # A run that completed, but with a case beyond its deadline budget (its status in
@@ -31,6 +32,11 @@ def add_arguments(parser) -> None:
     parser.add_argument('--accept-degraded', action='store_true',
                         help=f'exit 0 also when a real-time case missed its deadlines '
                              f'(default: exit {EXIT_DEGRADED})')
+    parser.add_argument('--live', nargs='?', const=DEFAULT_LIVE, default=None,
+                        metavar='HOST:PORT',
+                        help='serve the graph over the Foxglove WebSocket protocol while it '
+                             'runs (a live node per case); HOST:PORT default '
+                             f'{DEFAULT_LIVE} (this machine only)')
     parser.add_argument('--timeout', type=float, default=30.0, metavar='S',
                         help='seconds allowed for the graph to come up, and without progress '
                              '(default: %(default)s)')
@@ -42,7 +48,7 @@ def run(args) -> int:
     cases = controller_list(args.controllers)
     try:  # every check before anything is created or started
         cfg = sil.prepare(args.out, cases, args.params_file, scenario_overrides(args),
-                          lockstep=args.lockstep, timeout=args.timeout)
+                          lockstep=args.lockstep, timeout=args.timeout, live=args.live)
     except sil.SilError as exc:
         raise UsageError(str(exc)) from None
     out = writable_dir(args.out)

@@ -221,6 +221,8 @@ class CaseRun:
         Returns the seconds until connected.
         """
         t0 = time.monotonic()
+        if self.cfg.live:
+            self.start_live()
         self.start_node('recorder')
         # Its subscriptions exist before any publisher starts: the bag misses nothing.
         recorded = list(topics.RECORDED_TOPICS)
@@ -234,6 +236,20 @@ class CaseRun:
             self.check_lockstep()
         self.times['startup_s'] = time.monotonic() - t0
         return self.times['startup_s']
+
+    def start_live(self) -> Child:
+        """Start the live node (--live) and say where to connect; it waits for nothing."""
+        from ..live import CONNECT_LINE
+        host, port = self.cfg.live
+        params = {'host': host, 'port': port}
+        if self.cfg.lockstep:
+            params['use_sim_time'] = True
+        argv = [str(self.cfg.executables['live']), '--ros-args']
+        for name, value in params.items():
+            argv += ['-p', f'{name}:={str(value).lower() if value is True else value}']
+        child = self.sup.start('live', argv)
+        self.progress.line(f'sil {self.case}: ' + CONNECT_LINE.format(host=host, port=port))
+        return child
 
     def check_lockstep(self) -> None:
         for name in GRAPH_NODES[1:]:

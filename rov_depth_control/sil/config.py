@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Sequence
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import yaml
 
@@ -74,6 +74,8 @@ class SilConfig:
     source_params_file: Optional[Path] = None
     # The nodes' own parameters of the source params file, by section ('/**' or a node).
     node_values: Dict[str, Dict[str, Any]] = field(default_factory=dict)
+    # --live: (host, port) of the live node's WebSocket server; None: no live node.
+    live: Optional[Tuple[str, int]] = None
 
     @property
     def t_p(self) -> int:
@@ -94,12 +96,13 @@ class SilConfig:
 
 def prepare(out: Path, cases: Sequence[str], params_file: Optional[Path] = None,
             overrides: Optional[Mapping[str, Any]] = None, lockstep: bool = False,
-            timeout: float = DEFAULT_TIMEOUT) -> SilConfig:
+            timeout: float = DEFAULT_TIMEOUT, live: Optional[str] = None) -> SilConfig:
     """
     Validate the whole run; raises ParameterError/SilError (one line) before any start.
 
     Nothing is created here. The bags of the cases must not exist yet in
-    ``out`` (a run never overwrites a recording).
+    ``out`` (a run never overwrites a recording). ``live``: ``HOST:PORT`` of the live
+    node (:mod:`rov_depth_control.nodes.live`), which must be free.
     """
     scenario = core_params.load_scenario(params_file, overrides)
     node_values = split_params_file(params_file)[1] if params_file else {}
@@ -115,10 +118,32 @@ def prepare(out: Path, cases: Sequence[str], params_file: Optional[Path] = None,
             raise SilError(f"'{bag}' exists already: choose a new --out (a run never "
                            'overwrites a recording)')
     exes = {name: find_executable(name) for name in NODES}
+    address = None
+    if live is not None:
+        address = _live_address(live)
+        exes['live'] = find_executable('live')
     cfg = SilConfig(out=out, cases=list(cases), scenario=scenario,
                     params_file=out / 'logs' / 'scenario.yaml', executables=exes,
                     lockstep=lockstep, timeout=timeout, source_params_file=params_file,
-                    node_values=node_values)
+                    node_values=node_values, live=address)
     if cfg.n_ticks < 1:
         raise SilError(f"duration {scenario['duration']:g} s is shorter than one control period")
     return cfg
+
+
+def _live_address(text: str) -> Tuple[str, int]:
+    """Return (host, port) of ``--live HOST:PORT``; refuse an address one cannot listen on."""
+    import socket
+
+    from ..live import parse_address
+    try:
+        host, port = parse_address(text)
+    except ValueError as exc:
+        raise SilError(f'--live: {exc}') from None
+    try:  # a taken port is one line now, not a node failing after the recorder started
+        with socket.create_server((host, port)):
+            pass
+    except OSError as exc:
+        raise SilError(f'--live: cannot listen on {host}:{port}: '
+                       f'{exc.strerror or exc}') from None
+    return host, port

@@ -1,0 +1,140 @@
+"""
+The Foxglove layout of Figure 3, built with the Foxglove SDK's layout types.
+
+Figure 3's four panels (z and z_d; u and the applied thrust; d and d_hat; the
+tracking error's phase portrait) and a state-transitions panel of the
+controller's and the plant's status, on a bag and on a live connection alike:
+every series is plotted against its header stamp, the sample's time in either.
+The phase portrait needs z - z_d and its rate, which no topic carries: a user
+script of the layout computes them (:data:`ERROR_TOPIC`), in the browser.
+
+``python -m rov_depth_control.live.layout`` prints the layout;
+``rov_depth_control/data/foxglove_layout.json`` is that output
+(test/unit/test_live_layout.py checks that it is, and its topics).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from .. import topics
+
+# The user script's output (Foxglove requires the /foxglove_script/ prefix).
+ERROR_TOPIC = '/foxglove_script/tracking_error'
+ERROR_INPUTS = (topics.DEPTH, topics.VELOCITY, topics.REF_DEPTH, topics.REF_VELOCITY)
+
+# TypeScript, run by Foxglove on each input message in receive-time order; it emits the
+# error at each depth sample against the newest reference, as analysis/table1.py's
+# z_err = z - z_d and z_err_dot = z_dot - z_dot_d.
+_SCRIPT = """\
+import { Input } from "./types.ts";
+
+type Output = { z_err: number; z_err_dot: number };
+
+export const inputs = %(inputs)s;
+export const output = "%(output)s";
+
+let zDot: number | undefined;
+let zD: number | undefined;
+let zDotD: number | undefined;
+
+export default function script(
+  event: %(events)s,
+): Output | undefined {
+  switch (event.topic) {
+    case "%(velocity)s":
+      zDot = event.message.twist.linear.z;
+      return undefined;
+    case "%(ref_depth)s":
+      zD = event.message.point.z;
+      return undefined;
+    case "%(ref_velocity)s":
+      zDotD = event.message.twist.linear.z;
+      return undefined;
+    case "%(depth)s":
+      if (zD === undefined || zDot === undefined || zDotD === undefined) {
+        return undefined;
+      }
+      return { z_err: event.message.point.z - zD, z_err_dot: zDot - zDotD };
+  }
+  return undefined;
+}
+"""
+
+
+def script_source() -> str:
+    """Return the user script that computes the tracking error and its rate."""
+    return _SCRIPT % {
+        'inputs': json.dumps(list(ERROR_INPUTS)), 'output': ERROR_TOPIC,
+        'events': ' | '.join(f'Input<"{t}">' for t in ERROR_INPUTS),
+        'depth': topics.DEPTH, 'velocity': topics.VELOCITY, 'ref_depth': topics.REF_DEPTH,
+        'ref_velocity': topics.REF_VELOCITY}
+
+
+def _value(topic: str) -> str:
+    """Return the FoxQL path of a stamped topic's value (``/rov/depth.point.z``)."""
+    field = topics.BY_NAME[topic].field
+    # The value fields of topics.py name the message's fields below the stamped type.
+    return f'{topic}.{field}'
+
+
+def build():
+    """Return the layout (a ``foxglove.layouts.Layout``)."""
+    import foxglove.layouts as fl
+
+    def series(topic: str, label: str, color: str, style: str = 'solid'):
+        return fl.PlotSeries(value=_value(topic), label=label, color=color, enabled=True,
+                             timestamp_method='headerStamp', line_style=style)
+
+    def plot(title: str, y_label: str, *paths):
+        return fl.PlotPanel(title=title, config=fl.PlotConfig(
+            paths=list(paths), show_legend=True, legend_display='floating',
+            is_synced=True, x_axis_val='timestamp', x_axis_label='t [s]',
+            y_axis_label=y_label, x_axis_display_method='relative'))
+
+    depth = plot('(a) depth', 'z [m] (down)',
+                 series(topics.DEPTH, 'z', '#1f77b4'),
+                 series(topics.REF_DEPTH, 'z_d', '#000000', 'dashed'))
+    thrust = plot('(b) control signal', 'u [N]',
+                  series(topics.THRUST, 'u (commanded)', '#d62728'),
+                  series(topics.THRUST_APPLIED, 'thrust applied', '#ff7f0e', 'dashed'))
+    disturbance = plot('(c) disturbance and estimate', 'force [N]',
+                       series(topics.DISTURBANCE, 'd', '#000000'),
+                       series(topics.DISTURBANCE_ESTIMATE, 'd_hat', '#2ca02c'))
+    phase = fl.PlotPanel(title='(d) phase portrait of the tracking error', config=fl.PlotConfig(
+        paths=[fl.PlotSeries(value=f'{ERROR_TOPIC}.z_err_dot', label='z_err_dot vs z_err',
+                             color='#9467bd', enabled=True)],
+        x_axis_val='custom',
+        x_axis_path=fl.PlotXAxisPath(value=f'{ERROR_TOPIC}.z_err', enabled=True),
+        time_range='all', x_axis_label='z_err [m]', y_axis_label='z_err_dot [m/s]',
+        show_legend=False))
+    status = fl.StateTransitionsPanel(title='status', config=fl.StateTransitionsConfig(
+        paths=[fl.StateTransitionsSeries(value=f'{topics.CONTROLLER_STATUS}.data',
+                                         label='controller', enabled=True,
+                                         timestamp_method='receiveTime'),
+               fl.StateTransitionsSeries(value=f'{topics.PLANT_STATUS}.data',
+                                         label='plant', enabled=True,
+                                         timestamp_method='receiveTime')],
+        is_synced=True, show_legend=True))
+
+    def row(*panels):
+        return fl.SplitContainer(direction='row',
+                                 items=[fl.SplitItem(content=p) for p in panels])
+
+    grid = fl.SplitContainer(direction='column', items=[
+        fl.SplitItem(proportion=3, content=row(depth, thrust)),
+        fl.SplitItem(proportion=3, content=row(disturbance, phase)),
+        fl.SplitItem(proportion=1, content=status)])
+    return fl.Layout(content=grid, user_scripts={
+        'tracking_error': fl.UserScript(name='tracking error (Figure 3 d)',
+                                        source_code=script_source())})
+
+
+def layout_json() -> str:
+    """Return the layout as the shipped file holds it (indented, keys in the SDK's order)."""
+    return json.dumps(json.loads(build().to_json()), indent=2) + '\n'
+
+
+if __name__ == '__main__':
+    sys.stdout.write(layout_json())
