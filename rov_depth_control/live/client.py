@@ -40,7 +40,7 @@ class LiveClient:
         self.counts: Dict[str, int] = {}
         self.subscribed = threading.Event()  # set once every advertised channel is
         self._topic_of: Dict[int, str] = {}  # subscription id -> topic
-        self._ws = None
+        self._connection = self._ws = None
         self._stop = threading.Event()
 
     def connect(self, timeout: float = 30.0) -> 'LiveClient':
@@ -51,8 +51,9 @@ class LiveClient:
         deadline = time.monotonic() + timeout
         while True:
             try:
-                self._ws = connect(self.url, subprotocols=[SUBPROTOCOL], open_timeout=5,
-                                   max_size=None)
+                self._connection = connect(self.url, subprotocols=[SUBPROTOCOL],
+                                           open_timeout=5, max_size=None)
+                self._ws = self._connection.__enter__()  # websockets' form; close() exits
                 return self
             except (OSError, WebSocketException):  # not listening yet, or a server stopping
                 if time.monotonic() > deadline:
@@ -97,9 +98,9 @@ class LiveClient:
         self._stop.set()
 
     def close(self) -> None:
-        if self._ws is not None:
-            self._ws.close()
-            self._ws = None
+        if self._connection is not None:
+            self._connection.__exit__(None, None, None)
+            self._connection = self._ws = None
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -88,6 +88,8 @@ class CaseRun:
         for param, wait in graph.NODES[name].waits.items():
             if mode in wait.modes:
                 over[param] = graph.subscriber_wait(name, param, started, WATCHED)
+                # The live node, started first, subscribes to every topic: one more.
+                over[param] += bool(self.cfg.live)
         over.update(self.extra_params.get(name, {}))
         return over
 
