@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any, Dict, Mapping, Sequence
 
 from .stats import LATE_FACTOR
+from ..deadlines import BUDGET_S
 
 # The standard path (rclpy's executor) replaces a node's own loop where it holds the
 # plant's p99 period and the loop latency's p99 within this fraction of the own loop's.
@@ -81,6 +82,15 @@ def compare_executors(graphs: Mapping[str, Mapping[str, Any]], reference: str
     return out
 
 
+def _deadline_cell(g: Mapping[str, Any]) -> str:
+    """Return a run's largest stream gap and latest loop tick against the deadline budget."""
+    d = g.get('deadlines')
+    if not d:
+        return 'n/a'
+    verdict = 'within' if not d['late'] else f"{len(d['late'])} beyond"
+    return f"{d['largest_gap_ms']:g} / {d['latest_tick_ms']:g} ({verdict})"
+
+
 def executors_table(doc: Mapping[str, Any]) -> list:
     """Return the markdown lines comparing the graph runs, one column per executor."""
     graphs = doc.get('graphs', {})
@@ -99,6 +109,12 @@ def executors_table(doc: Mapping[str, Any]) -> list:
         ('CPU per message taken or sent [us]: plant / controller',
          lambda g: ' / '.join(str(g['cpu_us_per_message'].get(n, {}).get('cpu_us'))
                               for n in ('plant', 'controller'))),
+        (f'largest stream gap / latest tick (budget {BUDGET_S * 1e3:g} ms)', _deadline_cell),
+        ('CPU % of one core: live node / its client',
+         lambda g: f"{g['cpu_percent'].get('live', '-')} / "
+                   f"{g['cpu_percent'].get('live_client', '-')}"),
+        ('messages the live client received',
+         lambda g: str(sum(g['live']['received'].values())) if 'live' in g else '-'),
     ]
     lines = ['', '| plant and controller on [ms] | ' + ' | '.join(kinds) + ' |',
              '| --- |' + ' --- |' * len(kinds)]

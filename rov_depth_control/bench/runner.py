@@ -40,6 +40,7 @@ class BenchConfig:
     timeout: float = 30.0
     fifo: Sequence[str] = ()  # nodes raised to SCHED_FIFO (an experiment; default none)
     executors: Sequence[str] = DEFAULT_EXECUTORS  # the plant's and controller's, one run each
+    live: bool = False  # one more run of the first executor's, watched by a live client
 
     @property
     def scenario(self) -> Dict[str, Any]:
@@ -60,8 +61,8 @@ class BenchConfig:
 
 def prepare(out: Path, duration: float = DEFAULT_DURATION, estimator: str = DEFAULT_ESTIMATOR,
             params_file: Optional[Path] = None, timeout: float = 30.0,
-            fifo: Sequence[str] = (), executors: Sequence[str] = DEFAULT_EXECUTORS
-            ) -> BenchConfig:
+            fifo: Sequence[str] = (), executors: Sequence[str] = DEFAULT_EXECUTORS,
+            live: bool = False) -> BenchConfig:
     """
     Validate everything before anything starts.
 
@@ -88,11 +89,14 @@ def prepare(out: Path, duration: float = DEFAULT_DURATION, estimator: str = DEFA
                                f'{getattr(exc, "strerror", None) or exc}') from None
     scfg = sil.prepare(Path(out) / 'graph', [estimator], params_file, {'duration': duration},
                        timeout=timeout)
+    if live:
+        from ..sil.executables import find_executable
+        scfg.executables['live'] = find_executable('live')
     for name in ('bench.json', 'bench.md'):
         if (Path(out) / name).exists():
             raise sil.SilError(f"'{Path(out) / name}' exists already: choose a new --out")
     return BenchConfig(out=Path(out), estimator=estimator, sil=scfg, timeout=timeout,
-                       fifo=tuple(fifo), executors=tuple(executors))
+                       fifo=tuple(fifo), executors=tuple(executors), live=live)
 
 
 # ------------------------------------------------------------------ baselines
@@ -191,27 +195,66 @@ def set_fifo(pid: int, priority: int = FIFO_PRIORITY) -> int:
     return n
 
 
-def graph_dir(executor: str) -> str:
+def graph_dir(executor: str, live: bool = False) -> str:
     """Return the directory name of the graph run whose plant and controller use ``executor``."""
-    return 'graph' if executor == EXECUTORS[0] else f'graph-{executor}'
+    name = 'graph' if executor == EXECUTORS[0] else f'graph-{executor}'
+    return name + '-live' if live else name
 
 
-def run_graph(cfg: BenchConfig, progress, executor: str = EXECUTORS[0]) -> Dict[str, Any]:
+LIVE_CLIENT = 'live_client'
+# What the client prints once it has subscribed to every channel (live/client.py).
+_SUBSCRIBED = 'subscribed to '
+
+
+def _free_port(host: str) -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def _start_live_client(cr, timeout: float) -> None:
+    """Start a Foxglove WebSocket client of the live node; return once it has subscribed."""
+    from ..sil.errors import SilError
+    host, port = cr.cfg.live
+    child = cr.sup.start(LIVE_CLIENT, [sys.executable, '-m', f'{PACKAGE}.live.client',
+                                       f'ws://{host}:{port}', '--timeout', f'{timeout:g}'])
+    limit = time.monotonic() + timeout
+    while _SUBSCRIBED not in child.log_path.read_text():
+        cr.sup.check()
+        if time.monotonic() > limit:
+            raise SilError(f'the live client did not subscribe within {timeout:g} s: '
+                           f'{child.last_line() or "no output"}')
+        cr.probe.spin(0.05)
+
+
+def _live_received(log_path: Path) -> Dict[str, int]:
+    """Return what the client received per topic: the JSON line it prints when it ends."""
+    for line in reversed(log_path.read_text().splitlines()):
+        if line.startswith('{'):
+            return json.loads(line).get('received', {})
+    return {}
+
+
+def run_graph(cfg: BenchConfig, progress, executor: str = EXECUTORS[0],
+              live: bool = False) -> Dict[str, Any]:
     """
     Run the node graph as ``rov-depth sil`` runs it, with timing logs on.
 
     The plant's and the controller's timing logs are on, and their ``executor`` parameter is
-    ``executor``; the figures are over the experiment's window.
+    ``executor``; the figures are over the experiment's window. ``live``: with the live
+    node (``rov-depth sil --live``) and a WebSocket client subscribed to every topic.
     """
     import domain_coordinator
 
     from ..sil.case import CaseRun
     from ..sil.config import write_params_file
-    name = graph_dir(executor)
+    name = graph_dir(executor, live)
     scfg = replace(cfg.sil, out=cfg.out / name, params_file=cfg.out / name / 'logs'
-                   / 'scenario.yaml')
+                   / 'scenario.yaml',
+                   live=('127.0.0.1', _free_port('127.0.0.1')) if live else None)
     case = cfg.estimator
-    d = cfg.out / 'timing' / ('' if executor == EXECUTORS[0] else executor)
+    d = cfg.out / 'timing' / (name[len('graph-'):] if name != 'graph' else '')
     d.mkdir(parents=True, exist_ok=True)
     logs = {'plant': d / 'plant.bin', 'controller': d / 'controller.bin'}
     write_params_file(scfg.params_file, scfg.scenario, scfg.node_values)
@@ -219,10 +262,14 @@ def run_graph(cfg: BenchConfig, progress, executor: str = EXECUTORS[0]) -> Dict[
              for node, path in logs.items()}
     with domain_coordinator.domain_id() as dom:
         progress.line(f'bench: node graph ({case}, {cfg.duration:g} s, with the recorder; '
-                      f'plant and controller on {executor}) on ROS_DOMAIN_ID {dom}')
+                      f'plant and controller on {executor}'
+                      + ('; the live node and a client subscribed to every topic' if live
+                         else '') + f') on ROS_DOMAIN_ID {dom}')
         cr = CaseRun(scfg, case, dom, progress, extra_params=extra)
         with cr:
             cr.start_graph()
+            if live:
+                _start_live_client(cr, cfg.timeout)
             fifo = {n: set_fifo(cr.sup.children[n].pid) for n in cfg.fifo}
             cr.start_trajectory()
             meter = CpuMeter({n: c.pid for n, c in cr.sup.children.items()})
@@ -258,7 +305,24 @@ def run_graph(cfg: BenchConfig, progress, executor: str = EXECUTORS[0]) -> Dict[
     out['topic_rates_hz'] = topic_rates(cr.bag_dir, start, end)
     out['executor'] = executor
     out['cpu_us_per_message'] = cpu_per_message(cpu_pct, out['topic_rates_hz'])
+    out['deadlines'] = _deadlines(scfg, case, cr.bag_dir, start)
+    if live:
+        out['live'] = {'received': _live_received(cr.sup.children[LIVE_CLIENT].log_path)}
     return out
+
+
+def _deadlines(scfg, case: str, bag: Path, start: int) -> Dict[str, Any]:
+    """Return the run's deadline verdict as ``rov-depth sil`` judges a case (sil/checks.py)."""
+    from .. import topics
+    from ..bag import read_series
+    from ..sil.checks import deadline_check
+    check = deadline_check(scfg, case, read_series(bag, topics.TOPICS), start)
+    gap_topic, gap = max(check['streams'].items(), key=lambda kv: kv[1]['gap_s'])
+    loops = {n: r for n, r in check['loops_in_window'].items() if r}
+    late = max((r['largest_late_ns'] for r in loops.values()), default=0) / 1e6
+    return {'budget_ms': check['budget_s'] * 1e3, 'late': check['late'],
+            'largest_gap_ms': round(gap['gap_s'] * 1e3, 2), 'largest_gap_topic': gap_topic,
+            'latest_tick_ms': round(late, 2)}
 
 
 def cpu_per_message(cpu_pct: Mapping[str, float], rates: Mapping[str, Mapping[str, float]]
@@ -295,6 +359,9 @@ def run_bench(cfg: BenchConfig, progress=None) -> Dict[str, Any]:
     t0 = time.monotonic()
     baseline = run_baselines(cfg, progress)
     graphs = {kind: run_graph(cfg, progress, kind) for kind in cfg.executors}
+    if cfg.live:  # right after the run it is compared with
+        graphs[f'{cfg.executors[0]}+live'] = run_graph(cfg, progress, cfg.executors[0],
+                                                       live=True)
     machine['loadavg_after'] = loadavg()
     sc = cfg.scenario
     doc: Dict[str, Any] = {
@@ -302,7 +369,7 @@ def run_bench(cfg: BenchConfig, progress=None) -> Dict[str, Any]:
         'config': {'estimator': cfg.estimator, 'duration_s': cfg.duration,
                    'plant_rate_hz': sc['plant_rate'], 'control_rate_hz': sc['control_rate'],
                    'late_factor': LATE_FACTOR, 'sched_fifo': list(cfg.fifo),
-                   'executors': list(cfg.executors),
+                   'executors': list(cfg.executors), 'live': cfg.live,
                    'baseline_warmup_s': WARMUP_S,
                    'params_file': str(cfg.sil.source_params_file)
                    if cfg.sil.source_params_file else None},

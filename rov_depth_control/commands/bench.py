@@ -40,6 +40,10 @@ def add_arguments(parser) -> None:
                              'EventsExecutor of rclpy, typed callbacks), single '
                              '(SingleThreadedExecutor) '
                              '(default: %(default)s)')
+    parser.add_argument('--live', action='store_true',
+                        help='one more graph run of the first executor, with the live node '
+                             '(rov-depth sil --live) and a Foxglove WebSocket client '
+                             'subscribed to every topic, against the run without')
     parser.add_argument('--timeout', type=float, default=30.0, metavar='S',
                         help='seconds allowed for processes to come up, and without progress '
                              '(default: %(default)s)')
@@ -55,7 +59,7 @@ def run(args) -> int:
                             timeout=args.timeout,
                             fifo=[n.strip() for n in args.sched_fifo.split(',') if n.strip()],
                             executors=[n.strip() for n in args.executors.split(',')
-                                       if n.strip()])
+                                       if n.strip()], live=args.live)
     except sil.SilError as exc:
         raise UsageError(str(exc)) from None
     writable_dir(args.out)
