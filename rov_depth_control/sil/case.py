@@ -60,6 +60,8 @@ class CaseRun:
         self.record: Dict[str, Any] = {}  # for sil_run.json, filled by run()
         self.recorder_drain_s: Optional[float] = None  # how long the recorder needed to catch up
         self._last_bag_scan, self._bag_lacks = 0.0, [topics.DEPTH]
+        self._late_seen: Dict[str, int] = {}  # samples of each topic _lateness has read
+        self._late_max: Optional[float] = None
 
     # -- pieces
 
@@ -301,7 +303,31 @@ class CaseRun:
             self.probe.spin(0.05)
             if ref.last_ns is not None:
                 self.progress.update(self.case, (ref.last_ns - self.t0_ns) / schedule.NS,
-                                     duration)
+                                     duration, mode=self._mode(), late_s=self._lateness())
+
+    def _mode(self) -> Optional[str]:
+        """Return the controller's latest status the probe received (None: none yet)."""
+        log = self.probe.statuses.get(topics.CONTROLLER_STATUS)
+        return log[-1][1] if log else None
+
+    def _lateness(self) -> Optional[float]:
+        """
+        Return the largest delay so far from a sample's stamp to its arrival at the probe [s].
+
+        Over the plant's /rov/depth and the controller's /rov/thrust from t = 0: a late
+        tick, a stalled process or a slow hop all show in it (real time: stamps are the
+        system clock's). Each call reads only the samples received since the last one.
+        """
+        clock_offset = time.time() - time.monotonic()
+        for topic in (topics.DEPTH, topics.THRUST):
+            w = self.probe.watches[topic]
+            new = min(w.count - self._late_seen.get(topic, 0), len(w.stamps))
+            self._late_seen[topic] = w.count
+            for i in range(len(w.stamps) - new, len(w.stamps)):
+                if self.t0_ns is not None and w.stamps[i] >= self.t0_ns:
+                    late = w.walls[i] + clock_offset - w.stamps[i] / schedule.NS
+                    self._late_max = max(self._late_max or 0.0, late)
+        return self._late_max
 
     def _last_indices(self) -> Dict[str, Optional[int]]:
         """Per node, the index of its last output the probe saw (sample or tick)."""
@@ -346,7 +372,7 @@ class CaseRun:
             self.probe.spin(0.05)
             if depth.last_ns is not None:
                 self.progress.update(self.case, (depth.last_ns - origin) / schedule.NS,
-                                     cfg.scenario['duration'], 's simulated')
+                                     cfg.scenario['duration'], 's simulated', mode=self._mode())
 
     def _run_measured(self) -> None:
         """
