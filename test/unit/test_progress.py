@@ -1,4 +1,4 @@
-"""The progress of ``rov-depth sil``: one updating line per case on a terminal, plain lines else."""
+"""The progress of ``rov-depth sil``: an updating line per case on a terminal, else plain lines."""
 
 import io
 
@@ -6,6 +6,7 @@ from rov_depth_control.sil.progress import Progress
 
 
 class Terminal(io.StringIO):
+
     def isatty(self):
         return True
 
