@@ -17,6 +17,9 @@ shared memory, discovery on 127.0.0.1; docs/design.md, "Middleware"): the launch
 sets FASTRTPS_DEFAULT_PROFILES_FILE and ROS_AUTOMATIC_DISCOVERY_RANGE for its
 own nodes only. ``loopback_udp:=false`` leaves both as the environment has them:
 one's own middleware configuration, e.g. for a graph across machines.
+
+``live:=true`` also starts the live node: the graph's topics for the Foxglove app on
+``ws://live_host:live_port`` (default ws://127.0.0.1:8765, this machine only).
 """
 
 import os
@@ -55,19 +58,28 @@ def generate_launch_description():
                                           'profile (one machine, no shared memory); false: '
                                           'they keep the middleware configuration of the '
                                           'environment (e.g. across machines)'),
+        DeclareLaunchArgument('live', default_value='false',
+                              description='true: the live node serves the topics over the '
+                                          'Foxglove WebSocket protocol'),
+        DeclareLaunchArgument('live_host', default_value='127.0.0.1',
+                              description="the live node's address (0.0.0.0: every interface)"),
+        DeclareLaunchArgument('live_port', default_value='8765',
+                              description="the live node's TCP port"),
     ]
     # The estimator kind and the law are part of the scenario: every node gets the same.
     scenario = [params_file, {'estimator': LaunchConfiguration('estimator'),
                               'law': LaunchConfiguration('law')}]
     # t = 0 once every node that subscribes to the reference hears it and the simulated
     # plant (and the recorder) hear the experiment's start: the world starts with it. The
-    # counts are the graph's (rov_depth_control/graph.py), with the plant or without.
+    # counts are the graph's (rov_depth_control/graph.py), with the plant or without, and
+    # one more with the live node (it subscribes to every topic).
     waits = {}
     for param in graph.NODES['trajectory'].waits:
         with_plant = graph.subscriber_wait('trajectory', param, NODES)
         without = graph.subscriber_wait('trajectory', param, [n for n in NODES if n != 'plant'])
-        waits[param] = with_plant if with_plant == without else PythonExpression([
-            f"{with_plant} if '", LaunchConfiguration('use_plant'), f"' == 'true' else {without}"])
+        waits[param] = PythonExpression([
+            f"({with_plant} if '", LaunchConfiguration('use_plant'), f"' == 'true' else "
+            f"{without}) + ('", LaunchConfiguration('live'), "' == 'true')"])
     own = {'recorder': [{'bag_path': LaunchConfiguration('bag_path')}],
            'trajectory': [waits]}
     nodes = [
@@ -76,6 +88,10 @@ def generate_launch_description():
              condition=IfCondition(LaunchConfiguration('use_plant')) if name == 'plant' else None)
         for name in NODES
     ]
+    nodes.append(Node(package=PACKAGE, executable='live', name='live', output='screen',
+                      parameters=[{'host': LaunchConfiguration('live_host'),
+                                   'port': LaunchConfiguration('live_port')}],
+                      condition=IfCondition(LaunchConfiguration('live'))))
     # The variables of `rov-depth sil`'s children (sil/dds.py), for this group's
     # nodes only: scoped, they do not reach a launch file that includes this one.
     loopback = IfCondition(LaunchConfiguration('loopback_udp'))

@@ -18,6 +18,8 @@ mode in effect when it starts is shown at once). A timer takes every queued
 message every ``drain_period``, as the recorder does (the executor dispatches
 none of them one by one), and a topic no client subscribes to is not taken at
 all. A client that subscribes to a latched topic is sent its last message.
+The process runs at niceness :data:`NICE` (its threads inherit it): on a busy
+machine the control loops get the CPU first, and the picture lags instead.
 
 Parameters: ``host`` (default 127.0.0.1: this machine only), ``port`` (8765,
 the app's default; 0: a free one), ``drain_period`` [s]. Exit codes: 0 stopped
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 from functools import partial
 import math
+import os
 import threading
 from typing import Dict, Optional
 
@@ -53,6 +56,8 @@ LIVE_LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                               reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DEFAULT_DRAIN_PERIOD = 0.02
+# The scheduler's weight of a nice-10 thread is a tenth of a nice-0 one's.
+NICE = 10
 
 
 class LiveServerError(RuntimeError):
@@ -166,6 +171,8 @@ class Live(Node):
 
 
 def main(args=None):
+    # Before rclpy and the server start their threads, which inherit it.
+    os.nice(NICE)
     return run(Live, args, 'live', fatal=(LiveServerError,))
 
 

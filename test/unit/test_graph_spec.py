@@ -7,6 +7,7 @@ constant is a row of the one topic table.
 """
 
 import ast
+import itertools
 from pathlib import Path
 import re
 
@@ -103,12 +104,15 @@ def test_the_launch_waits_are_the_spec_counts(stubbed_description):  # noqa: F81
     waits = traj.kwargs['parameters'][-1]
     assert set(waits) == set(graph.NODES['trajectory'].waits)
     for param, value in waits.items():
-        for use_plant in ('true', 'false'):
+        for use_plant, live in itertools.product(('true', 'false'), repeat=2):
             running = [n for n in graph.NODES if use_plant == 'true' or n != 'plant']
+            config = {'use_plant': use_plant, 'live': live}
             if isinstance(value, c['PythonExpression']):
-                text = ''.join(use_plant if isinstance(p, c['LaunchConfiguration']) else p
-                               for p in value.args[0])
+                text = ''.join(config[p.args[0]] if isinstance(p, c['LaunchConfiguration'])
+                               else p for p in value.args[0])
                 value_here = eval(text)  # noqa: S307 (the launch file's own expression)
             else:
                 value_here = value
-            assert value_here == graph.subscriber_wait('trajectory', param, running)
+            # The live node subscribes to every topic: one more subscriber to wait for.
+            assert value_here == graph.subscriber_wait('trajectory', param, running) + (
+                live == 'true')

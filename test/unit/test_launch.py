@@ -99,7 +99,12 @@ def test_the_nodes_get_the_loopback_profile_in_a_scoped_group(stubbed_descriptio
     actions = group.args[0]
     sets = [a for a in actions if isinstance(a, c['SetEnvironmentVariable'])]
     nodes = [a for a in actions if isinstance(a, c['Node'])]
-    assert sorted(n.kwargs['executable'] for n in nodes) == NODE_NAMES
+    assert sorted(n.kwargs['executable'] for n in nodes) == sorted(NODE_NAMES + ['live'])
+    # The live node only with live:=true (the Foxglove WebSocket server).
+    (live,) = [n for n in nodes if n.kwargs['executable'] == 'live']
+    assert live.kwargs['condition'].args[0].args == ('live',)
+    assert args['live']['default_value'] == 'false'
+    assert args['live_host']['default_value'] == '127.0.0.1'
     # Every variable is set before the first node starts (launch runs the group in order).
     assert max(actions.index(s) for s in sets) < min(actions.index(n) for n in nodes)
     # dds.py's variables, under the opt-out argument.
@@ -204,7 +209,7 @@ def test_launch_description_with_launch_ros():
     (group,) = [e for e in desc.entities if isinstance(e, GroupAction)]
     actions = group.get_sub_entities()
     nodes = [e for e in actions if isinstance(e, Node)]
-    assert sorted(n.node_executable for n in nodes) == NODE_NAMES
+    assert sorted(n.node_executable for n in nodes) == sorted(NODE_NAMES + ['live'])
     for value, expected in (('true', dds.loopback_environment()), ('false', {})):
         context = LaunchContext()
         context.launch_configurations['loopback_udp'] = value
