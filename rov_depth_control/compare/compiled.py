@@ -37,7 +37,7 @@ import numpy as np
 from . import engine, metrics, shared_draws
 from .kernels import (ESTIMATORS, fly_block, LAWS, read, RUN, standard_normals, STATE,
                       transpose_scaled)
-from .lanes import LAW_STATE_ROWS, MAX_UNKNOWNS, padded, TABLES
+from .lanes import LAW_STATE_ROWS, MAX_LENGTH, MAX_UNKNOWNS, padded, STATE_ROWS, TABLES
 from .subset import sized
 from .tasks import ChunkResult, ChunkTask
 from ..core import (estimators, law, plant, schedule, sensors, training,
@@ -141,6 +141,7 @@ def _packed(values: Mapping[str, Any], batch: int) -> Tuple[np.ndarray, Dict]:
     r['t_p'], r['t_c'] = grid.t_p, grid.t_c
     r['applied'] = training.uses_applied_thrust(values)
     r['n_w'], r['window'] = n_w, getattr(est, 'window', 1)
+    r['length'] = _length(est)
     r['has_accel_noise'] = float(values['accelerometer_noise']) != 0.0
     r['quantized'] = sensor.resolution != 0.0
     floats, names = run_values(type(est))
@@ -199,12 +200,22 @@ def _timed_force(pp, grid: Grid) -> np.ndarray:
     return timed
 
 
+def _length(est) -> int:
+    """Return the estimator's RUN_LENGTH (INDI's delay in ticks), 0 if it has none."""
+    name = getattr(type(est), 'RUN_LENGTH', None)
+    return int(getattr(est, name)) if name else 0
+
+
 def supported(values: Mapping[str, Any]) -> bool:
     """Whether the kernel flies this scenario's law and estimator (it flies every world)."""
     kind = values['estimator']
-    return (values['law'] in LAWS and kind in ESTIMATORS
-            and (not (sized(estimators.registry()[kind]) or kind == 'rbf_pinv')
-                 or estimators.make_estimator(kind, values).n_weights <= MAX_UNKNOWNS))
+    if values['law'] not in LAWS or kind not in ESTIMATORS:
+        return False
+    cls = estimators.registry()[kind]
+    if not (sized(cls) or kind == 'rbf_pinv' or getattr(cls, 'RUN_LENGTH', None)):
+        return True
+    est = estimators.make_estimator(kind, values)
+    return est.n_weights <= MAX_UNKNOWNS and _length(est) <= MAX_LENGTH
 
 
 def run_chunk(task: ChunkTask) -> ChunkResult:
@@ -270,6 +281,7 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
     rows = np.zeros((window, n_w + 1, lanes_p) if pinv else (1, 1, 1))
     normal = np.zeros((n_w, n_w + 1, lanes_p) if pinv else (1, 1, 1))  # the window's sums
     law_state = np.zeros((LAW_STATE_ROWS, lanes_p))  # the law's RUN_STATE (lanes.law_step)
+    est_state = np.zeros((STATE_ROWS, lanes_p))  # the estimator's (lanes.estimator_step)
     n_settle, n_recover = len(obs.events), len(obs.recovery.events)
     r['trace_on'], r['n_settle'], r['n_recover'] = keep_trace, n_settle, n_recover
     trace = np.zeros((4, n_ticks if keep_trace else 0))
@@ -300,7 +312,8 @@ def fly(values: Mapping[str, Any], seeds: np.ndarray, keep_trace: bool):
                       streams[0].block, streams[1].block,
                       streams[2].block, off, tables['law_record'][0], law_state,
                       tables['record'][0], tables['centers'],
-                      tables['q_pow'], tables['r_limits'], tables['regularizer'], trace)
+                      tables['q_pow'], tables['r_limits'], tables['regularizer'], est_state,
+                      trace)
         if j < 0:
             return None, None, 0
     out_trace = None

@@ -19,12 +19,13 @@ PINV = ESTIMATOR_IDS['rbf_pinv']
 
 @jit
 def estimate(est_id, S, rep, reference, model, applied, weights, rows, count, window, n_w,
-             inputs, scratch, normal, record, centers, q_pow, r_limits, reg):
+             length, inputs, scratch, normal, record, centers, q_pow, r_limits, reg, state):
     """
     One estimator step of every seed: the d_hat row (row 8) from the sample of rows rep...
 
     inputs (4, padded B): the sample laid out for the groups; reference (2,),
-    model (2,), record and the tables: the estimator's (lanes.estimator_step).
+    model (2,), record and the tables: the estimator's (lanes.estimator_step);
+    count: its steps so far; length: its RUN_LENGTH; state: its RUN_STATE rows.
     Returns False where an LDL^T solution is not finite (the numpy engine's
     fallback is then needed).
     """
@@ -44,8 +45,8 @@ def estimate(est_id, S, rep, reference, model, applied, weights, rows, count, wi
             finite = finite and check[b] == 0.0
     else:
         for b in range(0, inputs.shape[1], WIDTH):
-            estimator_step(est_id, n_w, inputs, reference, model, record, centers, q_pow,
-                           r_limits, weights, d_hat, b)
+            estimator_step(est_id, n_w, count, length, inputs, reference, model, record,
+                           centers, q_pow, r_limits, weights, state, d_hat, b)
     _in_use(d_hat, S[8])
     return finite
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from .jit import dead_zone, force_sum, inline, jit, NS_F, quantize, rk4, saturate
 from .jit import ghk_step, thrust_curve, thruster_response
-from .kernel_estimators import estimate, PINV
+from .kernel_estimators import estimate
 from .lanes import ESTIMATOR_IDS, LAW_IDS, law_step, padded, WIDTH
 from .metrics import tick as metrics_tick
 
@@ -44,7 +44,8 @@ _RUN_INTS = ('law_id', 'est_id', 't_p', 't_c', 'every', 'conversions', 'spacing'
              'uniform_delay',  # 1: every seed's IMU and depth latency are `delay`
              'command_slots',  # the command line's slots (its longest latency + 1)
              'curved', 'applied', 'n_w', 'window', 'has_bias', 'has_accel_noise', 'quantized',
-             'count',  # the pseudoinverse's samples so far (its window's slot), carried over
+             'count',  # the estimator's steps so far (the pseudoinverse's window slot)
+             'length',  # the estimator's RUN_LENGTH (lanes.estimator_step)
              'trace_on', 'n_settle', 'n_recover')
 _RUN_FLOATS = ('dt', 'mass', 'lam', 'thrust_limit', 'deadband', 'limit_p', 'gain_p', 'max_step',
                'curve', 'resolution', 'g', 'h', 'k', 'period', 'settle_tol', 'recover_tol')
@@ -54,12 +55,12 @@ RUN = np.dtype([(n, np.int64) for n in _RUN_INTS] + [(n, np.float64) for n in _R
 @jit
 def fly_block(k0, k1, j, run, lanes, delays, ticks, tick_flags, timed, state, ring, commands,
               weights, rows, normal, sums, last_out, peaks, noise_p, noise_a, noise_s, off,
-              law_record, law_state, record, centers, q_pow, r_limits, reg, trace):
+              law_record, law_state, record, centers, q_pow, r_limits, reg, est_state, trace):
     """Fly ticks k0 .. k1-1 of every seed from plant sample j; return the new j (or -1)."""
     p = run[0]
     law_id, est_id, t_p, t_c = p.law_id, p.est_id, p.t_p, p.t_c
     applied, n_w, window = p.applied, p.n_w, p.window
-    count, trace_on, n_settle = p.count, p.trace_on, p.n_settle
+    count, length, trace_on, n_settle = p.count, p.length, p.trace_on, p.n_settle
     dt, m, lam, limit = p.dt, p.mass, p.lam, p.thrust_limit
     deadband, limit_p, gain_p, max_step = p.deadband, p.limit_p, p.gain_p, p.max_step
     settle_tol, recover_tol = p.settle_tol, p.recover_tol
@@ -101,14 +102,14 @@ def fly_block(k0, k1, j, run, lanes, delays, ticks, tick_flags, timed, state, ri
         rz = ticks[0, k]
         _law(law_id, k, S, rep, ticks, law_inputs, reference, law_record, law_state, law_out)
         if j >= 1 and not estimate(est_id, S, rep, reference, model, applied, weights, rows,
-                                   count, window, n_w, inputs, scratch, normal, record, centers,
-                                   q_pow, r_limits, reg):
+                                   count, window, n_w, length, inputs, scratch, normal, record,
+                                   centers, q_pow, r_limits, reg, est_state):
             return -1  # a non-finite solve: the numpy engine's fallback is needed
         S[6, :] = S[7]
         S[7, :] = S[3]
         metrics_tick(k, S[7], S[0], rz, sums, last_out, peaks, tick_flags, limit, settle_tol,
                      recover_tol, n_settle, t_c / NS_F, S[18], S[4], S[19])
-        if j >= 1 and est_id == PINV:
+        if j >= 1:
             count += 1
         if trace_on:  # seed 0's true d = c z_dot|z_dot| - F_ext(t_j) (plant.disturbance)
             f = force_sum(ext[0], timed[0, j], timed[1, j])

@@ -219,9 +219,8 @@ def traced_kinds():
     """
     Return the estimators whose own step the kernel runs on a group of seeds, in id order.
 
-    Every estimator whose class declares itself COMPILED (the built-in ones
-    but INDI, whose delay line and thruster model are not written in that
-    subset), installed plugins' included where their step passes
+    Every estimator whose class declares itself COMPILED (the built-in ones),
+    installed plugins' included where their step passes
     :func:`.subset.refusal`, but the pseudoinverse (:func:`pinv_step`: its
     window sums are the kernel's).
     """
@@ -229,30 +228,48 @@ def traced_kinds():
 
 
 @intrinsic
-def estimator_step(typingctx, est_id, n, inputs, reference, model, record, centers, q_pow,
-                   r_limits, weights, d_hat, b):
+def estimator_step(typingctx, est_id, n, started, length, inputs, reference, model, record,
+                   centers, q_pow, r_limits, weights, state, d_hat, b):
     """
     Do one step of estimator ``est_id`` (traced_kinds) for the seeds b .. b + WIDTH - 1.
 
     The estimator's own :meth:`~rov_depth_control.core.estimator_base.Estimator.step`
     on :func:`_sample`'s input, its floats and tables by name
     (:func:`pinv_step`'s arguments); weights (n, B) updated; d_hat (B,) the
-    estimate. n up to MAX_UNKNOWNS where the network's size varies.
+    estimate. n up to MAX_UNKNOWNS where the network's size varies. An
+    estimator that carries state (RUN_STATE) has it in ``state``
+    (STATE_ROWS, B), its own reset() at its first step (``started`` 0), and
+    its RUN_LENGTH (``length``, up to MAX_LENGTH) as the instance's.
     """
-    sig = types.void(est_id, n, inputs, reference, model, record, centers, q_pow, r_limits,
-                     weights, d_hat, b)
+    sig = types.void(est_id, n, started, length, inputs, reference, model, record, centers,
+                     q_pow, r_limits, weights, state, d_hat, b)
     kinds = traced_kinds()
 
     def codegen(context, builder, signature, args):
-        id_v, n_v, inputs_v, reference_v, model_v, record_v, *rest = args
+        id_v, n_v, started_v, length_v, inputs_v, reference_v, model_v, record_v, *rest = args
         tables = _arrays(TABLES, rest[:3])
-        weights_v, d_hat_v, b_v = rest[3:]
+        weights_v, state_v, d_hat_v, b_v = rest[3:]
         group = Group(context, builder, signature.args, args, _VECTOR, b_v)
 
-        def emit(cls, size):
+        def emit(cls, size, length=None):
             est = _traced(cls, group, size, record, record_v, tables, weights_v)
-            _store(group, est, cls.step(est, _sample(group, inputs_v, reference_v, model_v)),
-                   weights_v, d_hat_v)
+            if length is not None:
+                setattr(est, cls.RUN_LENGTH, length)
+
+            def tick():
+                _store(group, est, cls.step(est, _sample(group, inputs_v, reference_v,
+                                                         model_v)), weights_v, d_hat_v)
+            if elementwise.run_state(cls):
+                _stateful(cls, est, group, started_v, state_v, STATE_ROWS, tick)
+            else:
+                tick()
+
+        def sizes(cls, length=None):
+            if sized(cls):  # n is the instance's: each size
+                per_size(builder, n_v, MAX_UNKNOWNS,
+                         lambda size: emit(cls, size, length))
+            else:
+                emit(cls, cls.n_weights, length)
 
         end = builder.append_basic_block('estimated')
         switch = builder.switch(id_v, end)
@@ -261,15 +278,23 @@ def estimator_step(typingctx, est_id, n, inputs, reference, model, record, cente
             block = builder.append_basic_block(kind)
             switch.add_case(ir.Constant(id_v.type, ESTIMATOR_IDS[kind]), block)
             with builder.goto_block(block):
-                if sized(cls):  # n is the instance's: each size
-                    per_size(builder, n_v, MAX_UNKNOWNS, lambda size, c=cls: emit(c, size))
+                if getattr(cls, 'RUN_LENGTH', None):  # each length the instance may have
+                    per_size(builder, length_v, MAX_LENGTH,
+                             lambda length, c=cls: sizes(c, length), smallest=0)
                 else:
-                    emit(cls, cls.n_weights)
+                    sizes(cls)
                 builder.branch(end)
         builder.position_at_end(end)
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+# The largest RUN_LENGTH emitted (INDI's delay: 0.16 s at 200 Hz); longer flies numpy.
+MAX_LENGTH = 32
+# Rows of an estimator's per-seed state (RUN_STATE) the kernel keeps: INDI's
+# model thrust and its MAX_LENGTH + 1 delayed thrusts.
+STATE_ROWS = MAX_LENGTH + 2
 
 
 # Rows of the laws' per-seed state (RUN_STATE) the kernel keeps.
@@ -289,50 +314,63 @@ def _state_values(value):
     return list(value) if isinstance(value, tuple) else [value]
 
 
-def _emit_law(cls, group: Group, started, inputs, reference, values, record, state, out):
+def _stateful(cls, obj, group: Group, started, state, limit: int, tick) -> None:
     """
-    Emit one tick of law ``cls`` for the group: its own reset (first tick) and control.
+    Emit ``tick()`` on ``obj`` with its per-seed state: its own reset at the first, else loaded.
 
-    At the first tick the law's own reset() gives its state; after it, the
-    state attributes (RUN_STATE) are the group's rows of ``state``, shaped as
-    the first tick left them. Each attribute's values are stored back.
+    At the first tick (``started`` 0) the class's own reset() gives the
+    state; after it, the state attributes (RUN_STATE) are the group's rows of
+    ``state``, shaped as the first tick left them (a value, or a tuple of
+    values). Each attribute's values are stored back after ``tick()``;
+    ``limit``: the rows there are.
     """
+    builder = group.builder
+    names = elementwise.run_state(cls)
+    shapes = {}
+    before = dict(obj.__dict__)  # each branch starts from it: no value of the other's
+
+    def once(first: bool):
+        obj.__dict__.clear()
+        obj.__dict__.update(before)
+        if first:
+            cls.reset(obj)
+        else:
+            row = 0
+            for name in names:
+                size, is_tuple = shapes[name]
+                got = [group.load(state, row + i) for i in range(size)]
+                setattr(obj, name, tuple(got) if is_tuple else got[0])
+                row += size
+        tick()
+        row = 0
+        for name in names:
+            value = getattr(obj, name)
+            shapes[name] = (len(_state_values(value)), isinstance(value, tuple))
+            for i, v in enumerate(_state_values(value)):
+                group.store(v, state, row + i)
+            row += len(_state_values(value))
+        if row > limit:
+            raise ValueError(f'{getattr(cls, "name", cls.__name__)} carries {row} state rows, '
+                             f'more than {limit}')
+
+    is_first = builder.icmp_signed('==', started, ir.Constant(started.type, 0))
+    with builder.if_else(is_first) as (first, then):
+        with first:
+            once(True)  # the first: its shapes for the next
+        with then:
+            once(False)
+
+
+def _emit_law(cls, group: Group, started, inputs, reference, values, record, state, out):
+    """Emit one tick of law ``cls`` for the group: its own reset (first tick) and control."""
     builder = group.builder
     law_ = object.__new__(cls)
     law_.__dict__.update(ops=VectorOps(builder, group.type, group), batch=group.type.count)
     _floats(law_, group, values, record)
     z, z_dot, z_ddot, d_hat = (group.load(inputs, i) for i in range(4))
     ref = _Reference(*(group.splat(reference, i) for i in range(3)))
-    names = elementwise.run_state(cls)
-    shapes = {}
-
-    def tick(first: bool):
-        if first:
-            cls.reset(law_)
-        else:
-            row = 0
-            for name in names:
-                size, is_tuple = shapes[name]
-                got = [group.load(state, row + i) for i in range(size)]
-                setattr(law_, name, tuple(got) if is_tuple else got[0])
-                row += size
-        group.store(cls.control(law_, z, z_dot, ref, d_hat, z_ddot), out)
-        row = 0
-        for name in names:
-            value = getattr(law_, name)
-            shapes[name] = (len(_state_values(value)), isinstance(value, tuple))
-            for i, v in enumerate(_state_values(value)):
-                group.store(v, state, row + i)
-            row += len(_state_values(value))
-        if row > LAW_STATE_ROWS:
-            raise ValueError(f'{cls.name} carries {row} state rows, more than {LAW_STATE_ROWS}')
-
-    is_first = builder.icmp_signed('==', started, ir.Constant(started.type, 0))
-    with builder.if_else(is_first) as (first, then):
-        with first:
-            tick(True)  # the first: its shapes for the next
-        with then:
-            tick(False)
+    _stateful(cls, law_, group, started, state, LAW_STATE_ROWS,
+              lambda: group.store(cls.control(law_, z, z_dot, ref, d_hat, z_ddot), out))
 
 
 @intrinsic

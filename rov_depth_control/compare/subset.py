@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import Optional
 import warnings
 
-from ..core import estimator_base, estimators, plugins
+from ..core import elementwise, estimator_base, estimators, plugins
 
 
 class NotInSubset(TypeError):
@@ -149,11 +149,22 @@ def refusal(cls) -> Optional[str]:
         setattr(est, name, Stand())
     for name in tables:
         setattr(est, name, _Table(n))
+    if getattr(cls, 'RUN_LENGTH', None):
+        setattr(est, cls.RUN_LENGTH, 2)
     inp = estimator_base.EstimatorInput(*(Stand() for _ in range(5)))
+    stateful = bool(elementwise.run_state(cls))
     try:
+        if stateful:  # its own reset, then a first step and one after it (lanes._stateful)
+            cls.reset(est)
+            cls.step(est, inp)
         d_hat = cls.step(est, inp)
     except Exception as exc:  # noqa: B902 (any failure: not in the subset, and why)
         return f'{type(exc).__name__}: {exc}'
+    for name in elementwise.run_state(cls):
+        value = getattr(est, name, None)
+        if not all(isinstance(v, Stand) for v in (value if isinstance(value, tuple)
+                                                  else (value,))):
+            return f'its state {name} is not a value or a tuple of values after a step'
     weights = getattr(est, 'weights', None)
     if not isinstance(d_hat, Stand):
         return f'its step returned a {type(d_hat).__name__}'

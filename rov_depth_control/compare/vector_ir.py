@@ -308,11 +308,11 @@ def clip(builder, x, lo, hi):
     return builder.select(builder.fcmp_ordered('<', x, lo), lo, above)
 
 
-def per_size(builder, n, largest: int, emit) -> None:
-    """Emit ``emit(size)`` for each size 1 .. largest, run as the runtime n selects."""
+def per_size(builder, n, largest: int, emit, smallest: int = 1) -> None:
+    """Emit ``emit(size)`` for each size smallest .. largest, run as the runtime n selects."""
     end = builder.append_basic_block('done')
     switch = builder.switch(n, end)
-    for size in range(1, largest + 1):
+    for size in range(smallest, largest + 1):
         block = builder.append_basic_block(f'n{size}')
         switch.add_case(ir.Constant(n.type, size), block)
         with builder.goto_block(block):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
 from . import fpmath, plant
 from .estimator_base import Estimator
@@ -89,9 +88,16 @@ class Indi(Estimator):
 
     kind = 'indi'
     n_weights = 1
+    COMPILED = True
 
     OWN_PARAMETERS = ('control_rate', 'indi_delay', 'indi_filter_cutoff', 'estimator_thrust',
                       'thrust_limit', 'thruster_time_constant', 'thruster_rate_limit')
+    # The thrusters' model (limit, lag gain, rate limit per tick) and the filter's gain;
+    # per vehicle, carried on: the model's thrust and u_a of the last lag_ticks + 1
+    # ticks (RUN_LENGTH: how many, a whole number of ticks).
+    RUN_VALUES = ('limit', 'model_gain', 'max_step', 'gain')
+    RUN_STATE = ('thrust', 'history')
+    RUN_LENGTH = 'lag_ticks'
 
     def __init__(self, values, batch=None):
         tc = 1.0 / float(values['control_rate'])
@@ -103,27 +109,23 @@ class Indi(Estimator):
                               thrust_limit=float(values['thrust_limit']),
                               thruster_time_constant=float(values['thruster_time_constant']),
                               thruster_rate_limit=float(values['thruster_rate_limit']))
-        # Only where the vehicle knows just its command: else u is what was applied.
-        self.model = ((p, plant.thruster_gain(p, tc), p.thruster_rate_limit * tc)
-                      if values['estimator_thrust'] == 'commanded' else None)
+        # Only where the vehicle knows just its command: else u is what was applied,
+        # and the model is ideal thrusters (no limit, no lag: u itself, exactly).
+        commanded = values['estimator_thrust'] == 'commanded'
+        self.limit = p.thrust_limit if commanded else math.inf
+        self.model_gain = plant.thruster_gain(p, tc) if commanded else 1.0
+        self.max_step = p.thruster_rate_limit * tc if commanded else 0.0
         super().__init__(values, batch)
 
     def reset(self):
         super().reset()
-        zero = self.ops.zeros(self.batch)
-        self.thrust = zero  # the thrusters' model state [N]
-        self.history = [zero] * (self.lag_ticks + 1)  # u_a of the last ticks, oldest first
-        self.started = False
+        self.thrust = self.ops.zeros(self.batch)  # the thrusters' model state [N]
+        self.history = None  # u_a of the last lag_ticks + 1 ticks, oldest first, once stepped
 
     def modelled_thrust(self, u):
         """Return the thrust the thrusters deliver for command ``u``, one tick on [N]."""
-        if self.model is None:
-            return u
-        p, a, max_step = self.model
-        x = plant.saturate(u, p.thrust_limit)
-        if a != 1.0 or max_step:
-            x = plant.thruster_response(self.thrust, x, a, max_step)
-        return x
+        return plant.thruster_response(self.thrust, plant.saturate(u, self.limit, self.ops),
+                                       self.model_gain, self.max_step, self.ops)
 
     def step(self, inp):
         """Return d_hat [N] (NaN where an input is not finite)."""
@@ -131,28 +133,24 @@ class Indi(Estimator):
             raise ValueError("the indi estimator needs the sample's thrust "
                              '(EstimatorInput.thrust)')
         ops = self.ops
+        where = ops.where
         ok = ops.isfinite(inp.z + inp.z_dot + inp.sigma + inp.target + inp.thrust)
+        self.rejected += ops.count_false(ok)
         # A sample that is not finite leaves the thrusters' model where it was.
-        self.thrust = ops.where(ok, self.modelled_thrust(ops.where(ok, inp.thrust, 0.0)),
-                                self.thrust)
-        self.history = self.history[1:] + [self.thrust]
+        self.thrust = thrust = where(ok, self.modelled_thrust(where(ok, inp.thrust, 0.0)),
+                                     self.thrust)
+        history = self.history
+        started = history is not None
+        if not started:  # the first step: no thrust before it
+            history = (ops.zeros(self.batch),) * (self.lag_ticks + 1)
+        self.history = history = history[1:] + (thrust,)
         # f = u - m z_ddot with u replaced by the thrust D earlier: the pair z_ddot was caused by.
-        f = inp.target + (self.history[0] - inp.thrust)
+        f = inp.target + (history[0] - inp.thrust)
         w = self.weights[0]
-        unfiltered = self.gain == 1.0 or not self.started
-        if self.batch is None:
-            if not ok:
-                self.rejected += 1
-                return math.nan
-            w = f if unfiltered else w + self.gain * (f - w)
-            self.started = True
-            self.weights = [w]
-            return w
-        self.rejected += int(np.count_nonzero(~ok))
-        w = np.where(ok, f if unfiltered else w + self.gain * (f - w), w)
-        self.started = True
-        self.weights = [w]
-        return np.where(ok, w, np.nan)
+        if started:  # the first sample is taken as it is, then filtered
+            f = where(self.gain == 1.0, f, w + self.gain * (f - w))
+        self.weights = [where(ok, f, w)]
+        return where(ok, f, math.nan)
 
 
 def delay_ticks(delay: float, control_rate: float) -> int:

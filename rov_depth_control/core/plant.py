@@ -18,7 +18,7 @@ from typing import Any, Iterator, Mapping, Tuple
 
 import numpy as np
 
-from . import fpmath
+from . import elementwise, fpmath
 
 
 @dataclass(frozen=True)
@@ -201,11 +201,17 @@ def dead_zone(u, deadband: float):
     return np.where(u < 0.0, -x, x)
 
 
-def saturate(u, limit: float):
-    """Clamp the commanded thrust to the actuator limit [N] (floats, arrays, compiled)."""
+def saturate(u, limit, ops=None):
+    """
+    Clamp the commanded thrust to the actuator limit [N] (floats, arrays, compiled).
+
+    ``ops`` (:mod:`.elementwise`'s, default ArrayOps) serves what is not a
+    float: arrays, or INDI's vector values in the compiled engine, whose
+    ``limit`` may be one too.
+    """
     if isinstance(u, float):
         return -limit if u < -limit else (limit if u > limit else u)
-    return u.clip(-limit, limit)
+    return (elementwise.ArrayOps if ops is None else ops).clip(u, -limit, limit)
 
 
 def thrust_curve(u, curve: float, reverse_ratio, limit: float):
@@ -242,25 +248,27 @@ def thruster_gain(params: PlantParams, dt: float) -> float:
     return 1.0 if tau <= 0.0 else 1.0 - fpmath.exp(-dt / tau)
 
 
-def thruster_response(thrust, u, gain: float, max_step: float):
+def thruster_response(thrust, u, gain, max_step, ops=None):
     """
     Return the thrust after one step from ``thrust`` towards the saturated command ``u`` [N].
 
     The lag's step ``gain`` (u - thrust) (:func:`thruster_gain`), no larger
     than ``max_step`` = rate limit x dt in magnitude (0: no limit): a
-    propeller spools up no faster than its motor can accelerate it. Floats or
-    arrays.
+    propeller spools up no faster than its motor can accelerate it. Floats
+    (compiled by the compiled engine), or arrays and vector values through
+    ``ops`` (default ArrayOps), whose ``gain`` and ``max_step`` may be
+    per-vehicle values: no branch on them there.
     """
-    step = u - thrust if gain == 1.0 else gain * (u - thrust)
-    if max_step:  # the compiled engine compiles the floats' branch
-        if isinstance(step, float):
-            if abs(step) > max_step:
-                return thrust + (max_step if step > 0.0 else -max_step)
-        else:
-            limited = thrust + np.clip(step, -max_step, max_step)
-            return np.where(abs(step) > max_step, limited,
-                            u if gain == 1.0 else thrust + step)
-    return u if gain == 1.0 else thrust + step
+    if isinstance(u, float):
+        step = u - thrust if gain == 1.0 else gain * (u - thrust)
+        if max_step and abs(step) > max_step:
+            return thrust + (max_step if step > 0.0 else -max_step)
+        return u if gain == 1.0 else thrust + step
+    ops = elementwise.ArrayOps if ops is None else ops
+    step = gain * (u - thrust)  # 1.0 x: the same bits as u - thrust
+    free = ops.where(gain == 1.0, u, thrust + step)
+    limited = thrust + ops.clip(step, -max_step, max_step)
+    return ops.where((max_step != 0.0) & (abs(step) > max_step), limited, free)
 
 
 def noise_generator(seed, stream: int = 0):

@@ -25,8 +25,8 @@ KERNEL = [c for c in controllers.BUILTIN_CONTROLLERS
 KERNEL_SCENARIOS = params.scenario_names()
 
 
-def test_only_the_named_controllers_fall_back_to_the_numpy_engine():
-    assert sorted(set(controllers.BUILTIN_CONTROLLERS) - set(KERNEL)) == ['indi']
+def test_every_built_in_controller_flies_the_kernel():
+    assert sorted(set(controllers.BUILTIN_CONTROLLERS) - set(KERNEL)) == []
 
 
 def test_no_scenario_falls_back_to_the_numpy_engine():
@@ -114,6 +114,36 @@ def test_a_network_larger_than_the_vector_code_flies_the_numpy_engine(controller
     centers = tuple(np.linspace(-1.5, 1.5, lanes.MAX_UNKNOWNS + 1))
     task = ChunkTask('realistic', controller, (1, 2), True,
                      (('duration', 0.5), ('rbf_centers', centers)))
+    assert not compiled.supported(engine.chunk_values(task))
+    out = compiled.run_chunk(task)
+    assert np.array_equal(out.trace['d_hat'], engine.run_chunk(task).trace['d_hat'])
+    assert np.any(out.trace['d_hat'] != 0.0)
+
+
+@pytest.mark.parametrize('overrides', [
+    # The filter on both (its first sample unfiltered), the delay line's longest length.
+    (('indi_filter_cutoff', 5.0), ('indi_delay', 0.16), ('measurement_delay', 0.16)),
+    # Applied thrust (no thrusters' model), no delay: the paper's target, filtered.
+    (('indi_filter_cutoff', 20.0), ('estimator_thrust', 'applied'), ('indi_delay', 0.0)),
+])
+def test_indi_in_groups_of_seeds_equals_the_numpy_engine(overrides):
+    from rov_depth_control.compare import lanes
+    assert lanes.MAX_LENGTH == round(0.16 * 200.0)  # the first case is the longest emitted
+    task = ChunkTask('realistic', 'indi', tuple(range(1, 12)), True,
+                     (('duration', 1.5), *overrides))
+    a = engine.run_chunk(task)
+    metrics, trace, _ = _flown(task)
+    for m in a.metrics:
+        assert np.array_equal(a.metrics[m], metrics[m], equal_nan=True), m
+    assert np.array_equal(a.trace['d_hat'], trace['d_hat'])
+    assert np.any(trace['d_hat'] != 0.0)
+
+
+def test_an_indi_delay_longer_than_the_vector_code_flies_the_numpy_engine():
+    from rov_depth_control.compare import lanes
+    delay = (lanes.MAX_LENGTH + 2) / 200.0  # whole plant periods (500 Hz) too
+    task = ChunkTask('realistic', 'indi', (1, 2), True,
+                     (('duration', 0.5), ('indi_delay', delay), ('measurement_delay', delay)))
     assert not compiled.supported(engine.chunk_values(task))
     out = compiled.run_chunk(task)
     assert np.array_equal(out.trace['d_hat'], engine.run_chunk(task).trace['d_hat'])

@@ -261,8 +261,18 @@ def test_a_plugin_claiming_the_compiled_subset_wrongly_flies_the_numpy_engine(fa
 def test_the_built_in_compiled_estimators_and_the_example_pass_the_dry_run(example):
     from rov_depth_control.compare import subset
     compiled = [k for k, cls in estimators.registry().items() if cls.COMPILED]
-    assert 'lowpass_observer' in compiled and 'indi' not in compiled
+    assert 'lowpass_observer' in compiled and 'indi' in compiled
     assert {k: subset.refusal(estimators.registry()[k]) for k in compiled} == \
         dict.fromkeys(compiled)
-    # INDI's step has numpy calls and branches on values: the dry run says so.
-    assert subset.refusal(estimators.ESTIMATORS['indi']) is not None
+
+    class ListedHistory(estimators.ESTIMATORS['indi']):
+        """INDI whose state after a step is a list: not rows the kernel can keep."""
+
+        def step(self, inp):
+            d_hat = super().step(inp)
+            self.history = list(self.history)
+            return d_hat
+
+    # The dry run steps a stateful estimator twice (its first step and one after).
+    why = subset.refusal(ListedHistory)
+    assert why is not None and 'TypeError' in why
