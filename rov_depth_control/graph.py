@@ -97,7 +97,7 @@ _STALL_WARNING = _param('stall_warning', 'float',
                         'lockstep: warn when no step was possible for this long (wall) [s]',
                         2.0, 0.0, 3600.0, True)
 # Declared by the nodes themselves: loops.declare_loop_report, timing.timing_log,
-# drivers.declare_executor.
+# real_time.declare_executor.
 _LOOP_REPORT, _TIMING_LOG, _EXECUTOR = 'loop_report', 'timing_log', 'executor'
 
 NODES: Dict[str, NodeSpec] = {spec.name: spec for spec in (

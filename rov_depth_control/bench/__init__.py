@@ -33,7 +33,7 @@ localhost-only discovery), and the window measured is the experiment's:
 
 The graph runs once per executor of the plant and the controller
 (``--executors``, their ``executor`` parameter): ``own_loop`` (their own
-loops: drained inputs, CDR bytes; :mod:`rov_depth_control.ros.loops`),
+loops: drained inputs, CDR bytes; :mod:`rov_depth_control.ros.real_time`),
 ``events`` (rclpy's EventsExecutor: an rclpy timer, typed subscription
 callbacks, message objects published) and ``single`` (the same on a
 SingleThreadedExecutor). Each run has its figures, and each against the

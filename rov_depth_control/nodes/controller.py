@@ -23,6 +23,10 @@ Non-finite state samples are never used. Real time: a tick every control
 period on the wall clock with the newest inputs, their ages judged by the
 timeouts below; lockstep: tick k once the inputs core/schedule.py prescribes
 are in (the latest plant sample at or before t_k, ref(t_k), d_hat of tick k-1).
+The node wires its subscriptions, timer and publisher through its driver
+(``__init__``); the driver's file holds the rest of the tick: the loop, the
+messages taken and decoded into ``_on_input``, the call of ``_tick``, the
+bytes sent (ros/real_time.py; ros/lockstep.py in lockstep).
 """
 
 from __future__ import annotations
@@ -38,11 +42,12 @@ from .input_buffers import StampedRecords
 from .. import graph, timing_log, topics
 from ..core import law, modes, plugins, schedule
 from ..core.schedule import NS
-from ..ros.drivers import Driver, Lacking, Lockstep, Ready, real_time
+from ..ros.driver import Driver, Lacking, Ready
 from ..ros.lifecycle import run
-from ..ros.messages import msg_type
+from ..ros.lockstep import Lockstep
 from ..ros.node_parameters import NodeParameters
 from ..ros.qos import STATUS_QOS
+from ..ros.real_time import real_time
 from ..ros.timing_log_param import timing_log as declare_timing_log
 
 # The status of a tick whose law raised: zero thrust, as for a non-finite command.
@@ -92,22 +97,24 @@ class ControllerNode(Node):
         self.status = None
         self._reminded_ns = 0
 
-        inputs = [(topic, partial(self._on_input, records, field))
-                  for records in (self.states, self.refs, self.estimates)
-                  for field, topic in records.topics.items()]
+        # The tick: real time, _tick every control period on the wall clock (ros/real_time.py);
+        # lockstep, _lockstep_step(k) once _lockstep_ready(k) has its inputs (ros/lockstep.py).
         if self.lockstep:
-            self.driver = Lockstep(self, inputs, schedule.n_ticks(v['duration'], self.t_c),
+            self.driver = Lockstep(self, schedule.n_ticks(v['duration'], self.t_c),
                                    self._lockstep_ready, self._lockstep_step,
                                    v['stall_warning'], what='control tick')
         else:
-            self.driver = real_time(self, self.t_c, inputs, self._tick, v['cpu_slice'])
-        self.thrust_publisher = self.create_publisher(
-            msg_type(topics.THRUST), topics.THRUST, self.driver.stream_qos)
+            self.driver = real_time(self, v['cpu_slice'])
+            self.driver.create_timer(self.t_c, self._tick)
+        for records in (self.states, self.refs, self.estimates):
+            for field, topic in records.topics.items():
+                self.driver.create_subscription(topic, partial(self._on_input, records, field))
+        self.thrust_pub = self.driver.create_publisher(topics.THRUST)
         self._status_pub = self.create_publisher(String, topics.CONTROLLER_STATUS, STATUS_QOS)
         if not self.lockstep:
             # The first command waits for its subscribers (a command sent before the
             # recorder matched would be missing from its bag); the plant applies zero meanwhile.
-            self.driver.wait_for_subscribers([self.thrust_publisher], v['wait_for_subscribers'],
+            self.driver.wait_for_subscribers([self.thrust_pub], v['wait_for_subscribers'],
                                              v['subscriber_wait_timeout'])
 
     def _on_input(self, records, field, t_ns: int, value: float, received_ns: int) -> None:
@@ -169,7 +176,7 @@ class ControllerNode(Node):
             # Before the publish: a SIGINT between the two then leaves a logged tick
             # unsent, never a received thrust that the log lacks.
             self.timing.write(timing_log.TICK, t_ns, *self.used)
-        self.thrust_publisher.publish(self.driver.message(topics.THRUST, t_ns, u))
+        self.thrust_pub.publish(t_ns, u)
         if status == self.status and status.startswith('safe'):
             self._remind(status)
         self._set_status(status)

@@ -46,14 +46,14 @@ from std_srvs.srv import Trigger
 
 from .input_buffers import StampedRecords
 from .. import graph, topics
-from ..cdr import encode
 from ..core import estimators, plugins, schedule, training
 from ..core.schedule import NS
 from ..core.trajectory import Reference
-from ..ros.drivers import Driver, Lacking, Lockstep, Ready, Triggered
+from ..ros.driver import Driver, Lacking, Ready
 from ..ros.lifecycle import run
-from ..ros.messages import msg_type
+from ..ros.lockstep import Lockstep
 from ..ros.node_parameters import NodeParameters
+from ..ros.real_time import RealTime
 
 _OTHERS = ('estimator_thrust', 'mass', 'lambda', 'plant_rate', 'control_rate', 'duration')
 
@@ -106,20 +106,20 @@ class EstimatorNode(Node):
         self.uses_applied = training.uses_applied_thrust(v)
         self.thrusts = StampedRecords(('u',), topics=(
             topics.THRUST_APPLIED if self.uses_applied else topics.THRUST,))
-        inputs = [(topic, partial(_store, records, field))
-                  for records in (self.samples, self.refs, self.thrusts)
-                  for field, topic in records.topics.items()
-                  if self.lockstep or topic != topics.THRUST]  # real time: /rov/thrust ticks
         if self.lockstep:
-            self.driver = Lockstep(self, inputs, schedule.n_ticks(v['duration'], self.t_c),
+            self.driver = Lockstep(self, schedule.n_ticks(v['duration'], self.t_c),
                                    self._lockstep_ready, self._lockstep_step,
                                    v['stall_warning'], what='estimator tick')
         else:
-            # d_hat of tick k is due before tick k+1: one control period after t_k.
-            self.driver = Triggered(self, topics.THRUST, inputs, self._tick, self.t_c)
-        self._pub = self.create_publisher(
-            msg_type(topics.DISTURBANCE_ESTIMATE), topics.DISTURBANCE_ESTIMATE,
-            self.driver.stream_qos)
+            # The tick is each /rov/thrust message; d_hat of tick k is due before tick
+            # k+1: one control period after t_k.
+            self.driver = RealTime(self)
+            self.driver.create_trigger(topics.THRUST, self._tick, deadline_period_ns=self.t_c)
+        for records in (self.samples, self.refs, self.thrusts):
+            for field, topic in records.topics.items():
+                if self.lockstep or topic != topics.THRUST:  # real time: the trigger's
+                    self.driver.create_subscription(topic, partial(_store, records, field))
+        self._pub = self.driver.create_publisher(topics.DISTURBANCE_ESTIMATE)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.get_logger().info(f"estimator: {v['estimator']}")
 
@@ -235,7 +235,7 @@ class EstimatorNode(Node):
         return None if latest is None else latest[1]
 
     def _publish(self, t_k: int, d_hat: float) -> None:
-        self._pub.publish(encode(topics.DISTURBANCE_ESTIMATE, t_k, d_hat))
+        self._pub.publish(t_k, d_hat)
 
     def _restart(self, why: str) -> None:
         self.d_hat = 0.0

@@ -43,11 +43,12 @@ from ..core import schedule, variations
 from ..core.plant import Plant, PlantParams
 from ..core.schedule import NS
 from ..core.sensors import DepthSensor
-from ..ros.drivers import Driver, Lacking, Lockstep, Ready, real_time
+from ..ros.driver import Driver, Lacking, Ready
 from ..ros.lifecycle import run
-from ..ros.messages import msg_type
+from ..ros.lockstep import Lockstep
 from ..ros.node_parameters import NodeParameters
 from ..ros.qos import CLOCK_QOS, STATUS_QOS
+from ..ros.real_time import real_time
 from ..ros.timing_log_param import timing_log as declare_timing_log
 
 SCENARIO = ('mass', 'drag_coefficient', 'plant_mass_scale', 'plant_drag_scale',
@@ -96,16 +97,18 @@ class PlantNode(Node):
             n_ticks = schedule.n_ticks(v['duration'], self.t_c)
             self._n_steps = schedule.sample_for_tick(n_ticks - 1, self.t_p, self.t_c)
             self._thrusts = {}  # lockstep: tick index -> commanded thrust
-            self.driver = Lockstep(self, [(topics.THRUST, self._on_lockstep_thrust)],
-                                   self._n_steps, self._lockstep_ready, self._lockstep_step,
-                                   v['stall_warning'], what='plant step')
+            self.driver = Lockstep(self, self._n_steps, self._lockstep_ready,
+                                   self._lockstep_step, v['stall_warning'], what='plant step')
+            self.driver.create_subscription(topics.THRUST, self._on_lockstep_thrust)
         else:
-            inputs = [(topics.THRUST, self._on_thrust)]
-            if v['hold_until_reference']:  # latched: a plant that joins late learns t = 0 too
-                inputs.append((topics.REFERENCE_START, self._on_reference_start, STATUS_QOS))
             self._max_catch_up = max(1, int(MAX_CATCH_UP * NS) // self.t_p)
-            self.driver = real_time(self, self.t_p, inputs, self._tick, v['cpu_slice'])
-        self._pubs = {t: self.create_publisher(msg_type(t), t, self.driver.stream_qos)
+            self.driver = real_time(self, v['cpu_slice'])
+            self.driver.create_timer(self.t_p, self._tick)
+            self.driver.create_subscription(topics.THRUST, self._on_thrust)
+            if v['hold_until_reference']:  # latched: a plant that joins late learns t = 0 too
+                self.driver.create_subscription(topics.REFERENCE_START, self._on_reference_start,
+                                                STATUS_QOS)
+        self._pubs = {t: self.driver.create_publisher(t)
                       for t in SAMPLE_TOPICS + (topics.THRUST_APPLIED,)}
         self._status_pub = self.create_publisher(String, topics.PLANT_STATUS, STATUS_QOS)
         if v['lockstep']:
@@ -243,8 +246,7 @@ class PlantNode(Node):
                 f'thrust {u:.1f} N beyond thrust_limit {self.plant.params.thrust_limit:g} N: '
                 f'saturated ({self.plant.saturated_steps} steps so far)',
                 throttle_duration_sec=1.0)
-        self._pubs[topics.THRUST_APPLIED].publish(
-            self.driver.message(topics.THRUST_APPLIED, t_ns, applied))
+        self._pubs[topics.THRUST_APPLIED].publish(t_ns, applied)
 
     def _reading(self):
         """Read the sensors: what they report of the state now, and the true d."""
@@ -261,7 +263,7 @@ class PlantNode(Node):
         if self.held_ns is not None and t_ns <= self.held_ns:
             return 0  # the stamps of a topic never go back (the world started mid-tick)
         for topic, value in zip(SAMPLE_TOPICS, sample):
-            self._pubs[topic].publish(self.driver.message(topic, t_ns, value))
+            self._pubs[topic].publish(t_ns, value)
         return 1
 
     def _status(self, text: str) -> None:

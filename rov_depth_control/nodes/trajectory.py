@@ -27,15 +27,15 @@ from typing import Union
 from rclpy.node import Node
 
 from .. import graph, topics
-from ..cdr import encode
 from ..core import schedule
 from ..core.schedule import LOCKSTEP_REFERENCE_AHEAD, NS
 from ..core.trajectory import reference, TrajectoryParams
-from ..ros.drivers import Driver, Lacking, Lockstep, Ready, RealTime
+from ..ros.driver import Driver, Lacking, Ready
 from ..ros.lifecycle import run
-from ..ros.messages import msg_type
+from ..ros.lockstep import Lockstep
 from ..ros.node_parameters import NodeParameters
 from ..ros.qos import STATUS_QOS
+from ..ros.real_time import RealTime
 
 SCENARIO = ('trajectory', 'trajectory_amplitude', 'trajectory_period', 'setpoint_times',
             'setpoint_depths', 'reference_bandwidth', 'control_rate', 'duration')
@@ -58,16 +58,15 @@ class TrajectoryNode(Node):
         self.t0_ns = None  # real time: the stamp of t = 0 (None: not started)
         self._thrust_k = -1  # lockstep: the newest tick whose thrust is in
         if self.lockstep:
-            self.driver = Lockstep(self, [(topics.THRUST, self._on_thrust)],
-                                   schedule.n_ticks(v['duration'], self.t_c),
+            self.driver = Lockstep(self, schedule.n_ticks(v['duration'], self.t_c),
                                    self._lockstep_ready, self._lockstep_step,
                                    v['stall_warning'], what='reference')
+            self.driver.create_subscription(topics.THRUST, self._on_thrust)
         else:
-            self.driver = RealTime(self, self.t_c, [], self._tick, v['cpu_slice'])
-        self._pubs = {t: self.create_publisher(msg_type(t), t, self.driver.stream_qos)
-                      for t in topics.REFERENCE_TOPICS}
-        self._start_pub = self.create_publisher(
-            msg_type(topics.REFERENCE_START), topics.REFERENCE_START, STATUS_QOS)
+            self.driver = RealTime(self, v['cpu_slice'])
+            self.driver.create_timer(self.t_c, self._tick)
+        self._pubs = {t: self.driver.create_publisher(t) for t in topics.REFERENCE_TOPICS}
+        self._start_pub = self.driver.create_publisher(topics.REFERENCE_START, STATUS_QOS)
         if self.lockstep:  # the loop cannot run without its subscribers: no timeout
             self.driver.wait_for_subscribers(list(self._pubs.values()), v['wait_for_subscribers'])
         else:
@@ -87,7 +86,7 @@ class TrajectoryNode(Node):
         """Publish the experiment's start, t = 0 at ``t0_ns`` (latched: late joiners get it)."""
         self.t0_ns = t0_ns
         z_d0 = reference(0.0, self.traj)[0]
-        self._start_pub.publish(encode(topics.REFERENCE_START, t0_ns, z_d0))
+        self._start_pub.publish(t0_ns, z_d0)
         self.get_logger().info(f't = 0 at stamp {topics.stamp_text(t0_ns)} s')
 
     def _on_thrust(self, t_ns: int, _u: float, _received_ns: int) -> None:
@@ -112,7 +111,7 @@ class TrajectoryNode(Node):
     def _publish(self, stamp_ns: int, t_s: float) -> None:
         """Publish the reference at time ``t_s`` [s], stamped ``stamp_ns``."""
         for topic, value in zip(topics.REFERENCE_TOPICS, reference(t_s, self.traj)):
-            self._pubs[topic].publish(encode(topic, stamp_ns, value))
+            self._pubs[topic].publish(stamp_ns, value)
 
     def _on_params(self, changed) -> None:
         self.traj = TrajectoryParams.from_values(self.params.values)

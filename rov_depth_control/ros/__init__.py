@@ -1,10 +1,13 @@
 """
 The ROS plumbing the nodes run on, apart from the nodes (``rov_depth_control.nodes``).
 
-* :mod:`.drivers`: when a node's tick runs (real time, lockstep), the one
-  object a node talks to about its loop;
-* :mod:`.loops`: the nodes' own loops beside rclpy's executor, and the
-  standard path's timer loop;
+* :mod:`.real_time`, :mod:`.lockstep`, :mod:`.standard`: the drivers, one
+  file each: a node wires its subscriptions, publishers and tick through one
+  (``create_subscription``, ``create_publisher``, ``create_timer``), which
+  holds the tick's loop: when it runs, its inputs taken, its output sent;
+* :mod:`.driver`: what the drivers share (the start gate, ``Ready`` /
+  ``Lacking``, the stamped publisher); :mod:`.loops`: the parts of the own
+  loops (callback groups, housekeeping, arrival times, deadline report);
 * :mod:`.lifecycle`: the process life cycle of every node executable;
 * :mod:`.node_parameters`: a node's parameters declared, validated, changed;
 * :mod:`.qos`: the graph's QoS profiles;

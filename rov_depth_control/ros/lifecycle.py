@@ -21,7 +21,7 @@ from ..core.params import ParameterError
 from ..core.params_file import read_params_document
 
 if TYPE_CHECKING:
-    from .drivers import Driver
+    from .driver import Driver
 
 # What a refused parameter raises: ours (NodeParameters), or rclpy's for a node that
 # declares its parameters itself (the recorder).

@@ -4,7 +4,7 @@ The graph's messages and the core's numbers: stamps, message classes, stamped va
 Every stream of the graph is a stamped message carrying one float in a field
 named by :data:`rov_depth_control.topics.STAMPED_TOPICS`. On their own loops the
 nodes send and take them as CDR bytes (:mod:`rov_depth_control.cdr`); the
-message objects below serve the standard path (:class:`.drivers.StandardRealTime`)
+message objects below serve the standard path (:class:`.standard.StandardRealTime`)
 and the tests and tools that want rclpy messages.
 """
 

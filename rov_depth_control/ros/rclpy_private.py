@@ -10,8 +10,9 @@ why it is used:
   real-time loops and the recorder drain their queues at their own times; the
   executor costs ~0.6 ms of CPU per dispatched message on these machines.
 - ``_rclpy.WaitSet`` (:class:`SubscriptionWaitSet`): an rcl wait set over a
-  few subscriptions of a node, for ``InputLoop``, which waits for its inputs
-  itself (the executor rebuilds a wait set over every entity per message).
+  few subscriptions of a node, for the lockstep and the triggered real-time
+  loops (``Lockstep.spin``, ``RealTime.spin``), which wait for their inputs
+  themselves (the executor rebuilds a wait set over every entity per message).
 - ``_rclpy.EventHandle`` (:func:`subscription_event`, :func:`take_event`): a
   subscription's QoS event (message lost, incompatible QoS or type), polled
   without a wait set by the recorder (an rclpy ``EventHandler`` is waited on

@@ -1,4 +1,4 @@
-"""The nodes' own loops (ros/loops.py): PeriodicLoop's timing contract."""
+"""The real-time driver's own loop (ros/real_time.py): its periodic timing contract."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from node_harness import graph
 import numpy as np
 import rclpy
 
-from rov_depth_control.ros.loops import PeriodicLoop
+from rov_depth_control.ros.real_time import RealTime
 
 PERIOD = 5_000_000  # [ns], the controller's 200 Hz
 
@@ -24,9 +24,10 @@ def test_periodic_loop_keeps_its_grid_never_early_and_skips_missed_ticks():
                 time.sleep(2.5 * PERIOD / 1e9)  # a slow tick: the next one is missed
             if len(ticks) == 40:
                 g.context.try_shutdown()  # ends spin()
-        loop = PeriodicLoop(node, PERIOD, on_tick)
+        driver = RealTime(node)
+        driver.create_timer(PERIOD, on_tick)
         g.executor.add_node(node)
-        loop.spin(g.executor)
+        driver.spin(g.executor)
         g.executor.remove_node(node)
         node.destroy_node()
     scheduled = np.array([s for s, _ in ticks])

@@ -246,7 +246,7 @@ def _feed(g, probe, est, t_ns, state, ref, u, applied=True):
     if applied:
         probe.publish(topics.THRUST_APPLIED, t_ns - est.t_p, u)
     # Real time, the node takes its inputs when the thrust comes: take them here to check.
-    assert g.spin_until(lambda: est.driver.inputs.drain() >= 0
+    assert g.spin_until(lambda: est.driver.drain() >= 0
                         and est.samples.get(t_ns) is not None
                         and est.refs.get(t_ns) is not None
                         and (not applied or est.thrusts.get(t_ns - est.t_p) is not None), 2.0)

@@ -47,7 +47,7 @@ def _feed(g, probe, est, t_ns, state, ref, u):
     for topic, value in zip(topics.REFERENCE_TOPICS, ref):
         probe.publish(topic, t_ns, value)
     probe.publish(topics.THRUST_APPLIED, t_ns - est.t_p, u)
-    assert g.spin_until(lambda: est.driver.inputs.drain() >= 0
+    assert g.spin_until(lambda: est.driver.drain() >= 0
                         and est.samples.get(t_ns) is not None
                         and est.refs.get(t_ns) is not None
                         and est.thrusts.get(t_ns - est.t_p) is not None, 2.0)

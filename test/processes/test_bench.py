@@ -63,7 +63,7 @@ def test_bench_smoke(tmp_path):
             assert s['nominal_ms'] == nominal
             assert s['min_ms'] <= s['p50_ms'] <= s['p99_ms'] <= s['max_ms']
             assert 0 <= s['late'] <= s['count']
-            # A grid timer (PeriodicLoop, rcl's) runs each tick at or after its grid time
+            # A grid timer (the own loop's, rcl's) runs each tick at or after its grid time
             # and at most once per grid time, so its mean period is at least nominal less
             # the first tick's lateness over the count: 5 % of 3 s would take a 150 ms stall.
             assert s['mean_ms'] > 0.95 * nominal, s

@@ -393,7 +393,7 @@ def test_parameter_services_answer_while_the_loops_run(graph):
     """
     Check that the nodes' parameter services answer while their loops run.
 
-    The nodes tick in their own loops (PeriodicLoop / InputLoop), not in rclpy's
+    The nodes tick in their own loops (ros/real_time.py, ros/lockstep.py), not in rclpy's
     executor, which only gets the slack: their parameter services still answer.
     """
     cr = graph
