@@ -46,8 +46,9 @@ from ..ros.lifecycle import run
 from ..ros.loops import DrainedGroup
 from ..ros.rclpy_private import take_raw
 
-# The streams: best effort, the newest 0.2 s of the 500 Hz depth (ten drains' worth).
-LIVE_STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# The streams: best effort, the newest 2 s of the 500 Hz depth: a node the scheduler
+# held back (NICE) catches up on what is queued rather than dropping it.
+LIVE_STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                              reliability=ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.VOLATILE)
 # The latched statuses: reliable and transient local, or the publisher's history is
@@ -56,8 +57,9 @@ LIVE_LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                               reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DEFAULT_DRAIN_PERIOD = 0.02
-# The scheduler's weight of a nice-10 thread is a tenth of a nice-0 one's.
-NICE = 10
+# The lowest priority of the fair scheduler (its weight 15 against a nice-0 thread's 1024):
+# the node runs when the loops leave a CPU free, as they do between their ticks.
+NICE = 19
 
 
 class LiveServerError(RuntimeError):
