@@ -203,15 +203,15 @@ def dead_zone(u, deadband: float):
 
 def saturate(u, limit, ops=None):
     """
-    Clamp the commanded thrust to the actuator limit [N] (floats, arrays, compiled).
+    Clamp the commanded thrust to the actuator limit [N].
 
-    ``ops`` (:mod:`.elementwise`'s, default ArrayOps) serves what is not a
-    float: arrays, or INDI's vector values in the compiled engine, whose
-    ``limit`` may be one too.
+    Floats without ``ops`` (the compiled engine compiles that branch: numba
+    prunes an omitted argument's ``is None``); arrays, or INDI's vector values
+    in the compiled engine, through ``ops`` (:mod:`.elementwise`'s).
     """
-    if isinstance(u, float):
+    if ops is None:
         return -limit if u < -limit else (limit if u > limit else u)
-    return (elementwise.ArrayOps if ops is None else ops).clip(u, -limit, limit)
+    return ops.clip(u, -limit, limit)
 
 
 def thrust_curve(u, curve: float, reverse_ratio, limit: float):
@@ -255,16 +255,15 @@ def thruster_response(thrust, u, gain, max_step, ops=None):
     The lag's step ``gain`` (u - thrust) (:func:`thruster_gain`), no larger
     than ``max_step`` = rate limit x dt in magnitude (0: no limit): a
     propeller spools up no faster than its motor can accelerate it. Floats
-    (compiled by the compiled engine), or arrays and vector values through
-    ``ops`` (default ArrayOps), whose ``gain`` and ``max_step`` may be
-    per-vehicle values: no branch on them there.
+    without ``ops`` (compiled by the compiled engine, as :func:`saturate`),
+    or arrays and vector values through ``ops``, whose ``gain`` and
+    ``max_step`` may be per-vehicle values: no branch on them there.
     """
-    if isinstance(u, float):
+    if ops is None:
         step = u - thrust if gain == 1.0 else gain * (u - thrust)
         if max_step and abs(step) > max_step:
             return thrust + (max_step if step > 0.0 else -max_step)
         return u if gain == 1.0 else thrust + step
-    ops = elementwise.ArrayOps if ops is None else ops
     step = gain * (u - thrust)  # 1.0 x: the same bits as u - thrust
     free = ops.where(gain == 1.0, u, thrust + step)
     limited = thrust + ops.clip(step, -max_step, max_step)
@@ -417,12 +416,13 @@ class Plant:
             u = u_cmd
             if p.thruster_deadband:
                 u = dead_zone(u, p.thruster_deadband)
-            u_sat = saturate(u, p.thrust_limit)
+            u_sat = saturate(u, p.thrust_limit, elementwise.ArrayOps)
         u = u_sat
         if curved:
             u = thrust_curve(u, p.thruster_curve, p.thruster_reverse_ratio, p.thrust_limit)
         if lagged:
-            u = thruster_response(self.thrust, u, a, max_step)
+            u = thruster_response(self.thrust, u, a, max_step,
+                                  None if self._single else elementwise.ArrayOps)
         self.thrust = u
         if force is None:
             force = external_force(self.steps * self.dt, p)
