@@ -312,20 +312,21 @@ class CaseRun:
 
     def _lateness(self) -> Optional[float]:
         """
-        Return the largest delay so far from a sample's stamp to its arrival at the probe [s].
+        Return the largest delay so far from a sample's stamp to its arrival here [s].
 
-        Over the plant's /rov/depth and the controller's /rov/thrust from t = 0: a late
-        tick, a stalled process or a slow hop all show in it (real time: stamps are the
-        system clock's). Each call reads only the samples received since the last one.
+        Over the plant's /rov/depth and the controller's /rov/thrust from t = 0, by the
+        middleware's reception time (not the probe's polling): a late tick, a stalled
+        process or a slow hop all show in it (real time: stamps are the system clock's).
+        Each call reads only the samples received since the last one.
         """
-        clock_offset = time.time() - time.monotonic()
         for topic in (topics.DEPTH, topics.THRUST):
             w = self.probe.watches[topic]
             new = min(w.count - self._late_seen.get(topic, 0), len(w.stamps))
             self._late_seen[topic] = w.count
             for i in range(len(w.stamps) - new, len(w.stamps)):
-                if self.t0_ns is not None and w.stamps[i] >= self.t0_ns:
-                    late = w.walls[i] + clock_offset - w.stamps[i] / schedule.NS
+                received = w.received[i]
+                if received and self.t0_ns is not None and w.stamps[i] >= self.t0_ns:
+                    late = (received - w.stamps[i]) / schedule.NS
                     self._late_max = max(self._late_max or 0.0, late)
         return self._late_max
 

@@ -42,6 +42,7 @@ class TopicWatch:
         self.stamps = make()
         self.values = make()
         self.walls = make()  # time.monotonic() when taken
+        self.received = make()  # the middleware's reception time [ns, system clock] or None
         self.seqs = make()
         self.nonfinite = 0
         self._count = 0
@@ -67,7 +68,8 @@ class TopicWatch:
     def last_wall(self) -> Optional[float]:
         return self.walls[-1] if self.walls else None
 
-    def add(self, stamp_ns: int, value: float, seq: Optional[int] = None) -> None:
+    def add(self, stamp_ns: int, value: float, seq: Optional[int] = None,
+            received_ns: Optional[int] = None) -> None:
         wall = time.monotonic()
         if self._first is None:
             self._first = (stamp_ns, wall)
@@ -75,6 +77,7 @@ class TopicWatch:
         self.stamps.append(stamp_ns)
         self.values.append(value)
         self.walls.append(wall)
+        self.received.append(received_ns)
         self.seqs.append(seq)
         if not math.isfinite(value):
             self.nonfinite += 1
@@ -140,7 +143,8 @@ class GraphProbe:
 
         def handle(data, info, w=w):
             stamp, value = cdr.decode(data)
-            w.add(stamp, value, info.get('publication_sequence_number'))
+            w.add(stamp, value, info.get('publication_sequence_number'),
+                  info.get('received_timestamp'))
         self._subs.append((sub, handle))
         return w
 
