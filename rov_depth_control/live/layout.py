@@ -1,6 +1,11 @@
 """
 The Foxglove layout of Figure 3, built with the Foxglove SDK's layout types.
 
+The shipped file is in the form the app's *Layouts* > *Import from file* reads
+(what its *Export* writes: ``configById``, a ``layout`` tree of splits,
+``userNodes``): :func:`app_layout` converts the SDK's layout to it, the panels'
+configurations unchanged.
+
 Figure 3's four panels (z and z_d; u and the applied thrust; d and d_hat; the
 tracking error's phase portrait) and a state-transitions panel of the
 controller's and the plant's status, on a bag and on a live connection alike:
@@ -20,8 +25,8 @@ import sys
 
 from .. import topics
 
-# The user script's output (Foxglove requires the /foxglove_script/ prefix).
-ERROR_TOPIC = '/foxglove_script/tracking_error'
+# The user script's output: the prefix older versions of the app require of it.
+ERROR_TOPIC = '/studio_script/tracking_error'
 ERROR_INPUTS = (topics.DEPTH, topics.VELOCITY, topics.REF_DEPTH, topics.REF_VELOCITY)
 
 # TypeScript, run by Foxglove on each input message in receive-time order; it emits the
@@ -131,9 +136,43 @@ def build():
                                         source_code=script_source())})
 
 
+def app_layout(sdk: dict) -> dict:
+    """
+    Return the app's layout file of an SDK layout (``Layout.to_json()``, parsed).
+
+    Each panel becomes ``configById['<type>!<n>']`` (its title as
+    ``foxglovePanelTitle``); each split of n items a chain of binary splits with
+    their ``splitPercentage``; the user scripts ``userNodes``.
+    """
+    config_by_id = {}
+
+    def tree(node):
+        if node['type'] == 'panel':
+            panel_id = f"{node['panelType']}!{len(config_by_id) + 1}"
+            config_by_id[panel_id] = dict(node.get('config') or {})
+            if node.get('title'):
+                config_by_id[panel_id]['foxglovePanelTitle'] = node['title']
+            return panel_id
+        if node['type'] != 'split':
+            raise ValueError(f"no app form for a {node['type']!r} container")
+        items = node['items']
+        first = tree(items[0]['content'])
+        if len(items) == 1:
+            return first
+        rest = {'type': 'split', 'direction': node['direction'], 'items': items[1:]}
+        share = items[0]['proportion'] / sum(i['proportion'] for i in items)
+        return {'first': first, 'second': tree(rest), 'direction': node['direction'],
+                'splitPercentage': round(100 * share, 3)}
+
+    layout = tree(sdk['content'])
+    return {'configById': config_by_id, 'globalVariables': sdk.get('variables') or {},
+            'userNodes': sdk.get('userScripts') or {}, 'playbackConfig': {'speed': 1},
+            'layout': layout}
+
+
 def layout_json() -> str:
-    """Return the layout as the shipped file holds it (indented, keys in the SDK's order)."""
-    return json.dumps(json.loads(build().to_json()), indent=2) + '\n'
+    """Return the layout as the shipped file holds it (the app's form, indented)."""
+    return json.dumps(app_layout(json.loads(build().to_json())), indent=2) + '\n'
 
 
 if __name__ == '__main__':

@@ -61,22 +61,22 @@ def test_the_shipped_layout_is_the_built_one():
 
 def test_every_topic_of_the_layout_is_in_topics_py():
     doc = json.loads(SHIPPED.read_text())
-    (script,) = doc['userScripts'].values()
+    (script,) = doc['userNodes'].values()
     source = script['sourceCode']
     inputs = json.loads(re.search(r'export const inputs = (\[.*\]);', source).group(1))
     output = re.search(r'export const output = "(.*)";', source).group(1)
-    assert output == layout.ERROR_TOPIC and output.startswith('/foxglove_script/')
+    assert output == layout.ERROR_TOPIC and output.startswith('/studio_script/')
     assert set(inputs) <= set(topics.BY_NAME)
     # The script reads each input's value field as topics.py names it.
     for topic in inputs:
         assert f'event.message.{topics.BY_NAME[topic].field}' in source, topic
-    used = {_topic(p) for p in _paths(doc['content'])}
+    used = {_topic(p) for p in _paths(doc['configById'])}
     assert used - {output} <= set(topics.BY_NAME), used - set(topics.BY_NAME)
     # Figure 3's four panels and the status: the topics it needs are all there.
     assert used >= {topics.DEPTH, topics.REF_DEPTH, topics.THRUST, topics.THRUST_APPLIED,
                     topics.DISTURBANCE, topics.DISTURBANCE_ESTIMATE, topics.CONTROLLER_STATUS,
                     output}
-    for path in _paths(doc['content']):
+    for path in _paths(doc['configById']):
         topic = _topic(path)
         if topic != output:
             field = path[len(topic) + 1:]
@@ -119,3 +119,32 @@ def test_live_addresses(text, address):
 def test_bad_live_addresses(text):
     with pytest.raises(ValueError, match='HOST:PORT'):
         live.parse_address(text)
+
+
+def _leaves(node):
+    return [node] if isinstance(node, str) else _leaves(node['first']) + _leaves(node['second'])
+
+
+def test_the_layout_is_in_the_apps_form():
+    doc = json.loads(SHIPPED.read_text())
+    assert set(doc) == {'configById', 'globalVariables', 'userNodes', 'playbackConfig', 'layout'}
+    # Every panel of the tree is configured, and every configured panel is in the tree.
+    assert sorted(_leaves(doc['layout'])) == sorted(doc['configById'])
+    kinds = sorted(panel.split('!')[0] for panel in doc['configById'])
+    assert kinds == ['Plot'] * 4 + ['StateTransitions']
+    titles = {c['foxglovePanelTitle'] for c in doc['configById'].values()}
+    assert {'(a) depth', '(d) phase portrait of the tracking error', 'status'} <= titles
+    # The phase portrait: the error's rate against the error (an XY plot).
+    (phase,) = [c for c in doc['configById'].values() if c.get('xAxisVal') == 'custom']
+    assert phase['xAxisPath']['value'] == layout.ERROR_TOPIC + '.z_err'
+
+
+def test_a_split_of_three_is_a_chain_of_two():
+    panel = {'type': 'panel', 'panelType': 'Plot', 'config': {}}
+    sdk = {'content': {'type': 'split', 'direction': 'column', 'items': [
+        {'proportion': 2, 'content': panel}, {'proportion': 1, 'content': panel},
+        {'proportion': 1, 'content': panel}]}}
+    tree = layout.app_layout(sdk)['layout']
+    assert tree == {'first': 'Plot!1', 'direction': 'column', 'splitPercentage': 50.0,
+                    'second': {'first': 'Plot!2', 'second': 'Plot!3', 'direction': 'column',
+                               'splitPercentage': 50.0}}
