@@ -89,7 +89,7 @@ def fly_block(k0, k1, j, run, lanes, delays, ticks, tick_flags, timed, state, ri
                 slot = j % n_c
                 for b in range(n_lanes):
                     commands[slot, b] = cmd[b]
-                    delayed[b] = commands[(j - d_c[b] + n_c) % n_c, b]  # zeros before
+                    delayed[b] = commands[_behind(slot, d_c[b], n_c), b]  # zeros before
                 u_in = delayed
             _plant(S, cmd, u_in, noise_p[j - off[0]], ext, timed[0, j], timed[1, j], mass, c_m,
                    dt, deadband, limit_p, gain_p, max_step, curved, curve, reverse)
@@ -231,11 +231,22 @@ def read(j, S, ring, run, lanes, delays, noise_a, noise_s, off):
         S[11, :] = old[2]
     else:  # _DelayLine per seed: the depth's (z, z_dot) D_z samples old, the IMU's D_a
         d_a, d_z = delays[0], delays[1]
+        slot = j % n
         for b in range(S.shape[1]):
-            s_z, s_a = max(0, j - d_z[b]) % n, max(0, j - d_a[b]) % n
+            # Sample max(0, j - D)'s slot: sample 0's until j reaches D.
+            s_z = _behind(slot, d_z[b], n) if j >= d_z[b] else 0
+            s_a = _behind(slot, d_a[b], n) if j >= d_a[b] else 0
             S[9, b] = ring[s_z, 0, b]
             S[10, b] = ring[s_z, 1, b]
             S[11, b] = ring[s_a, 2, b]
+
+
+@inline
+def _behind(slot, d, n):
+    """Return the slot d before ``slot`` in a ring of n (0 <= d < n): (slot - d) mod n."""
+    # A select, not the modulo's division: once per seed and plant step.
+    k = slot - d
+    return k + n if k < 0 else k
 
 
 @inline
