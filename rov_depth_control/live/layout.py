@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import sys
+from typing import List, NamedTuple, Optional, Tuple
 
 from .. import topics
 
@@ -168,6 +169,52 @@ def app_layout(sdk: dict) -> dict:
     return {'configById': config_by_id, 'globalVariables': sdk.get('variables') or {},
             'userNodes': sdk.get('userScripts') or {}, 'playbackConfig': {'speed': 1},
             'layout': layout}
+
+
+class Series(NamedTuple):
+    """A curve of a panel of the app's layout file: a topic's field, its label and style."""
+
+    label: str
+    topic: str
+    field: str  # e.g. 'point.z'; 'data' of a status
+    color: Optional[str]
+    style: Optional[str]
+
+
+def split_path(path: str) -> Tuple[str, str]:
+    """Return (topic, field) of a message path: ``/rov/depth.point.z`` -> the two."""
+    topic, _, field = path.partition('.')
+    return topic, field
+
+
+def panels(doc: dict) -> List[dict]:
+    """
+    Return the panels of an app layout file, in the tree's order.
+
+    Each: ``id``, ``kind`` (Plot, StateTransitions), ``title``, ``series``
+    (:class:`Series`) and ``x`` (topic, field) of an XY plot or None.
+    """
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node['first']) + leaves(
+            node['second'])
+
+    out = []
+    for panel_id in leaves(doc['layout']):
+        cfg = doc['configById'][panel_id]
+        series = [Series(p.get('label') or p['value'], *split_path(p['value']),
+                         p.get('color'), p.get('lineStyle')) for p in cfg.get('paths', [])]
+        x = cfg.get('xAxisPath') if cfg.get('xAxisVal') == 'custom' else None
+        out.append({'id': panel_id, 'kind': panel_id.split('!')[0],
+                    'title': cfg.get('foxglovePanelTitle', panel_id), 'series': series,
+                    'x': split_path(x['value']) if x else None})
+    return out
+
+
+def field_value(message, field: str):
+    """Return a decoded message's field by its dotted path (``point.z``)."""
+    for name in field.split('.'):
+        message = getattr(message, name)
+    return message
 
 
 def layout_json() -> str:

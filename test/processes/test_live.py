@@ -87,6 +87,31 @@ def test_a_client_of_live_receives_the_bags_samples(tmp_path):
                 for _, data in client.messages.get(topics.CONTROLLER_STATUS, [])]
     assert topics.STATUS_OK in statuses, statuses
     assert find_run_processes(str(out)) == []
+    layout_paths_resolve(out / 'none')
+
+
+def layout_paths_resolve(bag):
+    """Every curve of the shipped layout reads a value from this bag, decoded by its schema."""
+    import json
+    import math
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from rov_depth_control.live.layout import ERROR_TOPIC, field_value, panels
+
+    series = [s for p in panels(json.loads(live.LAYOUT_PATH.read_text())) for s in p['series']
+              if s.topic != ERROR_TOPIC]
+    first = {}
+    for path in Path(bag).glob('*.mcap'):
+        with open(path, 'rb') as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _, channel, _, msg in reader.iter_decoded_messages(
+                    topics=list({s.topic for s in series})):
+                first.setdefault(channel.topic, msg)
+    for s in series:
+        value = field_value(first[s.topic], s.field)
+        assert isinstance(value, str) or math.isfinite(value), s
 
 
 def test_a_taken_port_is_refused_before_anything_starts(tmp_path):
