@@ -13,6 +13,8 @@ import sys
 
 import pytest
 
+from rov_depth_control.live import LAYOUT_PATH
+
 ROOT = Path(__file__).resolve().parents[2]
 COLCON = Path(sys.executable).with_name('colcon')
 
@@ -41,7 +43,8 @@ def sourced(install, command, timeout=60):
 
 def test_install_layout(install):
     prefix = install / 'rov_depth_control'
-    for exe in ('plant', 'trajectory', 'controller', 'estimator', 'recorder', 'rov-depth'):
+    for exe in ('plant', 'trajectory', 'controller', 'estimator', 'recorder', 'live',
+                'rov-depth'):
         assert os.access(prefix / 'lib' / 'rov_depth_control' / exe, os.X_OK), exe
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' /
             'rov_depth_control').exists()
@@ -49,6 +52,8 @@ def test_install_layout(install):
     assert (prefix / 'share' / 'rov_depth_control' / 'config' / 'default.yaml').exists()
     for name in ('loopback_udp.sh', 'fastdds_loopback_udp.xml'):
         assert (prefix / 'share' / 'rov_depth_control' / 'environment' / name).exists(), name
+    layout = prefix / 'share' / 'rov_depth_control' / 'layouts' / 'foxglove_layout.json'
+    assert layout.read_text() == LAYOUT_PATH.read_text()
 
 
 def test_sourced_environment_script_gives_the_loopback_profile(install):
