@@ -40,7 +40,9 @@ class BenchConfig:
     timeout: float = 30.0
     fifo: Sequence[str] = ()  # nodes raised to SCHED_FIFO (an experiment; default none)
     executors: Sequence[str] = DEFAULT_EXECUTORS  # the plant's and controller's, one run each
-    live: bool = False  # one more run of the first executor's, watched by a live client
+    # One more run of the first executor's, watched by a live client: 'after' it, or
+    # 'before' it (the machine's load drifts: both orders tell it from the client's cost).
+    live: str = ''
 
     @property
     def scenario(self) -> Dict[str, Any]:
@@ -62,7 +64,7 @@ class BenchConfig:
 def prepare(out: Path, duration: float = DEFAULT_DURATION, estimator: str = DEFAULT_ESTIMATOR,
             params_file: Optional[Path] = None, timeout: float = 30.0,
             fifo: Sequence[str] = (), executors: Sequence[str] = DEFAULT_EXECUTORS,
-            live: bool = False) -> BenchConfig:
+            live: str = '') -> BenchConfig:
     """
     Validate everything before anything starts.
 
@@ -89,6 +91,8 @@ def prepare(out: Path, duration: float = DEFAULT_DURATION, estimator: str = DEFA
                                f'{getattr(exc, "strerror", None) or exc}') from None
     scfg = sil.prepare(Path(out) / 'graph', [estimator], params_file, {'duration': duration},
                        timeout=timeout)
+    if live not in ('', 'after', 'before'):
+        raise sil.SilError(f"--live: {live!r}: 'after' or 'before'")
     if live:
         from ..sil.executables import find_executable
         scfg.executables['live'] = find_executable('live')
@@ -358,10 +362,15 @@ def run_bench(cfg: BenchConfig, progress=None) -> Dict[str, Any]:
     machine['loadavg_before'] = loadavg()
     t0 = time.monotonic()
     baseline = run_baselines(cfg, progress)
+    watched = f'{cfg.executors[0]}+live'
+    live_first = run_graph(cfg, progress, cfg.executors[0], live=True) \
+        if cfg.live == 'before' else None
+    # The first executor's run stays the first of the doc: the one the others are against.
     graphs = {kind: run_graph(cfg, progress, kind) for kind in cfg.executors}
-    if cfg.live:  # right after the run it is compared with
-        graphs[f'{cfg.executors[0]}+live'] = run_graph(cfg, progress, cfg.executors[0],
-                                                       live=True)
+    if cfg.live == 'after':  # right after the run it is compared with
+        graphs[watched] = run_graph(cfg, progress, cfg.executors[0], live=True)
+    elif live_first is not None:
+        graphs[watched] = live_first
     machine['loadavg_after'] = loadavg()
     sc = cfg.scenario
     doc: Dict[str, Any] = {
@@ -369,7 +378,7 @@ def run_bench(cfg: BenchConfig, progress=None) -> Dict[str, Any]:
         'config': {'estimator': cfg.estimator, 'duration_s': cfg.duration,
                    'plant_rate_hz': sc['plant_rate'], 'control_rate_hz': sc['control_rate'],
                    'late_factor': LATE_FACTOR, 'sched_fifo': list(cfg.fifo),
-                   'executors': list(cfg.executors), 'live': cfg.live,
+                   'executors': list(cfg.executors), 'live': cfg.live or None,
                    'baseline_warmup_s': WARMUP_S,
                    'params_file': str(cfg.sil.source_params_file)
                    if cfg.sil.source_params_file else None},

@@ -40,10 +40,12 @@ def add_arguments(parser) -> None:
                              'EventsExecutor of rclpy, typed callbacks), single '
                              '(SingleThreadedExecutor) '
                              '(default: %(default)s)')
-    parser.add_argument('--live', action='store_true',
+    parser.add_argument('--live', nargs='?', const='after', default='',
+                        choices=('after', 'before'), metavar='after|before',
                         help='one more graph run of the first executor, with the live node '
                              '(rov-depth sil --live) and a Foxglove WebSocket client '
-                             'subscribed to every topic, against the run without')
+                             'subscribed to every topic, against the run without; right '
+                             'after it (default) or before it')
     parser.add_argument('--timeout', type=float, default=30.0, metavar='S',
                         help='seconds allowed for processes to come up, and without progress '
                              '(default: %(default)s)')
