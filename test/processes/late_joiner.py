@@ -1,16 +1,21 @@
 """
 A process that joins a running graph's domain for a while, then leaves.
 
-Run as ``python late_joiner.py KIND DOMAIN SECONDS``. Kinds: ``subscriber``
+Run as ``python late_joiner.py KIND SECONDS [BAG_PATH]``: it imports what it
+needs, prints ``ready`` and waits for the domain id on a line of stdin, then
+joins: the interpreter's start-up is over before the join, so a loaded
+machine delays the join only by the join itself. Kinds: ``subscriber``
 (default QoS subscriptions to /rov/depth and /rov/thrust, as ``ros2 topic
 echo`` makes), ``params`` (lists and gets the plant's and the controller's
 parameters through their services, as ``ros2 param`` does), ``blink`` (a
 subscriber that comes and goes three times: each time it stays until its first
-message, at most :data:`DISCOVERY_S`, then a little longer). It uses the
+message, at most :data:`DISCOVERY_S`, then a little longer), ``recorder`` (the
+``recorder`` executable's main into BAG_PATH, until SIGINT). It uses the
 middleware as the environment configures it (here: Fast DDS defaults, shared
 memory included). Prints one line: what it received.
 """
 
+import os
 import sys
 import time
 
@@ -82,7 +87,11 @@ def _params(node, executor):
 
 
 def main() -> None:
-    kind, domain, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+    kind, seconds = sys.argv[1], float(sys.argv[2])
+    if kind == 'recorder':
+        from rov_depth_control.nodes import recorder
+    print('ready', flush=True)
+    domain = int(sys.stdin.readline())
     if kind == 'subscriber':
         n, _ = _session(domain, 'late_subscriber', seconds, _subscriber)
         print(f'subscriber: {n} messages')
@@ -97,6 +106,10 @@ def main() -> None:
         firsts = ', '.join(f'{w:.2f}' for _, w in sessions)
         print(f'blink: {min(counts)} messages in the emptiest of 3 sessions {counts}, '
               f'the first after {firsts} s')
+    elif kind == 'recorder':  # the executable's main, as `recorder --ros-args ...` runs it
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
+        raise SystemExit(recorder.main(['recorder', '--ros-args', '-p',
+                                        f'bag_path:={sys.argv[3]}']))
     else:
         raise SystemExit(f'unknown kind {kind!r}')
 

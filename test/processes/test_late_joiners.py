@@ -41,9 +41,11 @@ EXIT_DEGRADED = 3  # rov-depth sil: a case beyond the 50 ms deadline budget
 # Each joiner stays 4 s: longer than Fast DDS's 3 s announcement period, so it has
 # been discovered by every participant of the graph, and has received messages,
 # whatever its participant id (a joiner's initial announcements reach only the
-# first few ids). The case is long enough for the five joins (about 25 s).
+# first few ids). The case outlasts the five joins: 20 s of stays, and each join's
+# start and leave, which grow with the load (measured: 23.5 s in all at load 4, 28.2 s
+# with two busy loops beside the case, 33.6 s with three, load 14).
 STAY = 4.0
-DURATION = 36.0
+DURATION = 40.0
 # The loops whose lateness can leave a node's stream without messages: the
 # estimator gives no d_hat for a tick whose plant sample or reference is older
 # than the state timeout, so a late plant or trajectory gaps /rov/disturbance_estimate.
@@ -52,19 +54,13 @@ DEPENDS_ON = {'plant': ('plant',), 'controller': ('controller',),
               'estimator': ('estimator', 'plant', 'trajectory', 'controller')}
 
 
-# Joiners run at the lowest priority, so that their Python start-up takes as little
-# CPU from the graph as the scheduler allows. Where Linux groups tasks by session
-# (autogroup), nice acts only within the test's session and the joiners still compete
-# with each node's own session: their start-up can delay a loop by tens of ms (waiting
-# for a CPU), which is why the 50 ms budget is printed here and the blocked time is
-# what is asserted.
+# Joiners start before the experiment (Joiner) and run at the lowest priority, so that
+# their joins take as little CPU from the graph as the scheduler allows. Where Linux
+# groups tasks by session (autogroup), nice acts only within the test's session and the
+# joiners still compete with each node's own session: a join can delay a loop by tens
+# of ms (waiting for a CPU), which is why the 50 ms budget is printed here and the
+# blocked time is what is asserted.
 NICE = ['nice', '-n', '19']
-
-
-def _joiner_env(domain: int) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in PROFILE_ENV}
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    return env
 
 
 def _shared_memory_maps(pids):
@@ -77,6 +73,13 @@ def _shared_memory_maps(pids):
             continue
         out[pid] = sum('/dev/shm/fastrtps' in line for line in maps.splitlines())
     return out
+
+
+def _joiner_env() -> dict:
+    """Return the environment of a user's shell: Fast DDS's defaults (shared memory included)."""
+    env = {k: v for k, v in os.environ.items() if k not in PROFILE_ENV}
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return env
 
 
 class RealTimeCase:
@@ -121,40 +124,97 @@ class RealTimeCase:
         return self.proc.returncode, ''.join(self.lines)
 
 
+class Joiner:
+    """
+    A late joiner (late_joiner.py) started ahead, at the lowest priority: :meth:`join` joins.
+
+    Its interpreter's start-up and imports happen before the case's experiment:
+    at nice 19 on a loaded machine they take seconds of wall time each (two
+    busy loops beside the case: the five joins, started inside it, took 49.5 s
+    of the 36 s case, their stays 20 s of it, and the recorder had not started
+    when its stay ended), so the joins one after another outlasted the case; what
+    is under test is the join, not the interpreter's start-up, nor its exit: a
+    join is over once the joiner has left the domain and said what it received
+    (the recorder: once it has its SIGINT).
+    """
+
+    def __init__(self, kind: str, *args: str):
+        self.kind = kind
+        self.proc = subprocess.Popen(
+            [*NICE, sys.executable, str(JOINER), kind, str(STAY), *args],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            env=_joiner_env())
+        self.output = []
+
+    def _until(self, starts: str) -> str:
+        """Read its output up to the line that begins with ``starts``; return that line."""
+        for line in self.proc.stdout:
+            self.output.append(line)
+            if line.startswith(starts) or (self.kind == 'recorder' and starts in line):
+                return line.strip()
+        raise AssertionError(f'{self.kind} ended before {starts!r}: ' + ''.join(self.output))
+
+    def ready(self) -> None:
+        """Wait until it has started (imported what it needs)."""
+        self._until('ready')
+
+    def join(self, domain: int) -> str:
+        """Join the domain, stay, leave; return what it received."""
+        self.proc.stdin.write(f'{domain}\n')
+        self.proc.stdin.flush()
+        if self.kind != 'recorder':
+            return self._until(f'{self.kind}:')  # printed once it has left
+        self._until('recording ')  # its first log line: its stay begins
+        time.sleep(STAY)
+        # It leaves as it finalizes its bag: seconds of CPU at nice 19 under load, beside
+        # the next join; finish() waits for it.
+        self.proc.send_signal(signal.SIGINT)
+        return 'recorder: stopped'
+
+    def finish(self) -> str:
+        """Wait for its exit, a success; return its output."""
+        if self.proc.returncode is None:
+            self.output.append(self.proc.communicate(timeout=60)[0])
+        out = ''.join(self.output)
+        assert self.proc.returncode == 0, out[-2000:]
+        return out
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.communicate()
+
+
 @pytest.mark.timeout(240)
 def test_joiners_do_not_stall_the_real_time_graph(tmp_path):
     out = tmp_path / 'run'
-    with RealTimeCase(out, DURATION) as case:
-        started = time.monotonic()
-        env = _joiner_env(case.domain)
-        joined, shm = [], {}
-        for kind in ('subscriber', 'recorder', 'params', 'blink', 'subscriber'):
-            t0 = time.monotonic()
-            if kind == 'recorder':
-                rec = subprocess.Popen(
-                    [*NICE, str(VENV_BIN / 'recorder'), '--ros-args', '-p',
-                     f'bag_path:={tmp_path / "second_bag"}'], env=env,
-                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-                time.sleep(STAY)
+    joiners = [Joiner(kind, *([str(tmp_path / 'second_bag')] if kind == 'recorder' else []))
+               for kind in ('subscriber', 'recorder', 'params', 'blink', 'subscriber')]
+    try:
+        with RealTimeCase(out, DURATION) as case:
+            for joiner in joiners:  # started with the case: their start-up is done by now
+                joiner.ready()
+            started = time.monotonic()
+            joined, shm = [], {}
+            for joiner in joiners:
+                t0 = time.monotonic()
+                what = joiner.join(case.domain)
+                joined.append((joiner.kind, what, f'{time.monotonic() - t0:.1f} s'))
                 shm.update(_shared_memory_maps(case.processes()))
-                rec.send_signal(signal.SIGINT)
-                joined.append((kind, rec.communicate(timeout=20)[0].strip()[-200:]))
-            else:
-                j = subprocess.run([*NICE, sys.executable, str(JOINER), kind, str(case.domain),
-                                    str(STAY)],
-                                   env=env, capture_output=True, text=True, timeout=60)
-                assert j.returncode == 0, j.stderr[-2000:]
-                joined.append((kind, j.stdout.strip()))
-                shm.update(_shared_memory_maps(case.processes()))
-            assert time.monotonic() - t0 < 20
-        # Every joiner came and went while the experiment ran (else it proves nothing).
-        print(f'the joins took {time.monotonic() - started:.1f} s of the {DURATION:g} s case:',
-              joined)
-        assert time.monotonic() - started < DURATION - 1.0, 'the joins outlasted the run'
-        code, text = case.finish()
+                assert time.monotonic() - t0 < 20, joined
+            # Every joiner came and went while the experiment ran (else it proves nothing).
+            print(f'the joins took {time.monotonic() - started:.1f} s of the {DURATION:g} s case:',
+                  joined)
+            assert time.monotonic() - started < DURATION - 1.0, 'the joins outlasted the run'
+            code, text = case.finish()
+        for joiner in joiners:
+            joiner.finish()  # each ended well (the recorder: its bag closed)
+    finally:
+        for joiner in joiners:
+            joiner.stop()
     assert code in (0, EXIT_DEGRADED), text
     # The joiners were there: the subscribers received the graph's messages.
-    assert all(int(what.split()[1]) > 0 for kind, what in joined
+    assert all(int(what.split()[1]) > 0 for kind, what, _ in joined
                if kind in ('subscriber', 'blink', 'params')), joined
     assert shm and not any(shm.values()), shm
 
