@@ -242,8 +242,7 @@ class CaseRun:
         return self.times['startup_s']
 
     def start_live(self) -> Child:
-        """Start the live node (--live) and say where to connect; it waits for nothing."""
-        from ..live import CONNECT_LINE
+        """Start the live node (--live); it waits for nothing (run_sil says where it is)."""
         host, port = self.cfg.live
         params = {'host': host, 'port': port}
         if self.cfg.lockstep:
@@ -251,9 +250,7 @@ class CaseRun:
         argv = [str(self.cfg.executables['live']), '--ros-args']
         for name, value in params.items():
             argv += ['-p', f'{name}:={str(value).lower() if value is True else value}']
-        child = self.sup.start('live', argv)
-        self.progress.line(f'sil {self.case}: ' + CONNECT_LINE.format(host=host, port=port))
-        return child
+        return self.sup.start('live', argv)
 
     def check_lockstep(self) -> None:
         for name in GRAPH_NODES[1:]:

@@ -152,6 +152,9 @@ def run_sil(cfg: SilConfig, progress: Optional[Progress] = None,
         run_doc['warnings'] = [f'sil: {line}' for line in timing_warnings(cfg.scenario)]
         for line in run_doc['warnings']:
             progress.line(line)
+    if cfg.live:  # each case's live node serves on the same address
+        from ..live import CONNECT_LINE
+        progress.line('sil: ' + CONNECT_LINE.format(host=cfg.live[0], port=cfg.live[1]))
     observed: Dict[str, Dict[str, TopicWatch]] = {}
     try:
         for case in cfg.cases:
