@@ -6,7 +6,7 @@ The ROS plumbing the nodes run on, apart from the nodes (``rov_depth_control.nod
   (``create_subscription``, ``create_publisher``, ``create_timer``), which
   holds the tick's loop: when it runs, its inputs taken, its output sent;
 * :mod:`.driver`: what the drivers share (the start gate, ``Ready`` /
-  ``Lacking``, the stamped publisher); :mod:`.loops`: the parts of the own
+  ``Lacking``, the deadline record); :mod:`.loops`: the parts of the own
   loops (callback groups, housekeeping, arrival times, deadline report);
 * :mod:`.lifecycle`: the process life cycle of every node executable;
 * :mod:`.node_parameters`: a node's parameters declared, validated, changed;

@@ -16,7 +16,7 @@ reads like a ROS 2 node. Each driver is one file:
 
 This module holds what they have in common: :class:`StartGate` (the first
 output held until the publishers have their subscribers), :class:`Ready` and
-:class:`Lacking`, :class:`StampedPublisher`; :mod:`.loops` the parts of the
+:class:`Lacking`, the deadline record; :mod:`.loops` the parts of the
 own loops (callback groups, housekeeping, arrival times, deadline report).
 """
 
@@ -126,27 +126,6 @@ class Driver:
         """Report the deadline record, if the driver keeps one (at the node's end)."""
         if self.record is not None:
             report_deadlines(self._node, self.record, self._report)
-
-
-class StampedPublisher:
-    """
-    A publisher of one stamped stream: ``publish(t_ns, value)``.
-
-    ``build(topic, t_ns, value)`` makes what is sent: CDR bytes
-    (``cdr.encode``) on the own loops, a message object on the standard path.
-    """
-
-    def __init__(self, publisher, build):
-        self.publisher = publisher
-        self.topic_name = publisher.topic_name
-        self._publish = publisher.publish
-        self._build = build
-
-    def publish(self, t_ns: int, value: float) -> None:
-        self._publish(self._build(self.topic_name, t_ns, value))
-
-    def get_subscription_count(self) -> int:
-        return self.publisher.get_subscription_count()
 
 
 def _steady_ns() -> int:

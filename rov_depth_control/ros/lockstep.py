@@ -26,12 +26,12 @@ from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 
-from .driver import Driver, Lacking, Ready, StampedPublisher
+from .driver import Driver, Lacking, Ready
 from .loops import GatedGroup, housekeep
 from .messages import msg_type
 from .qos import LOCKSTEP_LATCHED_QOS
 from .rclpy_private import SubscriptionWaitSet
-from .real_time import drain  # the queues taken as in real time
+from .real_time import drain, StampedPublisher  # queues taken, bytes sent as in real time
 from ..cdr import decode, encode
 from ..core.schedule import NS
 

@@ -30,7 +30,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.event_handler import SubscriptionEventCallbacks
 
 from .cpu_slice import request_cpu_slice
-from .driver import Driver, StampedPublisher
+from .driver import Driver
 from .loops import DrainedGroup, GatedGroup, housekeep, received_ns, scheduled_ns
 from .messages import msg_type
 from .qos import CONTROL_QOS, STREAM_QOS
@@ -249,6 +249,28 @@ class RealTime(Driver):
                     self._times.refresh()
                     housekeeping_ns = now + int(self.TRIGGER_HOUSEKEEPING * NS)
                 wait_set.wait([sub], timeout_ns)
+
+
+class StampedPublisher:
+    """
+    A publisher of one stamped stream: ``publish(t_ns, value)``.
+
+    ``build(topic, t_ns, value)`` makes what is sent: CDR bytes
+    (``cdr.encode``) on the own loops, a message object on the standard path
+    (:mod:`.standard`).
+    """
+
+    def __init__(self, publisher, build):
+        self.publisher = publisher
+        self.topic_name = publisher.topic_name
+        self._publish = publisher.publish
+        self._build = build
+
+    def publish(self, t_ns: int, value: float) -> None:
+        self._publish(self._build(self.topic_name, t_ns, value))
+
+    def get_subscription_count(self) -> int:
+        return self.publisher.get_subscription_count()
 
 
 def drain(subs: List[Tuple[Any, Handler]]) -> int:

@@ -17,10 +17,11 @@ import time
 from typing import Callable, Optional
 
 from .cpu_slice import request_cpu_slice
-from .driver import Driver, StampedPublisher
+from .driver import Driver
 from .loops import scheduled_ns
 from .messages import make_msg, msg_type, read_msg
 from .qos import CONTROL_QOS, STREAM_QOS
+from .real_time import StampedPublisher
 from ..core.schedule import NS
 
 
