@@ -290,8 +290,9 @@ def estimator_step(typingctx, est_id, n, started, length, inputs, reference, mod
     return sig, codegen
 
 
-# The largest RUN_LENGTH emitted (INDI's delay: 0.16 s at 200 Hz); longer flies numpy.
-MAX_LENGTH = 32
+# The largest RUN_LENGTH emitted (INDI's delay: 0.1 s at 200 Hz, the scenarios' longest; each
+# length emitted costs ~0.25 s of the kernels' compile); longer flies numpy.
+MAX_LENGTH = 20
 # Rows of an estimator's per-seed state (RUN_STATE) the kernel keeps: INDI's
 # model thrust and its MAX_LENGTH + 1 delayed thrusts.
 STATE_ROWS = MAX_LENGTH + 2

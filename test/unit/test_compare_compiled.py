@@ -122,13 +122,13 @@ def test_a_network_larger_than_the_vector_code_flies_the_numpy_engine(controller
 
 @pytest.mark.parametrize('overrides', [
     # The filter on both (its first sample unfiltered), the delay line's longest length.
-    (('indi_filter_cutoff', 5.0), ('indi_delay', 0.16), ('measurement_delay', 0.16)),
+    (('indi_filter_cutoff', 5.0), ('indi_delay', 0.1), ('measurement_delay', 0.1)),
     # Applied thrust (no thrusters' model), no delay: the paper's target, filtered.
     (('indi_filter_cutoff', 20.0), ('estimator_thrust', 'applied'), ('indi_delay', 0.0)),
 ])
 def test_indi_in_groups_of_seeds_equals_the_numpy_engine(overrides):
     from rov_depth_control.compare import lanes
-    assert lanes.MAX_LENGTH == round(0.16 * 200.0)  # the first case is the longest emitted
+    assert lanes.MAX_LENGTH == round(0.1 * 200.0)  # the first case is the longest emitted
     task = ChunkTask('realistic', 'indi', tuple(range(1, 12)), True,
                      (('duration', 1.5), *overrides))
     a = engine.run_chunk(task)
