@@ -99,7 +99,12 @@ def test_a_chunk_is_the_same_whatever_its_other_seeds_and_blocks(monkeypatch):
 def test_the_rbf_cells_in_groups_of_seeds_equal_the_numpy_engine(controller):
     # 19 seeds: three groups of lanes.WIDTH = 8 (the whole step in registers), the
     # last padded. 1.5 s at 200 Hz is 15 wraps of the pseudoinverse's window of 20.
-    task = ChunkTask('realistic', controller, tuple(range(1, 20)), True, (('duration', 1.5),))
+    _assert_groups_equal(ChunkTask('realistic', controller, tuple(range(1, 20)), True,
+                                   (('duration', 1.5),)))
+
+
+def _assert_groups_equal(task: ChunkTask) -> None:
+    """Assert the kernel's metrics and d_hat equal the numpy engine's, d_hat not all 0."""
     a = engine.run_chunk(task)
     metrics, trace, _ = _flown(task)
     for m in a.metrics:
@@ -129,14 +134,8 @@ def test_a_network_larger_than_the_vector_code_flies_the_numpy_engine(controller
 def test_indi_in_groups_of_seeds_equals_the_numpy_engine(overrides):
     from rov_depth_control.compare import lanes
     assert lanes.MAX_LENGTH == round(0.1 * 200.0)  # the first case is the longest emitted
-    task = ChunkTask('realistic', 'indi', tuple(range(1, 12)), True,
-                     (('duration', 1.5), *overrides))
-    a = engine.run_chunk(task)
-    metrics, trace, _ = _flown(task)
-    for m in a.metrics:
-        assert np.array_equal(a.metrics[m], metrics[m], equal_nan=True), m
-    assert np.array_equal(a.trace['d_hat'], trace['d_hat'])
-    assert np.any(trace['d_hat'] != 0.0)
+    _assert_groups_equal(ChunkTask('realistic', 'indi', tuple(range(1, 12)), True,
+                                   (('duration', 1.5), *overrides)))
 
 
 def test_an_indi_delay_longer_than_the_vector_code_flies_the_numpy_engine():
